@@ -1,0 +1,159 @@
+"""Binding files: the map between an FMU's variables and the signal names the link speaks.
+
+Built-in plants and third-party FMUs go through the same file, so whatever works for the
+hovercraft works for an FMU nobody here wrote.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hil.errors import ConfigError, Problem
+
+GROUPS = ("state", "actuators", "parameters")
+_KEYS = {
+    "state": {"var", "unit", "description"},
+    "actuators": {"var", "unit", "channel", "scale", "limits", "description"},
+    "parameters": {"var", "unit", "description"},
+}
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One bound signal; `scale` and `limits` only matter for actuators."""
+
+    name: str
+    group: str
+    var: str
+    unit: str = ""
+    channel: int = -1
+    scale: float = 1.0
+    limits: tuple[float, float] = (-math.inf, math.inf)
+
+    def to_physical(self, control: float) -> float:
+        """Normalised command (-1..1) -> plant input, clipped to the binding's limits."""
+        lo, hi = self.limits
+        return min(max(control * self.scale, lo), hi)
+
+    def to_normalised(self, value: float) -> float:
+        """Plant input -> normalised command, clipped to -1..1 as the MAVLink spec asks."""
+        return min(max(value / self.scale, -1.0), 1.0)
+
+
+@dataclass(frozen=True)
+class Binding:
+    path: Path
+    fmu: str
+    fmi_version: int
+    vehicle: str
+    state: dict[str, Signal] = field(default_factory=dict)
+    actuators: dict[str, Signal] = field(default_factory=dict)
+    parameters: dict[str, Signal] = field(default_factory=dict)
+
+    def all_signals(self) -> list[Signal]:
+        return [*self.state.values(), *self.actuators.values(), *self.parameters.values()]
+
+    def fmu_path(self) -> Path | None:
+        """Path of a third-party FMU, or None when `fmu` names a built-in plant."""
+        if self.fmu.endswith(".fmu"):
+            p = Path(self.fmu)
+            return p if p.is_absolute() else (self.path.parent / p).resolve()
+        return None
+
+
+def load_binding(path: str | Path) -> Binding:
+    """Read and check a binding file; every problem is reported at once."""
+    path = Path(path)
+    name = str(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError([Problem(name, "(file)", None, "an existing binding file")]) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([Problem(name, "(syntax)", str(exc), "valid TOML")]) from None
+    problems: list[Problem] = []
+    fmu = doc.get("fmu")
+    if not isinstance(fmu, str) or not fmu:
+        problems.append(Problem(name, "fmu", fmu, "a built-in plant name or a path to a .fmu"))
+        fmu = ""
+    fmi_version = doc.get("fmi_version", 2)
+    if fmi_version not in (2, 3):
+        problems.append(Problem(name, "fmi_version", fmi_version, "2 or 3"))
+    vehicle = doc.get("vehicle", "generic")
+    signals = doc.get("signals", {})
+    if not isinstance(signals, dict):
+        problems.append(Problem(name, "signals", signals, "a table of signal groups"))
+        signals = {}
+    for group in signals:
+        if group not in GROUPS:
+            problems.append(Problem(name, f"signals.{group}", None, f"one of {GROUPS}"))
+    groups = {g: _parse_group(name, g, signals.get(g, {}), problems) for g in GROUPS}
+    _check_channels(name, groups["actuators"], problems)
+    if problems:
+        raise ConfigError(problems)
+    return Binding(path=path.resolve(), fmu=fmu, fmi_version=int(fmi_version),
+                   vehicle=str(vehicle), **groups)
+
+
+def _parse_group(file: str, group: str, table: object, problems: list[Problem]) -> dict:
+    if not isinstance(table, dict):
+        problems.append(Problem(file, f"signals.{group}", table, "a table of signals"))
+        return {}
+    out = {}
+    for sig_name, spec in table.items():
+        key = f"signals.{group}.{sig_name}"
+        if not isinstance(spec, dict):
+            problems.append(Problem(file, key, spec, '{ var = "<FMU variable>", ... }'))
+            continue
+        for extra in set(spec) - _KEYS[group]:
+            problems.append(Problem(file, f"{key}.{extra}", spec[extra],
+                                    f"one of the keys {sorted(_KEYS[group])}"))
+        sig = _parse_signal(file, group, sig_name, spec, problems)
+        if sig is not None:
+            out[sig_name] = sig
+    return out
+
+
+def _parse_signal(file: str, group: str, name: str, spec: dict,
+                  problems: list[Problem]) -> Signal | None:
+    key = f"signals.{group}.{name}"
+    var = spec.get("var")
+    if not isinstance(var, str) or not var:
+        problems.append(Problem(file, f"{key}.var", var, "the name of an FMU variable"))
+        return None
+    unit = spec.get("unit", "")
+    if not isinstance(unit, str):
+        problems.append(Problem(file, f"{key}.unit", unit, "a unit string such as 'm/s'"))
+        unit = ""
+    if group != "actuators":
+        return Signal(name, group, var, unit)
+    scale = spec.get("scale", 1.0)
+    if not isinstance(scale, int | float) or isinstance(scale, bool) or scale == 0:
+        problems.append(Problem(file, f"{key}.scale", scale, "a non-zero number"))
+        scale = 1.0
+    limits = spec.get("limits", [-math.inf, math.inf])
+    if (not isinstance(limits, list) or len(limits) != 2
+            or not all(isinstance(v, int | float) for v in limits)):
+        problems.append(Problem(file, f"{key}.limits", limits, "[min, max] numbers"))
+        limits = [-math.inf, math.inf]
+    elif limits[0] > limits[1]:
+        problems.append(Problem(file, f"{key}.limits", limits, "min <= max"))
+    channel = spec.get("channel")
+    if not isinstance(channel, int) or isinstance(channel, bool) or not 0 <= channel < 16:
+        problems.append(Problem(file, f"{key}.channel", channel,
+                                "an integer 0..15 (index into HIL_ACTUATOR_CONTROLS.controls)"))
+        channel = -1
+    return Signal(name, group, var, unit, channel, float(scale),
+                  (float(limits[0]), float(limits[1])))
+
+
+def _check_channels(file: str, actuators: dict[str, Signal], problems: list[Problem]) -> None:
+    seen: dict[int, str] = {}
+    for sig in actuators.values():
+        if sig.channel in seen:
+            problems.append(Problem(file, f"signals.actuators.{sig.name}.channel", sig.channel,
+                                    f"a channel not already used by '{seen[sig.channel]}'"))
+        seen[sig.channel] = sig.name

@@ -1,0 +1,48 @@
+"""One exception tree for the loop's machinery; the CLI turns each into one line and an exit
+code."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+class HilError(Exception):
+    """Base of every error hilbench raises on purpose."""
+
+
+@dataclass
+class Problem:
+    """One thing wrong with a user's file: where, what was found, what was expected."""
+
+    file: str
+    key: str
+    value: object
+    expected: str
+
+    def __str__(self) -> str:
+        shown = repr(self.value) if self.value is not None else "missing"
+        return f"{self.file}: {self.key} = {shown}: expected {self.expected}"
+
+
+class ConfigError(HilError):
+    """A scenario, binding or other user file is wrong; holds every problem found at once."""
+
+    def __init__(self, problems: list[Problem]) -> None:
+        self.problems = list(problems)
+        super().__init__("\n".join(str(p) for p in self.problems))
+
+
+class FmuError(HilError):
+    """An FMU call failed or the FMU cannot be loaded; names the FMU and the call."""
+
+
+class LinkError(HilError):
+    """A transport could not be opened or used."""
+
+
+class LinkTimeout(LinkError):
+    """The peer did not answer within the wall-clock timeout."""
+
+
+class ControllerError(HilError):
+    """The controller process could not be started, or died."""

@@ -1,0 +1,257 @@
+"""Scenario files: TOML in, a validated Scenario out, every problem named at once.
+
+A problem names the file, the dotted key, the value found and what was expected, so a user
+fixes a scenario in one pass.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hil.errors import ConfigError, Problem
+from hil.link import Address
+
+CLOCKS = ("lockstep", "realtime")
+TRANSPORTS = ("mavlink",)
+
+# criterion key -> (metric path in result.json, comparison)
+CRITERIA = {
+    "max_rmse_pos_m": ("tracking.rmse_pos_m", "max"),
+    "max_mean_error_m": ("tracking.mean_euclidean_m", "max"),
+    "max_mse_x": ("tracking.mse.x", "max"),
+    "max_mse_y": ("tracking.mse.y", "max"),
+    "max_mse_psi": ("tracking.mse.psi", "max"),
+    "max_deadline_miss_ratio": ("timing.deadline_miss_ratio", "max"),
+    "max_solve_ms_p99": ("timing.solve_ms.p99", "max"),
+    "max_latency_ms_p99": ("timing.latency_ms.p99", "max"),
+    "max_saturation_fraction": ("control.saturation_fraction", "max"),
+    "min_realtime_factor": ("realtime_factor", "min"),
+    "max_overrun_ratio": ("timing.overrun_ratio", "max"),
+}
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    binding: Path
+    step: float = 0.005
+    fmi_version: int | None = None
+    parameters: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    command: tuple[str, ...]
+    period: float = 0.1
+    startup_timeout: float = 60.0
+    response_timeout: float = 5.0
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    transport: str = "mavlink"
+    address: str = "udp:127.0.0.1:0"
+    heartbeat_hz: float = 1.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: Path
+    text: str
+    name: str
+    duration: float
+    clock: str
+    seed: int
+    plant: PlantConfig
+    controller: ControllerConfig
+    link: LinkConfig
+    reference: dict = field(default_factory=dict)
+    criteria: dict[str, float] = field(default_factory=dict)
+    realtime_factor: float = 1.0
+    log_flush_period_s: float = 0.25
+    description: str = ""
+
+    @property
+    def samples(self) -> int:
+        return int(round(self.duration / self.controller.period))
+
+
+class _Checker:
+    """Reads typed values out of nested tables and collects problems instead of raising."""
+
+    def __init__(self, file: str) -> None:
+        self.file = file
+        self.problems: list[Problem] = []
+
+    def bad(self, key: str, value: object, expected: str) -> None:
+        self.problems.append(Problem(self.file, key, value, expected))
+
+    def table(self, doc: dict, key: str, allowed: set[str], required: bool = True) -> dict:
+        value = doc.get(key.rsplit(".", 1)[-1])
+        if value is None:
+            if required:
+                self.bad(key, None, "a table")
+            return {}
+        if not isinstance(value, dict):
+            self.bad(key, value, "a table")
+            return {}
+        for extra in sorted(set(value) - allowed):
+            self.bad(f"{key}.{extra}", value[extra], f"one of the keys {sorted(allowed)}")
+        return value
+
+    def number(self, doc: dict, key: str, default: float | None = None, *, lo: float = -math.inf,
+               hi: float = math.inf, positive: bool = False) -> float:
+        value = doc.get(key.rsplit(".", 1)[-1], default)
+        if value is None:
+            self.bad(key, None, "a number")
+            return 0.0
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        ok = ok and math.isfinite(value) and lo <= value <= hi and (value > 0 or not positive)
+        if not ok:
+            rng = "a positive number" if positive else f"a number in [{lo}, {hi}]"
+            self.bad(key, value, rng)
+            return default if default is not None else 1.0
+        return float(value)
+
+    def choice(self, doc: dict, key: str, options: tuple[str, ...], default: str) -> str:
+        value = doc.get(key.rsplit(".", 1)[-1], default)
+        if value not in options:
+            self.bad(key, value, f"one of {list(options)}")
+            return default
+        return value
+
+    def string(self, doc: dict, key: str, default: str | None = None) -> str:
+        value = doc.get(key.rsplit(".", 1)[-1], default)
+        if not isinstance(value, str) or not value:
+            self.bad(key, value, "a non-empty string")
+            return default or ""
+        return value
+
+
+def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
+    """Parse and validate; `overrides` (clock, seed) come from the command line."""
+    path = Path(path)
+    file = str(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError([Problem(file, "(file)", None, "an existing scenario file")]) from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([Problem(file, "(syntax)", str(exc), "valid TOML")]) from None
+    doc.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    c = _Checker(file)
+    top = {"name", "description", "duration", "clock", "seed", "plant", "controller", "link",
+           "reference", "criteria", "realtime", "log"}
+    for extra in sorted(set(doc) - top):
+        hint = " (fault injection is not in this version)" if extra == "events" else ""
+        c.bad(extra, doc[extra], f"one of the top-level keys {sorted(top)}{hint}")
+    seed = doc.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        c.bad("seed", seed, "a non-negative integer")
+        seed = 0
+    scenario = Scenario(
+        path=path.resolve(), text=text, name=c.string(doc, "name", path.stem),
+        description=str(doc.get("description", "")),
+        duration=c.number(doc, "duration", positive=True),
+        clock=c.choice(doc, "clock", CLOCKS, "lockstep"), seed=seed,
+        plant=_plant(c, doc, path), controller=_controller(c, doc), link=_link(c, doc),
+        reference=_reference(c, doc), criteria=_criteria(c, doc),
+        realtime_factor=c.number(c.table(doc, "realtime", {"factor"}, required=False),
+                                 "realtime.factor", 1.0, positive=True),
+        log_flush_period_s=c.number(c.table(doc, "log", {"flush_period_s"}, required=False),
+                                    "log.flush_period_s", 0.25, lo=0.01, hi=10.0),
+    )
+    _cross_checks(c, scenario)
+    if c.problems:
+        raise ConfigError(c.problems)
+    return scenario
+
+
+def _resolve(path: Path, rel: str) -> Path:
+    """Relative paths are tried against the scenario's folder, then the working directory."""
+    p = Path(rel)
+    if p.is_absolute():
+        return p
+    for base in (path.parent, Path.cwd()):
+        if (base / p).exists():
+            return (base / p).resolve()
+    return (path.parent / p).resolve()
+
+
+def _plant(c: _Checker, doc: dict, path: Path) -> PlantConfig:
+    t = c.table(doc, "plant", {"binding", "step", "fmi_version", "parameters"})
+    binding = _resolve(path, c.string(t, "plant.binding", "binding.toml"))
+    if "binding" in t and not binding.exists():
+        c.bad("plant.binding", t["binding"], "an existing binding file")
+    fmi = t.get("fmi_version")
+    if fmi is not None and fmi not in (2, 3):
+        c.bad("plant.fmi_version", fmi, "2 or 3")
+        fmi = None
+    params = t.get("parameters", {})
+    if not isinstance(params, dict):
+        c.bad("plant.parameters", params, "a table of name = number")
+        params = {}
+    for k, v in params.items():
+        if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+            c.bad(f"plant.parameters.{k}", v, "a finite number")
+    return PlantConfig(binding=binding, step=c.number(t, "plant.step", 0.005, lo=1e-6, hi=10.0),
+                       fmi_version=fmi, parameters={k: float(v) for k, v in params.items()
+                                                    if isinstance(v, int | float)})
+
+
+def _controller(c: _Checker, doc: dict) -> ControllerConfig:
+    t = c.table(doc, "controller", {"command", "period", "startup_timeout", "response_timeout"})
+    command = t.get("command")
+    if (not isinstance(command, list) or not command
+            or not all(isinstance(a, str) for a in command)):
+        c.bad("controller.command", command, "a non-empty list of strings (argv)")
+        command = ["true"]
+    return ControllerConfig(
+        command=tuple(command), period=c.number(t, "controller.period", 0.1, lo=1e-4, hi=60.0),
+        startup_timeout=c.number(t, "controller.startup_timeout", 60.0, positive=True),
+        response_timeout=c.number(t, "controller.response_timeout", 5.0, positive=True))
+
+
+def _link(c: _Checker, doc: dict) -> LinkConfig:
+    raw = doc.get("link")
+    if isinstance(raw, dict) and "impair" in raw:
+        raw = dict(raw)
+        c.bad("link.impair", raw.pop("impair"), "no impairments: fault injection is not in "
+              "this version")
+        doc = {**doc, "link": raw}
+    t = c.table(doc, "link", {"transport", "address", "heartbeat_hz"}, required=False)
+    address = t.get("address", "udp:127.0.0.1:0")
+    try:
+        Address.parse(address)
+    except (ValueError, AttributeError):
+        c.bad("link.address", address, "'udp:HOST:PORT' (port 0 picks a free one)")
+    return LinkConfig(transport=c.choice(t, "link.transport", TRANSPORTS, "mavlink"),
+                      address=str(address),
+                      heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, positive=True))
+
+
+def _reference(c: _Checker, doc: dict) -> dict:
+    t = doc.get("reference", {})
+    if not isinstance(t, dict) or not isinstance(t.get("name", ""), str):
+        c.bad("reference", t, 'a table with name = "case1" and optional parameters')
+        return {}
+    return dict(t)
+
+
+def _criteria(c: _Checker, doc: dict) -> dict[str, float]:
+    t = c.table(doc, "criteria", set(CRITERIA), required=False)
+    return {k: c.number(t, f"criteria.{k}", lo=0.0) for k in t if k in CRITERIA}
+
+
+def _cross_checks(c: _Checker, s: Scenario) -> None:
+    period, step = s.controller.period, s.plant.step
+    ratio = period / step
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        c.bad("controller.period", period,
+              f"a whole multiple of plant.step = {step} (samples are taken at plant steps)")
+    if s.duration < period:
+        c.bad("duration", s.duration, f"at least one controller period ({period} s)")

@@ -1,0 +1,129 @@
+"""Run metrics computed from the log the run wrote, so a number in result.json can always be
+recomputed from log.mcap alone."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from testbench import log_schemas as ls
+from testbench.log_reader import read_log
+
+
+def _pcts(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"p50": None, "p99": None, "max": None}
+    a = np.asarray(values, dtype=float)
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max())}
+
+
+class _Collected:
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.state: list[dict] = []
+        self.inputs: list[dict] = []
+        self.solve_ms: list[float] = []
+        self.steps: list[dict] = []
+        self.frames = {"to_controller": 0, "to_plant": 0}
+        self.seq_gaps = 0
+        self.deadline_misses = 0
+        self._last_seq: int | None = None
+
+    def add(self, m) -> None:
+        d = m.data
+        if m.topic == ls.TOPIC_PLANT_STATE:
+            self.t.append(d["t"])
+            self.state.append(d["signals"])
+        elif m.topic == ls.TOPIC_PLANT_INPUTS:
+            self.inputs.append(d)
+        elif m.topic == ls.TOPIC_CONTROLLER_TELEMETRY and d["name"] == "solve_ms":
+            self.solve_ms.append(d["value"])
+        elif m.topic == ls.TOPIC_STEP_TIMING:
+            self.steps.append(d)
+        elif m.topic == ls.TOPIC_EVENTS and d.get("kind") == "deadline_miss":
+            self.deadline_misses += 1
+        elif m.topic.startswith(ls.LINK_TOPIC_PREFIX):
+            self._frame(d)
+
+    def _frame(self, d: dict) -> None:
+        """Count frames; a gap in the controller's MAVLink seq is a frame that never came."""
+        self.frames[d["direction"]] += 1
+        if d["direction"] == "to_plant":
+            if self._last_seq is not None:
+                self.seq_gaps += (d["seq"] - self._last_seq - 1) % 256
+            self._last_seq = d["seq"]
+
+
+def compute_metrics(log_path: Path, reference, period: float, clock: str,
+                    actuator_limits: dict[str, tuple[float, float]]) -> dict:
+    """Tracking against `reference` (an object with .at(t) -> [x, y, psi]), control effort,
+    timing; `actuator_limits` tells when an input counts as saturated."""
+    c = _Collected()
+    for m in read_log(log_path):
+        c.add(m)
+    return {"tracking": _tracking(c, reference), "control": _control(c, actuator_limits),
+            "timing": _timing(c, period, clock)}
+
+
+def _tracking(c: _Collected, reference) -> dict:
+    if reference is None or not c.t:
+        return {}
+    t = np.asarray(c.t)
+    ref = reference.at(t)
+    x = np.array([s.get("x", math.nan) for s in c.state])
+    y = np.array([s.get("y", math.nan) for s in c.state])
+    psi = np.array([s.get("psi", math.nan) for s in c.state])
+    ex, ey = x - ref[:, 0], y - ref[:, 1]
+    epsi = np.angle(np.exp(1j * (psi - ref[:, 2])))
+    mse = {"x": float(np.mean(ex**2)), "y": float(np.mean(ey**2)),
+           "psi": float(np.mean(epsi**2))}
+    return {"mse": mse, "rmse": {k: math.sqrt(v) for k, v in mse.items()},
+            "rmse_pos_m": float(math.sqrt(np.mean(ex**2 + ey**2))),
+            "mean_euclidean_m": float(np.mean(np.hypot(ex, ey))),
+            "max_euclidean_m": float(np.max(np.hypot(ex, ey))), "samples": len(t)}
+
+
+def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:
+    if not c.inputs:
+        return {"effort": {}, "saturation_fraction": 0.0, "commands": 0}
+    names = list(c.inputs[0]["signals"])
+    effort = {n: float(np.mean([d["signals"][n] ** 2 for d in c.inputs])) for n in names}
+    saturated = 0
+    for d in c.inputs:
+        for n, v in d["signals"].items():
+            lo, hi = limits.get(n, (-math.inf, math.inf))
+            span = 1e-6 * max(1.0, abs(hi - lo) if math.isfinite(hi - lo) else 1.0)
+            if v <= lo + span or v >= hi - span:
+                saturated += 1
+                break
+    return {"effort": effort, "saturation_fraction": saturated / len(c.inputs),
+            "commands": len(c.inputs)}
+
+
+def _timing(c: _Collected, period: float, clock: str) -> dict:
+    """Latency and jitter in the clock's own time base: wall time in realtime, simulated
+    time in lockstep (where the wall-clock answer time is reported beside it)."""
+    latency_wall = [d["latency_wall_ms"] for d in c.inputs]
+    if clock == "realtime":
+        latency = latency_wall
+        applied = [d["wall_s"] for d in c.inputs]
+    else:
+        latency = [(d["t"] - d["sample_t"]) * 1e3 for d in c.inputs]
+        applied = [d["t"] for d in c.inputs]
+    jitter = [abs(dt - period) * 1e3 for dt in np.diff(applied)] if len(applied) > 1 else []
+    overruns = sum(1 for st in c.steps if st.get("overrun"))
+    late = [st["lateness_ms"] for st in c.steps] if clock == "realtime" else []
+    sampled = len(c.inputs) + c.deadline_misses
+    misses = c.deadline_misses + sum(1 for lat in latency if lat > period * 1e3)
+    return {
+        "latency_ms": _pcts(latency), "latency_wall_ms": _pcts(latency_wall),
+        "jitter_ms": _pcts(jitter), "solve_ms": _pcts(c.solve_ms),
+        "deadline_miss_ratio": misses / sampled if sampled else 0.0,
+        "overruns": overruns, "overrun_ratio": overruns / len(c.steps) if c.steps else 0.0,
+        "step_lateness_ms": _pcts(late),
+        "frames": {"sent": c.frames["to_controller"], "delivered": c.frames["to_plant"],
+                   "dropped": c.seq_gaps},
+    }

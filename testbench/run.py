@@ -1,0 +1,220 @@
+"""One run, start to finish: plant, link, controller process, loop, log, metrics, verdict.
+
+Everything the run opens is closed in `finally` blocks, in reverse order, so a failing run
+still leaves a readable log and a result.json that says why.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from hil.binding import Binding, load_binding
+from hil.errors import ConfigError, ControllerError, HilError, LinkTimeout, Problem
+from hil.link import Address, UdpLink
+from hil.plant import FmuPlant
+from hil.plant_port import MavlinkPlantPort
+from testbench import log_schemas as ls
+from testbench.config import Scenario
+from testbench.controller_process import ControllerProcess, expand_command
+from testbench.log_writer import RunLogWriter
+from testbench.loop import LoopSettings, LoopStats, PlantLoop
+from testbench.metrics import compute_metrics
+from testbench.recorder import Recorder
+from testbench.verdict import judge
+
+LINK_NAME = "mav0"
+
+
+@dataclass
+class RunOutcome:
+    result: dict
+    out_dir: Path
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.result["verdict"] == "pass" else 1
+
+
+def resolve_fmu(binding: Binding, fmi_version: int | None) -> Path:
+    """A third-party .fmu path, or a built-in plant built on demand (incrementally)."""
+    path = binding.fmu_path()
+    if path is not None:
+        if not path.exists():
+            raise ConfigError([Problem(str(binding.path), "fmu", binding.fmu,
+                                       "an existing .fmu file")])
+        return path
+    from fmus.build import builtin_plants, ensure_fmu
+
+    if binding.fmu not in builtin_plants():
+        raise ConfigError([Problem(str(binding.path), "fmu", binding.fmu,
+                                   f"a path to a .fmu or a built-in plant {builtin_plants()}")])
+    return ensure_fmu(binding.fmu, fmi_version or binding.fmi_version)
+
+
+def start_values(scenario: Scenario, binding: Binding, plant: FmuPlant) -> dict[str, float]:
+    """Scenario parameters by binding name or FMU variable name -> FMU variable values."""
+    by_name = {v.name: v for v in plant.md.modelVariables}
+    out, problems = {}, []
+    for key, value in scenario.plant.parameters.items():
+        var = binding.parameters[key].var if key in binding.parameters else key
+        v = by_name.get(var)
+        if v is None or v.causality not in ("parameter", "input"):
+            close = difflib.get_close_matches(key, list(binding.parameters) + [
+                n for n, x in by_name.items() if x.causality == "parameter"], n=3)
+            hint = f" (closest: {', '.join(close)})" if close else ""
+            problems.append(Problem(str(scenario.path), f"plant.parameters.{key}", value,
+                                    f"a parameter of the binding or the FMU{hint}"))
+            continue
+        out[var] = value
+    if problems:
+        raise ConfigError(problems)
+    return out
+
+
+def load_reference(scenario: Scenario):
+    if not scenario.reference.get("name"):
+        return None
+    from controllers.references import reference
+
+    params = {k: v for k, v in scenario.reference.items() if k != "name"}
+    try:
+        return reference(scenario.reference["name"], **params)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError([Problem(str(scenario.path), "reference", scenario.reference,
+                                   str(exc))]) from None
+
+
+def reference_arg(scenario: Scenario) -> str:
+    """The reference as one command-line word: name[:key=value,...]."""
+    ref = dict(scenario.reference)
+    name = ref.pop("name", "")
+    return name + (":" + ",".join(f"{k}={v}" for k, v in ref.items()) if ref else "")
+
+
+def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
+                 say=print) -> RunOutcome:
+    """Run one scenario into `out_dir`; config errors raise before anything starts."""
+    binding = load_binding(scenario.plant.binding)
+    fmu_path = resolve_fmu(binding, scenario.plant.fmi_version)
+    reference = load_reference(scenario)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plant = FmuPlant(fmu_path, binding)
+    try:
+        values = start_values(scenario, binding, plant)
+        return _run(scenario, binding, plant, values, reference, out_dir, external, say)
+    finally:
+        plant.close()
+
+
+def _run(scenario, binding, plant, values, reference, out_dir, external, say) -> RunOutcome:
+    wall_t0 = time.monotonic()
+    log_path = out_dir / "log.mcap"
+    writer = RunLogWriter(log_path, flush_period_s=scenario.log_flush_period_s,
+                          wall_t0=wall_t0)
+    controller: ControllerProcess | None = None
+    stats, error, pid = LoopStats(), "", None
+    try:
+        _write_header(writer, scenario, plant)
+        recorder = Recorder(writer, LINK_NAME, wall_t0)
+        plant.setup(values)
+        with UdpLink.listen(Address.parse(scenario.link.address)) as link:
+            port = MavlinkPlantPort(link, binding, recorder.frame)
+            if external:
+                say(f"waiting for an external controller at {link.local_address} "
+                    f"(binding {binding.path})")
+            else:
+                controller = _start_controller(scenario, binding, link, out_dir)
+                pid = controller.pid
+            try:
+                _handshake(port, scenario, controller)
+                loop = PlantLoop(plant, port, recorder, _loop_settings(scenario),
+                                 controller.alive if controller else (lambda: True))
+                stats = loop.run()
+            except (LinkTimeout, ControllerError) as exc:
+                error = str(exc)
+                recorder.event(0.0, "abort", error, level=ls.LOG_ERROR)
+            finally:
+                if controller is not None:
+                    controller.stop()
+    except HilError as exc:
+        error = str(exc)
+    finally:
+        writer.close()
+    if controller is not None and (error or stats.aborted):
+        tail = controller.tail()
+        if tail:
+            error = (error or stats.aborted) + f"\ncontroller output (last lines):\n{tail}"
+    result = _result(scenario, binding, log_path, reference, stats, error, pid)
+    (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    return RunOutcome(result, out_dir)
+
+
+def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant) -> None:
+    import fmpy
+
+    writer.metadata(ls.METADATA_RUN, {
+        "scenario": scenario.name, "seed": str(scenario.seed), "clock": scenario.clock,
+        "fmu": str(plant.fmu_path), "fmi_version": str(plant.version),
+        "python": platform.python_version(), "fmpy": fmpy.__version__,
+        "controller_period": str(scenario.controller.period),
+        "plant_step": str(scenario.plant.step),
+    })
+    writer.attach(ls.ATTACHMENT_SCENARIO, scenario.text.encode(), "application/toml")
+    writer.attach(ls.ATTACHMENT_MODEL_DESCRIPTION, plant.model_description_xml,
+                  "application/xml")
+
+
+def _start_controller(scenario: Scenario, binding: Binding, link: UdpLink,
+                      out_dir: Path) -> ControllerProcess:
+    argv = expand_command(scenario.controller.command,
+                          {"binding": str(binding.path), "reference": reference_arg(scenario),
+                           "seed": str(scenario.seed), "period": str(scenario.controller.period),
+                           "link": str(link.local_address)})
+    argv += ["--link", str(link.local_address), "--binding", str(binding.path),
+             "--period", str(scenario.controller.period)]
+    return ControllerProcess(argv, out_dir / "controller.log")
+
+
+def _handshake(port: MavlinkPlantPort, scenario: Scenario,
+               controller: ControllerProcess | None) -> None:
+    """Wait for the controller's HEARTBEAT before the first step (PX4's lockstep rule)."""
+    deadline = time.monotonic() + scenario.controller.startup_timeout
+    while not port.controller_seen:
+        if controller is not None and not controller.alive():
+            raise ControllerError(f"controller {controller.exit_reason()} before its first "
+                                  f"HEARTBEAT (argv: {' '.join(controller.argv)})")
+        if time.monotonic() > deadline:
+            raise LinkTimeout(f"no HEARTBEAT from the controller within "
+                              f"{scenario.controller.startup_timeout} s "
+                              "(controller.startup_timeout)")
+        port.receive(0.0, 0.2)
+
+
+def _loop_settings(s: Scenario) -> LoopSettings:
+    return LoopSettings(step=s.plant.step, period=s.controller.period, duration=s.duration,
+                        clock=s.clock, response_timeout=s.controller.response_timeout,
+                        heartbeat_period=1.0 / s.link.heartbeat_hz,
+                        realtime_factor=s.realtime_factor)
+
+
+def _result(scenario, binding, log_path, reference, stats: LoopStats, error: str,
+            pid) -> dict:
+    limits = {s.name: s.limits for s in binding.actuators.values()}
+    metrics = {}
+    if log_path.exists():
+        metrics = compute_metrics(log_path, reference, scenario.controller.period,
+                                  scenario.clock, limits)
+    verdict, reasons = judge(scenario, metrics, stats, error)
+    rtf = stats.sim_s / stats.wall_s if stats.wall_s > 0 else 0.0
+    return {
+        "scenario": scenario.name, "scenario_path": str(scenario.path), "verdict": verdict,
+        "reasons": reasons, "seed": scenario.seed, "clock": scenario.clock,
+        "sim_s": stats.sim_s, "wall_s": stats.wall_s, "realtime_factor": rtf,
+        "steps": stats.steps, "samples": stats.samples, "commands": stats.commands,
+        "metrics": metrics, "controller": {"pid": pid}, "log": str(log_path),
+    }
