@@ -21,7 +21,8 @@ from hil.endpoint import ControllerEndpoint
 from hil.errors import HilError
 
 STATE = ("x", "y", "psi", "u", "v", "r")
-STATUS_CODES = {"ok": 0, "max_iter": 1, "failed": 2}
+# NAMED_VALUE_FLOAT "status": 0 the solver succeeded, 1 it returned anything else
+SOLVED = {"success", "Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
 def parse_reference(text: str):
@@ -56,8 +57,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def step(t: float, signals: dict[str, float]):
         u, info = nmpc.make_step(t, np.array([signals[k] for k in STATE]))
-        status = info["status"]
-        code = STATUS_CODES.get(status, 2) if isinstance(status, str) else int(status)
+        code = 0 if info["status"] in SOLVED else 1
         telemetry = {"solve_ms": info["solve_ms"], "status": code, "iters": info["iters"]}
         return {"tau_u": float(u[0]), "tau_r": float(u[1])}, telemetry
 

@@ -34,14 +34,17 @@ class ControllerEndpoint:
         self.link = UdpLink.connect(Address.parse(link))
         self.codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.CONTROLLER_COMPONENT)
         self.idle_timeout = idle_timeout
-        self._last_heartbeat = -1e9
+        self._last_heartbeat = -1e9  # wall clock, before the first sample
+        self._last_heartbeat_t = -1e9  # sample time, after it (deterministic in lockstep)
         self._stop = False
         self.samples_answered = 0
 
-    def _heartbeat(self, period: float) -> None:
+    def _heartbeat(self) -> None:
+        """Announce ourselves every 0.2 s of wall time until the plant's first sample."""
         now = time.monotonic()
-        if now - self._last_heartbeat >= period:
-            self.link.send(self.codec.encode(mc.heartbeat("", onboard_computer=True)))
+        if self.samples_answered == 0 and now - self._last_heartbeat >= 0.2:
+            self.link.send(self.codec.encode(mc.heartbeat("", onboard_computer=True,
+                                                          booting=True)))
             self._last_heartbeat = now
 
     def next_sample(self, timeout: float) -> Sample | None:
@@ -49,7 +52,7 @@ class ControllerEndpoint:
         deadline = time.monotonic() + timeout
         newest = None
         while not self._stop:
-            self._heartbeat(0.2 if self.samples_answered == 0 else 1.0)
+            self._heartbeat()
             wait = 0.0 if newest is not None else min(0.2, deadline - time.monotonic())
             frame = self.link.recv(max(wait, 0.0))
             if frame is None:
@@ -66,7 +69,12 @@ class ControllerEndpoint:
 
     def answer(self, sample: Sample, command: dict[str, float],
                telemetry: dict[str, float]) -> None:
-        """Telemetry, then the one command for this sample (physical units, by signal name)."""
+        """Telemetry, then the one command for this sample (physical units, by signal name).
+        HEARTBEAT goes out at 1 Hz of sample time, so a lockstep log does not depend on the
+        wall clock."""
+        if sample.t - self._last_heartbeat_t >= 1.0 - 1e-9:
+            self.link.send(self.codec.encode(mc.heartbeat("", onboard_computer=True)))
+            self._last_heartbeat_t = sample.t
         for name, value in telemetry.items():
             self.link.send(self.codec.encode(mc.named_value(sample.t, name, value)))
         controls = [0.0] * 16

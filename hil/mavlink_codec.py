@@ -51,7 +51,10 @@ class MavlinkCodec:
         return self._mav.total_receive_errors
 
     def encode(self, msg) -> Frame:
-        return Frame(msg.pack(self._mav))
+        """Pack with this sender's sequence number, then advance it (pack alone does not)."""
+        frame = Frame(msg.pack(self._mav))
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return frame
 
     def decode(self, frame: Frame) -> list:
         try:
@@ -110,11 +113,13 @@ def actuator_controls(sample_t: float, controls: list[float]):
         usec(sample_t), padded[:16], mav.MAV_MODE_FLAG_HIL_ENABLED, 0)
 
 
-def heartbeat(vehicle: str, onboard_computer: bool = False):
+def heartbeat(vehicle: str, onboard_computer: bool = False, booting: bool = False):
+    """A controller announces itself with system_status BOOT until it has a first sample:
+    those announcements are paced by the wall clock, everything after by sample time."""
     if onboard_computer:
+        state = mav.MAV_STATE_BOOT if booting else mav.MAV_STATE_ACTIVE
         return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_ONBOARD_CONTROLLER,
-                                             mav.MAV_AUTOPILOT_INVALID, 0, 0,
-                                             mav.MAV_STATE_ACTIVE, 3)
+                                             mav.MAV_AUTOPILOT_INVALID, 0, 0, state, 3)
     return mav.MAVLink_heartbeat_message(VEHICLE_TYPES.get(vehicle, mav.MAV_TYPE_GENERIC),
                                          mav.MAV_AUTOPILOT_GENERIC,
                                          mav.MAV_MODE_FLAG_HIL_ENABLED, 0,

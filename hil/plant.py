@@ -107,7 +107,6 @@ class FmuPlant:
             self._get = self._fmu.getReal
         else:
             from fmpy.fmi3 import FMU3Slave
-            kwargs["instantiationToken"] = kwargs.pop("guid")
             self._fmu = FMU3Slave(**kwargs)
             self._call("instantiate", self._fmu.instantiate)
             self._call("enterInitializationMode", self._fmu.enterInitializationMode,

@@ -72,11 +72,15 @@ class MavlinkPlantPort:
             msg.system_status = mc.mav.MAV_STATE_POWEROFF
         self._send(msg, sim_t)
 
-    def receive(self, sim_t: float, timeout: float) -> list[Command | Telemetry]:
-        """Frames waiting within `timeout`: commands and telemetry, each frame reported."""
+    def receive(self, sim_t: float, timeout: float,
+                handle: Callable[[Command | Telemetry], None] = lambda item: None) -> int:
+        """Read the frames waiting within `timeout`; each is reported, then its command or
+        telemetry handed to `handle` at once, so the log's order does not depend on how many
+        frames happened to be queued. Returns the number of frames read."""
         frame = self.link.recv(timeout)
-        out: list[Command | Telemetry] = []
+        count = 0
         while frame is not None:
+            count += 1
             wall = time.monotonic()
             for msg in self.codec.decode(frame):
                 self.observer(FrameEvent("to_plant", msg.get_type(), msg.get_msgId(),
@@ -84,9 +88,9 @@ class MavlinkPlantPort:
                                          sim_t, wall))
                 item = self._handle(msg)
                 if item is not None:
-                    out.append(item)
+                    handle(item)
             frame = self.link.recv(0.0)
-        return out
+        return count
 
     def _handle(self, msg) -> Command | Telemetry | None:
         handler = getattr(self, f"_handle_{msg.get_type().lower()}", None)

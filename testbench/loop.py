@@ -142,11 +142,13 @@ class PlantLoop:
         self.stats.samples += 1
 
     def _receive(self, t: float, timeout: float) -> None:
-        for item in self.port.receive(t, timeout):
-            if isinstance(item, Telemetry):
-                self.rec.telemetry(t, item.sample_t, item.name, item.value)
-            elif isinstance(item, Command):
-                self._apply(t, item)
+        self.port.receive(t, timeout, lambda item: self._handle(t, item))
+
+    def _handle(self, t: float, item: Command | Telemetry) -> None:
+        if isinstance(item, Telemetry):
+            self.rec.telemetry(t, item.sample_t, item.name, item.value)
+        else:
+            self._apply(t, item)
 
     def _apply(self, t: float, cmd: Command) -> None:
         """Apply a command that answers an outstanding sample; late or stale ones are logged."""

@@ -102,10 +102,10 @@ def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
     binding = load_binding(scenario.plant.binding)
     fmu_path = resolve_fmu(binding, scenario.plant.fmi_version)
     reference = load_reference(scenario)
-    out_dir.mkdir(parents=True, exist_ok=True)
     plant = FmuPlant(fmu_path, binding)
     try:
         values = start_values(scenario, binding, plant)
+        out_dir.mkdir(parents=True, exist_ok=True)
         return _run(scenario, binding, plant, values, reference, out_dir, external, say)
     finally:
         plant.close()

@@ -1,0 +1,33 @@
+# Set-up and the main jobs. Each target creates the virtual environment it needs.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN     = $(VENV)/bin
+STAMP   = $(VENV)/.installed
+
+.PHONY: setup demo test lint bench fmus clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+fmus: setup
+	$(BIN)/hilbench build
+
+demo: fmus
+	$(BIN)/python -m testbench.demo
+
+lint: setup
+	$(BIN)/ruff check .
+
+test: fmus lint
+	$(BIN)/python -m pytest -q -rs
+
+bench: fmus
+	$(BIN)/python -m benchmarks
+
+clean:
+	rm -rf fmus/_build runs .pytest_cache

@@ -1,0 +1,358 @@
+"""Conventional NMPC of the hovercraft paper ("DMPC", shared/seeds/000 Sec. 2.2 and 4.2).
+
+Problem (fixed horizon Np, sample h):
+
+    min  sum_{k=1..Np} |y_k - y_ref,k|_Q^2 + |y_Np - y_ref,Np|_P^2
+       + sum_{k=0..Np-1} |u_k|_R^2 + |u_k - u_{k-1}|_Rdu^2
+    s.t. x_{k+1} = F(x_k, u_k)    (RK4 of the nominal model), x_0 = measured state
+         |u_k| <= u_max,  |u_k - u_{k-1}| <= du_max,  u_{-1} = previously applied input
+
+with y = (x, y, psi). Multiple shooting: the states are decision variables. To keep every
+constraint a simple bound (and the QP in the block-banded OCP form a structure-exploiting
+solver wants), the state is augmented with the previous input, z = [x; u_prev], and the
+decision input is the move du: u_k = u_prev,k + du_k. The rate limit is then a bound on du_k
+and the input limit a bound on the u-part of z_{k+1}.
+
+Every cost term is linear least squares in the decision variables, so the Gauss-Newton
+Hessian is constant (built once) and only the dynamics are linearised each sample. The
+default ``solver="rti"`` is a real-time iteration: one (or ``rti_iters``) Gauss-Newton SQP
+step per sample from the shifted previous solution, the QP solved by casadi's ``conic``
+interface (HPIPM by default, a Riccati-based interior point method for exactly this OCP
+structure). ``solver="ipopt"`` solves the same NLP to convergence, for comparison.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, fields
+
+import casadi as ca
+import numpy as np
+
+from controllers.hovercraft.model import NU, NX, nominal_rhs, rk4_step
+from controllers.references import TrajectoryReference
+
+TWO_PI = 2.0 * math.pi
+NZ = NX + NU  # augmented state [x; u_prev]
+NY = 3  # tracked outputs (x, y, psi)
+_SOLVERS = ("rti", "ipopt")
+_QP_SOLVERS = ("hpipm", "qrqp", "osqp", "qpoases")
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    return a - TWO_PI * math.ceil((a - math.pi) / TWO_PI)
+
+
+@dataclass(frozen=True)
+class NmpcSettings:
+    """Controller settings, frozen once the controller is built.
+
+    Defaults are the paper's (Sec. 4.2): h = 0.1 s, Np = 8, Q = diag(10, 10, 2), P = diag(1, 1, 1)
+    and R = diag(1, 1) on (tau_u, tau_r) (the paper's diag(1, 1, 1) with tau_v = 0). The rate
+    penalty uses the same R, as in the paper's |du|_R^2 term. The paper asks for rate limits
+    but gives no numbers: 0.5 N and 0.5 N.m per 0.1 s step (a third of the thrust range in
+    0.3 s), plausible for small air propellers and rudders. ``u_max = None`` takes the limits
+    from the parameter file (tau_u_max, tau_r_max). ``jit`` compiles the RTI linearisation
+    with the system C compiler (about 3 s at construction, ~50 us less per step); if that
+    fails the interpreted Function is kept, so it is opt-in and never fatal.
+    """
+
+    h: float = 0.1
+    Np: int = 8
+    Q: tuple[float, float, float] = (10.0, 10.0, 2.0)
+    P: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    R: tuple[float, float] = (1.0, 1.0)
+    R_du: tuple[float, float] = (1.0, 1.0)
+    du_max: tuple[float, float] = (0.5, 0.5)
+    u_max: tuple[float, float] | None = None
+    substeps: int = 2
+    solver: str = "rti"
+    qp_solver: str = "hpipm"
+    rti_iters: int = 1
+    jit: bool = False
+    ipopt_max_iter: int = 200
+    ipopt_tol: float = 1e-8
+
+    def __post_init__(self) -> None:
+        problems = []
+        if not (isinstance(self.Np, int) and self.Np >= 1):
+            problems.append(f"Np must be an integer >= 1, got {self.Np!r}")
+        if not self.h > 0.0:
+            problems.append(f"h must be > 0, got {self.h!r}")
+        for name, n in (("Q", NY), ("P", NY), ("R", NU), ("R_du", NU)):
+            val = getattr(self, name)
+            if len(val) != n:
+                problems.append(f"{name} must have {n} entries, got {len(val)}")
+            elif any(not (w >= 0.0) for w in val):
+                problems.append(f"{name} weights must be >= 0, got {tuple(val)}")
+        for name in ("du_max", "u_max"):
+            val = getattr(self, name)
+            if val is None:
+                continue
+            if len(val) != NU or any(not (v > 0.0) for v in val):
+                problems.append(f"{name} must be {NU} positive limits, got {val!r}")
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            problems.append(f"substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.solver not in _SOLVERS:
+            problems.append(f"solver must be one of {_SOLVERS}, got {self.solver!r}")
+        if self.qp_solver not in _QP_SOLVERS:
+            problems.append(f"qp_solver must be one of {_QP_SOLVERS}, got {self.qp_solver!r}")
+        if not (isinstance(self.rti_iters, int) and self.rti_iters >= 1):
+            problems.append(f"rti_iters must be an integer >= 1, got {self.rti_iters!r}")
+        if not (isinstance(self.ipopt_max_iter, int) and self.ipopt_max_iter >= 1):
+            problems.append(f"ipopt_max_iter must be an integer >= 1, got {self.ipopt_max_iter!r}")
+        if not self.ipopt_tol > 0.0:
+            problems.append(f"ipopt_tol must be > 0, got {self.ipopt_tol!r}")
+        if problems:
+            raise ValueError("invalid NmpcSettings: " + "; ".join(problems))
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """Names of the settings (for scenario validation)."""
+        return tuple(f.name for f in fields(cls))
+
+
+class HovercraftNMPC:
+    """Tracking NMPC around the nominal model; ``make_step(t, x)`` gives u = [tau_u, tau_r].
+
+    Everything (shooting map, Jacobians, QP or NLP solver) is built once here; a step is one
+    numeric call to each of two casadi Functions plus a little numpy.
+    """
+
+    def __init__(
+        self,
+        settings: NmpcSettings,
+        params: dict[str, float],
+        reference: TrajectoryReference,
+    ) -> None:
+        self.settings = settings
+        self.reference = reference
+        s = settings
+        n = s.Np
+        self._u_max = np.array(
+            s.u_max if s.u_max is not None else (params["tau_u_max"], params["tau_r_max"]),
+            dtype=float,
+        )
+        self._du_max = np.array(s.du_max, dtype=float)
+
+        # --- shooting map on the augmented state ------------------------------------------
+        f_disc = rk4_step(nominal_rhs(params), s.h, s.substeps)
+        z = ca.SX.sym("z", NZ)
+        du = ca.SX.sym("du", NU)
+        u_k = z[NX:] + du
+        self._G = ca.Function(
+            "G", [z, du], [ca.vertcat(f_disc(z[:NX], u_k), u_k)], ["z", "du"], ["zf"]
+        )
+
+        # --- decision vector w = [z0, du0, z1, du1, ..., z_{N-1}, du_{N-1}, z_N] -----------
+        stride = NZ + NU
+        self._nw = n * stride + NZ
+        self._iz = np.array([[k * stride + i for i in range(NZ)] for k in range(n + 1)])
+        self._idu = np.array([[k * stride + NZ + i for i in range(NU)] for k in range(n)])
+        w = ca.SX.sym("w", self._nw)
+        zs = [w[self._iz[k].tolist()] for k in range(n + 1)]
+        dus = [w[self._idu[k].tolist()] for k in range(n)]
+        gaps = ca.vertcat(*[self._G(zs[k], dus[k]) - zs[k + 1] for k in range(n)])
+
+        # --- constant Gauss-Newton Hessian and the reference-to-gradient map -----------------
+        hdiag = np.zeros(self._nw)
+        self._gmap = np.zeros((self._nw, n * NY))  # g = gmap @ yref (flattened k-major)
+        q, p = np.array(s.Q), np.array(s.P)
+        for k in range(1, n + 1):
+            wy = q + (p if k == n else 0.0)
+            rows = self._iz[k][:NY]
+            hdiag[rows] += 2.0 * wy
+            self._gmap[rows, (k - 1) * NY + np.arange(NY)] = -2.0 * wy
+            hdiag[self._iz[k][NX:]] += 2.0 * np.array(s.R)
+        for k in range(n):
+            hdiag[self._idu[k]] += 2.0 * np.array(s.R_du)
+        self._hdiag = hdiag
+        self._wy = np.array([q + (p if k == n else 0.0) for k in range(1, n + 1)])
+
+        # --- bounds (z0 slots are overwritten each step) ------------------------------------
+        lbw = np.full(self._nw, -np.inf)
+        ubw = np.full(self._nw, np.inf)
+        for k in range(1, n + 1):
+            lbw[self._iz[k][NX:]] = -self._u_max
+            ubw[self._iz[k][NX:]] = self._u_max
+        for k in range(n):
+            lbw[self._idu[k]] = -self._du_max
+            ubw[self._idu[k]] = self._du_max
+        self._lbw, self._ubw = lbw, ubw
+
+        if s.solver == "rti":
+            self._build_rti(w, gaps)
+        else:
+            self._build_ipopt(w, gaps)
+        self.reset()
+
+    # ------------------------------------------------------------------------------------
+    def _build_rti(self, w: ca.SX, gaps: ca.SX) -> None:
+        """Linearisation Function (A, b of A w = b) and the conic QP solver, built once."""
+        s = self.settings
+        jac = ca.jacobian(gaps, w)
+        outs = [jac, ca.mtimes(jac, w) - gaps]
+        self._lin = ca.Function("lin", [w], outs, ["w"], ["A", "b"])
+        self.jit_active = False
+        if s.jit:
+            jit_opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}}
+            try:
+                self._lin = ca.Function("lin_jit", [w], outs, ["w"], ["A", "b"], jit_opts)
+                self.jit_active = True
+            except RuntimeError as exc:  # no compiler / failed build: keep the VM version
+                warnings.warn(f"NMPC jit failed, using interpreted Function: {exc}", stacklevel=2)
+        self._lin_sp = jac.sparsity()
+        h_sp = ca.Sparsity.diag(self._nw)
+        self._H = ca.DM(h_sp, self._hdiag)
+        n = s.Np
+        opts: dict = {"error_on_fail": False}
+        if s.qp_solver == "hpipm":
+            opts.update(
+                N=n,
+                nx=[NZ] * (n + 1),
+                nu=[NU] * n + [0],
+                ng=[0] * (n + 1),
+                # "speed_abs": absolute tolerances. The relative modes stall at iter_max
+                # here because the unbounded variables reach HPIPM as +-1e8 boxes.
+                hpipm={"iter_max": 50, "mode": "speed_abs", "warm_start": 0},
+            )
+        elif s.qp_solver == "qrqp":
+            opts.update(print_iter=False, print_header=False, print_info=False)
+        elif s.qp_solver == "osqp":
+            opts.update(
+                osqp={"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7}, warm_start_primal=True
+            )
+        elif s.qp_solver == "qpoases":
+            opts.update(printLevel="none", sparse=True)
+        self._qp = ca.conic("qp", s.qp_solver, {"h": h_sp, "a": self._lin_sp}, opts)
+
+    def _build_ipopt(self, w: ca.SX, gaps: ca.SX) -> None:
+        """The same NLP for IPOPT: parameters z0 and the flattened reference."""
+        s = self.settings
+        yref = ca.SX.sym("yref", s.Np * NY)
+        cost = 0.5 * ca.dot(w, ca.DM(self._hdiag) * w) + ca.dot(ca.DM(self._gmap) @ yref, w)
+        nlp = {"x": w, "p": yref, "f": cost, "g": gaps}
+        opts = {
+            "ipopt": {
+                "print_level": 0,
+                "max_iter": s.ipopt_max_iter,
+                "tol": s.ipopt_tol,
+                "sb": "yes",
+            },
+            "print_time": False,
+            "error_on_fail": False,
+        }
+        self._nlp = ca.nlpsol("nlp", "ipopt", nlp, opts)
+        self._ng = int(gaps.numel())
+
+    # ------------------------------------------------------------------------------------
+    def reset(self, u_prev: np.ndarray | None = None) -> None:
+        """Forget the warm start; ``u_prev`` is the input applied before the first step."""
+        self._u_prev = np.zeros(NU) if u_prev is None else np.asarray(u_prev, float).copy()
+        self._psi_prev: float | None = None
+        self._w: np.ndarray | None = None
+        self._lam_g: np.ndarray | None = None
+
+    @property
+    def prediction(self) -> np.ndarray | None:
+        """Last predicted state trajectory, shape (Np + 1, 6), or None before the first step."""
+        if self._w is None:
+            return None
+        return self._w[self._iz][:, :NX].copy()
+
+    def _initial_guess(self, z0: np.ndarray) -> np.ndarray:
+        """Shift the previous solution one interval; cold start = hold state and input."""
+        n = self.settings.Np
+        w = np.empty(self._nw)
+        if self._w is None:
+            w[self._iz] = z0
+            w[self._idu] = 0.0
+        else:
+            old = self._w
+            w[self._iz[:-1]] = old[self._iz[1:]]
+            w[self._idu[:-1]] = old[self._idu[1:]]
+            w[self._idu[-1]] = 0.0
+            w[self._iz[-1]] = np.asarray(self._G(old[self._iz[n]], 0.0)).ravel()
+        w[self._iz[0]] = z0
+        return w
+
+    def _yref(self, t: float, psi: float) -> np.ndarray:
+        """Reference at t + h .. t + Np h, heading moved to the branch of the craft's psi."""
+        s = self.settings
+        rows = self.reference.at(t + s.h * np.arange(0, s.Np + 1))
+        shift = TWO_PI * round((psi - rows[0, 2]) / TWO_PI)
+        rows[:, 2] += shift
+        return rows[1:]
+
+    def make_step(
+        self, t: float, x: np.ndarray, u_prev: np.ndarray | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """One controller sample: measured state x at time t -> (u, info).
+
+        ``u_prev`` overrides the input the controller believes was applied last (e.g. the
+        actuator's echo); by default it is this controller's previous output.
+        """
+        x = np.asarray(x, dtype=float).copy()
+        if x.shape != (NX,):
+            raise ValueError(f"state must have shape ({NX},), got {x.shape}")
+        if self._psi_prev is not None:  # measured psi may come wrapped: keep it continuous
+            x[2] = self._psi_prev + wrap_angle(x[2] - self._psi_prev)
+        self._psi_prev = float(x[2])
+        if u_prev is not None:
+            self._u_prev = np.asarray(u_prev, dtype=float).copy()
+        u_last = np.clip(self._u_prev, -self._u_max, self._u_max)
+        z0 = np.concatenate((x, u_last))
+        yref = self._yref(t, float(x[2]))
+        w0 = self._initial_guess(z0)
+        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        lbw[self._iz[0]] = z0
+        ubw[self._iz[0]] = z0
+        g = self._gmap @ yref.ravel()
+
+        t0 = time.perf_counter()
+        if self.settings.solver == "rti":
+            w, status, iters = self._solve_rti(w0, g, lbw, ubw)
+        else:
+            w, status, iters = self._solve_ipopt(w0, yref, lbw, ubw)
+        solve_ms = 1e3 * (time.perf_counter() - t0)
+
+        self._w = w
+        du0 = np.clip(w[self._idu[0]], -self._du_max, self._du_max)
+        u = np.clip(u_last + du0, -self._u_max, self._u_max)
+        self._u_prev = u.copy()
+        # the cost is exactly 1/2 w'Hw + g'w + sum |y_ref|_W^2 (linear least squares)
+        cost = float(
+            0.5 * np.dot(self._hdiag, w * w) + np.dot(g, w) + np.sum(self._wy * yref * yref)
+        )
+        return u, {"solve_ms": solve_ms, "status": status, "iters": iters, "cost": cost}
+
+    def _solve_rti(
+        self, w: np.ndarray, g: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
+    ) -> tuple[np.ndarray, str, int]:
+        status, iters = "", 0
+        for _ in range(self.settings.rti_iters):
+            a_mat, b = self._lin(w)
+            sol = self._qp(h=self._H, g=g, a=a_mat, lba=b, uba=b, lbx=lbw, ubx=ubw, x0=w)
+            w_new = np.asarray(sol["x"]).ravel()
+            st = self._qp.stats()
+            status = "success" if st.get("success") else str(st.get("return_status", "unknown"))
+            iters += int(st.get("iter_count", 0) or 0)
+            step = float(np.max(np.abs(w_new - w)))
+            w = w_new
+            if step < 1e-10:  # SQP converged: further iterations would change nothing
+                break
+        return w, status, iters
+
+    def _solve_ipopt(
+        self, w: np.ndarray, yref: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
+    ) -> tuple[np.ndarray, str, int]:
+        sol = self._nlp(x0=w, p=yref.ravel(), lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
+        st = self._nlp.stats()
+        return (
+            np.asarray(sol["x"]).ravel(),
+            str(st.get("return_status", "unknown")),
+            int(st.get("iter_count", 0)),
+        )

@@ -1,0 +1,323 @@
+"""Run log writer: one MCAP file per run, JSON messages, crash-safe periodic chunk flushing.
+
+Why it looks like this:
+
+- Chunked MCAP (mcap.writer.Writer) so a normally closed file is fully indexed (chunk and
+  message indexes, statistics, summary) for fast seeking readers such as Foxglove.
+- The mcap Writer only writes a chunk when it is full (``chunk_size``), so a killed run would
+  lose up to a whole chunk. Every ``flush_period_s`` of wall time we call ``Writer.flush()``
+  (public in mcap 1.6: closes the open chunk, writes it and its message indexes, flushes the
+  stream). After a SIGKILL everything older than the period is in complete chunks in the OS
+  page cache (that survives a process kill; ``fsync=True`` also covers a power loss, at a
+  cost per flush). The check is one ``time.monotonic()`` comparison per write; a daemon thread
+  also flushes when no write comes (a run stuck waiting for a controller still gets its last
+  messages on disk).
+- zstd chunk compression: the mcap package depends on ``zstandard``, compressing a 0.25 s chunk
+  is cheap and shrinks JSON about six-fold. Falls back to no compression if it is missing.
+- Thread-safe: one lock around the mcap Writer (link threads may log frames directly).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+try:  # optional, faster encoder; stdlib json otherwise
+    import orjson as _orjson  # type: ignore[import-not-found]
+except ImportError:  # pragma: no cover - depends on the environment
+    _orjson = None
+
+__all__ = ["RunLogWriter", "available_compressions"]
+
+LIBRARY = f"hilbench; {LIBRARY_IDENTIFIER}"
+
+
+def available_compressions() -> list[str]:
+    """Chunk compressions usable here without extra packages ("none" always)."""
+    out = []
+    try:
+        import zstandard  # noqa: F401
+
+        out.append("zstd")
+    except ImportError:  # pragma: no cover
+        pass
+    try:
+        import lz4.frame  # noqa: F401
+
+        out.append("lz4")
+    except ImportError:  # pragma: no cover
+        pass
+    out.append("none")
+    return out
+
+
+def _compression(name: str) -> CompressionType:
+    name = name.lower()
+    if name in ("none", ""):
+        return CompressionType.NONE
+    if name not in ("zstd", "lz4"):
+        raise ValueError(f"compression must be zstd, lz4 or none, got {name!r}")
+    if name not in available_compressions():
+        return CompressionType.NONE
+    return CompressionType.ZSTD if name == "zstd" else CompressionType.LZ4
+
+
+def _default(obj: Any) -> Any:
+    """JSON fallback for numpy scalars/arrays and bytes (only called for unknown types)."""
+    if isinstance(obj, (bytes, bytearray, memoryview)):
+        return base64.b64encode(bytes(obj)).decode("ascii")
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return obj.tolist()
+    if hasattr(obj, "item"):
+        return obj.item()
+    raise TypeError(f"cannot log {type(obj).__name__} as JSON")
+
+
+def _finite(obj: Any) -> Any:
+    """Replace NaN/inf with None: strict JSON readers (Foxglove) reject NaN literals."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, (bytes, bytearray)):
+        return _finite(obj.tolist())
+    return obj
+
+
+_std_encode = json.JSONEncoder(
+    separators=(",", ":"),
+    ensure_ascii=False,
+    check_circular=False,
+    allow_nan=False,
+    default=_default,
+).encode
+
+
+def _encode_std(msg: Mapping[str, Any]) -> bytes:
+    try:
+        return _std_encode(msg).encode()
+    except ValueError:  # non-finite float somewhere
+        return _std_encode(_finite(msg)).encode()
+
+
+def _encode_orjson(msg: Mapping[str, Any]) -> bytes:  # pragma: no cover - optional
+    # orjson writes NaN as null itself
+    return _orjson.dumps(msg, default=_default, option=_orjson.OPT_SERIALIZE_NUMPY)
+
+
+encode_json = _encode_orjson if _orjson is not None else _encode_std
+
+
+class RunLogWriter:
+    """Writes one run's MCAP log; see the module doc for the crash-safety contract.
+
+    ``wall_t0`` is the ``time.monotonic()`` of the run start (default: now) and
+    ``start_unix_ns`` the matching Unix time (default: now); ``wall_s`` and ``publish_time``
+    are measured from them.
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        flush_period_s: float = 0.25,
+        chunk_size: int = 1 << 20,
+        compression: str = "zstd",
+        *,
+        fsync: bool = False,
+        background_flush: bool = True,
+        wall_t0: float | None = None,
+        start_unix_ns: int | None = None,
+        profile: str = "",
+    ) -> None:
+        if flush_period_s <= 0:
+            raise ValueError("flush_period_s must be > 0")
+        self.path = Path(path)
+        self.flush_period_s = float(flush_period_s)
+        self._fsync = fsync
+        self._wall_t0 = time.monotonic() if wall_t0 is None else wall_t0
+        self._start_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
+        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._writer = Writer(
+            self._file, chunk_size=chunk_size, compression=_compression(compression)
+        )
+        self._lock = threading.Lock()
+        self._closed = False
+        self._schemas: dict[tuple[str, str], int] = {}
+        self._topics: dict[str, tuple[int, str, str]] = {}  # topic -> (id, schema name, data)
+        self._seq: list[int] = [0]  # per channel id (ids start at 1)
+        self._dirty = False
+        self._dirty_since = 0.0
+        self.flushes = 0
+        self._writer.start(profile=profile, library=LIBRARY)
+        self._flush_locked()  # header on disk before anything else
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        if background_flush:
+            self._thread = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
+            self._thread.start()
+
+    # -- registration ---------------------------------------------------------------------
+    def channel(
+        self,
+        topic: str,
+        schema_name: str,
+        schema: dict[str, Any],
+        metadata: dict[str, str] | None = None,
+    ) -> int:
+        """Register a topic once (JSON Schema + JSON); the same topic again gives the same id."""
+        data = json.dumps(schema, separators=(",", ":"), sort_keys=True)
+        with self._lock:
+            self._check_open()
+            known = self._topics.get(topic)
+            if known is not None:
+                if known[1] != schema_name or known[2] != data:
+                    raise ValueError(f"topic {topic!r} already registered with another schema")
+                return known[0]
+            sid = self._schemas.get((schema_name, data))
+            if sid is None:
+                sid = self._writer.register_schema(schema_name, "jsonschema", data.encode())
+                self._schemas[(schema_name, data)] = sid
+            cid = self._writer.register_channel(topic, "json", sid, dict(metadata or {}))
+            self._topics[topic] = (cid, schema_name, data)
+            self._seq.append(0)
+            assert len(self._seq) == cid + 1
+            return cid
+
+    # -- data -----------------------------------------------------------------------------
+    def write(
+        self,
+        channel_id: int,
+        log_time_s: float,
+        msg: Mapping[str, Any],
+        wall_s: float | None = None,
+    ) -> None:
+        """Log one message at simulation time ``log_time_s``.
+
+        ``wall_s`` (s since run start) defaults to now; it is added to the message as field
+        ``wall_s`` unless the message has one, and gives the MCAP publish_time.
+        """
+        now = time.monotonic()
+        if wall_s is None:
+            wall_s = now - self._wall_t0
+        if "wall_s" not in msg:
+            msg = {**msg, "wall_s": wall_s}
+        data = encode_json(msg)
+        log_ns = round(log_time_s * 1e9)
+        if log_ns < 0:
+            raise ValueError(f"log time must be >= 0, got {log_time_s}")
+        pub_ns = self._start_ns + round(wall_s * 1e9)
+        with self._lock:
+            if self._closed:
+                raise ValueError("write to a closed RunLogWriter")
+            seq = self._seq[channel_id]
+            self._seq[channel_id] = (seq + 1) & 0xFFFFFFFF
+            self._writer.add_message(channel_id, log_ns, data, pub_ns, seq)
+            if not self._dirty:
+                self._dirty = True
+                self._dirty_since = now
+            if now - self._last_flush >= self.flush_period_s:
+                self._flush_locked()
+
+    def attach(self, name: str, data: bytes, media_type: str, log_time_s: float = 0.0) -> None:
+        """Store a file (scenario, modelDescription.xml, DBC); on disk when this returns."""
+        with self._lock:
+            self._check_open()
+            self._writer.add_attachment(
+                create_time=time.time_ns(),
+                log_time=max(0, round(log_time_s * 1e9)),
+                name=name,
+                media_type=media_type,
+                data=bytes(data),
+            )
+            self._flush_locked()
+
+    def metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        """Store a metadata record (values converted with str); on disk when this returns."""
+        with self._lock:
+            self._check_open()
+            self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+            self._flush_locked()
+
+    def flush(self) -> None:
+        """Close the open chunk and push everything to the OS now."""
+        with self._lock:
+            self._check_open()
+            self._flush_locked()
+
+    def maybe_flush(self) -> None:
+        """Flush if the period has passed (cheap; for loops that idle without writing)."""
+        if time.monotonic() - self._last_flush >= self.flush_period_s:
+            with self._lock:
+                if not self._closed:
+                    self._flush_locked()
+
+    def close(self) -> None:
+        """Write the summary and footer (indexed file) and close; safe to call twice."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._stop.set()
+            try:
+                self._writer.finish()
+                self._file.flush()
+                if self._fsync:
+                    os.fsync(self._file.fileno())
+            finally:
+                self._file.close()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> RunLogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- internals --------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ValueError("RunLogWriter is closed")
+
+    def _flush_locked(self) -> None:
+        self._writer.flush()  # finalises the open chunk (if it has messages), flushes stream
+        if self._fsync:
+            os.fsync(self._file.fileno())
+        self._dirty = False
+        self._last_flush = time.monotonic()
+        self.flushes += 1
+
+    def _flush_loop(self) -> None:
+        """Flush at latest ``flush_period_s`` after the oldest unflushed write."""
+        period = self.flush_period_s
+        while True:
+            with self._lock:
+                if self._closed:
+                    return
+                wait = self._dirty_since + period - time.monotonic() if self._dirty else period
+                if wait <= 0:
+                    self._flush_locked()
+                    continue
+            if self._stop.wait(wait):
+                return

@@ -1,0 +1,130 @@
+"""A real controller process over real UDP closing the loop on a real FMU, read back from MCAP."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+from mcap.reader import make_reader
+
+from testbench.cli import main as cli_main
+from testbench.config import load_scenario
+from testbench.log_reader import read_log
+from testbench.run import run_scenario
+
+CONTRACT = ["scenario", "verdict", "reasons", "seed", "clock", "sim_s", "wall_s",
+            "realtime_factor"]
+
+
+def test_lockstep_closed_loop_tracks_and_logs(make_scenario, tmp_path, capsys):
+    path = make_scenario(**{"duration = 60.0": "duration = 20.0"})
+    code = cli_main(["run", str(path), "--out", str(tmp_path / "run")])
+    out = capsys.readouterr().out
+    result = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert code == (0 if result["verdict"] == "pass" else 1)
+    assert "verdict" in out and "MSE x, y, psi" in out
+    for key in CONTRACT:
+        assert key in result
+    assert result["clock"] == "lockstep" and result["sim_s"] == pytest.approx(20.0)
+    m = result["metrics"]
+    assert m["tracking"]["rmse_pos_m"] < 1.5  # TODO tighten after tuning
+    assert m["timing"]["deadline_miss_ratio"] == 0.0
+    assert m["timing"]["solve_ms"]["p50"] > 0
+    assert m["timing"]["frames"]["dropped"] == 0
+    assert m["control"]["commands"] == 200 == result["samples"]
+    assert result["controller"]["pid"] > 0
+
+    with open(tmp_path / "run" / "log.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.topic for c in summary.channels.values()}
+        assert {"/plant/state", "/plant/inputs", "/controller/telemetry", "/timing/step",
+                "/link/mav0/to_controller", "/link/mav0/to_plant"} <= topics
+        assert {a.name for a in reader.iter_attachments()} >= {"scenario.toml",
+                                                               "modelDescription.xml"}
+        kinds = {}
+        for _, channel, message in reader.iter_messages(topics=["/link/mav0/to_controller",
+                                                                "/link/mav0/to_plant"]):
+            d = json.loads(message.data)
+            kinds.setdefault((channel.topic, d["msg_type"]), []).append(d)
+    odo = kinds[("/link/mav0/to_controller", "ODOMETRY")]
+    cmd = kinds[("/link/mav0/to_plant", "HIL_ACTUATOR_CONTROLS")]
+    assert len(odo) == len(cmd) == 200
+    # every command answers the sample with the same time_usec, in order
+    assert [o["fields"]["time_usec"] for o in odo] == [c["fields"]["time_usec"] for c in cmd]
+    assert odo[0]["fields"]["frame_id"] == 1 and odo[0]["fields"]["child_frame_id"] == 12
+    assert all(-1.0 <= v <= 1.0 for c in cmd for v in c["fields"]["controls"])
+    assert ("/link/mav0/to_plant", "NAMED_VALUE_FLOAT") in kinds
+    assert ("/link/mav0/to_controller", "HEARTBEAT") in kinds
+
+
+WALL_KEYS = {"wall_s", "send_wall_s", "deliver_wall_s", "latency_wall_ms", "step_wall_ms"}
+
+
+def _comparable(path):
+    """Log content without wall-clock fields: the solve time the controller measured, and the
+    controller's start-up announcements (HEARTBEAT with system_status BOOT, paced by the wall
+    clock until the first sample arrives; MAVLink seq numbers count them)."""
+    out = []
+    for m in read_log(path):
+        d = {k: v for k, v in m.data.items() if k not in WALL_KEYS}
+        if d.get("msg_type") == "HEARTBEAT" and d["fields"]["system_status"] == 1:
+            continue
+        if d.get("direction") == "to_plant":
+            d.pop("seq")
+            d.pop("raw", None)
+        if d.get("name") == "solve_ms":
+            d.pop("value")
+        if d.get("msg_type") == "NAMED_VALUE_FLOAT":
+            d.pop("raw", None)
+            if d["fields"]["name"] == "solve_ms":
+                d["fields"].pop("value")
+        out.append((m.topic, m.log_time_s, json.dumps(d, sort_keys=True)))
+    return out
+
+
+def test_lockstep_is_deterministic(make_scenario, tmp_path):
+    path = make_scenario(**{"duration = 60.0": "duration = 5.0"})
+    logs = []
+    for i in range(2):
+        run_scenario(load_scenario(path), tmp_path / f"r{i}", say=lambda *_: None)
+        logs.append(_comparable(tmp_path / f"r{i}" / "log.mcap"))
+    assert len(logs[0]) > 1000
+    assert logs[0] == logs[1]
+
+
+def test_fmi3_plant_gives_the_fmi2_trajectory(make_scenario, tmp_path):
+    states = []
+    for version in (2, 3):
+        path = make_scenario(**{"duration = 60.0": "duration = 3.0",
+                                "step = 0.005": f"step = 0.005\nfmi_version = {version}"})
+        run_scenario(load_scenario(path), tmp_path / f"v{version}", say=lambda *_: None)
+        states.append([m.data["signals"] for m in read_log(tmp_path / f"v{version}" /
+                                                           "log.mcap", ["/plant/state"])])
+    assert len(states[0]) == 601 and states[0] == states[1]
+
+
+def test_realtime_run_records_every_step(make_scenario, tmp_path):
+    path = make_scenario(**{"duration = 60.0": "duration = 2.0",
+                            'clock = "lockstep"': 'clock = "realtime"'})
+    outcome = run_scenario(load_scenario(path), tmp_path / "rt", say=lambda *_: None)
+    r = outcome.result
+    assert r["verdict"] in ("pass", "fail") and r["clock"] == "realtime"
+    steps = list(read_log(tmp_path / "rt" / "log.mcap", ["/timing/step"]))
+    assert [s.data["k"] for s in steps] == list(range(400))
+    assert all("lateness_ms" in s.data and "overrun" in s.data for s in steps)
+    assert r["wall_s"] >= 2.0  # paced by the wall clock, not faster
+    assert r["metrics"]["timing"]["latency_ms"]["p50"] > 0
+
+
+def test_dead_controller_gives_error_verdict(make_scenario, tmp_path):
+    path = make_scenario(**{'command = ["{python}", "-m", "controllers.hovercraft_nmpc", '
+                            '"--reference", "{reference}"]':
+                            f'command = ["{sys.executable}", "-c", "import sys; '
+                            f'print(\'boom\'); sys.exit(3)"]'})
+    outcome = run_scenario(load_scenario(path), tmp_path / "dead", say=lambda *_: None)
+    assert outcome.result["verdict"] == "error" and outcome.exit_code == 1
+    reason = outcome.result["reasons"][0]
+    assert "exited with code 3 before its first HEARTBEAT" in reason and "boom" in reason
+    assert (tmp_path / "dead" / "log.mcap").exists()
