@@ -130,6 +130,8 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
             else:
                 controller = _start_controller(scenario, binding, link, out_dir)
                 pid = controller.pid
+                recorder.event(0.0, "controller_started", f"controller pid {pid}",
+                               level=ls.LOG_INFO, pid=pid, argv=controller.argv)
             try:
                 _handshake(port, scenario, controller)
                 loop = PlantLoop(plant, port, recorder, _loop_settings(scenario),

@@ -1,0 +1,78 @@
+"""A run killed with SIGKILL leaves a readable log; a controller started by hand closes the loop."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from testbench.log_reader import read_log, scan_log
+
+ROOT = Path(__file__).parents[2]
+FLUSH_S = 0.25  # the scenario's log.flush_period_s (the default)
+MARGIN_S = 0.5  # scheduling slack on a loaded 2-core machine
+
+
+def _hilbench(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "testbench.cli", *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
+
+
+def test_sigkill_leaves_log_readable_up_to_flush_period(make_scenario, tmp_path):
+    path = make_scenario(**{'clock = "lockstep"': 'clock = "realtime"'})
+    out = tmp_path / "killed"
+    proc = _hilbench("run", str(path), "--out", str(out))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # wait until the loop runs: the first samples logged
+        if (out / "log.mcap").exists() and scan_log(out / "log.mcap").message_counts.get(
+                "/timing/step", 0) > 200:
+            break
+        time.sleep(0.2)
+    time.sleep(1.5)
+    killed_at_ns = time.time_ns()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    events = [m.data for m in read_log(out / "log.mcap", ["/events"])]
+    pids = [e["details"]["pid"] for e in events if e["kind"] == "controller_started"]
+    for pid in pids:  # the controller is in its own session: end it too
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    summary = scan_log(out / "log.mcap")
+    assert summary.truncated and not summary.closed
+    steps = list(read_log(out / "log.mcap", ["/timing/step"]))
+    assert [s.data["k"] for s in steps] == list(range(len(steps)))  # a prefix, in order
+    newest_ns = max(s.publish_time_ns for s in steps)
+    lost_s = (killed_at_ns - newest_ns) * 1e-9
+    assert 0 <= lost_s < FLUSH_S + MARGIN_S, lost_s
+    assert not (out / "result.json").exists()
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_external_controller_started_by_hand(make_scenario, tmp_path):
+    port = _free_port()
+    path = make_scenario(**{"duration = 60.0": "duration = 5.0",
+                            'address = "udp:127.0.0.1:0"': f'address = "udp:127.0.0.1:{port}"'})
+    bench = _hilbench("run", str(path), "--out", str(tmp_path / "ext"), "--external")
+    time.sleep(1.0)
+    ctrl = subprocess.run(
+        [sys.executable, "-m", "controllers.hovercraft_nmpc", "--link",
+         f"udp:127.0.0.1:{port}", "--binding", str(ROOT / "fmus/hovercraft/binding.toml"),
+         "--reference", "case1"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    output, _ = bench.communicate(timeout=120)
+    assert ctrl.returncode == 0, ctrl.stderr  # it stopped on the plant's POWEROFF
+    assert f"waiting for an external controller at udp:127.0.0.1:{port}" in output
+    result = json.loads((tmp_path / "ext" / "result.json").read_text())
+    assert result["verdict"] in ("pass", "fail") and result["commands"] == 50
+    assert result["controller"]["pid"] is None
