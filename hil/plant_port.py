@@ -56,8 +56,8 @@ class MavlinkPlantPort:
 
     def _send(self, msg, sim_t: float) -> float:
         frame = self.codec.encode(msg)
+        wall = time.monotonic()  # before the syscall: sendto may wake the peer and yield
         self.link.send(frame)
-        wall = time.monotonic()
         self.observer(FrameEvent("to_controller", msg.get_type(), msg.get_msgId(),
                                  msg.get_seq(), frame.data, mc.log_fields(msg), sim_t, wall))
         return wall

@@ -34,8 +34,10 @@ def summary_table(result: dict) -> str:
         ("position RMSE", f"{_fmt(tr.get('rmse_pos_m'))} m"),
         ("solve ms p50/p99/max", "/".join(_fmt(ti.get("solve_ms", {}).get(k), 3)
                                           for k in ("p50", "p99", "max"))),
-        ("latency ms p50/p99", "/".join(_fmt(ti.get("latency_ms", {}).get(k), 3)
-                                        for k in ("p50", "p99"))),
+        (f"latency ms p50/p99 ({'wall' if result['clock'] == 'realtime' else 'sim'})",
+         "/".join(_fmt(ti.get("latency_ms", {}).get(k), 3) for k in ("p50", "p99"))),
+        ("answer ms p50/p99 (wall)", "/".join(_fmt(ti.get("latency_wall_ms", {}).get(k), 3)
+                                              for k in ("p50", "p99"))),
         ("deadline misses", _fmt(ti.get("deadline_miss_ratio"))),
         ("saturation", _fmt(co.get("saturation_fraction"))),
     ]
@@ -98,6 +100,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("hilbench: interrupted", file=sys.stderr)
+        return EXIT_FAIL
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
         return EXIT_FAIL
 
 

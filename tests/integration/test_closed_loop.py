@@ -128,3 +128,36 @@ def test_dead_controller_gives_error_verdict(make_scenario, tmp_path):
     reason = outcome.result["reasons"][0]
     assert "exited with code 3 before its first HEARTBEAT" in reason and "boom" in reason
     assert (tmp_path / "dead" / "log.mcap").exists()
+
+
+QUITTER = '''
+import sys
+from hil.endpoint import ControllerEndpoint
+args = dict(zip(sys.argv[1::2], sys.argv[2::2]))
+ep = ControllerEndpoint(args["--link"], args["--binding"])
+answered = 0
+def step(t, signals):
+    global answered
+    answered += 1
+    if answered > 12:
+        sys.exit(4)  # dies mid-run, without answering sample 12
+    return {"tau_u": 0.5, "tau_r": 0.0}, {}
+ep.serve(step)
+'''
+
+
+def test_controller_dying_mid_run_aborts_with_reason(make_scenario, tmp_path):
+    script = tmp_path / "quitter.py"
+    script.write_text(QUITTER)
+    path = make_scenario(**{'command = ["{python}", "-m", "controllers.hovercraft_nmpc", '
+                            '"--reference", "{reference}"]':
+                            f'command = ["{{python}}", "{script}"]'})
+    outcome = run_scenario(load_scenario(path), tmp_path / "quit", say=lambda *_: None)
+    r = outcome.result
+    assert r["verdict"] == "aborted" and outcome.exit_code == 1
+    assert "the controller process ended before answering t = 1.200 s" in r["reasons"][0]
+    assert r["commands"] == 12 and r["sim_s"] == pytest.approx(1.2)
+    events = [m.data for m in read_log(tmp_path / "quit" / "log.mcap", ["/events"])]
+    assert events[-1]["kind"] == "abort"
+    inputs = [m.data for m in read_log(tmp_path / "quit" / "log.mcap", ["/plant/inputs"])]
+    assert len(inputs) == 12 and inputs[0]["signals"]["tau_u"] == pytest.approx(0.5)

@@ -1,0 +1,172 @@
+"""``python -m benchmarks``: every performance number of the walking skeleton, as one JSON.
+
+Why one command in one process: the numbers are only comparable when they come from the same
+machine state, and a single document is easy to keep next to a commit. The JSON goes to
+stdout (and ``--out FILE``), progress to stderr. Sections run in a fixed order; a section
+that fails is recorded with its error and the rest still run (exit code 1).
+
+    python -m benchmarks [--quick] [--only fmu_step,nmpc] [--skip-realtime] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime as dt
+import json
+import math
+import os
+import platform
+import shlex
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+
+from benchmarks import bench_fmu, bench_loop, bench_mavlink, bench_nmpc
+
+NMPC_P99_MS = 2.0
+NMPC_MIN_RATIO = 5.0
+
+# name -> (full size, --quick size); each section function takes its size dict
+SIZES: dict[str, tuple[dict, dict]] = {
+    "fmu_step": ({"n_steps": 20000}, {"n_steps": 2000}),
+    "nmpc": ({"n_samples": 600, "include_jit": True}, {"n_samples": 60, "include_jit": False}),
+    "mavlink_rtt": ({"n_round_trips": 2000, "n_codec": 20000},
+                    {"n_round_trips": 200, "n_codec": 2000}),
+    "lockstep_case1": ({"duration": None}, {"duration": None}),
+    "realtime_case1": ({"duration": 60.0}, {"duration": 5.0}),
+}
+
+
+def fmu_step(n_steps: int) -> dict:
+    return bench_fmu.run(n_steps)
+
+
+def nmpc(n_samples: int, include_jit: bool, seed: int = 0) -> dict:
+    """bench_nmpc plus its targets: RTI p99 <= 2 ms, IPOPT/RTI (p99) >= 5."""
+    res = bench_nmpc.run(n_samples, seed, include_jit=include_jit)
+    p99, ratio = res["nmpc_rti"]["p99_ms"], res["ipopt_over_rti_p99"]
+    res["targets"] = {
+        "rti_p99_ms": bench_loop.target(p99, NMPC_P99_MS, p99 <= NMPC_P99_MS),
+        "ipopt_over_rti_p99": bench_loop.target(ratio, NMPC_MIN_RATIO, ratio >= NMPC_MIN_RATIO),
+    }
+    return res
+
+
+def mavlink_rtt(n_round_trips: int, n_codec: int) -> dict:
+    return bench_mavlink.run(n_round_trips, n_codec)
+
+
+def lockstep_case1(duration: float | None) -> dict:
+    return bench_loop.lockstep(duration)
+
+
+def realtime_case1(duration: float) -> dict:
+    return bench_loop.realtime(duration)
+
+
+SECTIONS: dict[str, Callable[..., dict]] = {
+    "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt,
+    "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1,
+}
+
+
+def machine() -> dict:
+    """Enough to tell two machines (and two loads) apart."""
+    versions = {}
+    for pkg in ("fmpy", "casadi", "numpy", "pymavlink", "mcap"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            versions[pkg] = metadata.version(pkg)
+    return {"cpu_count": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform(), "machine": platform.machine(),
+            "processor": platform.processor(), "loadavg_at_start": list(os.getloadavg()),
+            "packages": versions}
+
+
+def collect_targets(doc: dict) -> dict[str, bool]:
+    """Every section's targets flattened to `section.name -> met`."""
+    out = {}
+    for name in SECTIONS:
+        for key, t in (doc.get(name) or {}).get("targets", {}).items():
+            out[f"{name}.{key}"] = t["met"]
+    return out
+
+
+def json_safe(value):
+    """NaN/Inf -> None and numpy scalars -> Python, so the document is strict JSON."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, str | bytes):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small sizes, a smoke run (< 60 s)")
+    ap.add_argument("--only", default="", help=f"comma-separated sections of {list(SECTIONS)}")
+    ap.add_argument("--out", type=Path, help="also write the JSON to this file")
+    ap.add_argument("--skip-realtime", action="store_true",
+                    help="leave out realtime_case1 (it takes its duration in wall time)")
+    args = ap.parse_args(argv)
+    names = [n.strip() for n in args.only.split(",") if n.strip()] or list(SECTIONS)
+    unknown = [n for n in names if n not in SECTIONS]
+    if unknown:
+        ap.error(f"--only: unknown section(s) {unknown}; known: {list(SECTIONS)}")
+    if args.skip_realtime:
+        names = [n for n in names if n != "realtime_case1"]
+    args.sections = [n for n in SECTIONS if n in names]  # always the fixed order
+    return args
+
+
+def run_all(args: argparse.Namespace, argv: list[str]) -> dict:
+    t_start = time.monotonic()
+    doc: dict = {
+        "benchmark": "hilbench walking skeleton",
+        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "command": shlex.join(["python", "-m", "benchmarks", *argv]),
+        "quick": args.quick, "machine": machine(), "sizes": {}, "section_s": {},
+    }
+    for i, name in enumerate(args.sections, 1):
+        size = SIZES[name][1 if args.quick else 0]
+        doc["sizes"][name] = size
+        print(f"[{i}/{len(args.sections)}] {name} {size} ...", file=sys.stderr, flush=True)
+        t0 = time.monotonic()
+        try:
+            with contextlib.redirect_stdout(sys.stderr):
+                doc[name] = SECTIONS[name](**size)
+        except Exception as exc:  # record and go on: one broken section loses one section
+            doc[name] = {"error": f"{type(exc).__name__}: {exc}",
+                         "traceback": traceback.format_exc()}
+            print(doc[name]["traceback"], file=sys.stderr)
+        doc["section_s"][name] = time.monotonic() - t0
+        print(f"    {name}: {doc['section_s'][name]:.1f} s", file=sys.stderr, flush=True)
+    doc["targets_met"] = collect_targets(doc)
+    doc["all_targets_met"] = all(doc["targets_met"].values())
+    doc["errors"] = [n for n in args.sections if "error" in doc[n]]
+    doc["total_s"] = time.monotonic() - t_start
+    return doc
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    doc = run_all(args, argv)
+    text = json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n"
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+    sys.stdout.write(text)
+    return 1 if doc["errors"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""Each benchmark at tiny sizes: the JSON has its shape and sane numbers (no timing limits:
+the machine is shared, so a threshold here would only test the load)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from benchmarks import __main__ as bm
+from benchmarks import bench_fmu, bench_loop, bench_mavlink
+from testbench.config import load_scenario
+
+
+def positive(x) -> bool:
+    return isinstance(x, int | float) and math.isfinite(x) and x > 0
+
+
+def ordered(p: dict, suffix: str = "") -> bool:
+    """p50 <= p99 <= max, all finite and non-negative."""
+    vals = [p[f"p50{suffix}"], p[f"p99{suffix}"], p[f"max{suffix}"]]
+    return all(math.isfinite(v) and v >= 0 for v in vals) and vals[0] <= vals[1] <= vals[2]
+
+
+def check_targets(targets: dict) -> None:
+    assert targets
+    for t in targets.values():
+        assert set(t) >= {"value", "target", "met"}
+        assert isinstance(t["met"], bool)
+        assert math.isfinite(t["value"]) and math.isfinite(t["target"])
+
+
+def test_fmu_step_both_versions():
+    res = bench_fmu.run(n_steps=300)
+    assert set(res) == {"fmi2", "fmi3"}
+    for v, r in res.items():
+        assert r["fmi_version"] == int(v[-1]) and r["n_steps"] == 300
+        for side in ("hil", "bare_fmpy"):
+            s = r[side]
+            assert positive(s["p50_us"]) and positive(s["mean_us"])
+            assert ordered(s, "_us")
+        assert positive(r["ratio_hil_over_bare_p50"]) and positive(r["ratio_hil_over_bare_mean"])
+        assert r["same_final_state"] is True  # same FMU, same inputs: the same trajectory
+
+
+def test_fmu_step_rejects_no_steps():
+    with pytest.raises(ValueError):
+        bench_fmu.run(n_steps=0)
+
+
+def test_mavlink_round_trip_and_codec():
+    res = bench_mavlink.run(n_round_trips=30, n_codec=100)
+    rtt = res["rtt"]
+    assert rtt["n"] == 30 and rtt["child_exit"] == 0  # the endpoint stopped on POWEROFF
+    assert ordered(rtt, "_ms") and positive(rtt["p50_ms"]) and positive(rtt["mean_ms"])
+    for msg in ("odometry", "hil_actuator_controls"):
+        c = res["codec"][msg]
+        assert positive(c["pack_us"]) and positive(c["parse_us"]) and c["bytes"] > 0
+
+
+def test_nmpc_section_has_targets():
+    res = bm.nmpc(n_samples=4, include_jit=False)
+    assert ordered(res["nmpc_rti"], "_ms") and ordered(res["nmpc_ipopt"], "_ms")
+    check_targets(res["targets"])
+    assert set(res["targets"]) == {"rti_p99_ms", "ipopt_over_rti_p99"}
+    assert res["targets"]["rti_p99_ms"]["target"] == 2.0
+
+
+def test_scenario_copy_loads_from_elsewhere(tmp_path):
+    path = bench_loop.scenario_copy(bench_loop.SCENARIOS["case1"], tmp_path,
+                                    clock="realtime", duration=2.5)
+    s = load_scenario(path)
+    assert s.clock == "realtime" and s.duration == 2.5 and s.plant.binding.exists()
+
+
+def test_lockstep_short_case1():
+    res = bench_loop.lockstep(duration=1.0, cases=("case1",), window_s=0.4)
+    c = res["case1"]
+    assert c["sim_s"] == pytest.approx(1.0)
+    assert positive(c["wall_s"]) and positive(c["realtime_factor"])
+    assert set(c["mse"]) >= {"x", "y", "psi"}
+    assert all(math.isfinite(v) and v >= 0 for v in c["mse"].values())
+    assert c["solve_ms"]["p50"] <= c["solve_ms"]["p99"]
+    assert res["paper_dmpc"]["case1"] == {"x": 0.3986, "y": 0.0339, "psi": 0.0049}
+    w = c["rtf_windows"]
+    assert w["windows"] >= 2 and w["steps"] == 200 and 0 < w["min"] <= w["max"]
+    check_targets(res["targets"])
+
+
+def test_realtime_short_case1():
+    res = bench_loop.realtime(duration=1.0)
+    assert res["sim_s"] == pytest.approx(1.0) and positive(res["realtime_factor"])
+    assert ordered(res["step_lateness_ms"])
+    assert res["overruns"] >= 0 and 0 <= res["overrun_ratio"] <= 1
+    assert res["latency_ms"]["p50"] <= res["latency_ms"]["p99"]
+    w = res["rtf_windows"]
+    assert w["window_s"] == 0.5 and w["windows"] >= 1 and 0 < w["min"] <= w["max"]
+    check_targets(res["targets"])
+    assert res["targets"]["realtime_factor"]["tolerance"] == 0.01
+
+
+def test_main_only_writes_one_json_document(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    code = bm.main(["--quick", "--only", "mavlink_rtt,fmu_step", "--out", str(out)])
+    stdout = capsys.readouterr().out
+    doc = json.loads(stdout)  # stdout holds the JSON and nothing else
+    assert code == 0 and json.loads(out.read_text()) == doc
+    assert list(doc["section_s"]) == ["fmu_step", "mavlink_rtt"]  # the fixed order
+    assert "nmpc" not in doc and doc["errors"] == []
+    assert doc["machine"]["cpu_count"] >= 1 and doc["machine"]["python"]
+    assert doc["command"].startswith("python -m benchmarks") and positive(doc["total_s"])
+
+
+def test_parse_args_rejects_unknown_and_skips_realtime():
+    with pytest.raises(SystemExit):
+        bm.parse_args(["--only", "nope"])
+    assert "realtime_case1" not in bm.parse_args(["--skip-realtime"]).sections
+    assert bm.parse_args([]).sections == list(bm.SECTIONS)
+
+
+def test_json_safe_makes_strict_json():
+    import numpy as np
+
+    doc = bm.json_safe({"a": float("nan"), "b": [np.float64(1.5), np.bool_(True)], 3: math.inf})
+    assert doc == {"a": None, "b": [1.5, True], "3": None}
+    json.dumps(doc, allow_nan=False)
