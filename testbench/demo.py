@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from testbench.cli import summary_table
+from testbench.commands.run import summary_table
 from testbench.config import load_scenario
 from testbench.run import run_scenario
 

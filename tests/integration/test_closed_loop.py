@@ -65,10 +65,14 @@ WALL_KEYS = {"wall_s", "send_wall_s", "deliver_wall_s", "latency_wall_ms", "step
 def _comparable(path):
     """Log content without wall-clock fields: the solve time the controller measured, and the
     controller's start-up announcements (HEARTBEAT with system_status BOOT, paced by the wall
-    clock until the first sample arrives; MAVLink seq numbers count them)."""
+    clock until the first sample arrives; MAVLink seq numbers count them) and the process id
+    and free port the operating system gave this run."""
     out = []
     for m in read_log(path):
         d = {k: v for k, v in m.data.items() if k not in WALL_KEYS}
+        if d.get("kind") == "controller_started":
+            d.pop("details")
+            d.pop("message")
         if d.get("msg_type") == "HEARTBEAT" and d["fields"]["system_status"] == 1:
             continue
         if d.get("direction") == "to_plant":

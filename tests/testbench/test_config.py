@@ -48,7 +48,7 @@ def test_all_problems_reported_at_once(tmp_path):
     assert "duration = 'long': expected a positive number" in text
     assert "seed = -3: expected a non-negative integer" in text
     assert "controller.period = 0.0123: expected a whole multiple of plant.step" in text
-    assert "criteria.max_rmse_position = 0.5: expected one of the keys" in text
+    assert "criteria.max_rmse_position = 1.25: expected one of the keys" in text
 
 
 def test_missing_table_and_unknown_top_key(tmp_path):
