@@ -6,7 +6,6 @@ still leaves a readable log and a result.json that says why.
 
 from __future__ import annotations
 
-import difflib
 import json
 import platform
 import time
@@ -24,6 +23,7 @@ from testbench.controller_process import ControllerProcess, expand_command
 from testbench.log_writer import RunLogWriter
 from testbench.loop import LoopSettings, LoopStats, PlantLoop
 from testbench.metrics import compute_metrics
+from testbench.plant_setup import resolve_fmu, start_values
 from testbench.recorder import Recorder
 from testbench.verdict import judge
 
@@ -38,42 +38,6 @@ class RunOutcome:
     @property
     def exit_code(self) -> int:
         return 0 if self.result["verdict"] == "pass" else 1
-
-
-def resolve_fmu(binding: Binding, fmi_version: int | None) -> Path:
-    """A third-party .fmu path, or a built-in plant built on demand (incrementally)."""
-    path = binding.fmu_path()
-    if path is not None:
-        if not path.exists():
-            raise ConfigError([Problem(str(binding.path), "fmu", binding.fmu,
-                                       "an existing .fmu file")])
-        return path
-    from fmus.build import builtin_plants, ensure_fmu
-
-    if binding.fmu not in builtin_plants():
-        raise ConfigError([Problem(str(binding.path), "fmu", binding.fmu,
-                                   f"a path to a .fmu or a built-in plant {builtin_plants()}")])
-    return ensure_fmu(binding.fmu, fmi_version or binding.fmi_version)
-
-
-def start_values(scenario: Scenario, binding: Binding, plant: FmuPlant) -> dict[str, float]:
-    """Scenario parameters by binding name or FMU variable name -> FMU variable values."""
-    by_name = {v.name: v for v in plant.md.modelVariables}
-    out, problems = {}, []
-    for key, value in scenario.plant.parameters.items():
-        var = binding.parameters[key].var if key in binding.parameters else key
-        v = by_name.get(var)
-        if v is None or v.causality not in ("parameter", "input"):
-            close = difflib.get_close_matches(key, list(binding.parameters) + [
-                n for n, x in by_name.items() if x.causality == "parameter"], n=3)
-            hint = f" (closest: {', '.join(close)})" if close else ""
-            problems.append(Problem(str(scenario.path), f"plant.parameters.{key}", value,
-                                    f"a parameter of the binding or the FMU{hint}"))
-            continue
-        out[var] = value
-    if problems:
-        raise ConfigError(problems)
-    return out
 
 
 def load_reference(scenario: Scenario):
