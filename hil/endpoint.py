@@ -38,6 +38,7 @@ class ControllerEndpoint:
         self._last_heartbeat_t = -1e9  # sample time, after it (deterministic in lockstep)
         self._stop = False
         self.samples_answered = 0
+        self._last_answered = -1.0
 
     def _heartbeat(self) -> None:
         """Announce ourselves every 0.2 s of wall time until the plant's first sample."""
@@ -95,8 +96,11 @@ class ControllerEndpoint:
                         print(f"controller: no sample for {self.idle_timeout} s, exiting",
                               file=sys.stderr)
                     break
+                if sample.t <= self._last_answered:
+                    continue  # a duplicate or a reordered older sample: answer each once
                 command, telemetry = step(sample.t, sample.signals)
                 self.answer(sample, command, telemetry)
+                self._last_answered = sample.t
         finally:
             self.link.close()
         return 0

@@ -57,11 +57,20 @@ class MavlinkCodec:
         return frame
 
     def decode(self, frame: Frame) -> list:
+        """The messages of one datagram. A datagram is parsed on its own: bytes left over
+        from a damaged packet are counted as an error and dropped, never carried into the
+        next datagram."""
+        m = self._mav
         try:
-            msgs = self._mav.parse_buffer(frame.data)
+            msgs = m.parse_buffer(frame.data)
         except mav.MAVError:
-            return []
-        return [m for m in (msgs or []) if m.get_type() != "BAD_DATA"]
+            msgs = None
+            m.total_receive_errors += 1
+        if m.buf_len() > 0:
+            m.total_receive_errors += 1
+            m.buf, m.buf_index = bytearray(), 0
+            m.expected_length = mav.HEADER_LEN_V1 + 2
+        return [x for x in (msgs or []) if x.get_type() != "BAD_DATA"]
 
 
 def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:

@@ -1,7 +1,9 @@
 """The plant side of a MAVLink link: samples out, commands and telemetry in.
 
-Every frame, each way, is reported to an observer with its decoded fields and its times, so
-the log holds the whole conversation; the port itself keeps no history.
+Frames go through an `ImpairedLink`. What the plant sends is described (message type, seq,
+fields) when it is encoded; what the controller sends is described when it arrives (`peek`),
+before any impairment touches it, and decoded again as received when it is delivered, so a
+corrupted copy fails the receiver's CRC exactly as it would on a wire.
 """
 
 from __future__ import annotations
@@ -12,21 +14,8 @@ from dataclasses import dataclass
 
 from hil import mavlink_codec as mc
 from hil.binding import Binding
-from hil.link import Link
-
-
-@dataclass
-class FrameEvent:
-    """What the observer is told about one frame."""
-
-    direction: str  # "to_controller" | "to_plant"
-    msg_type: str
-    msg_id: int
-    seq: int
-    raw: bytes
-    fields: dict
-    sim_t: float
-    wall: float  # time.monotonic() of the send or the receive
+from hil.impaired_link import ImpairedLink
+from hil.link import Frame
 
 
 @dataclass
@@ -42,62 +31,89 @@ class Telemetry:
     value: float
 
 
-Observer = Callable[[FrameEvent], None]
+Handler = Callable[[Command | Telemetry], None]
+
+
+def describe(msg) -> dict:
+    """What the log records of a message, and what the loop matches answers by."""
+    meta = {"msg_type": msg.get_type(), "msg_id": msg.get_msgId(), "seq": msg.get_seq(),
+            "fields": mc.log_fields(msg)}
+    if meta["msg_type"] in ("ODOMETRY", "HIL_ACTUATOR_CONTROLS"):
+        meta["sample_t"] = msg.time_usec * 1e-6
+    return meta
 
 
 class MavlinkPlantPort:
-    def __init__(self, link: Link, binding: Binding, observer: Observer) -> None:
+    def __init__(self, link: ImpairedLink, binding: Binding) -> None:
         self.link = link
         self.binding = binding
         self.codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
-        self.observer = observer
+        self._peek = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
         self._actuators = list(binding.actuators.values())
         self.controller_seen = False
 
-    def _send(self, msg, sim_t: float) -> float:
+    @property
+    def receive_errors(self) -> int:
+        """Delivered frames the plant's decoder rejected (CRC or length)."""
+        return self.codec.receive_errors
+
+    def _send(self, msg, t: float) -> None:
         frame = self.codec.encode(msg)
-        wall = time.monotonic()  # before the syscall: sendto may wake the peer and yield
-        self.link.send(frame)
-        self.observer(FrameEvent("to_controller", msg.get_type(), msg.get_msgId(),
-                                 msg.get_seq(), frame.data, mc.log_fields(msg), sim_t, wall))
-        return wall
+        self.link.send(frame, describe(msg), t)
 
-    def send_sample(self, t: float, state: dict[str, float]) -> float:
-        """ODOMETRY for the sample at simulation time t; returns its wall send time."""
-        return self._send(mc.odometry(t, state), t)
+    def send_sample(self, t: float, state: dict[str, float]) -> None:
+        """ODOMETRY for the sample at simulation time t."""
+        self._send(mc.odometry(t, state), t)
 
-    def send_heartbeat(self, sim_t: float, poweroff: bool = False) -> None:
+    def send_heartbeat(self, t: float) -> None:
+        self._send(mc.heartbeat(self.binding.vehicle), t)
+
+    def send_poweroff(self, t: float) -> None:
+        """End of run: a HEARTBEAT with POWEROFF, past the impairment (it is not part of the
+        experiment, and a dropped one would leave the controller waiting)."""
         msg = mc.heartbeat(self.binding.vehicle)
-        if poweroff:
-            msg.system_status = mc.mav.MAV_STATE_POWEROFF
-        self._send(msg, sim_t)
+        msg.system_status = mc.mav.MAV_STATE_POWEROFF
+        frame = self.codec.encode(msg)
+        self.link.send_direct(frame, describe(msg), t)
 
-    def receive(self, sim_t: float, timeout: float,
-                handle: Callable[[Command | Telemetry], None] = lambda item: None) -> int:
-        """Read the frames waiting within `timeout`; each is reported, then its command or
-        telemetry handed to `handle` at once, so the log's order does not depend on how many
-        frames happened to be queued. Returns the number of frames read."""
-        frame = self.link.recv(timeout)
+    def peek(self, frame: Frame) -> dict:
+        """Describe a frame as the controller sent it (the sender's view, for the log)."""
+        msgs = self._peek.decode(frame)
+        if not msgs:
+            return {"msg_type": "UNKNOWN", "msg_id": -1, "seq": -1, "fields": {}}
+        meta = describe(msgs[0])
+        if meta["msg_type"] == "HEARTBEAT":
+            self.controller_seen = True
+        return meta
+
+    def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]:
+        """Hand frames the controller sent at `send_t` to the to_plant impairment."""
+        metas = []
+        for frame, wall in frames:
+            meta = self.peek(frame)
+            self.link.accept(frame, send_t, wall, meta)
+            metas.append(meta)
+        return metas
+
+    def deliver(self, now: float, handle: Handler) -> int:
+        """Decode the copies due by `now` as a receiver would; log each, then hand its
+        command or telemetry over at once, so the log order never depends on batching."""
         count = 0
-        while frame is not None:
+        for copy in self.link.due_to_plant(now):
             count += 1
-            wall = time.monotonic()
-            for msg in self.codec.decode(frame):
-                self.observer(FrameEvent("to_plant", msg.get_type(), msg.get_msgId(),
-                                         msg.get_seq(), msg.get_msgbuf(), mc.log_fields(msg),
-                                         sim_t, wall))
+            copy.meta["deliver_wall"] = time.monotonic()
+            msgs = self.codec.decode(copy.frame)
+            copy.meta["rx_ok"] = bool(msgs)
+            self.link.observer("to_plant", copy)
+            for msg in msgs:
                 item = self._handle(msg)
                 if item is not None:
                     handle(item)
-            frame = self.link.recv(0.0)
         return count
 
     def _handle(self, msg) -> Command | Telemetry | None:
         handler = getattr(self, f"_handle_{msg.get_type().lower()}", None)
         return handler(msg) if handler else None
-
-    def _handle_heartbeat(self, msg) -> None:
-        self.controller_seen = True
 
     def _handle_hil_actuator_controls(self, msg) -> Command:
         values = {s: s.to_physical(msg.controls[s.channel]) for s in self._actuators}

@@ -8,11 +8,17 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from hil.binding import Binding, load_binding
 from hil.errors import ConfigError, Problem
+from hil.faults import FaultSet
+from hil.impair import ImpairmentSpec
 from hil.link import Address
+from testbench.controller_faults import ComputeDelay, ControllerFault
+from testbench.failsafe import FailsafeSpec
+from testbench.impair_config import parse_controller_faults, parse_failsafe, parse_impairments
 
 CLOCKS = ("lockstep", "realtime")
 TRANSPORTS = ("mavlink",)
@@ -72,6 +78,12 @@ class Scenario:
     realtime_factor: float = 1.0
     log_flush_period_s: float = 0.25
     description: str = ""
+    binding: Binding | None = None
+    impair: dict[str, ImpairmentSpec] = field(default_factory=dict)
+    faults: FaultSet = field(default_factory=FaultSet)
+    controller_faults: tuple[ControllerFault, ...] = ()
+    compute_delay: ComputeDelay | None = None
+    failsafe: FailsafeSpec | None = None
 
     @property
     def samples(self) -> int:
@@ -145,10 +157,10 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     doc.update({k: v for k, v in (overrides or {}).items() if v is not None})
     c = _Checker(file)
     top = {"name", "description", "duration", "clock", "seed", "plant", "controller", "link",
-           "reference", "criteria", "realtime", "log"}
+           "reference", "criteria", "realtime", "log", "actuator_faults", "sensor_faults",
+           "events", "controller_faults", "failsafe"}
     for extra in sorted(set(doc) - top):
-        hint = " (fault injection is not in this version)" if extra == "events" else ""
-        c.bad(extra, doc[extra], f"one of the top-level keys {sorted(top)}{hint}")
+        c.bad(extra, doc[extra], f"one of the top-level keys {sorted(top)}")
     seed = doc.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         c.bad("seed", seed, "a non-negative integer")
@@ -165,10 +177,37 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
         log_flush_period_s=c.number(c.table(doc, "log", {"flush_period_s"}, required=False),
                                     "log.flush_period_s", 0.25, lo=0.01, hi=10.0),
     )
+    scenario = _faults(c, doc, scenario)
     _cross_checks(c, scenario)
     if c.problems:
         raise ConfigError(c.problems)
     return scenario
+
+
+def _faults(c: _Checker, doc: dict, s: Scenario) -> Scenario:
+    """Impairments, faults and the failsafe; signal names are checked against the binding."""
+    from testbench.fault_config import parse_faults  # it uses this module's _Checker
+
+    binding = None
+    if s.plant.binding.exists():
+        try:
+            binding = load_binding(s.plant.binding)
+        except ConfigError as exc:
+            c.problems += exc.problems
+    base = s.path.parent
+    link = doc.get("link", {}) if isinstance(doc.get("link", {}), dict) else {}
+    impair = parse_impairments(link, c.file, base, c.problems)
+    cfaults, delay = parse_controller_faults(doc, c.file, base, c.problems)
+    if delay is not None and s.clock != "lockstep":
+        c.bad("controller_faults", "compute_delay", "clock = 'lockstep' (in realtime the "
+              "controller's compute time is real)")
+    failsafe, faults = None, FaultSet()
+    if binding is not None:
+        failsafe = parse_failsafe(doc, c.file, list(binding.actuators), c.problems)
+        faults, problems = parse_faults(doc, c.file, binding, s.seed)
+        c.problems += problems
+    return replace(s, binding=binding, impair=impair, faults=faults,
+                   controller_faults=cfaults, compute_delay=delay, failsafe=failsafe)
 
 
 def _resolve(path: Path, rel: str) -> Path:
@@ -217,13 +256,8 @@ def _controller(c: _Checker, doc: dict) -> ControllerConfig:
 
 
 def _link(c: _Checker, doc: dict) -> LinkConfig:
-    raw = doc.get("link")
-    if isinstance(raw, dict) and "impair" in raw:
-        raw = dict(raw)
-        c.bad("link.impair", raw.pop("impair"), "no impairments: fault injection is not in "
-              "this version")
-        doc = {**doc, "link": raw}
-    t = c.table(doc, "link", {"transport", "address", "heartbeat_hz"}, required=False)
+    t = c.table(doc, "link", {"transport", "address", "heartbeat_hz", "impair"},
+                required=False)
     address = t.get("address", "udp:127.0.0.1:0")
     try:
         Address.parse(address)

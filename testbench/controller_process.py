@@ -64,6 +64,7 @@ class ControllerProcess:
         """Wait briefly for a clean exit, then SIGTERM, then SIGKILL the process group."""
         try:
             if self.alive():
+                self._signal(signal.SIGCONT)  # a paused process cannot exit
                 try:
                     self.proc.wait(timeout=grace_s)
                 except subprocess.TimeoutExpired:
@@ -75,6 +76,19 @@ class ControllerProcess:
                         self.proc.wait(timeout=grace_s)
         finally:
             self._log.close()
+
+    def pause(self) -> None:
+        self._signal(signal.SIGSTOP)
+
+    def resume(self) -> None:
+        self._signal(signal.SIGCONT)
+
+    def kill(self) -> None:
+        self._signal(signal.SIGKILL)
+        try:
+            self.proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            pass
 
     def _signal(self, sig: signal.Signals) -> None:
         try:

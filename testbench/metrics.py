@@ -27,10 +27,8 @@ class _Collected:
         self.inputs: list[dict] = []
         self.solve_ms: list[float] = []
         self.steps: list[dict] = []
-        self.frames = {"to_controller": 0, "to_plant": 0}
-        self.seq_gaps = 0
-        self.deadline_misses = 0
-        self._last_seq: int | None = None
+        self.fates: dict[str, dict[str, int]] = {}
+        self.samples: set = set()
 
     def add(self, m) -> None:
         d = m.data
@@ -43,18 +41,18 @@ class _Collected:
             self.solve_ms.append(d["value"])
         elif m.topic == ls.TOPIC_STEP_TIMING:
             self.steps.append(d)
-        elif m.topic == ls.TOPIC_EVENTS and d.get("kind") == "deadline_miss":
-            self.deadline_misses += 1
         elif m.topic.startswith(ls.LINK_TOPIC_PREFIX):
             self._frame(d)
 
     def _frame(self, d: dict) -> None:
-        """Count frames; a gap in the controller's MAVLink seq is a frame that never came."""
-        self.frames[d["direction"]] += 1
-        if d["direction"] == "to_plant":
-            if self._last_seq is not None:
-                self.seq_gaps += (d["seq"] - self._last_seq - 1) % 256
-            self._last_seq = d["seq"]
+        """Frames by fate (the impairment's own record: what result.json reports as sent,
+        delivered and dropped; the audit finds these independently from seq numbers)."""
+        direction = d["direction"]
+        f = self.fates.setdefault(direction, {})
+        f[d["fate"]] = f.get(d["fate"], 0) + 1
+        if (direction == "to_controller" and d["msg_type"] == "ODOMETRY"
+                and d.get("copy", 0) == 0):
+            self.samples.add(d["fields"].get("time_usec"))
 
 
 def compute_metrics(log_path: Path, reference, period: float, clock: str,
@@ -105,25 +103,33 @@ def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:
 
 def _timing(c: _Collected, period: float, clock: str) -> dict:
     """Latency and jitter in the clock's own time base: wall time in realtime, simulated
-    time in lockstep (where the wall-clock answer time is reported beside it)."""
-    latency_wall = [d["latency_wall_ms"] for d in c.inputs]
+    time in lockstep (where the wall-clock answer time is reported beside it). A sample
+    misses its deadline when no command answering it is applied within one period."""
+    answers = [d for d in c.inputs if d.get("source", "controller") == "controller"]
+    latency_wall = [d["latency_wall_ms"] for d in answers]
     if clock == "realtime":
         latency = latency_wall
-        applied = [d["wall_s"] for d in c.inputs]
+        applied = [d["wall_s"] for d in answers]
     else:
-        latency = [(d["t"] - d["sample_t"]) * 1e3 for d in c.inputs]
-        applied = [d["t"] for d in c.inputs]
+        latency = [(d["t"] - d["sample_t"]) * 1e3 for d in answers]
+        applied = [d["t"] for d in answers]
     jitter = [abs(dt - period) * 1e3 for dt in np.diff(applied)] if len(applied) > 1 else []
     overruns = sum(1 for st in c.steps if st.get("overrun"))
     late = [st["lateness_ms"] for st in c.steps] if clock == "realtime" else []
-    sampled = len(c.inputs) + c.deadline_misses
-    misses = c.deadline_misses + sum(1 for lat in latency if lat > period * 1e3)
+    on_time = sum(1 for lat in latency if lat <= period * 1e3 + 1e-6)
+    samples = max(len(c.samples), len(answers))
+    frames = {direction: {"sent": sum(f.values()) - f.get("duplicated", 0),
+                          "delivered": sum(n for k, n in f.items() if k != "dropped"),
+                          "dropped": f.get("dropped", 0), "duplicated": f.get("duplicated", 0),
+                          "corrupted": f.get("corrupted", 0)}
+              for direction, f in c.fates.items()}
+    total = {k: sum(f[k] for f in frames.values()) for k in ("sent", "delivered", "dropped")}
     return {
         "latency_ms": _pcts(latency), "latency_wall_ms": _pcts(latency_wall),
         "jitter_ms": _pcts(jitter), "solve_ms": _pcts(c.solve_ms),
-        "deadline_miss_ratio": misses / sampled if sampled else 0.0,
+        "samples": samples, "deadline_misses": samples - on_time,
+        "deadline_miss_ratio": (samples - on_time) / samples if samples else 0.0,
         "overruns": overruns, "overrun_ratio": overruns / len(c.steps) if c.steps else 0.0,
         "step_lateness_ms": _pcts(late),
-        "frames": {"sent": c.frames["to_controller"], "delivered": c.frames["to_plant"],
-                   "dropped": c.seq_gaps},
+        "frames": {**total, **frames},
     }

@@ -5,9 +5,11 @@ from __future__ import annotations
 import base64
 import time
 
-from hil.plant_port import FrameEvent
+from hil.impair import Copy
 from testbench import log_schemas as ls
 from testbench.log_writer import RunLogWriter
+
+TOPIC_APPLIED = "/plant/applied"
 
 
 class Recorder:
@@ -17,6 +19,7 @@ class Recorder:
         self.w = writer
         self.link = link_name
         self.wall_t0 = wall_t0
+        self._applied: int | None = None
         self._ch = {topic: writer.channel(topic, name, fn())
                     for topic, (name, fn) in ls.STANDARD_TOPICS.items()}
         for direction in ls.DIRECTIONS:
@@ -30,22 +33,35 @@ class Recorder:
         self.w.write(self._ch[ls.TOPIC_PLANT_STATE], t, {"t": t, "signals": signals})
 
     def inputs(self, t: float, sample_t: float, signals: dict[str, float],
-               latency_wall_ms: float) -> None:
+               latency_wall_ms: float, source: str = "controller") -> None:
+        """A command as applied (before actuator faults): from the controller, answering
+        `sample_t`, or from the failsafe."""
         self.w.write(self._ch[ls.TOPIC_PLANT_INPUTS], t,
                      {"t": t, "sample_t": sample_t, "signals": signals,
-                      "latency_wall_ms": latency_wall_ms})
+                      "latency_wall_ms": latency_wall_ms, "source": source})
 
-    def frame(self, ev: FrameEvent) -> None:
-        """A frame the plant side sent or received. Without an impairment layer a frame is
-        delivered when the bench reads it, so its send and delivery times are the same."""
-        wall = ev.wall - self.wall_t0
-        sent = ev.direction == "to_controller"
-        msg = {"link": self.link, "direction": ev.direction, "msg_type": ev.msg_type,
-               "msg_id": ev.msg_id, "seq": ev.seq, "fate": "sent" if sent else "delivered",
-               "send_t": ev.sim_t, "deliver_t": None if sent else ev.sim_t,
-               "send_wall_s": wall, "deliver_wall_s": None if sent else wall,
-               "raw": base64.b64encode(ev.raw).decode(), "fields": ev.fields}
-        self.w.write(self._ch[ls.link_topic(self.link, ev.direction)], ev.sim_t, msg, wall)
+    def applied(self, t: float, signals: dict[str, float]) -> None:
+        """What the FMU's inputs are set to each step when actuator faults change them."""
+        if self._applied is None:
+            self._applied = self.w.channel(TOPIC_APPLIED, ls.SCHEMA_PLANT_INPUTS,
+                                           ls.plant_inputs_schema())
+        self.w.write(self._applied, t, {"t": t, "signals": signals})
+
+    def copy(self, direction: str, c: Copy) -> None:
+        """One copy of a frame and its fate, logged when the fate is decided."""
+        m = c.meta
+        deliver_wall = m.get("deliver_wall")
+        msg = {"link": self.link, "direction": direction, "msg_type": m.get("msg_type", ""),
+               "msg_id": m.get("msg_id", -1), "seq": m.get("seq", -1), "fate": c.fate,
+               "reason": c.reason, "frame_id": c.frame_id, "copy": c.copy,
+               "send_t": c.send_t, "deliver_t": c.deliver_t,
+               "send_wall_s": c.send_wall - self.wall_t0,
+               "deliver_wall_s": None if deliver_wall is None else deliver_wall - self.wall_t0,
+               "raw": base64.b64encode(c.frame.data).decode(), "fields": m.get("fields", {})}
+        if "rx_ok" in m:
+            msg["rx_ok"] = m["rx_ok"]
+        t = c.deliver_t if c.deliver_t is not None else c.send_t
+        self.w.write(self._ch[ls.link_topic(self.link, direction)], t, msg)
 
     def telemetry(self, t: float, sample_t: float, name: str, value: float) -> None:
         self.w.write(self._ch[ls.TOPIC_CONTROLLER_TELEMETRY], t,

@@ -14,14 +14,19 @@ from pathlib import Path
 
 from hil.binding import Binding, load_binding
 from hil.errors import ConfigError, ControllerError, HilError, LinkTimeout, Problem
+from hil.impair import DIRECTIONS, Impairment, ImpairmentSpec, link_rng
+from hil.impaired_link import ImpairedLink
 from hil.link import Address, UdpLink
 from hil.plant import FmuPlant
 from hil.plant_port import MavlinkPlantPort
 from testbench import log_schemas as ls
 from testbench.config import Scenario
+from testbench.controller_faults import schedule
 from testbench.controller_process import ControllerProcess, expand_command
+from testbench.failsafe import Failsafe
+from testbench.fault_config import check_tunable
 from testbench.log_writer import RunLogWriter
-from testbench.loop import LoopSettings, LoopStats, PlantLoop
+from testbench.loop import LoopParts, LoopSettings, LoopStats, PlantLoop
 from testbench.metrics import compute_metrics
 from testbench.plant_setup import resolve_fmu, start_values
 from testbench.recorder import Recorder
@@ -69,6 +74,9 @@ def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
     plant = FmuPlant(fmu_path, binding)
     try:
         values = start_values(scenario, binding, plant)
+        problems = check_tunable(scenario.faults.events, binding, plant.md, str(scenario.path))
+        if problems:
+            raise ConfigError(problems)
         out_dir.mkdir(parents=True, exist_ok=True)
         return _run(scenario, binding, plant, values, reference, out_dir, external, say)
     finally:
@@ -86,25 +94,27 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
         _write_header(writer, scenario, plant)
         recorder = Recorder(writer, LINK_NAME, wall_t0)
         plant.setup(values)
-        with UdpLink.listen(Address.parse(scenario.link.address)) as link:
-            port = MavlinkPlantPort(link, binding, recorder.frame)
+        with UdpLink.listen(Address.parse(scenario.link.address)) as udp:
+            link = _impaired(scenario, udp, recorder)
+            port = MavlinkPlantPort(link, binding)
             if external:
-                say(f"waiting for an external controller at {link.local_address} "
+                say(f"waiting for an external controller at {udp.local_address} "
                     f"(binding {binding.path})")
             else:
-                controller = _start_controller(scenario, binding, link, out_dir)
+                controller = _start_controller(scenario, binding, udp, out_dir)
                 pid = controller.pid
                 recorder.event(0.0, "controller_started", f"controller pid {pid}",
                                level=ls.LOG_INFO, pid=pid, argv=controller.argv)
             try:
                 _handshake(port, scenario, controller)
-                loop = PlantLoop(plant, port, recorder, _loop_settings(scenario),
-                                 controller.alive if controller else (lambda: True))
+                loop = PlantLoop(plant, port, link, recorder, _loop_settings(scenario),
+                                 _loop_parts(scenario, controller, plant, values))
                 stats = loop.run()
             except (LinkTimeout, ControllerError) as exc:
                 error = str(exc)
                 recorder.event(0.0, "abort", error, level=ls.LOG_ERROR)
             finally:
+                link.close()
                 if controller is not None:
                     controller.stop()
     except HilError as exc:
@@ -146,6 +156,26 @@ def _start_controller(scenario: Scenario, binding: Binding, link: UdpLink,
     return ControllerProcess(argv, out_dir / "controller.log")
 
 
+def _impaired(scenario: Scenario, udp: UdpLink, recorder: Recorder) -> ImpairedLink:
+    imps = {d: Impairment(scenario.impair.get(d, ImpairmentSpec()),
+                          link_rng(scenario.seed, LINK_NAME, d)) for d in DIRECTIONS}
+    return ImpairedLink(udp, imps["to_controller"], imps["to_plant"], recorder.copy,
+                        clock=lambda: 0.0)
+
+
+def _loop_parts(scenario: Scenario, controller: ControllerProcess | None, plant: FmuPlant,
+                values: dict[str, float]) -> LoopParts:
+    binding = scenario.binding
+    failsafe = (Failsafe(scenario.failsafe, list(binding.actuators))
+                if scenario.failsafe and binding else None)
+    declared = {v.name: v.start for v in plant.md.modelVariables}
+    starts = {v: float(values.get(v, declared.get(v) or 0.0))
+              for v in scenario.faults.parameter_vars}
+    return LoopParts(controller=controller, faults=scenario.faults, parameter_starts=starts,
+                     failsafe=failsafe, controller_schedule=schedule(scenario.controller_faults),
+                     compute_delay=scenario.compute_delay)
+
+
 def _handshake(port: MavlinkPlantPort, scenario: Scenario,
                controller: ControllerProcess | None) -> None:
     """Wait for the controller's HEARTBEAT before the first step (PX4's lockstep rule)."""
@@ -158,7 +188,8 @@ def _handshake(port: MavlinkPlantPort, scenario: Scenario,
             raise LinkTimeout(f"no HEARTBEAT from the controller within "
                               f"{scenario.controller.startup_timeout} s "
                               "(controller.startup_timeout)")
-        port.receive(0.0, 0.2)
+        for frame, _ in port.link.intake(0.2):
+            port.peek(frame)
 
 
 def _loop_settings(s: Scenario) -> LoopSettings:

@@ -159,7 +159,7 @@ def test_controller_dying_mid_run_aborts_with_reason(make_scenario, tmp_path):
     outcome = run_scenario(load_scenario(path), tmp_path / "quit", say=lambda *_: None)
     r = outcome.result
     assert r["verdict"] == "aborted" and outcome.exit_code == 1
-    assert "the controller process ended before answering t = 1.200 s" in r["reasons"][0]
+    assert "the controller process ended (exited with code 4) at t = 1.200 s" in r["reasons"][0]
     assert r["commands"] == 12 and r["sim_s"] == pytest.approx(1.2)
     events = [m.data for m in read_log(tmp_path / "quit" / "log.mcap", ["/events"])]
     assert events[-1]["kind"] == "abort"

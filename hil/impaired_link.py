@@ -1,0 +1,137 @@
+"""A transport with an impairment on each direction: frames wait in delay lines until due.
+
+The plant side owns both ends of the impairment: frames it sends are offered to the
+`to_controller` impairment and written to the transport when due; frames the controller sends
+are read from the transport at once (`intake`), offered to the `to_plant` impairment by the
+caller (`accept`, which decides their send time: lockstep stamps them with simulated time),
+and handed over when due (`due_to_plant`). Every copy's fate is reported to the observer once,
+when it is decided: at a drop, or at delivery.
+
+In lockstep the caller drives delivery (`pump_to_controller(now)`); in realtime a forwarder
+thread writes each frame at its due time, so delays are not rounded to the plant step.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+from hil.impair import Copy, DelayLine, Impairment
+from hil.link import Frame, Link
+
+Observer = Callable[[str, Copy], None]
+
+
+class ImpairedLink:
+    def __init__(self, inner: Link, to_controller: Impairment, to_plant: Impairment,
+                 observer: Observer, clock: Callable[[], float]) -> None:
+        self.inner = inner
+        self.imp = {"to_controller": to_controller, "to_plant": to_plant}
+        self.observer = observer
+        self.clock = clock
+        self._lines = {"to_controller": DelayLine(), "to_plant": DelayLine()}
+        self._lock = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._stop = False
+
+    # --- plant -> controller -------------------------------------------------------------
+
+    def send(self, frame: Frame, meta: dict, now: float | None = None) -> None:
+        """Offer a frame the plant sends. In lockstep the loop delivers it
+        (`next_to_controller`); in realtime the forwarder does, or this call when the
+        direction is unimpaired."""
+        now = self.clock() if now is None else now
+        wall = time.monotonic()
+        copies = self.imp["to_controller"].offer(frame, now, meta, wall)
+        with self._lock:
+            for c in copies:
+                if c.deliver_t is None:
+                    self.observer("to_controller", c)
+                else:
+                    self._lines["to_controller"].push(c)
+            self._lock.notify()
+        if self._thread is not None and self.imp["to_controller"].spec.is_null:
+            self.pump_to_controller(now)  # realtime, unimpaired: no thread hop
+
+    def send_direct(self, frame: Frame, meta: dict, now: float) -> None:
+        """Write a frame at once, past the impairment (control traffic such as POWEROFF)."""
+        copy = Copy(frame=frame, send_t=now, deliver_t=now, fate="delivered", frame_id=-1,
+                    reason="control", send_wall=time.monotonic(), meta=meta)
+        self.deliver_one(copy)
+
+    def pump_to_controller(self, now: float) -> list[Copy]:
+        """Write every copy due by `now` to the transport; returns them in delivery order."""
+        with self._lock:
+            due = self._lines["to_controller"].due(now)
+        for c in due:
+            self.deliver_one(c)
+        return due
+
+    def deliver_one(self, copy: Copy) -> None:
+        self.inner.send(copy.frame)
+        copy.meta["deliver_wall"] = time.monotonic()
+        self.observer("to_controller", copy)
+
+    def next_to_controller(self, now: float) -> Copy | None:
+        """Pop the next copy due by `now` without sending it (lockstep delivers one at a
+        time and waits for each answer)."""
+        with self._lock:
+            return self._lines["to_controller"].pop_due(now)
+
+    # --- controller -> plant -------------------------------------------------------------
+
+    def intake(self, timeout: float) -> list[tuple[Frame, float]]:
+        """Frames the controller has sent, with their wall arrival times."""
+        out = []
+        frame = self.inner.recv(timeout)
+        while frame is not None:
+            out.append((frame, time.monotonic()))
+            frame = self.inner.recv(0.0)
+        return out
+
+    def accept(self, frame: Frame, send_t: float, send_wall: float, meta: dict) -> None:
+        for c in self.imp["to_plant"].offer(frame, send_t, meta, send_wall):
+            if c.deliver_t is None:
+                self.observer("to_plant", c)
+            else:
+                self._lines["to_plant"].push(c)
+
+    def due_to_plant(self, now: float) -> list[Copy]:
+        """Copies due by `now`; the caller decodes, logs and applies them."""
+        return self._lines["to_plant"].due(now)
+
+    # --- realtime forwarding ---------------------------------------------------------------
+
+    def start_forwarder(self) -> None:
+        """Deliver to_controller copies at their due time from a thread (realtime)."""
+        self._thread = threading.Thread(target=self._forward, name="link-forwarder",
+                                        daemon=True)
+        self._thread.start()
+
+    def _forward(self) -> None:
+        line = self._lines["to_controller"]
+        while True:
+            with self._lock:
+                while not self._stop:
+                    nxt = line.next_due()
+                    now = self.clock()
+                    if nxt is not None and nxt <= now:
+                        break
+                    self._lock.wait(timeout=0.05 if nxt is None else max(0.0, nxt - now))
+                if self._stop:
+                    return
+                due = line.due(self.clock())
+            for c in due:
+                self.deliver_one(c)
+
+    def pending(self, direction: str) -> int:
+        return len(self._lines[direction])
+
+    def close(self) -> None:
+        with self._lock:
+            self._stop = True
+            self._lock.notify()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.inner.close()
