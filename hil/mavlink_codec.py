@@ -70,7 +70,12 @@ class MavlinkCodec:
             m.total_receive_errors += 1
             m.buf, m.buf_index = bytearray(), 0
             m.expected_length = mav.HEADER_LEN_V1 + 2
-        return [x for x in (msgs or []) if x.get_type() != "BAD_DATA"]
+        good = [x for x in (msgs or []) if not isinstance(x, mav.MAVLink_unknown)
+                and x.get_type() != "BAD_DATA"]
+        # an unknown message id cannot be CRC-checked (no CRC_EXTRA): from a peer that speaks
+        # this dialect it is a damaged id, so it counts as an error like a bad CRC
+        m.total_receive_errors += sum(isinstance(x, mav.MAVLink_unknown) for x in msgs or [])
+        return good
 
 
 def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:

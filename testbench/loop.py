@@ -117,18 +117,24 @@ class PlantLoop:
             t = self.t(k)
             w0 = time.monotonic()
             self._controller_faults(t)
+            if self._owed is not None and not self._paused:
+                # resumed: it answers the newest sample queued while it was stopped, before
+                # it sees anything newer, so the answer is the same in every run
+                owed, self._owed = self._owed, None
+                self._await_answer(owed, t)
             self._parameters(t)
+            self._take_delivered(t)  # what is due now applies before this step's sample
             if k % self.every == 0:
                 self._check_missed(t)
                 self._sample(t)
             self._deliver_to_controller(t, wait=True)
-            if self._owed is not None and not self._paused:
-                owed, self._owed = self._owed, None
-                self._await_answer(owed, t)
-            self.port.accept(self.link.intake(0.0), t)  # strays: answers after a pause
-            self.port.deliver(t, lambda item, t=t: self._handle(t, item))
+            self._take_delivered(t)
             self._step(k, t)
             self.rec.step(k, t, (time.monotonic() - w0) * 1e3, False, 0.0)
+
+    def _take_delivered(self, t: float) -> None:
+        self.port.accept(self.link.intake(0.0), t)  # strays, e.g. late answers
+        self.port.deliver(t, lambda item: self._handle(t, item))
 
     def _deliver_to_controller(self, t: float, wait: bool) -> None:
         """One copy at a time; after a new sample, wait for its answer (PX4 lockstep)."""

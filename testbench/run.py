@@ -214,4 +214,5 @@ def _result(scenario, binding, log_path, reference, stats: LoopStats, error: str
         "sim_s": stats.sim_s, "wall_s": stats.wall_s, "realtime_factor": rtf,
         "steps": stats.steps, "samples": stats.samples, "commands": stats.commands,
         "metrics": metrics, "controller": {"pid": pid}, "log": str(log_path),
+        "failsafe": {"activations": stats.failsafe_activations},
     }
