@@ -1,0 +1,362 @@
+"""CAN as a `Link`: classic frames over python-can (udp_multicast, socketcan, virtual).
+
+- `udp_multicast` (default): works between processes on a kernel without vcan. On Linux a
+  socket bound to a port receives every joined group's datagrams on that port
+  (IP_MULTICAST_ALL), so a run is isolated by its *port*, not only its group: `fresh()` picks
+  a random group in 239.255.0.0/16 (organisation-local scope, RFC 2365) and a port the
+  kernel reports free. Multicast loops back to the sender, so each link tags what it sends
+  (the packed `channel` field) and drops its own frames.
+- `socketcan`: a real or virtual (`vcan0`) SocketCAN interface where the kernel has one.
+- `virtual`: python-can's in-process bus, for tests.
+
+What the bus carries is checked on receive: remote, error and FD frames, unknown IDs and
+wrong lengths are counted and logged as rejections (never raised). Every frame seen (sent and
+received) is accounted for the bus load and, if `record`, kept for a candump/ASC export
+through python-can's own writers.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+import socket
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+from hil.errors import LinkError
+from hil.link import Frame, Link
+
+log = logging.getLogger(__name__)
+
+INTERFACES = ("udp_multicast", "socketcan", "virtual")
+DEFAULT_BITRATE = 1_000_000
+CLASSIC_MAX_DLC = 8
+STANDARD_ID_MAX = 0x7FF
+EXTENDED_ID_MAX = 0x1FFFFFFF
+
+
+# ---------------------------------------------------------------- addresses
+
+
+@dataclass(frozen=True)
+class CanAddress:
+    """`can:udp_multicast:GROUP:PORT` (IPv6 group in brackets), `can:socketcan:IFACE`,
+    `can:virtual:CHANNEL`."""
+
+    interface: str
+    channel: str
+    port: int | None = None
+
+    @classmethod
+    def parse(cls, text: str) -> CanAddress:
+        scheme, _, rest = text.partition(":")
+        interface, _, rest = rest.partition(":")
+        if scheme != "can" or interface not in INTERFACES or not rest:
+            raise ValueError(f"CAN address {text!r}: expected 'can:udp_multicast:GROUP:PORT', "
+                             "'can:socketcan:IFACE' or 'can:virtual:CHANNEL'")
+        if interface != "udp_multicast":
+            return cls(interface, rest)
+        if rest.startswith("["):
+            group, _, port = rest[1:].partition("]:")
+        else:
+            group, _, port = rest.rpartition(":")
+        if not group or not port.isdigit() or not 0 < int(port) <= 65535:
+            raise ValueError(f"CAN address {text!r}: expected GROUP:PORT with a port 1..65535 "
+                             "(an IPv6 group as [ff15::1]:PORT)")
+        return cls(interface, group, int(port))
+
+    @classmethod
+    def fresh(cls) -> CanAddress:
+        """A udp_multicast address of its own for one run (random group, free port)."""
+        group = f"239.255.{secrets.randbelow(256)}.{1 + secrets.randbelow(254)}"
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("", 0))
+            port = probe.getsockname()[1]
+        return cls("udp_multicast", group, port)
+
+    def __str__(self) -> str:
+        if self.interface != "udp_multicast":
+            return f"can:{self.interface}:{self.channel}"
+        group = f"[{self.channel}]" if ":" in self.channel else self.channel
+        return f"can:udp_multicast:{group}:{self.port}"
+
+
+# ---------------------------------------------------------------- bus load
+
+
+def frame_bits(dlc: int, extended: bool = False, data: bytes | None = None,
+               can_id: int = 0) -> int:
+    """Bits a classic data frame occupies on the wire, including the interframe space.
+
+    Fixed fields: SOF 1, ID 11 (+ SRR 1, IDE 1, ID 18 extended), RTR 1, IDE/r1 1, r0 1,
+    DLC 4, data 8 dlc, CRC 15, CRC delimiter 1, ACK 2, EOF 7, IFS 3 = 47 + 8 dlc (standard)
+    or 67 + 8 dlc (extended). Stuffing applies from SOF to the end of the CRC (34 + 8 dlc or
+    54 + 8 dlc bits). Without `data` the worst case is taken, floor((n - 1) / 4) stuff bits;
+    with `data` (and `can_id`) the stuff bits of that exact frame are counted.
+    """
+    fixed = (67 if extended else 47) + 8 * dlc
+    if data is None:
+        stuffed = (54 if extended else 34) + 8 * dlc
+        return fixed + (stuffed - 1) // 4
+    return fixed + _stuff_bits(_stuffed_region(can_id, extended, data[:dlc]))
+
+
+def _stuffed_region(can_id: int, extended: bool, data: bytes) -> list[int]:
+    def bits(value: int, n: int) -> list[int]:
+        return [(value >> (n - 1 - i)) & 1 for i in range(n)]
+
+    if extended:
+        head = [0, *bits(can_id >> 18, 11), 1, 1, *bits(can_id & 0x3FFFF, 18), 0, 0, 0]
+    else:
+        head = [0, *bits(can_id, 11), 0, 0, 0]
+    body = head + bits(len(data), 4) + [b for byte in data for b in bits(byte, 8)]
+    return body + bits(_crc15(body), 15)
+
+
+def _crc15(bits: list[int]) -> int:
+    crc = 0
+    for bit in bits:
+        feedback = bit ^ ((crc >> 14) & 1)
+        crc = (crc << 1) & 0x7FFF
+        if feedback:
+            crc ^= 0x4599
+    return crc
+
+
+def _stuff_bits(bits: list[int]) -> int:
+    """A stuff bit follows every 5 equal bits; it counts in the next run."""
+    count, run, last = 0, 0, None
+    for bit in bits:
+        if bit == last:
+            run += 1
+        else:
+            run, last = 1, bit
+        if run == 5:
+            count += 1
+            run, last = 1, 1 - bit  # the inserted complement starts a new run
+    return count
+
+
+class BusLoad:
+    """Bits on the bus over a sliding window, at a bit rate: the load a real bus would see."""
+
+    def __init__(self, bitrate: int = DEFAULT_BITRATE, window: float = 1.0,
+                 exact_stuffing: bool = False) -> None:
+        if bitrate <= 0 or window <= 0:
+            raise ValueError("bitrate and window must be positive")
+        self.bitrate, self.window, self.exact = bitrate, window, exact_stuffing
+        self._recent: deque[tuple[float, int]] = deque()
+        self._in_window = 0
+        self.frames = self.bits = 0
+        self.peak = 0.0
+        self.first: float | None = None
+        self.last: float | None = None
+
+    def add(self, t: float, frame: Frame) -> int:
+        """Account one frame seen at time t; returns its bits."""
+        extended = (frame.can_id or 0) > STANDARD_ID_MAX
+        data = frame.data if self.exact else None
+        n = frame_bits(len(frame.data), extended, data, frame.can_id or 0)
+        self.frames += 1
+        self.bits += n
+        self.first = t if self.first is None else self.first
+        self.last = t
+        self._recent.append((t, n))
+        self._in_window += n
+        self._expire(t)
+        self.peak = max(self.peak, self.load())
+        return n
+
+    def _expire(self, now: float) -> None:
+        while self._recent and self._recent[0][0] <= now - self.window:
+            self._in_window -= self._recent.popleft()[1]
+
+    def load(self, now: float | None = None) -> float:
+        """Fraction of the bit rate used over the window ending at `now` (default: last frame)."""
+        if now is not None:
+            self._expire(now)
+        return self._in_window / (self.bitrate * self.window)
+
+    def report(self, duration: float | None = None) -> dict:
+        """Totals and loads; the mean is over `duration` (default: first to last frame)."""
+        span = duration if duration is not None else (
+            (self.last - self.first) if self.first is not None else 0.0)
+        mean = self.bits / (self.bitrate * span) if span > 0 else 0.0
+        return {"bitrate": self.bitrate, "window_s": self.window, "frames": self.frames,
+                "bits": self.bits, "duration_s": span, "mean_load": mean,
+                "peak_load": self.peak, "window_load": self.load()}
+
+
+# ---------------------------------------------------------------- rejections
+
+
+class Rejections:
+    """Counted and logged rejections by reason; logs the first of each kind, then every
+    1000th, so a flood of bad frames cannot flood the log."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.counts: Counter[str] = Counter()
+        self.by_key: Counter[tuple[str, str]] = Counter()
+
+    def reject(self, reason: str, key: str, detail: str) -> None:
+        self.counts[reason] += 1
+        self.by_key[(reason, key)] += 1
+        n = self.by_key[(reason, key)]
+        if n == 1 or n % 1000 == 0:
+            log.warning("%s: rejected (%s, %s): %s [%d so far]", self.source, reason, key,
+                        detail, n)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+# ---------------------------------------------------------------- the link
+
+
+class CanLink(Link):
+    """One node on a CAN bus. `expected` maps each accepted CAN ID to its length (from the
+    DBC, `CanCodec.frame_lengths()`); None accepts every classic frame."""
+
+    def __init__(self, address: CanAddress | str, *, expected: Mapping[int, int] | None = None,
+                 bitrate: int = DEFAULT_BITRATE, window: float = 1.0,
+                 clock: Callable[[], float] = time.monotonic, record: bool = True,
+                 log_channel: str | None = None) -> None:
+        super().__init__()
+        self._closed = True  # until the bus is open: no warning from __del__ on failure
+        self.address = CanAddress.parse(address) if isinstance(address, str) else address
+        self.expected = dict(expected) if expected is not None else None
+        self.load = BusLoad(bitrate, window)
+        self.rejections = Rejections(str(self.address))
+        self.clock = clock
+        self.sent = self.received = 0
+        self._record = record
+        self._frames: list[can.Message] = []
+        self._tag = f"n{os.getpid()}x{secrets.token_hex(4)}"
+        self.log_channel = log_channel or (
+            self.address.channel if self.address.interface == "socketcan" else "can0")
+        self._bus = self._open()
+        self._closed = False
+
+    def _open(self) -> can.BusABC:
+        a = self.address
+        kwargs: dict = {"interface": a.interface, "channel": a.channel}
+        if a.interface == "udp_multicast":
+            kwargs |= {"port": a.port, "fd": False}
+        elif a.interface == "socketcan":
+            kwargs |= {"fd": False}
+        try:
+            return can.Bus(**kwargs)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            cause = exc.__cause__ or exc
+            raise LinkError(f"cannot open CAN bus {a}: {cause}") from exc
+
+    # -- sending
+
+    def send(self, frame: Frame) -> None:
+        """Put one classic frame on the bus; a frame that is not one raises LinkError."""
+        if frame.can_id is None or not 0 <= frame.can_id <= EXTENDED_ID_MAX:
+            raise LinkError(f"{self.address}: CAN frame needs an ID 0..0x1FFFFFFF, "
+                            f"got {frame.can_id!r}")
+        if len(frame.data) > CLASSIC_MAX_DLC:
+            raise LinkError(f"{self.address}: classic CAN carries at most 8 bytes, "
+                            f"ID 0x{frame.can_id:03X} has {len(frame.data)}")
+        msg = can.Message(arbitration_id=frame.can_id, data=frame.data,
+                          is_extended_id=frame.can_id > STANDARD_ID_MAX, is_fd=False,
+                          channel=self._tag if self.address.interface == "udp_multicast"
+                          else None)
+        try:
+            self._bus.send(msg)
+        except can.CanError as exc:
+            raise LinkError(f"{self.address}: send of ID 0x{frame.can_id:03X} failed: "
+                            f"{exc}") from exc
+        self.sent += 1
+        self._seen(frame, is_rx=False)
+
+    # -- receiving
+
+    def _recv_internal(self, timeout: float | None) -> Frame | None:
+        """Next acceptable frame; rejected ones are counted and skipped within the timeout."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                msg = self._bus.recv(left)
+            except can.CanOperationError as exc:  # e.g. an undecodable datagram on the port
+                self.rejections.reject("undecodable", "-", str(exc))
+                msg = None
+                if deadline is None:
+                    continue
+            if msg is not None:
+                frame = self._accept(msg)
+                if frame is not None:
+                    self.received += 1
+                    self._seen(frame, is_rx=True)
+                    return frame
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+
+    def _accept(self, msg: can.Message) -> Frame | None:
+        if self.address.interface == "udp_multicast" and msg.channel == self._tag:
+            return None  # our own frame, looped back by multicast
+        key = f"0x{msg.arbitration_id:03X}"
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
+            kind = "error" if msg.is_error_frame else "remote" if msg.is_remote_frame else "fd"
+            self.rejections.reject(f"{kind}_frame", key, f"{kind} frame, not a classic data frame")
+            return None
+        if self.expected is not None:
+            if msg.arbitration_id not in self.expected:
+                self.rejections.reject("unknown_id", key, "ID not in the DBC")
+                return None
+            want = self.expected[msg.arbitration_id]
+            if len(msg.data) != want:
+                self.rejections.reject("wrong_length", key,
+                                       f"{len(msg.data)} bytes, the DBC says {want}")
+                return None
+        return Frame(bytes(msg.data), msg.arbitration_id)
+
+    # -- accounting and export
+
+    def _seen(self, frame: Frame, is_rx: bool) -> None:
+        t = self.clock()
+        self.load.add(t, frame)
+        if self._record:
+            self._frames.append(can.Message(
+                timestamp=t, arbitration_id=frame.can_id or 0, data=frame.data,
+                is_extended_id=(frame.can_id or 0) > STANDARD_ID_MAX, is_rx=is_rx,
+                channel=self.log_channel))
+
+    @property
+    def frames(self) -> list[can.Message]:
+        """The frames seen so far (sent and received), oldest first."""
+        return list(self._frames)
+
+    def stats(self) -> dict:
+        """Counts, rejections and the bus load, for the run's result and log."""
+        return {"address": str(self.address), "sent": self.sent, "received": self.received,
+                "rejected": dict(self.rejections.counts), "bus_load": self.load.report()}
+
+    def export(self, path: str | Path) -> Path:
+        """Write the frames seen with python-can's writer for the suffix: `.log` (candump
+        -l format, readable by `cantools decode`), `.asc` (Vector ASC), `.blf`, `.csv`."""
+        path = Path(path)
+        try:
+            writer = can.Logger(path)
+        except ValueError as exc:
+            raise LinkError(f"{path}: {exc}") from exc
+        try:
+            for msg in self._frames:
+                writer.on_message_received(msg)
+        finally:
+            writer.stop()
+        return path
+
+    def _close(self) -> None:
+        self._bus.shutdown()
