@@ -25,7 +25,7 @@ from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 
-from benchmarks import bench_fmu, bench_loop, bench_mavlink, bench_nmpc
+from benchmarks import bench_audit, bench_fmu, bench_loop, bench_mavlink, bench_nmpc
 
 NMPC_P99_MS = 2.0
 NMPC_MIN_RATIO = 5.0
@@ -38,6 +38,7 @@ SIZES: dict[str, tuple[dict, dict]] = {
                     {"n_round_trips": 200, "n_codec": 2000}),
     "lockstep_case1": ({"duration": None}, {"duration": None}),
     "realtime_case1": ({"duration": 60.0}, {"duration": 5.0}),
+    "audit": ({"n_messages": 1_000_000}, {"n_messages": 100_000}),
 }
 
 
@@ -68,9 +69,13 @@ def realtime_case1(duration: float) -> dict:
     return bench_loop.realtime(duration)
 
 
+def audit(n_messages: int) -> dict:
+    return bench_audit.run(n_messages)
+
+
 SECTIONS: dict[str, Callable[..., dict]] = {
     "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt,
-    "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1,
+    "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1, "audit": audit,
 }
 
 

@@ -14,6 +14,10 @@ from pathlib import Path
 from hil.errors import ConfigError, Problem
 
 GROUPS = ("state", "actuators", "parameters")
+INTERFACES = ("auto", "cs", "me")
+METHODS = ("cvode", "euler", "rk4")
+HOLDS = ("zoh",)
+_SOLVER_KEYS = {"interface", "method", "step", "rtol", "hold"}
 _KEYS = {
     "state": {"var", "unit", "description"},
     "actuators": {"var", "unit", "channel", "scale", "limits", "description"},
@@ -44,6 +48,23 @@ class Signal:
 
 
 @dataclass(frozen=True)
+class SolverSettings:
+    """How a model-exchange FMU is integrated between communication points.
+
+    `interface` picks co-simulation or model exchange when an FMU has both (auto: CS first,
+    the exporter's own solver); `step` is the fixed step of euler/rk4 and the maximum step of
+    CVode (default: the communication step); inputs are held constant between communication
+    points (`hold = "zoh"`, the only hold the loop can honour without future commands).
+    """
+
+    interface: str = "auto"
+    method: str = "cvode"
+    step: float | None = None
+    rtol: float = 1e-6
+    hold: str = "zoh"
+
+
+@dataclass(frozen=True)
 class Binding:
     path: Path
     fmu: str
@@ -52,6 +73,7 @@ class Binding:
     state: dict[str, Signal] = field(default_factory=dict)
     actuators: dict[str, Signal] = field(default_factory=dict)
     parameters: dict[str, Signal] = field(default_factory=dict)
+    solver: SolverSettings = field(default_factory=SolverSettings)
 
     def all_signals(self) -> list[Signal]:
         return [*self.state.values(), *self.actuators.values(), *self.parameters.values()]
@@ -92,10 +114,41 @@ def load_binding(path: str | Path) -> Binding:
             problems.append(Problem(name, f"signals.{group}", None, f"one of {GROUPS}"))
     groups = {g: _parse_group(name, g, signals.get(g, {}), problems) for g in GROUPS}
     _check_channels(name, groups["actuators"], problems)
+    solver = _parse_solver(name, doc.get("solver", {}), problems)
     if problems:
         raise ConfigError(problems)
     return Binding(path=path.resolve(), fmu=fmu, fmi_version=int(fmi_version),
-                   vehicle=str(vehicle), **groups)
+                   vehicle=str(vehicle), solver=solver, **groups)
+
+
+def _parse_solver(file: str, table: object, problems: list[Problem]) -> SolverSettings:
+    """The `[solver]` table; only model-exchange FMUs use method, step and rtol."""
+    if not isinstance(table, dict):
+        problems.append(Problem(file, "solver", table, "a table (interface, method, step, "
+                                "rtol, hold)"))
+        return SolverSettings()
+    for extra in sorted(set(table) - _SOLVER_KEYS):
+        problems.append(Problem(file, f"solver.{extra}", table[extra],
+                                f"one of the keys {sorted(_SOLVER_KEYS)}"))
+    out = SolverSettings()
+    choices = {"interface": INTERFACES, "method": METHODS, "hold": HOLDS}
+    values: dict[str, object] = {}
+    for key, options in choices.items():
+        value = table.get(key, getattr(out, key))
+        if value not in options:
+            problems.append(Problem(file, f"solver.{key}", value, f"one of {list(options)}"))
+            value = getattr(out, key)
+        values[key] = value
+    for key in ("step", "rtol"):
+        if key not in table:
+            continue
+        value = table[key]
+        if (not isinstance(value, int | float) or isinstance(value, bool)
+                or not math.isfinite(value) or value <= 0):
+            problems.append(Problem(file, f"solver.{key}", value, "a positive number"))
+            continue
+        values[key] = float(value)
+    return SolverSettings(**values)
 
 
 def _parse_group(file: str, group: str, table: object, problems: list[Problem]) -> dict:

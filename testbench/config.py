@@ -53,6 +53,7 @@ class ControllerConfig:
     period: float = 0.1
     startup_timeout: float = 60.0
     response_timeout: float = 5.0
+    requires: tuple[str, ...] = ()  # signals the controller's message contract needs
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,12 @@ def _plant(c: _Checker, doc: dict, path: Path) -> PlantConfig:
 
 
 def _controller(c: _Checker, doc: dict) -> ControllerConfig:
-    t = c.table(doc, "controller", {"command", "period", "startup_timeout", "response_timeout"})
+    t = c.table(doc, "controller", {"command", "period", "startup_timeout", "response_timeout",
+                                    "requires"})
+    requires = t.get("requires", [])
+    if not isinstance(requires, list) or not all(isinstance(r, str) for r in requires):
+        c.bad("controller.requires", requires, "a list of signal names")
+        requires = []
     command = t.get("command")
     if (not isinstance(command, list) or not command
             or not all(isinstance(a, str) for a in command)):
@@ -252,7 +258,8 @@ def _controller(c: _Checker, doc: dict) -> ControllerConfig:
     return ControllerConfig(
         command=tuple(command), period=c.number(t, "controller.period", 0.1, lo=1e-4, hi=60.0),
         startup_timeout=c.number(t, "controller.startup_timeout", 60.0, positive=True),
-        response_timeout=c.number(t, "controller.response_timeout", 5.0, positive=True))
+        response_timeout=c.number(t, "controller.response_timeout", 5.0, positive=True),
+        requires=tuple(requires))
 
 
 def _link(c: _Checker, doc: dict) -> LinkConfig:

@@ -5,7 +5,9 @@ reader raises before the first message, and ``mcap.stream_reader.StreamReader`` 
 ``EndOfFile``/``CRCValidationError``/``struct.error`` at the first damaged record; it is a
 generator, so it cannot resume after that. Here the top-level record framing (opcode u8,
 length u64) is walked by hand and each record body is parsed with the mcap library's own
-record classes (``mcap.records``) and ``mcap.stream_reader.breakup_chunk`` with CRC checks, so:
+record classes (``mcap.records``); chunk contents are CRC-checked and split by a small loop
+here that leaves Message records as plain tuples (the hot path: ``iter_raw`` yields them with
+the JSON undecoded, for whole-log passes such as the audit), so:
 
 - a closed file reads like with the official reader (file order = write order);
 - a file cut at any byte yields every message of every complete chunk, then stops, and the
@@ -46,7 +48,6 @@ from mcap.records import (
     Footer,
     Header,
     McapRecord,
-    Message,
     MessageIndex,
     Metadata,
     MetadataIndex,
@@ -56,10 +57,20 @@ from mcap.records import (
 )
 from mcap.stream_reader import breakup_chunk
 
+try:
+    import zstandard as _zstd
+except ImportError:  # pragma: no cover - mcap depends on it
+    _zstd = None
+try:
+    import lz4.frame as _lz4
+except ImportError:  # pragma: no cover
+    _lz4 = None
+
 __all__ = [
     "AttachmentInfo",
     "LogMessage",
     "ReadSummary",
+    "iter_raw",
     "read_attachments",
     "read_log",
     "scan_log",
@@ -67,6 +78,7 @@ __all__ = [
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _HDR = struct.Struct("<BQ")
+_MSG = struct.Struct("<HIQQ")  # Message record: channel id, sequence, log time, publish time
 _MAX_UNCOMPRESSED = 1 << 30  # refuse absurd sizes from a damaged chunk header
 _RESYNC_WINDOW = 1 << 20
 
@@ -161,6 +173,7 @@ class _Walker:
         self.fallback_channels: dict[int, Channel] = {}
         self.fallback_schemas: dict[int, Schema] = {}
         self.unknown_channel_msgs: dict[int, int] = {}
+        self.topic_cache: dict[int, tuple[str, str]] = {}
 
     # -- public ---------------------------------------------------------------------------
     def records(self) -> Iterator[McapRecord]:
@@ -208,6 +221,9 @@ class _Walker:
                 s.chunks += 1
                 pos = end
                 continue
+            if opcode == Opcode.MESSAGE_INDEX:  # one entry per message, and nobody reads them
+                pos = end
+                continue
             body = self._read_at(pos + 9, length)
             try:
                 recs = self._parse(opcode, body, pos)
@@ -237,6 +253,19 @@ class _Walker:
                 else:
                     s.skipped.append(f"footer at byte {pos - 29} not followed by the magic")
                 return
+
+    def topic_of(self, channel_id: int) -> tuple[str, str] | None:
+        """(topic, schema name) of a channel id, cached: called once per message."""
+        info = self.topic_cache.get(channel_id)
+        if info is None:
+            ch, sc = self.channel(channel_id)
+            if ch is None:
+                self.unknown_channel_msgs[channel_id] = (
+                    self.unknown_channel_msgs.get(channel_id, 0) + 1
+                )
+                return None
+            info = self.topic_cache[channel_id] = (ch.topic, sc.name if sc is not None else "")
+        return info
 
     def channel(self, channel_id: int) -> tuple[Channel | None, Schema | None]:
         ch = self.channels.get(channel_id) or self.fallback_channels.get(channel_id)
@@ -286,7 +315,8 @@ class _Walker:
         stream = ReadDataStream(io.BytesIO(body))
         try:
             if opcode == Opcode.MESSAGE:
-                rec: McapRecord = Message.read(stream, len(body))
+                cid, seq, log_t, pub_t = _MSG.unpack_from(body, 0)
+                return [(cid, seq, log_t, pub_t, body[_MSG.size :])]  # type: ignore[list-item]
             else:
                 rec = _PARSERS[opcode](stream)
         except Exception as e:  # noqa: BLE001 - struct/EndOfFile/Unicode errors alike
@@ -314,12 +344,14 @@ class _Walker:
         if chunk.uncompressed_size > _MAX_UNCOMPRESSED:
             raise _Corrupt(f"implausible uncompressed size {chunk.uncompressed_size}")
         try:
-            recs = breakup_chunk(chunk, validate_crc=True)
+            recs = _split_chunk(_chunk_data(chunk))
+        except _Corrupt:
+            raise
         except Exception as e:  # noqa: BLE001 - CRC, decompression, struct errors
             raise _Corrupt(f"chunk unreadable ({type(e).__name__}: {e})") from e
         self.s.chunks += 1
         for r in recs:
-            if isinstance(r, (Schema, Channel)):
+            if type(r) is not tuple:
                 self._define(r)
         return recs
 
@@ -328,6 +360,7 @@ class _Walker:
             self.schemas[rec.id] = rec
         elif isinstance(rec, Channel):
             self.channels[rec.id] = rec
+            self.topic_cache.pop(rec.id, None)
             sc = self.schemas.get(rec.schema_id) or self.fallback_schemas.get(rec.schema_id)
             self.s.channels[rec.topic] = sc.name if sc is not None else ""
 
@@ -391,6 +424,49 @@ class _Walker:
         return None
 
 
+def _chunk_data(chunk: Chunk) -> bytes:
+    """Uncompressed chunk content, CRC-checked (as mcap's breakup_chunk, without its stream)."""
+    if chunk.compression == "zstd":
+        if _zstd is None:
+            raise _Corrupt("zstd chunk but no zstandard package")
+        data = _zstd.ZstdDecompressor().decompress(
+            chunk.data, max_output_size=chunk.uncompressed_size
+        )
+    elif chunk.compression == "lz4":
+        if _lz4 is None:
+            raise _Corrupt("lz4 chunk but no lz4 package")
+        data = _lz4.decompress(chunk.data)
+    else:
+        data = chunk.data
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise _Corrupt("chunk CRC mismatch")
+    return data
+
+
+def _split_chunk(data: bytes) -> list[Any]:
+    """Records of a chunk: Message records as plain tuples
+    ``(channel_id, sequence, log_time_ns, publish_time_ns, data)`` (no object per message:
+    this is the hot loop of reading a log), Schema and Channel records as mcap records."""
+    out: list[Any] = []
+    append = out.append
+    unpack_hdr, unpack_msg = _HDR.unpack_from, _MSG.unpack_from
+    pos, n = 0, len(data)
+    msg_op = int(Opcode.MESSAGE)
+    while pos < n:
+        opcode, length = unpack_hdr(data, pos)
+        start = pos + 9
+        pos = start + length
+        if pos > n:
+            raise _Corrupt(f"record 0x{opcode:02x} runs past the end of its chunk")
+        if opcode == msg_op:
+            cid, seq, log_t, pub_t = unpack_msg(data, start)
+            append((cid, seq, log_t, pub_t, data[start + 22 : pos]))
+        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+            stream = ReadDataStream(io.BytesIO(data[start:pos]))
+            append(Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream))
+    return out
+
+
 def _name(opcode: int) -> str:
     try:
         return Opcode(opcode).name.lower().replace("_", " ")
@@ -405,6 +481,50 @@ def _file_size(f: IO[bytes]) -> int:
     return size
 
 
+def _raw(path: Path | str, s: ReadSummary, wanted: frozenset[str] | None) -> Iterator[tuple]:
+    """(topic, schema name, log ns, publish ns, sequence, data bytes) in file order; counts
+    every message of a wanted topic into the summary."""
+    s.path = str(path)
+    counts = s.message_counts
+    with open(path, "rb") as f:
+        s.file_size = size = _file_size(f)
+        w = _Walker(f, size, s)
+        topic_of = w.topic_of
+        first = last = None
+        for rec in w.records():
+            if type(rec) is not tuple:
+                continue
+            info = topic_of(rec[0])
+            if info is None:
+                continue
+            topic = info[0]
+            if wanted is not None and topic not in wanted:
+                continue
+            counts[topic] = counts.get(topic, 0) + 1
+            log_t = rec[2]
+            if first is None:
+                first = log_t
+            last = log_t
+            yield topic, info[1], log_t, rec[3], rec[1], rec[4]
+        w.finish()
+        if first is not None:
+            s.first_log_time_s, s.last_log_time_s = first / 1e9, last / 1e9
+
+
+def iter_raw(
+    path: Path | str, topics: Iterable[str] | None = None, summary: ReadSummary | None = None
+) -> Iterator[tuple[str, int, int, bytes]]:
+    """``(topic, log_time_ns, publish_time_ns, data)`` in file order, JSON left undecoded.
+
+    The fast path for whole-log passes (the audit): a caller decodes only the topics whose
+    fields it needs. Same tolerance of damage and the same ``ReadSummary`` as ``read_log``.
+    """
+    s = summary if summary is not None else ReadSummary()
+    wanted = None if topics is None else frozenset(topics)
+    for topic, _, log_t, pub_t, _, data in _raw(path, s, wanted):
+        yield topic, log_t, pub_t, data
+
+
 def read_log(
     path: Path | str, topics: Iterable[str] | None = None, summary: ReadSummary | None = None
 ) -> Iterator[LogMessage]:
@@ -414,68 +534,27 @@ def read_log(
     learn, after the iteration, whether the file was truncated and what was skipped.
     """
     s = summary if summary is not None else ReadSummary()
-    s.path = str(path)
     wanted = None if topics is None else frozenset(topics)
-    with open(path, "rb") as f:
-        s.file_size = size = _file_size(f)
-        w = _Walker(f, size, s)
-        loads = json.loads
-        for rec in w.records():
-            if type(rec) is not Message:
-                continue
-            ch, sc = w.channel(rec.channel_id)
-            if ch is None:
-                w.unknown_channel_msgs[rec.channel_id] = (
-                    w.unknown_channel_msgs.get(rec.channel_id, 0) + 1
-                )
-                continue
-            topic = ch.topic
-            if wanted is not None and topic not in wanted:
-                continue
-            try:
-                data = loads(rec.data)
-            except ValueError as e:
-                s.skipped.append(f"{topic} seq {rec.sequence}: undecodable JSON ({e})")
-                continue
-            t = rec.log_time / 1e9
-            s.message_counts[topic] = s.message_counts.get(topic, 0) + 1
-            if s.first_log_time_s is None:
-                s.first_log_time_s = t
-            s.last_log_time_s = t
-            yield LogMessage(
-                topic,
-                t,
-                rec.publish_time,
-                rec.sequence,
-                data,
-                rec.log_time,
-                sc.name if sc is not None else "",
-            )
-        w.finish()
+    loads = json.loads
+    for topic, schema, log_t, pub_t, seq, raw in _raw(path, s, wanted):
+        try:
+            data = loads(raw)
+        except ValueError as e:
+            s.message_counts[topic] -= 1
+            s.skipped.append(f"{topic} seq {seq}: undecodable JSON ({e})")
+            continue
+        yield LogMessage(topic, log_t / 1e9, pub_t, seq, data, log_t, schema)
 
 
 def scan_log(path: Path | str) -> ReadSummary:
     """Counts per topic, attachments, metadata and damage notes, without decoding JSON."""
-    s = ReadSummary(path=str(path))
-    with open(path, "rb") as f:
-        s.file_size = size = _file_size(f)
-        w = _Walker(f, size, s)
-        for rec in w.records():
-            if type(rec) is not Message:
-                continue
-            ch, _ = w.channel(rec.channel_id)
-            if ch is None:
-                w.unknown_channel_msgs[rec.channel_id] = (
-                    w.unknown_channel_msgs.get(rec.channel_id, 0) + 1
-                )
-                continue
-            s.message_counts[ch.topic] = s.message_counts.get(ch.topic, 0) + 1
-            t = rec.log_time / 1e9
-            if s.first_log_time_s is None or t < s.first_log_time_s:
-                s.first_log_time_s = t
-            if s.last_log_time_s is None or t > s.last_log_time_s:
-                s.last_log_time_s = t
-        w.finish()
+    s = ReadSummary()
+    lo = hi = None
+    for _, _, log_t, _, _, _ in _raw(path, s, None):
+        lo = log_t if lo is None or log_t < lo else lo
+        hi = log_t if hi is None or log_t > hi else hi
+    if lo is not None:
+        s.first_log_time_s, s.last_log_time_s = lo / 1e9, hi / 1e9
     return s
 
 

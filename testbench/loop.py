@@ -251,7 +251,7 @@ class PlantLoop:
         if changes:
             self.plant.set_values(changes)
         for tr in faults.transitions(t):
-            self.rec.event(t, tr.kind, tr.message, **tr.details)
+            self.rec.event(t, tr.kind, tr.message, level=ls.LOG_INFO, details=tr.details)
 
     def _sample(self, t: float) -> None:
         if t >= self._next_heartbeat - 1e-9:

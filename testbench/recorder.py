@@ -74,7 +74,7 @@ class Recorder:
                       "lateness_ms": lateness_ms})
 
     def event(self, t: float, kind: str, message: str, level: int = ls.LOG_WARNING,
-              **details) -> None:
+              details: dict | None = None, **more) -> None:
         self.w.write(self._ch[ls.TOPIC_EVENTS], t,
-                     ls.event_message(t, level, message, "testbench", kind, details,
-                                      wall_s=self._wall()))
+                     ls.event_message(t, level, message, "testbench", kind,
+                                      {**(details or {}), **more}, wall_s=self._wall()))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import platform
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,6 +120,9 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
                     controller.stop()
     except HilError as exc:
         error = str(exc)
+    except Exception as exc:  # a bug must not lose the run: error verdict, log kept
+        (out_dir / "error.txt").write_text(traceback.format_exc())
+        error = f"internal error: {exc!r} (traceback in {out_dir / 'error.txt'})"
     finally:
         writer.close()
     if controller is not None and (error or stats.aborted):
@@ -126,6 +130,8 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
         if tail:
             error = (error or stats.aborted) + f"\ncontroller output (last lines):\n{tail}"
     result = _result(scenario, binding, log_path, reference, stats, error, pid)
+    result["fmu_log"] = plant.log_messages
+    result["fmu_warnings"] = plant.warnings
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     return RunOutcome(result, out_dir)
 
@@ -135,7 +141,7 @@ def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant) -> 
 
     writer.metadata(ls.METADATA_RUN, {
         "scenario": scenario.name, "seed": str(scenario.seed), "clock": scenario.clock,
-        "fmu": str(plant.fmu_path), "fmi_version": str(plant.version),
+        "fmu": str(plant.fmu_path), "fmi_version": str(plant.version), "fmu_kind": plant.kind,
         "python": platform.python_version(), "fmpy": fmpy.__version__,
         "controller_period": str(scenario.controller.period),
         "plant_step": str(scenario.plant.step),

@@ -6,4 +6,6 @@ To add a subcommand, add its module here: nothing else in the CLI changes."""
 SUBCOMMANDS = (
     "testbench.commands.run",
     "testbench.commands.build",
+    "testbench.commands.audit",
+    "testbench.commands.inspect",
 )
