@@ -25,7 +25,15 @@ from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 
-from benchmarks import bench_audit, bench_fmu, bench_loop, bench_mavlink, bench_nmpc
+from benchmarks import (
+    bench_audit,
+    bench_fmu,
+    bench_impair,
+    bench_loop,
+    bench_mavlink,
+    bench_nmpc,
+    bench_rov_nmpc,
+)
 
 NMPC_P99_MS = 2.0
 NMPC_MIN_RATIO = 5.0
@@ -39,6 +47,8 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "lockstep_case1": ({"duration": None}, {"duration": None}),
     "realtime_case1": ({"duration": 60.0}, {"duration": 5.0}),
     "audit": ({"n_messages": 1_000_000}, {"n_messages": 100_000}),
+    "impairment": ({"n_frames": 20000}, {"n_frames": 2000}),
+    "rov_nmpc": ({"n_samples": 3000, "n_ipopt": 500}, {"n_samples": 300, "n_ipopt": 50}),
 }
 
 
@@ -73,9 +83,18 @@ def audit(n_messages: int) -> dict:
     return bench_audit.run(n_messages)
 
 
+def impairment(n_frames: int) -> dict:
+    return bench_impair.run(n_frames)
+
+
+def rov_nmpc(n_samples: int, n_ipopt: int) -> dict:
+    return bench_rov_nmpc.run(n_samples=n_samples, n_ipopt=n_ipopt)
+
+
 SECTIONS: dict[str, Callable[..., dict]] = {
     "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt,
     "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1, "audit": audit,
+    "impairment": impairment, "rov_nmpc": rov_nmpc,
 }
 
 

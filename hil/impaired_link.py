@@ -34,6 +34,7 @@ class ImpairedLink:
         self._lock = threading.Condition()
         self._thread: threading.Thread | None = None
         self._stop = False
+        self.realtime = False
 
     # --- plant -> controller -------------------------------------------------------------
 
@@ -69,8 +70,12 @@ class ImpairedLink:
         return due
 
     def deliver_one(self, copy: Copy) -> None:
+        """Write one copy. In realtime its delivery time is when it actually went out (the
+        schedule plus what the operating system added); in lockstep, exactly when due."""
         self.inner.send(copy.frame)
         copy.meta["deliver_wall"] = time.monotonic()
+        if self.realtime:
+            copy.deliver_t = max(copy.deliver_t, self.clock())
         self.observer("to_controller", copy)
 
     def next_to_controller(self, now: float) -> Copy | None:
@@ -98,13 +103,19 @@ class ImpairedLink:
                 self._lines["to_plant"].push(c)
 
     def due_to_plant(self, now: float) -> list[Copy]:
-        """Copies due by `now`; the caller decodes, logs and applies them."""
-        return self._lines["to_plant"].due(now)
+        """Copies due by `now`; the caller decodes, logs and applies them (in realtime at
+        `now`, the plant step that takes them)."""
+        due = self._lines["to_plant"].due(now)
+        if self.realtime:
+            for c in due:
+                c.deliver_t = max(c.deliver_t, now)
+        return due
 
     # --- realtime forwarding ---------------------------------------------------------------
 
     def start_forwarder(self) -> None:
         """Deliver to_controller copies at their due time from a thread (realtime)."""
+        self.realtime = True
         self._thread = threading.Thread(target=self._forward, name="link-forwarder",
                                         daemon=True)
         self._thread.start()
@@ -125,13 +136,27 @@ class ImpairedLink:
             for c in due:
                 self.deliver_one(c)
 
+    def abandon(self, reason: str = "in flight at end of run") -> None:
+        """Report the copies still in the delay lines as dropped: they never arrived."""
+        for direction, line in self._lines.items():
+            with self._lock:
+                left = line.due(float("inf"))
+            for c in left:
+                c.deliver_t, c.fate, c.reason = None, "dropped", reason
+                self.observer(direction, c)
+
     def pending(self, direction: str) -> int:
         return len(self._lines[direction])
 
-    def close(self) -> None:
+    def stop_forwarder(self) -> None:
+        """Stop delivering (realtime); safe to call twice or when none was started."""
         with self._lock:
             self._stop = True
             self._lock.notify()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def close(self) -> None:
+        self.stop_forwarder()
         self.inner.close()

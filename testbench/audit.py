@@ -69,10 +69,11 @@ def pct(values: Any) -> dict[str, float | int | None]:
     """n, p50, p95, p99, max and mean of a float array (None when empty)."""
     a = np.asarray(values, dtype=float)
     if a.size == 0:
-        return {"n": 0, "p50": None, "p95": None, "p99": None, "max": None, "mean": None}
+        return {"n": 0, "p50": None, "p95": None, "p99": None, "max": None, "mean": None,
+                "std": None}
     p50, p95, p99 = np.percentile(a, (50, 95, 99))
     return {"n": int(a.size), "p50": float(p50), "p95": float(p95), "p99": float(p99),
-            "max": float(a.max()), "mean": float(a.mean())}
+            "max": float(a.max()), "mean": float(a.mean()), "std": float(a.std())}
 
 
 class Times:
@@ -196,8 +197,8 @@ class MavlinkDetector:
         self.events = LinkEvents()
         self.received = self.corrupted = 0
 
-    def feed(self, t: float, raw: bytes) -> None:
-        """One delivered datagram."""
+    def feed(self, t: float, raw: bytes) -> list:
+        """One delivered datagram; returns the messages that arrived intact."""
         self.received += 1
         p = self.mav
         try:
@@ -220,6 +221,7 @@ class MavlinkDetector:
             if st is None:
                 st = self.streams[key] = SeqStream()
             st.see(m.get_seq(), t, self.events)
+        return good
 
     def report(self) -> dict[str, Any]:
         tot = {k: sum(s.report()[k] for s in self.streams.values())
@@ -322,6 +324,7 @@ class _Pass:
         self.link_types: dict[str, dict[str, Times]] = {}
         self.detectors: dict[str, MavlinkDetector] = {}
         self.undelivered: dict[str, int] = {}
+        self.ages: dict[str, array] = {}  # topic -> sample age at delivery, ms
         self.period = period
         self.samples: _Samples | None = _Samples(period) if period else None
         self.early_samples: list[tuple[int, float, float]] = []  # before the period is known
@@ -400,7 +403,10 @@ class _Pass:
             raw = _b64(d.get("raw") or "")
         except (ValueError, TypeError):
             raw = b""
-        det.feed(deliver_t, raw)
+        for m in det.feed(deliver_t, raw):
+            if m.get_type() == "ODOMETRY":  # its own timestamp says when it was sampled
+                self.ages.setdefault(topic, array("d")).append(
+                    (deliver_t - m.time_usec * 1e-6) * 1e3)
 
     def _sample(self, usec: int, send_t: float, send_wall: float) -> None:
         if self.samples is None:
@@ -572,6 +578,8 @@ def _link_report(p: _Pass, series: dict[str, Any]) -> dict[str, Any]:
         rep: dict[str, Any] = {"link": parsed[0], "direction": parsed[1]}
         rep.update(det.report() if det is not None else MavlinkDetector().report())
         rep["records_without_delivery"] = p.undelivered.get(topic, 0)
+        if topic in p.ages:  # one-way delay: delivery time minus the sample's own timestamp
+            rep["sample_age_ms"] = pct(np.frombuffer(p.ages[topic], dtype=float))
         rep["msg_types"] = {k: tm.stats() for k, tm in sorted(p.link_types.get(topic, {}).items())}
         out[topic] = rep
         if det is not None:

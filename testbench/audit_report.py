@@ -84,6 +84,10 @@ def format_table(r: dict[str, Any]) -> str:
     lat, dl, co, rt = r["latency"], r["deadline"], r["controller"], r["realtime"]
     rows = [("latency sim ms", _p(lat["sim_ms"]) + f"  ({lat['commands']} commands)"),
             ("latency wall ms", _p(lat["wall_ms"])),
+            *[(f"sample age ms {lk['direction']}", _p(lk["sample_age_ms"])
+               + f"  (mean {_f(lk['sample_age_ms']['mean'])}, std "
+                 f"{_f(lk['sample_age_ms']['std'])})")
+              for lk in r["link"].values() if lk.get("sample_age_ms")],
             ("solve ms", _p(co["solve_ms"]) + f"  (status != 0: {co['status_nonzero']})"),
             ("deadline misses", f"{dl['misses']} of {dl['samples']} samples "
                                 f"(ratio {_f(dl['ratio'])}; late {dl['late']}, never "

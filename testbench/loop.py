@@ -105,6 +105,8 @@ class PlantLoop:
             self.stats.wall_s = time.monotonic() - wall0
             if self._paused and self.p.controller is not None:
                 self.p.controller.resume()
+            self.link.stop_forwarder()
+            self.link.abandon()
             self.port.send_poweroff(self.stats.sim_s)
             if self.p.failsafe is not None:
                 self.stats.failsafe_activations = self.p.failsafe.activations
