@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 from hil import mavlink_codec as mc
 from hil.binding import Binding
@@ -34,12 +35,33 @@ class Telemetry:
 Handler = Callable[[Command | Telemetry], None]
 
 
+class PlantPort(Protocol):
+    """What the plant loop needs of a transport's plant side (MAVLink, CAN, ...).
+
+    Frame descriptions (`meta`) carry `is_sample` and `sample_t` on the frame that marks a
+    sample (the one the controller answers), and `answers` (a sample time) on command frames.
+    """
+
+    link: ImpairedLink
+    controller_seen: bool
+
+    def send_sample(self, t: float, state: dict[str, float]) -> None: ...
+    def send_heartbeat(self, t: float) -> None: ...
+    def send_poweroff(self, t: float) -> None: ...
+    def peek(self, frame: Frame) -> dict: ...
+    def answered(self, metas: list[dict], sample_t: float) -> bool: ...
+    def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]: ...
+    def deliver(self, now: float, handle: Handler) -> int: ...
+
+
 def describe(msg) -> dict:
     """What the log records of a message, and what the loop matches answers by."""
     meta = {"msg_type": msg.get_type(), "msg_id": msg.get_msgId(), "seq": msg.get_seq(),
             "fields": mc.log_fields(msg)}
-    if meta["msg_type"] in ("ODOMETRY", "HIL_ACTUATOR_CONTROLS"):
-        meta["sample_t"] = msg.time_usec * 1e-6
+    if meta["msg_type"] == "ODOMETRY":
+        meta["sample_t"], meta["is_sample"] = msg.time_usec * 1e-6, True
+    elif meta["msg_type"] == "HIL_ACTUATOR_CONTROLS":
+        meta["answers"] = msg.time_usec * 1e-6
     return meta
 
 
@@ -85,6 +107,10 @@ class MavlinkPlantPort:
         if meta["msg_type"] == "HEARTBEAT":
             self.controller_seen = True
         return meta
+
+    def answered(self, metas: list[dict], sample_t: float) -> bool:
+        """One HIL_ACTUATOR_CONTROLS naming the sample is the whole answer."""
+        return any(abs(m.get("answers", -1.0) - sample_t) < 5e-7 for m in metas)
 
     def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]:
         """Hand frames the controller sent at `send_t` to the to_plant impairment."""

@@ -18,7 +18,7 @@ from hil.faults import FaultSet
 from hil.impair import Copy
 from hil.impaired_link import ImpairedLink
 from hil.plant import FmuPlant
-from hil.plant_port import Command, MavlinkPlantPort, Telemetry
+from hil.plant_port import Command, PlantPort, Telemetry
 from testbench import log_schemas as ls
 from testbench.controller_faults import ComputeDelay, Transition
 from testbench.failsafe import Failsafe
@@ -68,7 +68,7 @@ class LoopParts:
 
 
 class PlantLoop:
-    def __init__(self, plant: FmuPlant, port: MavlinkPlantPort, link: ImpairedLink,
+    def __init__(self, plant: FmuPlant, port: PlantPort, link: ImpairedLink,
                  recorder: Recorder, settings: LoopSettings, parts: LoopParts) -> None:
         self.plant, self.port, self.link, self.rec = plant, port, link, recorder
         self.s = settings
@@ -143,7 +143,7 @@ class PlantLoop:
         while (copy := self.link.next_to_controller(t)) is not None:
             self.link.deliver_one(copy)
             sample_t = copy.meta.get("sample_t")
-            if (not wait or copy.meta["msg_type"] != "ODOMETRY" or copy.fate == "corrupted"
+            if (not wait or not copy.meta.get("is_sample") or copy.fate == "corrupted"
                     or sample_t <= self._newest_delivered):
                 continue
             self._newest_delivered = sample_t
@@ -181,8 +181,7 @@ class PlantLoop:
                                 f"{self.s.response_timeout} s (controller.response_timeout)")
             frames = self.link.intake(min(remaining, 0.2))
             got += [(f, w, self.port.peek(f)) for f, w in frames]
-            if any(m["msg_type"] == "HIL_ACTUATOR_CONTROLS" and
-                   abs(m["sample_t"] - sample_t) < 5e-7 for _, _, m in got):
+            if self.port.answered([m for _, _, m in got], sample_t):
                 break
             if not frames and not self._answering():
                 break
@@ -286,7 +285,7 @@ class PlantLoop:
             self._missed.discard(older)
         self._missed.discard(key)
         self._last_applied = key
-        self._nominal = dict(cmd.values)
+        self._nominal.update(cmd.values)  # a transport may carry a command in parts
         self.stats.commands += 1
         if self.p.failsafe is not None and self.p.failsafe.command_arrived(t):
             self.rec.event(t, "failsafe_off", "valid command again: failsafe released",
