@@ -11,16 +11,20 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.can_binding import CanBinding, load_can_binding
 from hil.errors import ConfigError, Problem
 
 GROUPS = ("state", "actuators", "parameters")
 INTERFACES = ("auto", "cs", "me")
 METHODS = ("cvode", "euler", "rk4")
 HOLDS = ("zoh",)
+TRANSPORTS = ("mavlink", "can")
+_TOP_KEYS = {"fmu", "fmi_version", "vehicle", "signals", "solver", "transport", "can"}
 _SOLVER_KEYS = {"interface", "method", "step", "rtol", "hold"}
 _KEYS = {
-    "state": {"var", "unit", "description"},
-    "actuators": {"var", "unit", "channel", "scale", "limits", "description"},
+    "state": {"var", "unit", "description", "message", "signal"},
+    "actuators": {"var", "unit", "channel", "scale", "limits", "description", "message",
+                  "signal", "status"},
     "parameters": {"var", "unit", "description"},
 }
 
@@ -74,6 +78,8 @@ class Binding:
     actuators: dict[str, Signal] = field(default_factory=dict)
     parameters: dict[str, Signal] = field(default_factory=dict)
     solver: SolverSettings = field(default_factory=SolverSettings)
+    transport: str = "mavlink"
+    can: CanBinding | None = None  # the DBC mapping, when transport = "can"
 
     def all_signals(self) -> list[Signal]:
         return [*self.state.values(), *self.actuators.values(), *self.parameters.values()]
@@ -112,13 +118,33 @@ def load_binding(path: str | Path) -> Binding:
     for group in signals:
         if group not in GROUPS:
             problems.append(Problem(name, f"signals.{group}", None, f"one of {GROUPS}"))
-    groups = {g: _parse_group(name, g, signals.get(g, {}), problems) for g in GROUPS}
-    _check_channels(name, groups["actuators"], problems)
+    transport = doc.get("transport", "mavlink")
+    if transport not in TRANSPORTS:
+        problems.append(Problem(name, "transport", transport, f"one of {list(TRANSPORTS)}"))
+        transport = "mavlink"
+    for extra in sorted(set(doc) - _TOP_KEYS):
+        problems.append(Problem(name, extra, doc[extra], f"one of the keys {sorted(_TOP_KEYS)}"))
+    groups = {g: _parse_group(name, g, signals.get(g, {}), problems, transport)
+              for g in GROUPS}
+    can = None
+    if transport == "can":
+        can = _can(path, problems)
+    else:
+        _check_channels(name, groups["actuators"], problems)
     solver = _parse_solver(name, doc.get("solver", {}), problems)
     if problems:
         raise ConfigError(problems)
     return Binding(path=path.resolve(), fmu=fmu, fmi_version=int(fmi_version),
-                   vehicle=str(vehicle), solver=solver, **groups)
+                   vehicle=str(vehicle), solver=solver, transport=transport, can=can, **groups)
+
+
+def _can(path: Path, problems: list[Problem]) -> CanBinding | None:
+    """The CAN mapping ([can] table, message/signal on each signal), checked by its loader."""
+    try:
+        return load_can_binding(path)
+    except ConfigError as exc:
+        problems.extend(exc.problems)
+        return None
 
 
 def _parse_solver(file: str, table: object, problems: list[Problem]) -> SolverSettings:
@@ -151,7 +177,8 @@ def _parse_solver(file: str, table: object, problems: list[Problem]) -> SolverSe
     return SolverSettings(**values)
 
 
-def _parse_group(file: str, group: str, table: object, problems: list[Problem]) -> dict:
+def _parse_group(file: str, group: str, table: object, problems: list[Problem],
+                 transport: str = "mavlink") -> dict:
     if not isinstance(table, dict):
         problems.append(Problem(file, f"signals.{group}", table, "a table of signals"))
         return {}
@@ -164,14 +191,14 @@ def _parse_group(file: str, group: str, table: object, problems: list[Problem]) 
         for extra in set(spec) - _KEYS[group]:
             problems.append(Problem(file, f"{key}.{extra}", spec[extra],
                                     f"one of the keys {sorted(_KEYS[group])}"))
-        sig = _parse_signal(file, group, sig_name, spec, problems)
+        sig = _parse_signal(file, group, sig_name, spec, problems, transport)
         if sig is not None:
             out[sig_name] = sig
     return out
 
 
 def _parse_signal(file: str, group: str, name: str, spec: dict,
-                  problems: list[Problem]) -> Signal | None:
+                  problems: list[Problem], transport: str = "mavlink") -> Signal | None:
     key = f"signals.{group}.{name}"
     var = spec.get("var")
     if not isinstance(var, str) or not var:
@@ -194,8 +221,10 @@ def _parse_signal(file: str, group: str, name: str, spec: dict,
         limits = [-math.inf, math.inf]
     elif limits[0] > limits[1]:
         problems.append(Problem(file, f"{key}.limits", limits, "min <= max"))
-    channel = spec.get("channel")
-    if not isinstance(channel, int) or isinstance(channel, bool) or not 0 <= channel < 16:
+    channel = spec.get("channel", -1 if transport == "can" else None)
+    if transport == "can":  # values on the bus are physical: the DBC mapping replaces channels
+        pass
+    elif not isinstance(channel, int) or isinstance(channel, bool) or not 0 <= channel < 16:
         problems.append(Problem(file, f"{key}.channel", channel,
                                 "an integer 0..15 (index into HIL_ACTUATOR_CONTROLS.controls)"))
         channel = -1
