@@ -52,6 +52,7 @@ class LoopStats:
     sim_s: float = 0.0
     aborted: str = ""
     failsafe_activations: int = 0
+    failsafe_windows: list = field(default_factory=list)  # [on, off or None], sim s
     pending: dict = field(default_factory=dict)  # sample time -> wall send time
 
 
@@ -288,6 +289,7 @@ class PlantLoop:
         self._nominal.update(cmd.values)  # a transport may carry a command in parts
         self.stats.commands += 1
         if self.p.failsafe is not None and self.p.failsafe.command_arrived(t):
+            self.stats.failsafe_windows[-1][1] = t
             self.rec.event(t, "failsafe_off", "valid command again: failsafe released",
                            level=ls.LOG_INFO)
         self.rec.inputs(t, key, {s.name: v for s, v in cmd.values.items()},
@@ -299,6 +301,7 @@ class PlantLoop:
         fs = self.p.failsafe
         if fs is None or not fs.due(t):
             return
+        self.stats.failsafe_windows.append([t, None])
         self.rec.event(t, "failsafe_on", f"no valid command for {fs.spec.timeout} s: "
                        f"failsafe '{fs.spec.action}'", level=ls.LOG_ERROR,
                        action=fs.spec.action, last_command_t=fs.last_command_t)

@@ -26,6 +26,7 @@ class _Collected:
         self.state: list[dict] = []
         self.inputs: list[dict] = []
         self.solve_ms: list[float] = []
+        self.refs: dict[float, dict[str, float]] = {}  # sample time -> reported reference
         self.steps: list[dict] = []
         self.fates: dict[str, dict[str, int]] = {}
         self.samples: set = set()
@@ -37,8 +38,11 @@ class _Collected:
             self.state.append(d["signals"])
         elif m.topic == ls.TOPIC_PLANT_INPUTS:
             self.inputs.append(d)
-        elif m.topic == ls.TOPIC_CONTROLLER_TELEMETRY and d["name"] == "solve_ms":
-            self.solve_ms.append(d["value"])
+        elif m.topic == ls.TOPIC_CONTROLLER_TELEMETRY:
+            if d["name"] == "solve_ms":
+                self.solve_ms.append(d["value"])
+            elif d["name"].startswith("ref_") and d["value"] is not None:
+                self.refs.setdefault(d["sample_t"], {})[d["name"][4:]] = d["value"]
         elif m.topic == ls.TOPIC_STEP_TIMING:
             self.steps.append(d)
         elif m.topic.startswith(ls.LINK_TOPIC_PREFIX):
@@ -66,22 +70,48 @@ def compute_metrics(log_path: Path, reference, period: float, clock: str,
             "timing": _timing(c, period, clock)}
 
 
+TELEMETRY = "telemetry"  # the reference the controller reports (ref_x, ref_y, ...)
+AXES = ("x", "y", "z", "psi")
+
+
 def _tracking(c: _Collected, reference) -> dict:
+    """Errors of the plant state against the scenario's reference (at every plant step), or
+    against the reference the controller reported for each sample (`ref_<axis>` telemetry,
+    at the sample times), which is how a receding trajectory is judged."""
     if reference is None or not c.t:
         return {}
-    t = np.asarray(c.t)
-    ref = reference.at(t)
-    x = np.array([s.get("x", math.nan) for s in c.state])
-    y = np.array([s.get("y", math.nan) for s in c.state])
-    psi = np.array([s.get("psi", math.nan) for s in c.state])
-    ex, ey = x - ref[:, 0], y - ref[:, 1]
-    epsi = np.angle(np.exp(1j * (psi - ref[:, 2])))
-    mse = {"x": float(np.mean(ex**2)), "y": float(np.mean(ey**2)),
-           "psi": float(np.mean(epsi**2))}
+    if reference == TELEMETRY:
+        t, ref, state = _telemetry_reference(c)
+    else:
+        t = np.asarray(c.t)
+        r = reference.at(t)
+        ref = {"x": r[:, 0], "y": r[:, 1], "psi": r[:, 2]}
+        state = c.state
+    if not len(t):
+        return {}
+    err = {}
+    for axis in AXES:
+        if axis in ref:
+            v = np.array([s.get(axis, math.nan) for s in state])
+            e = v - ref[axis]
+            err[axis] = np.angle(np.exp(1j * e)) if axis == "psi" else e
+    mse = {k: float(np.mean(e**2)) for k, e in err.items()}
+    pos = sum(err[a] ** 2 for a in ("x", "y", "z") if a in err)
+    planar = np.hypot(err.get("x", 0.0), err.get("y", 0.0))
     return {"mse": mse, "rmse": {k: math.sqrt(v) for k, v in mse.items()},
-            "rmse_pos_m": float(math.sqrt(np.mean(ex**2 + ey**2))),
-            "mean_euclidean_m": float(np.mean(np.hypot(ex, ey))),
-            "max_euclidean_m": float(np.max(np.hypot(ex, ey))), "samples": len(t)}
+            "rmse_pos_m": float(math.sqrt(np.mean(pos))),
+            "mean_euclidean_m": float(np.mean(np.sqrt(pos))),
+            "max_euclidean_m": float(np.max(np.sqrt(pos))),
+            "mean_planar_m": float(np.mean(planar)), "samples": len(t)}
+
+
+def _telemetry_reference(c: _Collected) -> tuple[np.ndarray, dict, list[dict]]:
+    """(sample times, reference per axis, plant state at those times)."""
+    by_t = {round(t, 6): s for t, s in zip(c.t, c.state, strict=True)}
+    times = sorted(t for t, refs in c.refs.items() if round(t, 6) in by_t and refs)
+    axes = [a for a in AXES if all(a in c.refs[t] for t in times)] if times else []
+    ref = {a: np.array([c.refs[t][a] for t in times]) for a in axes}
+    return np.asarray(times), ref, [by_t[round(t, 6)] for t in times]
 
 
 def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:

@@ -28,7 +28,7 @@ from testbench.failsafe import Failsafe
 from testbench.fault_config import check_tunable
 from testbench.log_writer import RunLogWriter
 from testbench.loop import LoopParts, LoopSettings, LoopStats, PlantLoop
-from testbench.metrics import compute_metrics
+from testbench.metrics import TELEMETRY, compute_metrics
 from testbench.plant_setup import resolve_fmu, start_values
 from testbench.recorder import Recorder
 from testbench.verdict import judge
@@ -47,6 +47,10 @@ class RunOutcome:
 
 
 def load_reference(scenario: Scenario):
+    """The reference the tracking metrics use: a named one, or what the controller reports
+    (`source = "telemetry"`: ref_x, ref_y, ref_z, ref_psi per sample)."""
+    if scenario.reference.get("source") == TELEMETRY:
+        return TELEMETRY
     if not scenario.reference.get("name"):
         return None
     from controllers.references import reference
@@ -61,7 +65,7 @@ def load_reference(scenario: Scenario):
 
 def reference_arg(scenario: Scenario) -> str:
     """The reference as one command-line word: name[:key=value,...]."""
-    ref = dict(scenario.reference)
+    ref = {k: v for k, v in scenario.reference.items() if k != "source"}
     name = ref.pop("name", "")
     return name + (":" + ",".join(f"{k}={v}" for k, v in ref.items()) if ref else "")
 
@@ -220,5 +224,8 @@ def _result(scenario, binding, log_path, reference, stats: LoopStats, error: str
         "sim_s": stats.sim_s, "wall_s": stats.wall_s, "realtime_factor": rtf,
         "steps": stats.steps, "samples": stats.samples, "commands": stats.commands,
         "metrics": metrics, "controller": {"pid": pid}, "log": str(log_path),
-        "failsafe": {"activations": stats.failsafe_activations},
+        "failsafe": {"activations": stats.failsafe_activations,
+                     "action": scenario.failsafe.action if scenario.failsafe else None,
+                     "timeout_s": scenario.failsafe.timeout if scenario.failsafe else None,
+                     "windows": stats.failsafe_windows},
     }

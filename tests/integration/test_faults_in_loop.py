@@ -73,7 +73,8 @@ def test_kill_with_failsafe_zero_keeps_running(make_scenario, tmp_path):
     outcome = run_scenario(s, tmp_path / "kill", say=lambda *_: None)
     r = outcome.result
     assert r["verdict"] != "aborted" and r["sim_s"] == pytest.approx(4.0)
-    assert r["failsafe"]["activations"] == 1
+    assert r["failsafe"]["activations"] == 1 and r["failsafe"]["action"] == "zero"
+    assert r["failsafe"]["windows"] == [[pytest.approx(2.155), None]]  # never released
     kinds = [e["kind"] for e in events(tmp_path / "kill")]
     assert kinds.index("controller_kill") < kinds.index("failsafe_on")
     on = events(tmp_path / "kill", "failsafe_on")[0]
