@@ -7,12 +7,12 @@ hovercraft works for an FMU nobody here wrote.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.can_binding import CanBinding, load_can_binding
 from hil.errors import ConfigError, Problem
+from hil.toml_file import read_toml
 
 GROUPS = ("state", "actuators", "parameters")
 INTERFACES = ("auto", "cs", "me")
@@ -96,12 +96,7 @@ def load_binding(path: str | Path) -> Binding:
     """Read and check a binding file; every problem is reported at once."""
     path = Path(path)
     name = str(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError([Problem(name, "(file)", None, "an existing binding file")]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([Problem(name, "(syntax)", str(exc), "valid TOML")]) from None
+    _, doc = read_toml(path, "binding file")
     problems: list[Problem] = []
     fmu = doc.get("fmu")
     if not isinstance(fmu, str) or not fmu:

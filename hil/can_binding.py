@@ -10,11 +10,11 @@ has the DBC loaded.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.errors import ConfigError, Problem
+from hil.toml_file import read_toml
 
 DEFAULT_BITRATE = 1_000_000
 MAPPED_GROUPS = ("state", "actuators")
@@ -69,12 +69,7 @@ def load_can_binding(path: str | Path) -> CanBinding:
     """Read the CAN keys of a binding file; every problem is reported at once (ConfigError)."""
     path = Path(path)
     name = str(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError([Problem(name, "(file)", None, "an existing binding file")]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([Problem(name, "(syntax)", str(exc), "valid TOML")]) from None
+    _, doc = read_toml(path, "binding file")
     problems: list[Problem] = []
     if doc.get("transport") != "can":
         problems.append(Problem(name, "transport", doc.get("transport"), '"can"'))

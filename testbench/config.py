@@ -7,7 +7,6 @@ fixes a scenario in one pass.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -16,6 +15,7 @@ from hil.errors import ConfigError, Problem
 from hil.faults import FaultSet
 from hil.impair import ImpairmentSpec
 from hil.link import Address
+from hil.toml_file import read_toml
 from testbench.controller_faults import ComputeDelay, ControllerFault
 from testbench.failsafe import FailsafeSpec
 from testbench.impair_config import parse_controller_faults, parse_failsafe, parse_impairments
@@ -147,14 +147,7 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     """Parse and validate; `overrides` (clock, seed) come from the command line."""
     path = Path(path)
     file = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError([Problem(file, "(file)", None, "an existing scenario file")]) from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([Problem(file, "(syntax)", str(exc), "valid TOML")]) from None
+    text, doc = read_toml(path, "scenario file")
     doc.update({k: v for k, v in (overrides or {}).items() if v is not None})
     c = _Checker(file)
     top = {"name", "description", "duration", "clock", "seed", "plant", "controller", "link",

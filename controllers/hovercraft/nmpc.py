@@ -31,8 +31,10 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
-from controllers.hovercraft.model import NU, NX, nominal_rhs, rk4_step
+from controllers.hovercraft.model import NU, NX, nominal_rhs
+from controllers.integrators import rk4_step
 from controllers.references import TrajectoryReference
+from controllers.solver_settings import solver_problems
 
 TWO_PI = 2.0 * math.pi
 NZ = NX + NU  # augmented state [x; u_prev]
@@ -94,18 +96,7 @@ class NmpcSettings:
                 continue
             if len(val) != NU or any(not (v > 0.0) for v in val):
                 problems.append(f"{name} must be {NU} positive limits, got {val!r}")
-        if not (isinstance(self.substeps, int) and self.substeps >= 1):
-            problems.append(f"substeps must be an integer >= 1, got {self.substeps!r}")
-        if self.solver not in _SOLVERS:
-            problems.append(f"solver must be one of {_SOLVERS}, got {self.solver!r}")
-        if self.qp_solver not in _QP_SOLVERS:
-            problems.append(f"qp_solver must be one of {_QP_SOLVERS}, got {self.qp_solver!r}")
-        if not (isinstance(self.rti_iters, int) and self.rti_iters >= 1):
-            problems.append(f"rti_iters must be an integer >= 1, got {self.rti_iters!r}")
-        if not (isinstance(self.ipopt_max_iter, int) and self.ipopt_max_iter >= 1):
-            problems.append(f"ipopt_max_iter must be an integer >= 1, got {self.ipopt_max_iter!r}")
-        if not self.ipopt_tol > 0.0:
-            problems.append(f"ipopt_tol must be > 0, got {self.ipopt_tol!r}")
+        problems += solver_problems(self, _SOLVERS, _QP_SOLVERS)
         if problems:
             raise ValueError("invalid NmpcSettings: " + "; ".join(problems))
 

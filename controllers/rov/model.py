@@ -161,23 +161,6 @@ def horizontal_rhs(p: dict[str, float], lag: bool = False) -> ca.Function:
     return ca.Function("fh", [xh, uh], [xdot], ["x", "u"], ["xdot"])
 
 
-def rk4_step(f: ca.Function, h: float, substeps: int = 1) -> ca.Function:
-    """Discrete map F(x, u) -> x(h): ``substeps`` RK4 steps, u held (exactly differentiable)."""
-    if substeps < 1:
-        raise ValueError(f"substeps must be >= 1, got {substeps}")
-    x = ca.SX.sym("x", f.size1_in(0))
-    u = ca.SX.sym("u", f.size1_in(1))
-    dt = h / substeps
-    xk = x
-    for _ in range(substeps):
-        k1 = f(xk, u)
-        k2 = f(xk + dt / 2 * k1, u)
-        k3 = f(xk + dt / 2 * k2, u)
-        k4 = f(xk + dt * k3, u)
-        xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("F", [x, u], [xk], ["x", "u"], ["xf"])
-
-
 def body_reference(
     p: dict[str, float], pos: np.ndarray, vel: np.ndarray, acc: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

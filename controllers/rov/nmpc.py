@@ -38,13 +38,10 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
+from controllers.integrators import rk4_step
 from controllers.rov.backstepping import backstepping_tau
-from controllers.rov.model import (
-    body_reference,
-    horizontal_allocation,
-    horizontal_rhs,
-    rk4_step,
-)
+from controllers.rov.model import body_reference, horizontal_allocation, horizontal_rhs
+from controllers.solver_settings import solver_problems
 
 NXE = 6  # tracked horizontal state
 NU = 4
@@ -105,18 +102,7 @@ class NmpcSettings:
                             f"{self.thrust_source!r}")
         if not self.corridor_margin >= 0.0:
             problems.append(f"corridor_margin must be >= 0, got {self.corridor_margin!r}")
-        if not (isinstance(self.substeps, int) and self.substeps >= 1):
-            problems.append(f"substeps must be an integer >= 1, got {self.substeps!r}")
-        if self.solver not in _SOLVERS:
-            problems.append(f"solver must be one of {_SOLVERS}, got {self.solver!r}")
-        if self.qp_solver not in _QP_SOLVERS:
-            problems.append(f"qp_solver must be one of {_QP_SOLVERS}, got {self.qp_solver!r}")
-        if not (isinstance(self.rti_iters, int) and self.rti_iters >= 1):
-            problems.append(f"rti_iters must be an integer >= 1, got {self.rti_iters!r}")
-        if not (isinstance(self.ipopt_max_iter, int) and self.ipopt_max_iter >= 1):
-            problems.append(f"ipopt_max_iter must be an integer >= 1, got {self.ipopt_max_iter!r}")
-        if not self.ipopt_tol > 0.0:
-            problems.append(f"ipopt_tol must be > 0, got {self.ipopt_tol!r}")
+        problems += solver_problems(self, _SOLVERS, _QP_SOLVERS)
         if problems:
             raise ValueError("invalid NmpcSettings: " + "; ".join(problems))
 

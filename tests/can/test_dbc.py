@@ -23,7 +23,8 @@ PAPER_STATE = dict(x=-10.0, y=4.0, z=2.0, psi=math.pi / 3, u=-0.5, v=0.5, w=-0.3
 def test_every_frame_is_classic_8_bytes_with_documented_signals() -> None:
     codec = CanCodec(DBC)
     ids = [m.frame_id for m in codec.db.messages]
-    assert len(ids) == 18 and 0x080 in ids and all(i <= 0x7FF for i in ids)
+    # 18 of the period (SYNC, 4 NAV, telemetry, 6 CMD, 6 STATUS) + 2 CTRL_REF + 2 heartbeats
+    assert len(ids) == 22 and 0x080 in ids and all(i <= 0x7FF for i in ids)
     for msg in codec.db.messages:
         assert msg.length == 8 and not msg.is_extended_frame and msg.comment
         assert sum(s.length for s in msg.signals) <= 64
