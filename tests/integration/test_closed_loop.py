@@ -28,7 +28,8 @@ def test_lockstep_closed_loop_tracks_and_logs(make_scenario, tmp_path, capsys):
         assert key in result
     assert result["clock"] == "lockstep" and result["sim_s"] == pytest.approx(20.0)
     m = result["metrics"]
-    assert m["tracking"]["rmse_pos_m"] < 1.5  # TODO tighten after tuning
+    # the paper's DMPC (Np = 8, R on absolute thrust) trails the lemniscate: 1.07 m measured
+    assert m["tracking"]["rmse_pos_m"] < 1.25
     assert m["timing"]["deadline_miss_ratio"] == 0.0
     assert m["timing"]["solve_ms"]["p50"] > 0
     assert m["timing"]["frames"]["dropped"] == 0
