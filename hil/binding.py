@@ -9,10 +9,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from hil.can_binding import CanBinding, load_can_binding
 from hil.errors import ConfigError, Problem
 from hil.toml_file import read_toml
+
+if TYPE_CHECKING:
+    from hil.can_session import SessionBinding
 
 GROUPS = ("state", "actuators", "parameters")
 INTERFACES = ("auto", "cs", "me")
@@ -24,7 +27,7 @@ _SOLVER_KEYS = {"interface", "method", "step", "rtol", "hold"}
 _KEYS = {
     "state": {"var", "unit", "description", "message", "signal"},
     "actuators": {"var", "unit", "channel", "scale", "limits", "description", "message",
-                  "signal", "status"},
+                  "signal", "status", "applied"},
     "parameters": {"var", "unit", "description"},
 }
 
@@ -79,7 +82,7 @@ class Binding:
     parameters: dict[str, Signal] = field(default_factory=dict)
     solver: SolverSettings = field(default_factory=SolverSettings)
     transport: str = "mavlink"
-    can: CanBinding | None = None  # the DBC mapping, when transport = "can"
+    can: SessionBinding | None = None  # the DBC mapping, when transport = "can"
 
     def all_signals(self) -> list[Signal]:
         return [*self.state.values(), *self.actuators.values(), *self.parameters.values()]
@@ -133,10 +136,12 @@ def load_binding(path: str | Path) -> Binding:
                    vehicle=str(vehicle), solver=solver, transport=transport, can=can, **groups)
 
 
-def _can(path: Path, problems: list[Problem]) -> CanBinding | None:
+def _can(path: Path, problems: list[Problem]) -> SessionBinding | None:
     """The CAN mapping ([can] table, message/signal on each signal), checked by its loader."""
+    from hil.can_session import load_session_binding  # it reads this module's files too
+
     try:
-        return load_can_binding(path)
+        return load_session_binding(path)
     except ConfigError as exc:
         problems.extend(exc.problems)
         return None

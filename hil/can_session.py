@@ -11,7 +11,6 @@ names the binding file, the key and the DBC.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from hil.can_binding import CanBinding, MessageRef, _message_ref, load_can_bindi
 from hil.can_codec import COUNTER_MODULO, CanProtocol, Decoded
 from hil.errors import ConfigError, Problem
 from hil.link import Frame
+from hil.toml_file import read_toml
 
 # heartbeat State values (the DBC's value tables)
 CTRL_BOOT, CTRL_ACTIVE, CTRL_STOPPING = 0, 1, 2
@@ -52,7 +52,7 @@ def load_session_binding(path: str | Path) -> SessionBinding:
     """Read a CAN binding with its session keys; all problems at once (ConfigError)."""
     can = load_can_binding(path)
     name = str(path)
-    doc = tomllib.loads(Path(path).read_text())
+    _, doc = read_toml(Path(path), "binding file")
     table = doc.get("can", {})
     problems: list[Problem] = []
     hb = table.get("heartbeat")

@@ -339,10 +339,7 @@ def load_campaign(path: str | Path) -> Campaign:
         draft = _explicit(r, i, c, base, common, criteria)
         if draft is not None:
             drafts.append(draft)
-    cases = _expand(r, drafts, repeats, axes)
-    if r.problems:
-        raise ConfigError(r.problems)
-    cases = _validate(r, cases)
+    cases = _validate(r, _expand(r, drafts, repeats, axes))
     return Campaign(path=path.resolve(), name=name, description=str(doc.get("description", "")),
                     axes=tuple(axes), cases=tuple(cases), repeats=repeats)
 
@@ -482,8 +479,8 @@ def _expand(r: _Reader, drafts: list[tuple], repeats: int, axes: list[Axis]) -> 
 
 
 def case_text(doc: dict, case_id: str, campaign: Path, base: Path) -> str:
-    head = (f"# Case {case_id} of the campaign {campaign}\n# (base scenario {base}); written "
-            "by hilbench campaign, runs on its own with `hilbench run`.\n")
+    head = (f"# Case {case_id} of the campaign {campaign.name} (base scenario {base.name}),\n"
+            "# written by `hilbench campaign`; it runs on its own with `hilbench run`.\n")
     return head + tomli_w.dumps(doc)
 
 
@@ -511,8 +508,8 @@ def _validate(r: _Reader, drafts: list[dict]) -> list[Case]:
                 duration=s.duration, hash=content_hash(text, s.seed),
                 axes=d["labels"], axis_values=d["axis_values"],
                 repeat=d["repeat"], explicit=d["explicit"]))
-    if problems:
-        raise ConfigError(_dedupe(problems))
+    if problems or r.problems:
+        raise ConfigError(r.problems + _dedupe(problems))
     return cases
 
 
@@ -521,7 +518,7 @@ def _dedupe(problems: list[Problem]) -> list[Problem]:
     names the cases."""
     groups: dict[tuple, list[Problem]] = {}
     for p in problems:
-        groups.setdefault((p.key, repr(p.value), p.expected), []).append(p)
+        groups.setdefault((p.key, p.expected), []).append(p)
     out = []
     for same in groups.values():
         files = list(dict.fromkeys(p.file for p in same))
@@ -531,8 +528,9 @@ def _dedupe(problems: list[Problem]) -> list[Problem]:
         ids = [f.split("(case ", 1)[-1].split(",", 1)[0] for f in files]
         shown = ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
         head = files[0].split(" (case ", 1)[0]
-        out.append(Problem(f"{head} (cases {shown})", same[0].key, same[0].value,
-                           same[0].expected))
+        values = list({repr(p.value): p.value for p in same}.values())
+        out.append(Problem(f"{head} (cases {shown})", same[0].key,
+                           values[0] if len(values) == 1 else values, same[0].expected))
     return out
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hil.binding import Binding, load_binding
+from hil.can_link import CanAddress
 from hil.errors import ConfigError, Problem
 from hil.faults import FaultSet
 from hil.impair import ImpairmentSpec
@@ -19,9 +20,10 @@ from hil.toml_file import read_toml
 from testbench.controller_faults import ComputeDelay, ControllerFault
 from testbench.failsafe import FailsafeSpec
 from testbench.impair_config import parse_controller_faults, parse_failsafe, parse_impairments
+from testbench.thruster_config import ThrusterConfig, parse_thruster_config
 
 CLOCKS = ("lockstep", "realtime")
-TRANSPORTS = ("mavlink",)
+TRANSPORTS = ("mavlink", "can")
 
 # criterion key -> (metric path in result.json, comparison)
 CRITERIA = {
@@ -58,8 +60,8 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class LinkConfig:
-    transport: str = "mavlink"
-    address: str = "udp:127.0.0.1:0"
+    transport: str = ""  # empty: the binding's
+    address: str = "auto"
     heartbeat_hz: float = 1.0
 
 
@@ -85,6 +87,7 @@ class Scenario:
     controller_faults: tuple[ControllerFault, ...] = ()
     compute_delay: ComputeDelay | None = None
     failsafe: FailsafeSpec | None = None
+    thrusters: ThrusterConfig = field(default_factory=ThrusterConfig)
 
     @property
     def samples(self) -> int:
@@ -152,7 +155,7 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     c = _Checker(file)
     top = {"name", "description", "duration", "clock", "seed", "plant", "controller", "link",
            "reference", "criteria", "realtime", "log", "actuator_faults", "sensor_faults",
-           "events", "controller_faults", "failsafe"}
+           "events", "controller_faults", "failsafe", "thruster_nodes", "thruster_faults"}
     for extra in sorted(set(doc) - top):
         c.bad(extra, doc[extra], f"one of the top-level keys {sorted(top)}")
     seed = doc.get("seed", 0)
@@ -200,7 +203,24 @@ def _faults(c: _Checker, doc: dict, s: Scenario) -> Scenario:
         failsafe = parse_failsafe(doc, c.file, list(binding.actuators), c.problems)
         faults, problems = parse_faults(doc, c.file, binding, s.seed)
         c.problems += problems
-    return replace(s, binding=binding, impair=impair, faults=faults,
+    if binding is not None and s.link.transport and s.link.transport != binding.transport:
+        c.bad("link.transport", s.link.transport,
+              f"the binding's transport '{binding.transport}' ({binding.path})")
+    if binding is not None:
+        s = replace(s, link=replace(s.link, transport=binding.transport))
+        wants = "can:" if binding.transport == "can" else "udp:"
+        if s.link.address != "auto" and not s.link.address.startswith(wants):
+            c.bad("link.address", s.link.address, f"a {binding.transport} address ({wants}...)")
+    thrusters = ThrusterConfig()
+    if binding is not None and binding.transport == "can":
+        thrusters, problems = parse_thruster_config(
+            doc, c.file, n_nodes=len(binding.actuators),
+            thrust_max=float(s.plant.parameters.get("thrust_max", 500.0)))
+        c.problems += problems
+    elif "thruster_nodes" in doc or "thruster_faults" in doc:
+        c.bad("thruster_faults", doc.get("thruster_faults", doc.get("thruster_nodes")),
+              "a CAN plant (thruster nodes exist on a binding with transport = 'can')")
+    return replace(s, binding=binding, impair=impair, faults=faults, thrusters=thrusters,
                    controller_faults=cfaults, compute_delay=delay, failsafe=failsafe)
 
 
@@ -256,15 +276,24 @@ def _controller(c: _Checker, doc: dict) -> ControllerConfig:
 
 
 def _link(c: _Checker, doc: dict) -> LinkConfig:
+    """`address`: `udp:HOST:PORT` for MAVLink (port 0: a free one); for CAN a python-can
+    address (`can:udp_multicast:GROUP:PORT`, `can:socketcan:IFACE`, `can:virtual:NAME`) or
+    "auto" (a fresh multicast group and port per run). The transport is the binding's."""
     t = c.table(doc, "link", {"transport", "address", "heartbeat_hz", "impair"},
                 required=False)
-    address = t.get("address", "udp:127.0.0.1:0")
+    transport = t.get("transport")
+    if transport is not None and transport not in TRANSPORTS:
+        c.bad("link.transport", transport, f"one of {list(TRANSPORTS)}")
+        transport = None
+    address = t.get("address", "auto")
     try:
-        Address.parse(address)
+        if address != "auto":
+            (CanAddress if str(address).startswith("can:") else Address).parse(address)
     except (ValueError, AttributeError):
-        c.bad("link.address", address, "'udp:HOST:PORT' (port 0 picks a free one)")
-    return LinkConfig(transport=c.choice(t, "link.transport", TRANSPORTS, "mavlink"),
-                      address=str(address),
+        c.bad("link.address", address, "'udp:HOST:PORT' (port 0 picks a free one), "
+              "'can:udp_multicast:GROUP:PORT', 'can:socketcan:IFACE', 'can:virtual:NAME' "
+              "or 'auto'")
+    return LinkConfig(transport=transport or "", address=str(address),
                       heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, positive=True))
 
 

@@ -274,6 +274,11 @@ class PlantLoop:
 
     def _apply(self, t: float, cmd: Command) -> None:
         """Apply a command unless a newer sample's command was applied already."""
+        if abs(cmd.sample_t - self._last_applied) < 5e-7:  # a later part of the same answer
+            self._nominal.update(cmd.values)
+            if not self.p.faults:
+                self.plant.set_actuators(cmd.values)
+            return
         key = _match(self.stats.pending, cmd.sample_t)
         if key is None or key <= self._last_applied:
             self.rec.event(t, "stale_command", f"command for sample {cmd.sample_t:.3f} s "

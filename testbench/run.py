@@ -15,9 +15,6 @@ from pathlib import Path
 
 from hil.binding import Binding, load_binding
 from hil.errors import ConfigError, ControllerError, HilError, LinkTimeout, Problem
-from hil.impair import DIRECTIONS, Impairment, ImpairmentSpec, link_rng
-from hil.impaired_link import ImpairedLink
-from hil.link import Address, UdpLink
 from hil.plant import FmuPlant
 from hil.plant_port import MavlinkPlantPort
 from testbench import log_schemas as ls
@@ -31,9 +28,8 @@ from testbench.loop import LoopParts, LoopSettings, LoopStats, PlantLoop
 from testbench.metrics import TELEMETRY, compute_metrics
 from testbench.plant_setup import resolve_fmu, start_values
 from testbench.recorder import Recorder
+from testbench.transport import LINK_NAMES, open_transport
 from testbench.verdict import judge
-
-LINK_NAME = "mav0"
 
 
 @dataclass
@@ -94,34 +90,32 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
     writer = RunLogWriter(log_path, flush_period_s=scenario.log_flush_period_s,
                           wall_t0=wall_t0)
     controller: ControllerProcess | None = None
-    stats, error, pid = LoopStats(), "", None
+    stats, error, pid, transport_stats = LoopStats(), "", None, {}
     try:
-        _write_header(writer, scenario, plant)
-        recorder = Recorder(writer, LINK_NAME, wall_t0)
+        _write_header(writer, scenario, plant, binding)
+        recorder = Recorder(writer, LINK_NAMES[binding.transport], wall_t0)
         plant.setup(values)
-        with UdpLink.listen(Address.parse(scenario.link.address)) as udp:
-            link = _impaired(scenario, udp, recorder)
-            port = MavlinkPlantPort(link, binding)
+        with open_transport(scenario, binding, plant, recorder, out_dir) as tr:
             if external:
-                say(f"waiting for an external controller at {udp.local_address} "
+                say(f"waiting for an external controller at {tr.address} "
                     f"(binding {binding.path})")
             else:
-                controller = _start_controller(scenario, binding, udp, out_dir)
+                controller = _start_controller(scenario, binding, tr.address, out_dir)
                 pid = controller.pid
                 recorder.event(0.0, "controller_started", f"controller pid {pid}",
                                level=ls.LOG_INFO, pid=pid, argv=controller.argv)
             try:
-                _handshake(port, scenario, controller)
-                loop = PlantLoop(plant, port, link, recorder, _loop_settings(scenario),
+                _handshake(tr.port, scenario, controller)
+                loop = PlantLoop(plant, tr.port, tr.link, recorder, _loop_settings(scenario),
                                  _loop_parts(scenario, controller, plant, values))
                 stats = loop.run()
             except (LinkTimeout, ControllerError) as exc:
                 error = str(exc)
                 recorder.event(0.0, "abort", error, level=ls.LOG_ERROR)
             finally:
-                link.close()
                 if controller is not None:
                     controller.stop()
+        transport_stats = tr.stats
     except HilError as exc:
         error = str(exc)
     except Exception as exc:  # a bug must not lose the run: error verdict, log kept
@@ -134,13 +128,15 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
         if tail:
             error = (error or stats.aborted) + f"\ncontroller output (last lines):\n{tail}"
     result = _result(scenario, binding, log_path, reference, stats, error, pid)
+    result["transport"] = {"kind": binding.transport, **transport_stats}
     result["fmu_log"] = plant.log_messages
     result["fmu_warnings"] = plant.warnings
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     return RunOutcome(result, out_dir)
 
 
-def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant) -> None:
+def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant,
+                  binding: Binding) -> None:
     import fmpy
 
     writer.metadata(ls.METADATA_RUN, {
@@ -153,24 +149,20 @@ def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant) -> 
     writer.attach(ls.ATTACHMENT_SCENARIO, scenario.text.encode(), "application/toml")
     writer.attach(ls.ATTACHMENT_MODEL_DESCRIPTION, plant.model_description_xml,
                   "application/xml")
+    if binding.can is not None:
+        dbc = binding.can.can.dbc
+        writer.attach(dbc.name, dbc.read_bytes(), "text/x-dbc")
 
 
-def _start_controller(scenario: Scenario, binding: Binding, link: UdpLink,
+def _start_controller(scenario: Scenario, binding: Binding, address: str,
                       out_dir: Path) -> ControllerProcess:
     argv = expand_command(scenario.controller.command,
                           {"binding": str(binding.path), "reference": reference_arg(scenario),
                            "seed": str(scenario.seed), "period": str(scenario.controller.period),
-                           "link": str(link.local_address)})
-    argv += ["--link", str(link.local_address), "--binding", str(binding.path),
+                           "link": address})
+    argv += ["--link", address, "--binding", str(binding.path),
              "--period", str(scenario.controller.period)]
     return ControllerProcess(argv, out_dir / "controller.log")
-
-
-def _impaired(scenario: Scenario, udp: UdpLink, recorder: Recorder) -> ImpairedLink:
-    imps = {d: Impairment(scenario.impair.get(d, ImpairmentSpec()),
-                          link_rng(scenario.seed, LINK_NAME, d)) for d in DIRECTIONS}
-    return ImpairedLink(udp, imps["to_controller"], imps["to_plant"], recorder.copy,
-                        clock=lambda: 0.0)
 
 
 def _loop_parts(scenario: Scenario, controller: ControllerProcess | None, plant: FmuPlant,

@@ -8,4 +8,6 @@ SUBCOMMANDS = (
     "testbench.commands.build",
     "testbench.commands.audit",
     "testbench.commands.inspect",
+    "testbench.commands.campaign",
+    "testbench.commands.report",
 )
