@@ -35,6 +35,12 @@ class ImpairedLink:
         self._thread: threading.Thread | None = None
         self._stop = False
         self.realtime = False
+        self.sim_now = 0.0  # lockstep: the loop's simulated time, set every step
+
+    def time(self) -> float:
+        """The link's notion of now: simulated time in lockstep, the wall-paced clock in
+        realtime (what a transport's bus-load accounting should use)."""
+        return self.clock() if self.realtime else self.sim_now
 
     # --- plant -> controller -------------------------------------------------------------
 

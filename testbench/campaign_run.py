@@ -183,9 +183,9 @@ class Progress:
         self.stream.flush()
 
     def note(self, text: str) -> None:
-        if self.enabled:
-            self.stream.write(("\n" if self.tty else "") + text + "\n")
-            self.stream.flush()
+        """Always shown (also with the bar off): the user pressed Ctrl-C and waits."""
+        self.stream.write(("\n" if self.tty else "") + text + "\n")
+        self.stream.flush()
 
 
 # --- backends -------------------------------------------------------------------------------
@@ -210,47 +210,68 @@ def connect(address: str, timeout: float = CONNECT_TIMEOUT_S):
 Done = Callable[[Job, dict], None]
 
 
+class Stop:
+    """Ctrl-C as a counter, not an exception: the first stops submitting, the second
+    terminates the running cases. Polled by the backends, so no KeyboardInterrupt can land
+    half-way through writing a result or the summary."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self._old: Any = None
+
+    def __enter__(self) -> Stop:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._on_int)
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+    def _on_int(self, *_: Any) -> None:
+        self.count += 1
+
+
 def _local(jobs: list[Job], n: int, fn: Callable[[Job], dict], done: Done,
-           progress: Progress) -> bool:
-    """Jobs on a pool of `n` worker processes; returns True when interrupted."""
+           progress: Progress, stop: Stop) -> None:
+    """Jobs on a pool of `n` worker processes."""
     suspects: list[Job] = []
-    interrupted = _pool(jobs, n, fn, done, progress, suspects)
+    _pool(jobs, n, fn, done, progress, suspects, stop)
     for job in suspects:  # in flight when a worker died: rerun alone to find the culprit
-        if interrupted:
+        if stop.count:
             break
         alone: list[Job] = []
-        interrupted = _pool([job], 1, fn, done, progress, alone)
+        _pool([job], 1, fn, done, progress, alone, stop)
         for j in alone:
             done(j, error_result(j, "the worker process running this case died (a crash "
                                     "outside the run's own error handling)"))
-    return interrupted
 
 
 def _pool(jobs: Iterable[Job], n: int, fn: Callable[[Job], dict], done: Done,
-          progress: Progress, suspects: list[Job]) -> bool:
+          progress: Progress, suspects: list[Job], stop: Stop) -> None:
     queue = deque(jobs)
-    interrupted = False
-    while queue and not interrupted:
+    noted = 0
+    while queue and not stop.count:
         ctx = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
         running: dict[Future, Job] = {}
         broken = False
         try:
-            while (queue and not interrupted and not broken) or running:
-                while queue and not interrupted and not broken and len(running) < n:
+            while (queue and not stop.count and not broken) or running:
+                while queue and not stop.count and not broken and len(running) < n:
                     job = queue.popleft()
                     running[pool.submit(fn, job)] = job
-                try:
-                    finished, _ = wait(running, timeout=0.5, return_when=FIRST_COMPLETED)
-                except KeyboardInterrupt:
-                    if interrupted:
+                finished, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
+                if stop.count and noted < min(stop.count, 2):
+                    noted = min(stop.count, 2)
+                    if noted == 1:
+                        progress.note(f"interrupted: waiting for {len(running)} running "
+                                      "case(s); Ctrl-C again terminates them")
+                    else:
                         progress.note(f"terminating {len(running)} running case(s)")
                         _terminate(pool)
-                        continue
-                    interrupted = True
-                    progress.note(f"interrupted: waiting for {len(running)} running case(s); "
-                                  "Ctrl-C again terminates them")
-                    continue
                 for f in finished:
                     job = running.pop(f)
                     try:
@@ -260,12 +281,8 @@ def _pool(jobs: Iterable[Job], n: int, fn: Callable[[Job], dict], done: Done,
                         suspects.append(job)
                     except Exception as exc:  # pickling, a worker-side bug outside run_case
                         done(job, error_result(job, f"{type(exc).__name__}: {exc}"))
-        except KeyboardInterrupt:  # the second Ctrl-C outside wait()
-            interrupted = True
-            _terminate(pool)
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
-    return interrupted
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
@@ -276,30 +293,29 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
 
 
 def _dask(client, lockstep: list[Job], realtime: list[Job], fn: Callable[[Job], dict],
-          done: Done, progress: Progress) -> bool:
+          done: Done, progress: Progress, stop: Stop) -> None:
     """Lockstep cases all at once on the cluster; realtime ones one at a time after them."""
-    from distributed import as_completed
 
     def gather(futures: dict) -> None:
-        for f in as_completed(list(futures), loop=client.loop):
-            job = futures[f]
-            try:
-                done(job, f.result())
-            except Exception as exc:  # KilledWorker and the like: this case only
-                done(job, error_result(job, f"{type(exc).__name__}: {exc}"))
+        pending = dict(futures)
+        while pending:
+            if stop.count:
+                progress.note("interrupted: cancelling the cases not yet finished")
+                client.cancel(list(pending))
+                return
+            for f in [f for f in pending if f.done()]:
+                job = pending.pop(f)
+                try:
+                    done(job, f.result())
+                except Exception as exc:  # KilledWorker and the like: this case only
+                    done(job, error_result(job, f"{type(exc).__name__}: {exc}"))
+            time.sleep(0.05)
 
-    futures: dict = {}
-    try:
-        futures = {client.submit(fn, j, pure=False): j for j in lockstep}
-        gather(futures)
-        for job in realtime:
-            futures = {client.submit(fn, job, pure=False): job}
-            gather(futures)
-    except KeyboardInterrupt:
-        progress.note("interrupted: cancelling the cases not yet finished")
-        client.cancel([f for f in futures if not f.done()])
-        return True
-    return False
+    gather({client.submit(fn, j, pure=False): j for j in lockstep})
+    for job in realtime:
+        if stop.count:
+            break
+        gather({client.submit(fn, job, pure=False): job})
 
 
 # --- the campaign ---------------------------------------------------------------------------
@@ -335,13 +351,15 @@ def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, clien
 
     lockstep = [j for j in todo if j.clock != "realtime"]
     realtime = [j for j in todo if j.clock == "realtime"]
-    if client is not None:
-        ex.workers = len(client.scheduler_info().get("workers", {}))
-        ex.interrupted = _dask(client, lockstep, realtime, fn, done, progress)
-    else:
-        ex.interrupted = _local(lockstep, n, fn, done, progress)
-        if not ex.interrupted and realtime:
-            ex.interrupted = _local(realtime, 1, fn, done, progress)
+    with Stop() as stop:
+        if client is not None:
+            ex.workers = len(client.scheduler_info().get("workers", {}))
+            _dask(client, lockstep, realtime, fn, done, progress, stop)
+        else:
+            _local(lockstep, n, fn, done, progress, stop)
+            if not stop.count and realtime:
+                _local(realtime, 1, fn, done, progress, stop)
+        ex.interrupted = stop.count > 0
     # an interrupted case's result is not kept: it is not run as far as the summary goes
     for cid, r in list(ex.results.items()):
         if r.get("verdict") == "aborted" and r.get("reasons", [""])[0].startswith("interrupted"):

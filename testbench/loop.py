@@ -118,6 +118,7 @@ class PlantLoop:
     def _lockstep(self) -> None:
         for k in range(self.n_steps):
             t = self.t(k)
+            self.link.sim_now = t
             w0 = time.monotonic()
             self._controller_faults(t)
             if self._owed is not None and not self._paused:

@@ -117,8 +117,9 @@ def _telemetry_reference(c: _Collected) -> tuple[np.ndarray, dict, list[dict]]:
 def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:
     if not c.inputs:
         return {"effort": {}, "saturation_fraction": 0.0, "commands": 0}
-    names = list(c.inputs[0]["signals"])
-    effort = {n: float(np.mean([d["signals"][n] ** 2 for d in c.inputs])) for n in names}
+    names = sorted({n for d in c.inputs for n in d["signals"]})  # a command may be partial
+    effort = {n: float(np.mean([d["signals"][n] ** 2 for d in c.inputs if n in d["signals"]]))
+              for n in names}
     saturated = 0
     for d in c.inputs:
         for n, v in d["signals"].items():

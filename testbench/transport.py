@@ -67,9 +67,12 @@ def _can(scenario: Scenario, binding: Binding, plant: FmuPlant, recorder: Record
     session = binding.can
     text = scenario.link.address
     address = CanAddress.fresh() if text == "auto" else CanAddress.parse(text)
+    holder: list[ImpairedLink] = []  # the bus counts load on the link's clock (sim time)
     bus = CanLink(address, expected=CanCodec(session.can.dbc).frame_lengths(),
-                  bitrate=session.can.bitrate, record=True)
+                  bitrate=session.can.bitrate, record=True,
+                  clock=lambda: holder[0].time() if holder else 0.0)
     link = impaired(scenario, bus, recorder, LINK_NAMES["can"])
+    holder.append(link)
     port = CanPlantPort(link, session, actuators=binding.actuators,
                         read_outputs=plant.get_values, node_settings=scenario.thrusters.settings,
                         thruster_faults=scenario.thrusters.faults, events=recorder.event)

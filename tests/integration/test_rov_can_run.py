@@ -1,0 +1,91 @@
+"""The ROV in the real loop over CAN: the FMU, the docking controller process on a
+udp_multicast bus, thruster nodes, the impairment layer, the MCAP log and the candump export."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from testbench.config import load_scenario
+from testbench.log_reader import read_log
+from testbench.run import run_scenario
+
+from .conftest import ROOT
+from .test_closed_loop import _comparable
+
+
+@pytest.fixture
+def rov_scenario(tmp_path):
+    def make(name: str = "rov_docking_nmpc", duration: float = 2.0, extra: str = ""):
+        text = (ROOT / "scenarios" / "rov" / f"{name}.toml").read_text()
+        text = text.replace('"../../fmus', f'"{ROOT}/fmus')
+        text = text.replace("duration = 60.0", f"duration = {duration}")
+        path = tmp_path / f"{name}-{len(list(tmp_path.glob('*.toml')))}.toml"
+        path.write_text(text.replace("[criteria]", extra + "\n[criteria]"))
+        return load_scenario(path)
+
+    return make
+
+
+def test_rov_docks_over_can_and_logs_every_frame(rov_scenario, tmp_path):
+    out = tmp_path / "rov"
+    r = run_scenario(rov_scenario(), out, say=lambda *_: None).result
+    assert r["verdict"] == "pass", r["reasons"]
+    assert r["commands"] == r["samples"] == 200
+    tr = r["transport"]
+    assert tr["kind"] == "can" and tr["bus"]["rejected"] == {}
+    # 20 frames of <= 135 bits every 10 ms of simulated time, plus node status: ~28 %
+    assert 0.2 < tr["bus"]["bus_load"]["mean_load"] < 0.35
+    mse = r["metrics"]["tracking"]["mse"]
+    assert set(mse) == {"x", "y", "z", "psi"} and mse["x"] < 1e-4  # against CTRL_REF frames
+    topics = {m.topic for m in read_log(out / "log.mcap")}
+    assert {"/link/can0/to_controller", "/link/can0/to_plant"} <= topics
+    kinds = {m.data["msg_type"] for m in read_log(out / "log.mcap", ["/link/can0/to_plant"])}
+    assert {"THR1_CMD", "THR6_CMD", "CTRL_TELEMETRY", "CTRL_REF_XY"} <= kinds
+    # the run's candump log, decoded by the cantools command with the shipped DBC
+    dbc = ROOT / "fmus" / "rov" / "rov.dbc"
+    log = (out / "can.log").read_text()
+    decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
+                              str(dbc)], input=log, capture_output=True, text=True, timeout=120)
+    assert decoded.returncode == 0, decoded.stderr
+    assert decoded.stdout.count("THR1_CMD(") == 200 and "SYNC(" in decoded.stdout
+
+
+def _no_solve_time(rec: tuple) -> tuple:
+    """CTRL_TELEMETRY carries the solve time the controller measured: a wall-clock field."""
+    topic, t, text = rec
+    d = json.loads(text)
+    if d.get("msg_type") == "CTRL_TELEMETRY":
+        d["fields"].pop("SolveTime")
+        d.pop("raw", None)
+    return topic, t, json.dumps(d, sort_keys=True)
+
+
+def test_rov_lockstep_over_can_is_deterministic(rov_scenario, tmp_path):
+    s = rov_scenario(duration=1.0, extra='[link.impair.to_plant]\nloss = 0.05\n'
+                                          'jitter = { dist = "uniform", low_ms = 0.0, '
+                                          'high_ms = 5.0 }\n')
+    logs = []
+    for i in range(2):
+        run_scenario(s, tmp_path / f"r{i}", say=lambda *_: None)
+        logs.append([_no_solve_time(x) for x in _comparable(tmp_path / f"r{i}" / "log.mcap")
+                     if "CTRL_HEARTBEAT" not in x[2]])  # BOOT announcements: wall-paced
+    assert len(logs[0]) > 1000 and logs[0] == logs[1]
+
+
+def test_degraded_thruster_saturates_at_half_thrust(rov_scenario, tmp_path):
+    out = tmp_path / "deg"
+    path = rov_scenario("rov_degraded_nmpc", duration=2.0).path
+    path.write_text(path.read_text().replace("start = 5.0", "start = 0.5"))
+    r = run_scenario(load_scenario(path), out, say=lambda *_: None).result
+    assert r["verdict"] != "error", r["reasons"]
+    events = [m.data for m in read_log(out / "log.mcap", ["/events"])]
+    start = [e for e in events if e["kind"] == "thruster_fault"]
+    assert len(start) == 1 and start[0]["t"] == pytest.approx(0.5)
+    assert "thruster 1 degraded" in start[0]["message"]
+    status = [m.data["fields"] for m in read_log(out / "log.mcap", ["/link/can0/to_controller"])
+              if m.data["msg_type"] == "THR1_STATUS" and m.log_time_s > 0.6]
+    assert status and max(abs(f["Thrust"]) for f in status) <= 250.0 + 0.02
