@@ -32,7 +32,8 @@ def summary_table(result: dict) -> str:
         ("clock / seed", f"{result['clock']} / {result['seed']}"),
         ("sim / wall", f"{_fmt(result['sim_s'])} s / {_fmt(result['wall_s'])} s "
                        f"(x{_fmt(result['realtime_factor'], 3)})"),
-        ("MSE x, y, psi", ", ".join(_fmt(mse.get(k)) for k in ("x", "y", "psi"))),
+        (f"MSE {', '.join(mse) or 'x, y, psi'}", ", ".join(_fmt(v) for v in mse.values())
+         or "-"),
         ("position RMSE", f"{_fmt(tr.get('rmse_pos_m'))} m"),
         ("solve ms p50/p99/max", _triple(ti.get("solve_ms", {}))),
         (f"latency ms p50/p99 ({base})", _triple(ti.get("latency_ms", {}), ("p50", "p99"))),
