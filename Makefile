@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 
-.PHONY: setup demo test lint bench fmus clean
+.PHONY: setup demo test lint bench fmus clean chromium
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,7 +23,11 @@ demo: fmus
 lint: setup
 	$(BIN)/ruff check .
 
-test: fmus lint
+# headless Chromium for the report test (Debian's package; needs root, as CI has)
+chromium:
+	@command -v chromium >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq chromium)
+
+test: fmus lint chromium
 	$(BIN)/python -m pytest -q -rs
 
 bench: fmus

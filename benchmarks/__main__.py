@@ -27,6 +27,7 @@ from pathlib import Path
 
 from benchmarks import (
     bench_audit,
+    bench_campaign,
     bench_fmu,
     bench_impair,
     bench_loop,
@@ -49,6 +50,7 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "audit": ({"n_messages": 1_000_000}, {"n_messages": 100_000}),
     "impairment": ({"n_frames": 20000}, {"n_frames": 2000}),
     "rov_nmpc": ({"n_samples": 3000, "n_ipopt": 500}, {"n_samples": 300, "n_ipopt": 50}),
+    "campaign": ({"n_cases": 100, "duration": 2.0}, {"n_cases": 10, "duration": 1.0}),
 }
 
 
@@ -94,7 +96,7 @@ def rov_nmpc(n_samples: int, n_ipopt: int) -> dict:
 SECTIONS: dict[str, Callable[..., dict]] = {
     "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt,
     "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1, "audit": audit,
-    "impairment": impairment, "rov_nmpc": rov_nmpc,
+    "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,
 }
 
 

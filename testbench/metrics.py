@@ -77,41 +77,54 @@ AXES = ("x", "y", "z", "psi")
 def _tracking(c: _Collected, reference) -> dict:
     """Errors of the plant state against the scenario's reference (at every plant step), or
     against the reference the controller reported for each sample (`ref_<axis>` telemetry,
-    at the sample times), which is how a receding trajectory is judged."""
+    at the sample times), which is how a receding trajectory is judged. Position errors
+    combine the axes at the times all of them are known."""
     if reference is None or not c.t:
         return {}
-    if reference == TELEMETRY:
-        t, ref, state = _telemetry_reference(c)
-    else:
-        t = np.asarray(c.t)
-        r = reference.at(t)
-        ref = {"x": r[:, 0], "y": r[:, 1], "psi": r[:, 2]}
-        state = c.state
-    if not len(t):
+    err = _telemetry_errors(c) if reference == TELEMETRY else _scenario_errors(c, reference)
+    if not err:
         return {}
-    err = {}
-    for axis in AXES:
-        if axis in ref:
-            v = np.array([s.get(axis, math.nan) for s in state])
-            e = v - ref[axis]
-            err[axis] = np.angle(np.exp(1j * e)) if axis == "psi" else e
     mse = {k: float(np.mean(e**2)) for k, e in err.items()}
-    pos = sum(err[a] ** 2 for a in ("x", "y", "z") if a in err)
-    planar = np.hypot(err.get("x", 0.0), err.get("y", 0.0))
+    pos_axes = [a for a in ("x", "y", "z") if a in err]
+    common = _common_times(c, pos_axes) if reference == TELEMETRY else err
+    pos = sum(common[a] ** 2 for a in pos_axes)
     return {"mse": mse, "rmse": {k: math.sqrt(v) for k, v in mse.items()},
             "rmse_pos_m": float(math.sqrt(np.mean(pos))),
             "mean_euclidean_m": float(np.mean(np.sqrt(pos))),
             "max_euclidean_m": float(np.max(np.sqrt(pos))),
-            "mean_planar_m": float(np.mean(planar)), "samples": len(t)}
+            "samples": {k: len(e) for k, e in err.items()}}
 
 
-def _telemetry_reference(c: _Collected) -> tuple[np.ndarray, dict, list[dict]]:
-    """(sample times, reference per axis, plant state at those times)."""
+def _error(axis: str, value: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    e = value - ref
+    return np.angle(np.exp(1j * e)) if axis == "psi" else e
+
+
+def _scenario_errors(c: _Collected, reference) -> dict[str, np.ndarray]:
+    r = reference.at(np.asarray(c.t))
+    return {axis: _error(axis, np.array([s.get(axis, math.nan) for s in c.state]), r[:, i])
+            for i, axis in enumerate(("x", "y", "psi"))}
+
+
+def _telemetry_errors(c: _Collected) -> dict[str, np.ndarray]:
+    """Per axis, at the samples whose reported reference has that axis (a lost frame leaves
+    a sample without it)."""
     by_t = {round(t, 6): s for t, s in zip(c.t, c.state, strict=True)}
-    times = sorted(t for t, refs in c.refs.items() if round(t, 6) in by_t and refs)
-    axes = [a for a in AXES if all(a in c.refs[t] for t in times)] if times else []
-    ref = {a: np.array([c.refs[t][a] for t in times]) for a in axes}
-    return np.asarray(times), ref, [by_t[round(t, 6)] for t in times]
+    out = {}
+    for axis in AXES:
+        pairs = [(refs[axis], by_t[round(t, 6)][axis]) for t, refs in sorted(c.refs.items())
+                 if axis in refs and round(t, 6) in by_t and axis in by_t[round(t, 6)]]
+        if pairs:
+            ref, val = np.array(pairs).T
+            out[axis] = _error(axis, val, ref)
+    return out
+
+
+def _common_times(c: _Collected, axes: list[str]) -> dict[str, np.ndarray]:
+    by_t = {round(t, 6): s for t, s in zip(c.t, c.state, strict=True)}
+    keep = [(t, refs) for t, refs in sorted(c.refs.items())
+            if round(t, 6) in by_t and all(a in refs for a in axes)]
+    return {a: np.array([by_t[round(t, 6)][a] - refs[a] for t, refs in keep]) for a in axes}
 
 
 def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:

@@ -11,7 +11,6 @@ ROOT = Path(__file__).parents[2]
 SCEN = ROOT / "scenarios"
 HILBENCH = str(Path(os.sys.executable).parent / "hilbench")
 
-pytest_plugins = ["pytester"]
 
 
 @pytest.fixture
