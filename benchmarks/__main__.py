@@ -28,6 +28,7 @@ from pathlib import Path
 from benchmarks import (
     bench_audit,
     bench_campaign,
+    bench_can,
     bench_fmu,
     bench_impair,
     bench_loop,
@@ -45,6 +46,7 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "nmpc": ({"n_samples": 600, "include_jit": True}, {"n_samples": 60, "include_jit": False}),
     "mavlink_rtt": ({"n_round_trips": 2000, "n_codec": 20000},
                     {"n_round_trips": 200, "n_codec": 2000}),
+    "can_rtt": ({"n_round_trips": 2000}, {"n_round_trips": 200}),
     "lockstep_case1": ({"duration": None}, {"duration": None}),
     "realtime_case1": ({"duration": 60.0}, {"duration": 5.0}),
     "audit": ({"n_messages": 1_000_000}, {"n_messages": 100_000}),
@@ -94,7 +96,7 @@ def rov_nmpc(n_samples: int, n_ipopt: int) -> dict:
 
 
 SECTIONS: dict[str, Callable[..., dict]] = {
-    "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt,
+    "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt, "can_rtt": bench_can.run,
     "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1, "audit": audit,
     "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,
 }

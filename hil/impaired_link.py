@@ -25,8 +25,12 @@ Observer = Callable[[str, Copy], None]
 
 class ImpairedLink:
     def __init__(self, inner: Link, to_controller: Impairment, to_plant: Impairment,
-                 observer: Observer, clock: Callable[[], float]) -> None:
+                 observer: Observer, clock: Callable[[], float], bus_crc: bool = False) -> None:
+        """`bus_crc`: the bus itself checks every frame (a CAN controller's CRC): a corrupted
+        copy never reaches the receiver's software; it is counted as a bus CRC error."""
         self.inner = inner
+        self.bus_crc = bus_crc
+        self.crc_errors = {"to_controller": 0, "to_plant": 0}
         self.imp = {"to_controller": to_controller, "to_plant": to_plant}
         self.observer = observer
         self.clock = clock
@@ -78,11 +82,19 @@ class ImpairedLink:
     def deliver_one(self, copy: Copy) -> None:
         """Write one copy. In realtime its delivery time is when it actually went out (the
         schedule plus what the operating system added); in lockstep, exactly when due."""
-        self.inner.send(copy.frame)
+        if not self._bus_rejects("to_controller", copy):
+            self.inner.send(copy.frame)
         copy.meta["deliver_wall"] = time.monotonic()
         if self.realtime:
             copy.deliver_t = max(copy.deliver_t, self.clock())
         self.observer("to_controller", copy)
+
+    def _bus_rejects(self, direction: str, copy: Copy) -> bool:
+        if self.bus_crc and copy.fate == "corrupted":
+            copy.meta["rx_ok"] = False
+            self.crc_errors[direction] += 1
+            return True
+        return False
 
     def next_to_controller(self, now: float) -> Copy | None:
         """Pop the next copy due by `now` without sending it (lockstep delivers one at a
@@ -115,7 +127,14 @@ class ImpairedLink:
         if self.realtime:
             for c in due:
                 c.deliver_t = max(c.deliver_t, now)
-        return due
+        kept = []
+        for c in due:
+            if self._bus_rejects("to_plant", c):
+                c.meta["deliver_wall"] = time.monotonic()
+                self.observer("to_plant", c)
+            else:
+                kept.append(c)
+        return kept
 
     # --- realtime forwarding ---------------------------------------------------------------
 

@@ -197,8 +197,8 @@ class MavlinkDetector:
         self.events = LinkEvents()
         self.received = self.corrupted = 0
 
-    def feed(self, t: float, raw: bytes) -> list:
-        """One delivered datagram; returns the messages that arrived intact."""
+    def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
+        """One delivered datagram; returns the sample time of an intact ODOMETRY in it."""
         self.received += 1
         p = self.mav
         try:
@@ -221,7 +221,10 @@ class MavlinkDetector:
             if st is None:
                 st = self.streams[key] = SeqStream()
             st.see(m.get_seq(), t, self.events)
-        return good
+        for m in good:
+            if m.get_type() == "ODOMETRY":
+                return m.time_usec * 1e-6
+        return None
 
     def report(self) -> dict[str, Any]:
         tot = {k: sum(s.report()[k] for s in self.streams.values())
@@ -232,6 +235,64 @@ class MavlinkDetector:
                 "loss_ratio": tot["lost"] / denom if denom > 0 else None,
                 "receiver_errors": self.mav.total_receive_errors,
                 "streams": {f"{a}/{b}": s.report() for (a, b), s in self.streams.items()}}
+
+
+class CanDetector:
+    """What the receivers of one CAN direction can tell: the bus's CRC verdict on each frame
+    (a corrupted frame never reaches software; the record says `rx_ok` false) and the 8-bit
+    `Counter` of every message that sends one per period (SYNC, the commands, telemetry,
+    reference, heartbeats), decoded from the delivered bytes with the run's DBC. Status
+    frames echo the last command's counter, so they carry no sequence and are not counted."""
+
+    def __init__(self, dbc) -> None:
+        self.db = dbc
+        self.streams: dict[int, SeqStream] = {}
+        self.names: dict[int, str] = {}
+        self.events = LinkEvents()
+        self.received = self.corrupted = self.undecodable = 0
+
+    def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
+        self.received += 1
+        record = record or {}
+        if record.get("rx_ok") is False:
+            self.corrupted += 1
+            self.events.add("corrupted", t, 1)
+            return None
+        try:
+            msg = self.db.get_message_by_frame_id(int(record.get("msg_id", -1)))
+            sig = msg.decode(raw, decode_choices=False)
+        except (KeyError, ValueError, TypeError, IndexError):
+            self.undecodable += 1
+            return None
+        if "Counter" in sig and not msg.name.endswith("_STATUS"):
+            st = self.streams.get(msg.frame_id)
+            if st is None:
+                st = self.streams[msg.frame_id] = SeqStream()
+                self.names[msg.frame_id] = msg.name
+            st.see(int(sig["Counter"]) % 256, t, self.events)
+        return float(sig["SimTime"]) if msg.name == "SYNC" and "SimTime" in sig else None
+
+    def syncs(self) -> int:
+        """Intact SYNC frames received (what the controller had to answer)."""
+        return sum(s.valid - s.duplicated for i, s in self.streams.items()
+                   if self.names[i] == "SYNC")
+
+    def report(self, expected_answers: int | None = None) -> dict[str, Any]:
+        """With `expected_answers` (the SYNCs the controller received), a stream whose
+        counter echoes SYNC has lost what it lacks of that count; its own gaps are the
+        other direction's losses, not this one's."""
+        streams = {self.names[i]: s.report() for i, s in self.streams.items()}
+        if expected_answers is not None:
+            for name, r in streams.items():
+                if not name.endswith("_HEARTBEAT"):
+                    r["lost"] = max(0, expected_answers - (r["valid"] - r["duplicated"]))
+        tot = {k: sum(r[k] for r in streams.values())
+               for k in ("valid", "lost", "duplicated", "reordered")}
+        denom = tot["valid"] - tot["duplicated"] + tot["lost"]
+        return {"received": self.received, "corrupted": self.corrupted, **tot,
+                "dropped_est": tot["lost"],
+                "loss_ratio": tot["lost"] / denom if denom > 0 else None,
+                "receiver_errors": self.corrupted + self.undecodable, "streams": streams}
 
 
 # --- the pass -------------------------------------------------------------------------------
@@ -319,7 +380,8 @@ _DECODED = frozenset((ls.TOPIC_PLANT_INPUTS, ls.TOPIC_CONTROLLER_TELEMETRY, ls.T
 class _Pass:
     """State of the one streaming pass over the log."""
 
-    def __init__(self, period: float | None) -> None:
+    def __init__(self, period: float | None, dbc=None) -> None:
+        self.dbc = dbc  # a CAN run's DBC (attached to the log): its frames, its counters
         self.times: dict[str, Times] = {}
         self.link_types: dict[str, dict[str, Times]] = {}
         self.detectors: dict[str, MavlinkDetector] = {}
@@ -380,9 +442,9 @@ class _Pass:
             self.bad_json += 1
             return
         fields = d.get("fields") or {}
-        if d.get("msg_type") == "ODOMETRY" and topic.endswith("/to_controller"):
-            usec = fields.get("time_usec")
-            if isinstance(usec, int):
+        if topic.endswith("/to_controller") and d.get("copy", 0) == 0:
+            usec = _sample_usec(d.get("msg_type"), fields)
+            if usec is not None:
                 self._sample(usec, d.get("send_t", log_ns / 1e9), d.get("send_wall_s", 0.0))
         deliver_t = d.get("deliver_t")
         if deliver_t is None and d.get("fate") == "sent":  # legacy: no impairment layer
@@ -398,15 +460,15 @@ class _Pass:
         mt.add(log_ns, pub_ns)
         det = self.detectors.get(topic)
         if det is None:
-            det = self.detectors[topic] = MavlinkDetector()
+            det = self.detectors[topic] = (CanDetector(self.dbc) if self.dbc is not None
+                                           else MavlinkDetector())
         try:
             raw = _b64(d.get("raw") or "")
         except (ValueError, TypeError):
             raw = b""
-        for m in det.feed(deliver_t, raw):
-            if m.get_type() == "ODOMETRY":  # its own timestamp says when it was sampled
-                self.ages.setdefault(topic, array("d")).append(
-                    (deliver_t - m.time_usec * 1e-6) * 1e3)
+        sampled = det.feed(deliver_t, raw, d)
+        if sampled is not None:  # the sample's own timestamp says when it was taken
+            self.ages.setdefault(topic, array("d")).append((deliver_t - sampled) * 1e3)
 
     def _sample(self, usec: int, send_t: float, send_wall: float) -> None:
         if self.samples is None:
@@ -455,6 +517,15 @@ class _Pass:
             self.rx[name] = value
 
 
+def _sample_usec(msg_type: str | None, fields: dict) -> int | None:
+    """The sample a frame marks, in µs: MAVLink ODOMETRY.time_usec, CAN SYNC.SimTime (s)."""
+    if msg_type == "ODOMETRY" and isinstance(fields.get("time_usec"), int):
+        return fields["time_usec"]
+    if msg_type == "SYNC" and isinstance(fields.get("SimTime"), int | float):
+        return int(round(fields["SimTime"] * 1e6))
+    return None
+
+
 def _float(v: Any) -> float:
     return float(v) if isinstance(v, (int, float)) else math.nan
 
@@ -482,7 +553,7 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S) 
     scenario = _scenario(attachments.get(ls.ATTACHMENT_SCENARIO))
     # metadata comes before the first chunk in a run log; take the period from the scenario
     period = _period(scenario)
-    p = _Pass(period)
+    p = _Pass(period, _dbc(attachments))
     feed = p.feed
     for topic, log_ns, pub_ns, data in iter_raw(path, summary=summary):
         if p.period is None and summary.metadata.get(ls.METADATA_RUN):
@@ -491,6 +562,17 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S) 
                 p.samples = _Samples(p.period)
         feed(topic, log_ns, pub_ns, data)
     return _build(p, summary, scenario, rtf_windows)
+
+
+def _dbc(attachments: dict[str, bytes]):
+    """The DBC a CAN run attached, loaded with cantools (None for a MAVLink run)."""
+    for name, data in attachments.items():
+        if name.endswith(".dbc"):
+            import cantools
+
+            return cantools.database.load_string(data.decode(errors="replace"),
+                                                 database_format="dbc", strict=False)
+    return None
 
 
 def _scenario(text: bytes | None) -> dict[str, Any]:
@@ -576,7 +658,11 @@ def _link_report(p: _Pass, series: dict[str, Any]) -> dict[str, Any]:
         parsed = ls.parse_link_topic(topic) or ("?", "?")
         det = p.detectors.get(topic)
         rep: dict[str, Any] = {"link": parsed[0], "direction": parsed[1]}
-        rep.update(det.report() if det is not None else MavlinkDetector().report())
+        if isinstance(det, CanDetector) and parsed[1] == "to_plant":
+            down = p.detectors.get(topic.replace("/to_plant", "/to_controller"))
+            rep.update(det.report(down.syncs() if isinstance(down, CanDetector) else None))
+        else:
+            rep.update(det.report() if det is not None else MavlinkDetector().report())
         rep["records_without_delivery"] = p.undelivered.get(topic, 0)
         if topic in p.ages:  # one-way delay: delivery time minus the sample's own timestamp
             rep["sample_age_ms"] = pct(np.frombuffer(p.ages[topic], dtype=float))

@@ -75,7 +75,7 @@ def format_table(r: dict[str, Any]) -> str:
                   [_chan_row(k, v) for k, v in r["channels"].items()]
                   + [_chan_row(f"  {topic} {mt}", v) for topic, lk in r["link"].items()
                      for mt, v in lk["msg_types"].items()])
-    out += _table("link quality (from delivered bytes: MAVLink seq and CRC)",
+    out += _table("link quality (from delivered bytes: sequence counters and CRC)",
                   ("direction", "received", "corrupted", "lost", "dup", "reordered",
                    "loss ratio", "not delivered"),
                   [(k, _f(v["received"]), _f(v["corrupted"]), _f(v["lost"]),

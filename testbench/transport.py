@@ -33,11 +33,12 @@ class Transport:
     stats: dict = field(default_factory=dict)
 
 
-def impaired(scenario: Scenario, inner, recorder: Recorder, name: str) -> ImpairedLink:
+def impaired(scenario: Scenario, inner, recorder: Recorder, name: str,
+             bus_crc: bool = False) -> ImpairedLink:
     imps = {d: Impairment(scenario.impair.get(d, ImpairmentSpec()),
                           link_rng(scenario.seed, name, d)) for d in DIRECTIONS}
     return ImpairedLink(inner, imps["to_controller"], imps["to_plant"], recorder.copy,
-                        clock=lambda: 0.0)
+                        clock=lambda: 0.0, bus_crc=bus_crc)
 
 
 @contextmanager
@@ -71,7 +72,7 @@ def _can(scenario: Scenario, binding: Binding, plant: FmuPlant, recorder: Record
     bus = CanLink(address, expected=CanCodec(session.can.dbc).frame_lengths(),
                   bitrate=session.can.bitrate, record=True,
                   clock=lambda: holder[0].time() if holder else 0.0)
-    link = impaired(scenario, bus, recorder, LINK_NAMES["can"])
+    link = impaired(scenario, bus, recorder, LINK_NAMES["can"], bus_crc=True)
     holder.append(link)
     port = CanPlantPort(link, session, actuators=binding.actuators,
                         read_outputs=plant.get_values, node_settings=scenario.thrusters.settings,
@@ -81,5 +82,6 @@ def _can(scenario: Scenario, binding: Binding, plant: FmuPlant, recorder: Record
         yield t
     finally:
         link.close()
-        t.stats = {"bus": bus.stats(), "port": port.stats(),
+        t.stats = {"bus": {**bus.stats(), "crc_errors": dict(link.crc_errors)},
+                   "port": port.stats(),
                    "candump": str(bus.export(out_dir / "can.log"))}

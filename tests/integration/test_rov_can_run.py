@@ -89,3 +89,30 @@ def test_degraded_thruster_saturates_at_half_thrust(rov_scenario, tmp_path):
     status = [m.data["fields"] for m in read_log(out / "log.mcap", ["/link/can0/to_controller"])
               if m.data["msg_type"] == "THR1_STATUS" and m.log_time_s > 0.6]
     assert status and max(abs(f["Thrust"]) for f in status) <= 250.0 + 0.02
+
+
+def test_audit_recovers_can_loss_and_corruption_from_counters(rov_scenario, tmp_path):
+    """CAN: loss from the counters (SYNC's own, the commands' echo of SYNC), corruption from
+    the bus's CRC verdict; both checked against the injector's records."""
+    from testbench.audit import audit_log
+
+    out = tmp_path / "lossy"
+    s = rov_scenario(duration=3.0, extra='[link.impair.to_controller]\nloss = 0.05\n'
+                                          '[link.impair.to_plant]\nloss = 0.05\n'
+                                          'corrupt = { p = 0.02, bits = 1 }\n')
+    r = run_scenario(s, out, say=lambda *_: None).result
+    truth: dict = {}
+    for m in read_log(out / "log.mcap", ["/link/can0/to_plant", "/link/can0/to_controller"]):
+        key = (m.data["direction"], m.data["msg_type"], m.data["fate"])
+        truth[key] = truth.get(key, 0) + 1
+    link = audit_log(out / "log.mcap").report["link"]
+    down, up = link["/link/can0/to_controller"], link["/link/can0/to_plant"]
+    counted = ("SYNC", "PLANT_HEARTBEAT")  # the plant's frames with a counter of their own
+    assert down["lost"] == sum(truth.get(("to_controller", m, "dropped"), 0) for m in counted)
+    up_types = {k[1] for k in truth if k[0] == "to_plant"}
+    assert up["corrupted"] == sum(truth.get(("to_plant", m, "corrupted"), 0) for m in up_types)
+    assert up["corrupted"] == r["transport"]["bus"]["crc_errors"]["to_plant"] > 0
+    # a corrupted answer frame is lost to the receiver as much as a dropped one
+    answer_types = up_types - {"CTRL_HEARTBEAT"}
+    assert up["lost"] == sum(truth.get(("to_plant", m, f), 0) for m in answer_types
+                             for f in ("dropped", "corrupted"))
