@@ -113,8 +113,13 @@ def _await_node(link: CanLink, proto: SessionProtocol, child: subprocess.Popen,
     raise RuntimeError(f"no PLANT_HEARTBEAT from the thruster node within {timeout} s")
 
 
-def _stop(child: subprocess.Popen, timeout: float = 10.0) -> dict | None:
-    """Close the child's stdin, collect its stats line; kill it if it does not end."""
+def _stop(child: subprocess.Popen, timeout: float = 5.0) -> dict | None:
+    """Wait for the child to end (it was told to stop), then close its stdin (the fallback)
+    and collect its stats line; kill it if it still does not end."""
+    try:
+        child.wait(timeout=timeout)  # its one stats line fits the pipe: no deadlock
+    except subprocess.TimeoutExpired:
+        pass
     try:
         out, _ = child.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -126,8 +131,10 @@ def _stop(child: subprocess.Popen, timeout: float = 10.0) -> dict | None:
 
 
 def round_trips(n: int = 2000, warmup: int = 50, timeout: float = 2.0,
-                binding: Path = BINDING) -> dict:
-    """Send THR1_CMD, wait for the THR1_STATUS echoing its counter; `n` timed round trips."""
+                binding: Path = BINDING, startup_timeout: float = 60.0) -> dict:
+    """Send THR1_CMD, wait for the THR1_STATUS echoing its counter; `n` timed round trips.
+    A node that does not come up, or a round trip without an answer within `timeout` s, is a
+    RuntimeError; the child is killed on any way out."""
     if n <= 0:
         raise ValueError("n must be positive")
     proto = SessionProtocol(load_session_binding(binding))
@@ -141,7 +148,7 @@ def round_trips(n: int = 2000, warmup: int = 50, timeout: float = 2.0,
                  record=False) as link:
         child = _start_node(address, binding)
         try:
-            _await_node(link, proto, child, timeout=60.0)
+            _await_node(link, proto, child, timeout=startup_timeout)
             t_first = time.monotonic()
             frames_before, bits_before = link.load.frames, link.load.bits
             for k in range(warmup + n):
@@ -221,6 +228,7 @@ def _node_main(argv: list[str]) -> int:
     threading.Thread(target=watch_stdin, daemon=True).start()
     t0 = time.monotonic()
     answered = 0
+    stopped_by = "stdin"
     with CanLink(args.link, expected=proto.codec.frame_lengths(), bitrate=b.bitrate,
                  record=False) as link:
         link.send(proto.heartbeat_frame("plant", PLANT_ACTIVE, 0, 0.0))  # up: announce it
@@ -232,6 +240,7 @@ def _node_main(argv: list[str]) -> int:
                 link.send(proto.heartbeat_frame("plant", PLANT_ACTIVE, 0, now - t0))
                 next_hello = now + HELLO_PERIOD_S
             if now - last_frame > args.idle_timeout:
+                stopped_by = "idle_timeout"
                 break
             frame = link.recv(0.1)
             if frame is None:
@@ -241,6 +250,7 @@ def _node_main(argv: list[str]) -> int:
             if d is None:
                 continue
             if proto.heartbeat_state(d, "controller") == CTRL_STOPPING:
+                stopped_by = "stopping"
                 break
             node = bank.by_command.get(d.message)
             if node is None:
@@ -256,7 +266,7 @@ def _node_main(argv: list[str]) -> int:
                 link.send(proto.status_frame(node.status_message, values))
                 answered += 1
         stats = link.stats()
-    print(json.dumps({"answered": answered, **stats}), flush=True)
+    print(json.dumps({"answered": answered, "stopped_by": stopped_by, **stats}), flush=True)
     return 0
 
 

@@ -28,7 +28,7 @@ def test_can_round_trip_shape_and_sanity():
         assert positive(rtt[key]), key
     assert rtt["p50_ms"] <= rtt["p99_ms"] <= rtt["max_ms"]
     assert rtt["thrust_mismatch"] == 0  # the node reported the set-point it was given
-    assert rtt["child_exit"] == 0  # the node stopped on CTRL_HEARTBEAT STOPPING
+    assert rtt["child_exit"] == 0
 
     load = rtt["bus_load"]
     n_all = rtt["n"] + rtt["warmup"]
@@ -41,7 +41,7 @@ def test_can_round_trip_shape_and_sanity():
 
     child = rtt["child"]
     assert child is not None and child["answered"] == n_all
-    assert child["received"] >= n_all + 1
+    assert child["stopped_by"] == "stopping" and child["received"] == n_all + 1
 
     codec = res["codec"]
     assert codec["n"] == 200
@@ -72,7 +72,8 @@ def test_node_stops_at_end_of_stdin():
             child.wait()
     assert child.returncode == 0
     stats = json.loads(out.strip().splitlines()[-1])
-    assert stats["answered"] == 0 and stats["sent"] >= 1  # its hello heartbeat(s)
+    assert stats["stopped_by"] == "stdin" and stats["answered"] == 0
+    assert stats["sent"] >= 1  # its hello heartbeat(s)
 
 
 def test_rejects_no_round_trips():
@@ -80,3 +81,19 @@ def test_rejects_no_round_trips():
         bench_can.round_trips(n=0)
     with pytest.raises(ValueError):
         bench_can.codec_cost(n=0)
+
+
+def test_silent_node_is_an_error_and_is_killed(monkeypatch):
+    """A child that never announces itself: RuntimeError, and no process is left behind."""
+    started: list[subprocess.Popen] = []
+
+    def silent(address, binding):
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        started.append(child)
+        return child
+
+    monkeypatch.setattr(bench_can, "_start_node", silent)
+    with pytest.raises(RuntimeError, match="PLANT_HEARTBEAT"):
+        bench_can.round_trips(n=5, startup_timeout=0.5)
+    assert len(started) == 1 and started[0].poll() is not None
