@@ -76,19 +76,20 @@ def test_rov_lockstep_over_can_is_deterministic(rov_scenario, tmp_path):
     assert len(logs[0]) > 1000 and logs[0] == logs[1]
 
 
-def test_degraded_thruster_saturates_at_half_thrust(rov_scenario, tmp_path):
+def test_degraded_thruster_caps_its_thrust(rov_scenario, tmp_path):
     out = tmp_path / "deg"
     path = rov_scenario("rov_degraded_nmpc", duration=2.0).path
-    path.write_text(path.read_text().replace("start = 5.0", "start = 0.5"))
+    path.write_text(path.read_text().replace("start = 5.0", "start = 0.5")
+                    .replace("scale = 0.5", "scale = 0.05"))  # 25 N: below what it is asked
     r = run_scenario(load_scenario(path), out, say=lambda *_: None).result
     assert r["verdict"] != "error", r["reasons"]
     events = [m.data for m in read_log(out / "log.mcap", ["/events"])]
     start = [e for e in events if e["kind"] == "thruster_fault"]
     assert len(start) == 1 and start[0]["t"] == pytest.approx(0.5)
-    assert "thruster 1 degraded" in start[0]["message"]
+    assert "thruster 2 degraded" in start[0]["message"]
     status = [m.data["fields"] for m in read_log(out / "log.mcap", ["/link/can0/to_controller"])
-              if m.data["msg_type"] == "THR1_STATUS" and m.log_time_s > 0.6]
-    assert status and max(abs(f["Thrust"]) for f in status) <= 250.0 + 0.02
+              if m.data["msg_type"] == "THR2_STATUS" and m.log_time_s > 1.0]  # lag settled
+    assert status and max(abs(f["Thrust"]) for f in status) == pytest.approx(25.0, abs=0.02)
 
 
 def test_audit_recovers_can_loss_and_corruption_from_counters(rov_scenario, tmp_path):
