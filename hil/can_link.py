@@ -300,6 +300,7 @@ class CanLink(Link):
                     self.received += 1
                     self._seen(frame, is_rx=True)
                     return frame
+                continue  # our own or a rejected frame: what is queued behind it still counts
             if deadline is not None and time.monotonic() >= deadline:
                 return None
 

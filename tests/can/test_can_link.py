@@ -7,6 +7,7 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import can
@@ -174,3 +175,19 @@ def test_export_candump_and_asc_decoded_by_cantools(tmp_path: Path,
 def test_open_failure_is_a_link_error() -> None:
     with pytest.raises(LinkError, match="cannot open CAN bus"):
         CanLink("can:socketcan:nosuchcan0")
+
+
+def test_own_and_rejected_frames_do_not_hide_what_is_queued_behind_them() -> None:
+    """A non-blocking read skips the frames multicast loops back to their sender and the
+    rejected ones, and still returns the peer's frame queued after them (regression: it used
+    to give up after the first skipped frame, so a realtime plant fell ever further behind)."""
+    address = CanAddress.fresh()
+    with CanLink(address, expected={0x101: 8}) as plant, CanLink(address) as peer:
+        for _ in range(5):
+            plant.send(Frame(bytes(8), 0x101))  # looped back to the plant itself
+        peer.send(Frame(bytes(3), 0x101))  # wrong length: rejected
+        peer.send(Frame(bytes(8), 0x101))
+        time.sleep(0.3)  # everything is queued at the plant's socket
+        got = plant.recv(0.0)  # one non-blocking read
+        assert got is not None and got.can_id == 0x101 and len(got.data) == 8
+        assert plant.rejections.counts["wrong_length"] == 1
