@@ -25,6 +25,7 @@ from pathlib import Path
 
 from hil.can_codec import CanCodec, Decoded, SyncCounter
 from hil.can_session import (
+    CTRL_BOOT,
     PLANT_ACTIVE,
     PLANT_POWEROFF,
     SessionBinding,
@@ -145,6 +146,7 @@ class CanPlantPort:
         if state is not None:
             self.controller_seen = True
             self.controller_state = state
+            meta["control"] = state == CTRL_BOOT  # start-up announcements: wall-paced
         return meta
 
     @property

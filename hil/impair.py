@@ -103,12 +103,14 @@ class Impairment:
     def __init__(self, spec: ImpairmentSpec, rng: np.random.Generator) -> None:
         self.spec = spec
         self.rng = rng
-        self._bad = False
+        self.flip_rng = rng.spawn(1)[0]  # bit positions: drawn only for corrupted frames,
+        self._bad = False                 # so on a stream of their own
         self._last_deliver = -math.inf
         self.frames = 0
 
     def in_outage(self, t: float) -> bool:
-        return any(start <= t < end for start, end in self.spec.outages)
+        """[start, end), with the tolerance the loop uses for t = k h."""
+        return any(start - 1e-9 <= t < end - 1e-9 for start, end in self.spec.outages)
 
     def offer(self, frame: Frame, send_t: float, meta: dict | None = None,
               send_wall: float = 0.0) -> list[Copy]:
@@ -122,24 +124,26 @@ class Impairment:
                  if s.jitter else (0.0, 0.0))
         if s.burst is not None:
             self._bad = (u_state >= s.burst.p_bg) if self._bad else (u_state < s.burst.p_gb)
-        base = dict(frame=frame, send_t=send_t, frame_id=frame_id, send_wall=send_wall,
-                    meta=meta or {})
+        base = dict(frame=frame, send_t=send_t, frame_id=frame_id, send_wall=send_wall)
+        meta = meta or {}
         if self.in_outage(send_t):
-            return [Copy(deliver_t=None, fate="dropped", reason="outage", **base)]
+            return [Copy(deliver_t=None, fate="dropped", reason="outage", meta=meta, **base)]
         if s.burst is not None:
             p = s.burst.loss_bad if self._bad else s.burst.loss_good
             if u_loss < p:
-                return [Copy(deliver_t=None, fate="dropped", reason="burst_loss", **base)]
+                return [Copy(deliver_t=None, fate="dropped", reason="burst_loss", meta=meta,
+                             **base)]
         elif u_loss < s.loss:
-            return [Copy(deliver_t=None, fate="dropped", reason="loss", **base)]
-        first = Copy(deliver_t=self._deliver_time(send_t, extra[0]), fate="delivered", **base)
+            return [Copy(deliver_t=None, fate="dropped", reason="loss", meta=meta, **base)]
+        first = Copy(deliver_t=self._deliver_time(send_t, extra[0]), fate="delivered",
+                     meta=meta, **base)
         if u_corrupt < s.corrupt:
             first.frame = Frame(self._flip(frame.data), frame.can_id)
             first.fate, first.reason = "corrupted", f"bits={s.corrupt_bits}"
         copies = [first]
         if u_dup < s.duplicate:
             copies.append(Copy(deliver_t=self._deliver_time(send_t, extra[1]), fate="duplicated",
-                               copy=1, **base))
+                               copy=1, meta=dict(meta), **base))  # its own record of its fate
         return copies
 
     def _deliver_time(self, send_t: float, extra: float) -> float:
@@ -152,7 +156,7 @@ class Impairment:
 
     def _flip(self, data: bytes) -> bytes:
         out = bytearray(data)
-        bits = self.rng.choice(len(out) * 8, size=min(self.spec.corrupt_bits, len(out) * 8),
+        bits = self.flip_rng.choice(len(out) * 8, size=min(self.spec.corrupt_bits, len(out) * 8),
                                replace=False)
         for b in bits:
             out[b // 8] ^= 1 << (b % 8)

@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Callable
 
+from hil.errors import LinkError
 from hil.impair import Copy, DelayLine, Impairment
 from hil.link import Frame, Link
 
@@ -39,6 +40,9 @@ class ImpairedLink:
         self._thread: threading.Thread | None = None
         self._stop = False
         self.realtime = False
+        self._factor = 1.0
+        self.failure: Exception | None = None
+        self._send_lock = threading.Lock()  # one writer at a time on the transport
         self.sim_now = 0.0  # lockstep: the loop's simulated time, set every step
 
     def time(self) -> float:
@@ -83,7 +87,8 @@ class ImpairedLink:
         """Write one copy. In realtime its delivery time is when it actually went out (the
         schedule plus what the operating system added); in lockstep, exactly when due."""
         if not self._bus_rejects("to_controller", copy):
-            self.inner.send(copy.frame)
+            with self._send_lock:
+                self.inner.send(copy.frame)
         copy.meta["deliver_wall"] = time.monotonic()
         if self.realtime:
             copy.deliver_t = max(copy.deliver_t, self.clock())
@@ -92,6 +97,7 @@ class ImpairedLink:
     def _bus_rejects(self, direction: str, copy: Copy) -> bool:
         if self.bus_crc and copy.fate == "corrupted":
             copy.meta["rx_ok"] = False
+            copy.reason += ", rejected by the bus CRC"
             self.crc_errors[direction] += 1
             return True
         return False
@@ -114,6 +120,14 @@ class ImpairedLink:
         return out
 
     def accept(self, frame: Frame, send_t: float, send_wall: float, meta: dict) -> None:
+        """Offer a frame the controller sent; control traffic (`meta["control"]`: its start-up
+        announcements, paced by the wall clock) passes the impairment untouched and takes no
+        draws, so it cannot shift the fates of the frames that follow."""
+        if meta.get("control"):
+            self._lines["to_plant"].push(Copy(frame=frame, send_t=send_t, deliver_t=send_t,
+                                              fate="delivered", frame_id=-1, reason="control",
+                                              send_wall=send_wall, meta=meta))
+            return
         for c in self.imp["to_plant"].offer(frame, send_t, meta, send_wall):
             if c.deliver_t is None:
                 self.observer("to_plant", c)
@@ -138,14 +152,23 @@ class ImpairedLink:
 
     # --- realtime forwarding ---------------------------------------------------------------
 
-    def start_forwarder(self) -> None:
-        """Deliver to_controller copies at their due time from a thread (realtime)."""
+    def start_forwarder(self, factor: float = 1.0) -> None:
+        """Deliver to_controller copies at their due time from a thread (realtime; `factor`
+        simulated seconds pass per wall second)."""
         self.realtime = True
+        self._factor = factor
         self._thread = threading.Thread(target=self._forward, name="link-forwarder",
                                         daemon=True)
         self._thread.start()
 
     def _forward(self) -> None:
+        """The forwarder thread; an exception is kept for the loop to raise (`check`)."""
+        try:
+            self._forward_loop()
+        except Exception as exc:  # the loop turns it into an error verdict
+            self.failure = exc
+
+    def _forward_loop(self) -> None:
         line = self._lines["to_controller"]
         while True:
             with self._lock:
@@ -154,12 +177,18 @@ class ImpairedLink:
                     now = self.clock()
                     if nxt is not None and nxt <= now:
                         break
-                    self._lock.wait(timeout=0.05 if nxt is None else max(0.0, nxt - now))
+                    wait = 0.05 if nxt is None else max(0.0, (nxt - now) / self._factor)
+                    self._lock.wait(timeout=wait)  # wall seconds
                 if self._stop:
                     return
                 due = line.due(self.clock())
             for c in due:
                 self.deliver_one(c)
+
+    def check(self) -> None:
+        """Raise what stopped the forwarder thread, if anything did."""
+        if self.failure is not None:
+            raise LinkError(f"the link's forwarder stopped: {self.failure!r}") from self.failure
 
     def abandon(self, reason: str = "in flight at end of run") -> None:
         """Report the copies still in the delay lines as dropped: they never arrived."""

@@ -106,6 +106,8 @@ class MavlinkPlantPort:
         meta = describe(msgs[0])
         if meta["msg_type"] == "HEARTBEAT":
             self.controller_seen = True
+            # start-up announcements are paced by the wall clock: control traffic
+            meta["control"] = msgs[0].system_status == mc.mav.MAV_STATE_BOOT
         return meta
 
     def answered(self, metas: list[dict], sample_t: float) -> bool:

@@ -32,8 +32,8 @@ class Failsafe:
         return ended
 
     def due(self, t: float) -> bool:
-        """True once, when the timeout has just run out."""
-        if self.active or t - self.last_command_t <= self.spec.timeout + 1e-9:
+        """True once, at the first step at or after the timeout ran out."""
+        if self.active or t - self.last_command_t < self.spec.timeout - 1e-9:
             return False
         self.active = True
         self.activations += 1

@@ -236,6 +236,8 @@ def parse_failsafe(doc: dict, file: str, actuators: list[str],
         return None
     c.unknown(t, {"timeout", "action", "command"}, "failsafe")
     timeout = c.num(t, "timeout", "failsafe", None, 0.0)
+    if timeout <= 0:
+        c.bad("failsafe.timeout", t.get("timeout"), "a timeout > 0 s")
     action = t.get("action", "hold")
     if action not in ACTIONS:
         c.bad("failsafe.action", action, f"one of {list(ACTIONS)}")

@@ -10,6 +10,7 @@ A command is applied when it is delivered, unless a newer sample's command alrea
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -25,6 +26,7 @@ from testbench.failsafe import Failsafe
 from testbench.recorder import Recorder
 
 SPIN_S = 0.0003  # the last part of each wait is a spin: sleep wakes up too late otherwise
+STALE_PERIODS = 50  # an answer later than this many periods is no longer waited for
 
 
 class LoopAbort(HilError):
@@ -79,6 +81,7 @@ class PlantLoop:
         self.every = int(round(settings.period / settings.step))
         self._next_heartbeat = 0.0
         self._last_applied = -1.0
+        self._last_applied_wall = 0.0
         self._newest_delivered = -1.0
         self._owed: Copy | None = None  # newest sample delivered while the controller paused
         self._paused = False
@@ -201,12 +204,13 @@ class PlantLoop:
         tick = self.s.step / self.s.realtime_factor
         start = time.monotonic() + 0.01
         self.link.clock = lambda: (time.monotonic() - start) * self.s.realtime_factor
-        self.link.start_forwarder()
+        self.link.start_forwarder(self.s.realtime_factor)
         for k in range(self.n_steps):
             deadline = start + k * tick
             _wait_until(deadline)
             begin = time.monotonic()
             t = self.t(k)
+            self.link.check()
             self._controller_faults(t)
             self._parameters(t)
             now = self.link.clock()
@@ -225,7 +229,12 @@ class PlantLoop:
 
     def _check_missed(self, t: float) -> None:
         """A sample unanswered for a whole period is a deadline miss (said once); it stays
-        outstanding, so its command is still applied if it comes before a newer one."""
+        outstanding, so its command is still applied if it comes before a newer one, for
+        up to STALE_PERIODS periods."""
+        horizon = t - STALE_PERIODS * self.s.period
+        for sample_t in [x for x in self.stats.pending if x < horizon]:
+            del self.stats.pending[sample_t]
+            self._missed.discard(sample_t)
         for sample_t in self.stats.pending:
             if sample_t <= t - self.s.period + 1e-9 and sample_t not in self._missed:
                 self._missed.add(sample_t)
@@ -274,11 +283,26 @@ class PlantLoop:
             self._apply(t, item)
 
     def _apply(self, t: float, cmd: Command) -> None:
-        """Apply a command unless a newer sample's command was applied already."""
-        if abs(cmd.sample_t - self._last_applied) < 5e-7:  # a later part of the same answer
-            self._nominal.update(cmd.values)
+        """Apply a command unless a newer sample's command was applied already. A later part
+        of the answer last applied (a transport that carries a command in parts) is applied
+        and logged too, unless it repeats what is applied or the failsafe has taken over."""
+        bad = [s.name for s, v in cmd.values.items() if not math.isfinite(v)]
+        if bad:
+            self.rec.event(t, "invalid_command", f"command for sample {cmd.sample_t:.3f} s "
+                           f"ignored: {', '.join(bad)} not finite", sample_t=cmd.sample_t)
+            return
+        if abs(cmd.sample_t - self._last_applied) < 5e-7:
+            fresh = {s: v for s, v in cmd.values.items() if self._nominal.get(s) != v}
+            if not fresh or (self.p.failsafe is not None and self.p.failsafe.active):
+                self.rec.event(t, "stale_command", f"part of the command for sample "
+                               f"{cmd.sample_t:.3f} s ignored: a repeat, or the failsafe "
+                               "holds", sample_t=cmd.sample_t)
+                return
+            self._nominal.update(fresh)
+            self.rec.inputs(t, self._last_applied, {s.name: v for s, v in fresh.items()},
+                            (time.monotonic() - self._last_applied_wall) * 1e3)
             if not self.p.faults:
-                self.plant.set_actuators(cmd.values)
+                self.plant.set_actuators(fresh)
             return
         key = _match(self.stats.pending, cmd.sample_t)
         if key is None or key <= self._last_applied:
@@ -286,7 +310,7 @@ class PlantLoop:
                            "ignored: a newer one was applied, or it answers no sample",
                            sample_t=cmd.sample_t)
             return
-        sent_wall = self.stats.pending.pop(key)
+        sent_wall = self._last_applied_wall = self.stats.pending.pop(key)
         for older in [s for s in self.stats.pending if s < key]:
             del self.stats.pending[older]
             self._missed.discard(older)

@@ -29,6 +29,7 @@ class _Collected:
         self.refs: dict[float, dict[str, float]] = {}  # sample time -> reported reference
         self.steps: list[dict] = []
         self.fates: dict[str, dict[str, int]] = {}
+        self.sent: dict[str, int] = {}
         self.samples: set = set()
 
     def add(self, m) -> None:
@@ -53,21 +54,29 @@ class _Collected:
         delivered and dropped; the audit finds these independently from seq numbers)."""
         direction = d["direction"]
         f = self.fates.setdefault(direction, {})
-        f[d["fate"]] = f.get(d["fate"], 0) + 1
-        if (direction == "to_controller" and d["msg_type"] == "ODOMETRY"
-                and d.get("copy", 0) == 0):
-            self.samples.add(d["fields"].get("time_usec"))
+        fate = d["fate"]
+        if fate == "corrupted" and "bus CRC" not in d.get("reason", ""):
+            fate = "corrupted_delivered"  # reached the receiver, whose decoder rejected it
+        f[fate] = f.get(fate, 0) + 1
+        if d.get("copy", 0) == 0 and d.get("frame_id", 0) >= 0:  # not control traffic
+            self.sent[direction] = self.sent.get(direction, 0) + 1
+        if direction == "to_controller" and d.get("copy", 0) == 0:
+            if d["msg_type"] == "ODOMETRY":  # the sample markers: MAVLink and CAN
+                self.samples.add(d["fields"].get("time_usec"))
+            elif d["msg_type"] == "SYNC":
+                self.samples.add(round(d["fields"].get("SimTime", -1.0) * 1e6))
 
 
 def compute_metrics(log_path: Path, reference, period: float, clock: str,
-                    actuator_limits: dict[str, tuple[float, float]]) -> dict:
+                    actuator_limits: dict[str, tuple[float, float]],
+                    realtime_factor: float = 1.0) -> dict:
     """Tracking against `reference` (an object with .at(t) -> [x, y, psi]), control effort,
     timing; `actuator_limits` tells when an input counts as saturated."""
     c = _Collected()
     for m in read_log(log_path):
         c.add(m)
     return {"tracking": _tracking(c, reference), "control": _control(c, actuator_limits),
-            "timing": _timing(c, period, clock)}
+            "timing": _timing(c, period, clock, realtime_factor)}
 
 
 TELEMETRY = "telemetry"  # the reference the controller reports (ref_x, ref_y, ...)
@@ -129,13 +138,16 @@ def _common_times(c: _Collected, axes: list[str]) -> dict[str, np.ndarray]:
 
 def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:
     if not c.inputs:
-        return {"effort": {}, "saturation_fraction": 0.0, "commands": 0}
+        return {"effort": {}, "saturation_fraction": None, "commands": 0}
     names = sorted({n for d in c.inputs for n in d["signals"]})  # a command may be partial
-    effort = {n: float(np.mean([d["signals"][n] ** 2 for d in c.inputs if n in d["signals"]]))
+    effort = {n: float(np.mean([v ** 2 for d in c.inputs
+                                if (v := d["signals"].get(n)) is not None]))
               for n in names}
     saturated = 0
     for d in c.inputs:
         for n, v in d["signals"].items():
+            if v is None:  # not finite when logged
+                continue
             lo, hi = limits.get(n, (-math.inf, math.inf))
             span = 1e-6 * max(1.0, abs(hi - lo) if math.isfinite(hi - lo) else 1.0)
             if v <= lo + span or v >= hi - span:
@@ -145,35 +157,41 @@ def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:
             "commands": len(c.inputs)}
 
 
-def _timing(c: _Collected, period: float, clock: str) -> dict:
-    """Latency and jitter in the clock's own time base: wall time in realtime, simulated
-    time in lockstep (where the wall-clock answer time is reported beside it). A sample
-    misses its deadline when no command answering it is applied within one period."""
+def _timing(c: _Collected, period: float, clock: str, factor: float = 1.0) -> dict:
+    """Latency in the clock's own time base: wall time in realtime, simulated time in
+    lockstep (where the wall-clock answer time is reported beside it). Jitter is the change
+    of latency from one answered sample to the next. A sample misses its deadline when no
+    command answering it is applied within one period of simulated time (in realtime the
+    wall latency times the realtime factor)."""
     answers = [d for d in c.inputs if d.get("source", "controller") == "controller"]
-    latency_wall = [d["latency_wall_ms"] for d in answers]
+    first = {}
+    for d in answers:  # a command in parts: its first part decides when it was applied
+        first.setdefault(d["sample_t"], d)
+    latency_wall = [d["latency_wall_ms"] for d in first.values()]
     if clock == "realtime":
         latency = latency_wall
-        applied = [d["wall_s"] for d in answers]
+        sim_latency = [lat * factor for lat in latency_wall]
     else:
-        latency = [(d["t"] - d["sample_t"]) * 1e3 for d in answers]
-        applied = [d["t"] for d in answers]
-    jitter = [abs(dt - period) * 1e3 for dt in np.diff(applied)] if len(applied) > 1 else []
+        latency = sim_latency = [(d["t"] - d["sample_t"]) * 1e3 for d in first.values()]
+    jitter = [abs(b - a) for a, b in zip(latency, latency[1:], strict=False)]
     overruns = sum(1 for st in c.steps if st.get("overrun"))
     late = [st["lateness_ms"] for st in c.steps] if clock == "realtime" else []
-    on_time = sum(1 for lat in latency if lat <= period * 1e3 + 1e-6)
-    samples = max(len(c.samples), len(answers))
-    frames = {direction: {"sent": sum(f.values()) - f.get("duplicated", 0),
-                          "delivered": sum(n for k, n in f.items() if k != "dropped"),
+    on_time = sum(1 for lat in sim_latency if lat <= period * 1e3 + 1e-6)
+    samples = max(len(c.samples), len(first))
+    frames = {direction: {"sent": c.sent.get(direction, 0),
+                          "delivered": f.get("delivered", 0) + f.get("duplicated", 0)
+                          + f.get("corrupted_delivered", 0),
                           "dropped": f.get("dropped", 0), "duplicated": f.get("duplicated", 0),
-                          "corrupted": f.get("corrupted", 0)}
+                          "corrupted": f.get("corrupted", 0) + f.get("corrupted_delivered", 0),
+                          "rejected_by_bus": f.get("corrupted", 0)}
               for direction, f in c.fates.items()}
     total = {k: sum(f[k] for f in frames.values()) for k in ("sent", "delivered", "dropped")}
     return {
         "latency_ms": _pcts(latency), "latency_wall_ms": _pcts(latency_wall),
         "jitter_ms": _pcts(jitter), "solve_ms": _pcts(c.solve_ms),
         "samples": samples, "deadline_misses": samples - on_time,
-        "deadline_miss_ratio": (samples - on_time) / samples if samples else 0.0,
-        "overruns": overruns, "overrun_ratio": overruns / len(c.steps) if c.steps else 0.0,
+        "deadline_miss_ratio": (samples - on_time) / samples if samples else None,
+        "overruns": overruns, "overrun_ratio": overruns / len(c.steps) if c.steps else None,
         "step_lateness_ms": _pcts(late),
         "frames": {**total, **frames},
     }

@@ -108,7 +108,8 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
                 _handshake(tr.port, scenario, controller)
                 loop = PlantLoop(plant, tr.port, tr.link, recorder, _loop_settings(scenario),
                                  _loop_parts(scenario, controller, plant, values))
-                stats = loop.run()
+                stats = loop.stats  # what it got through, should it raise
+                loop.run()
             except (LinkTimeout, ControllerError) as exc:
                 error = str(exc)
                 recorder.event(0.0, "abort", error, level=ls.LOG_ERROR)
@@ -127,7 +128,13 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
         tail = controller.tail()
         if tail:
             error = (error or stats.aborted) + f"\ncontroller output (last lines):\n{tail}"
-    result = _result(scenario, binding, log_path, reference, stats, error, pid)
+    try:
+        result = _result(scenario, binding, log_path, reference, stats, error, pid)
+    except Exception as exc:  # metrics must not lose the run either
+        (out_dir / "error.txt").write_text(traceback.format_exc())
+        result = _result(scenario, binding, log_path, reference, stats,
+                         error or f"internal error computing metrics: {exc!r}", pid,
+                         with_metrics=False)
     result["transport"] = {"kind": binding.transport, **transport_stats}
     result["fmu_log"] = plant.log_messages
     result["fmu_warnings"] = plant.warnings
@@ -202,12 +209,13 @@ def _loop_settings(s: Scenario) -> LoopSettings:
 
 
 def _result(scenario, binding, log_path, reference, stats: LoopStats, error: str,
-            pid) -> dict:
+            pid,
+            with_metrics: bool = True) -> dict:
     limits = {s.name: s.limits for s in binding.actuators.values()}
     metrics = {}
-    if log_path.exists():
+    if with_metrics and log_path.exists():
         metrics = compute_metrics(log_path, reference, scenario.controller.period,
-                                  scenario.clock, limits)
+                                  scenario.clock, limits, scenario.realtime_factor)
     verdict, reasons = judge(scenario, metrics, stats, error)
     rtf = stats.sim_s / stats.wall_s if stats.wall_s > 0 else 0.0
     return {

@@ -74,9 +74,14 @@ def _can(scenario: Scenario, binding: Binding, plant: FmuPlant, recorder: Record
                   clock=lambda: holder[0].time() if holder else 0.0)
     link = impaired(scenario, bus, recorder, LINK_NAMES["can"], bus_crc=True)
     holder.append(link)
-    port = CanPlantPort(link, session, actuators=binding.actuators,
-                        read_outputs=plant.get_values, node_settings=scenario.thrusters.settings,
-                        thruster_faults=scenario.thrusters.faults, events=recorder.event)
+    try:
+        port = CanPlantPort(link, session, actuators=binding.actuators,
+                            read_outputs=plant.get_values,
+                            node_settings=scenario.thrusters.settings,
+                            thruster_faults=scenario.thrusters.faults, events=recorder.event)
+    except Exception:
+        link.close()
+        raise
     t = Transport(link, port, str(address), LINK_NAMES["can"])
     try:
         yield t

@@ -27,7 +27,7 @@ def judge(scenario: Scenario, metrics: dict, stats: LoopStats, error: str) -> tu
     for key, limit in scenario.criteria.items():
         path, kind = CRITERIA[key]
         value = _lookup(tree, path)
-        if value is None:
+        if value is None or value != value:  # missing, or NaN
             reasons.append(f"{key}: metric {path} is not available for this run")
         elif kind == "max" and value > limit:
             reasons.append(f"{key}: {path} = {value:.6g} > {limit:g}")

@@ -109,3 +109,39 @@ def test_null_spec():
     assert ImpairmentSpec().is_null and not ImpairmentSpec(loss=0.1).is_null
     out = run(ImpairmentSpec(), n=10)
     assert all(c[0].fate == "delivered" and c[0].deliver_t == c[0].send_t for c in out)
+
+
+def test_bit_flips_do_not_shift_the_loss_pattern():
+    """Corruption draws its bit positions from a stream of its own."""
+    lost = []
+    for p in (0.0, 0.5):
+        out = run(ImpairmentSpec(loss=0.3, corrupt=p), n=300)
+        lost.append([c[0].fate == "dropped" for c in out])
+    assert lost[0] == lost[1]
+
+
+def test_a_duplicate_has_its_own_record():
+    out = run(ImpairmentSpec(duplicate=1.0, corrupt=1.0), n=5)
+    for first, dup in out:
+        assert first.fate == "corrupted" and dup.fate == "duplicated"
+        assert first.meta is not dup.meta
+        first.meta["rx_ok"] = False
+        assert "rx_ok" not in dup.meta
+
+
+def test_control_frames_pass_the_impairment_without_draws():
+    from hil.impaired_link import ImpairedLink
+
+    class Null:
+        def close(self):
+            pass
+
+    down = Impairment(ImpairmentSpec(), link_rng(0, "l", "to_controller"))
+    up = Impairment(ImpairmentSpec(loss=1.0), link_rng(0, "l", "to_plant"))
+    seen = []
+    link = ImpairedLink(Null(), down, up, lambda d, c: seen.append(c), clock=lambda: 0.0)
+    link.accept(FRAME, 0.0, 0.0, {"control": True})
+    link.accept(FRAME, 0.0, 0.0, {})
+    assert up.frames == 1  # the control frame took no frame id and no draws
+    assert [c.reason for c in link.due_to_plant(0.0)] == ["control"]
+    assert [c.reason for c in seen] == ["loss"]

@@ -74,11 +74,11 @@ def test_kill_with_failsafe_zero_keeps_running(make_scenario, tmp_path):
     r = outcome.result
     assert r["verdict"] != "aborted" and r["sim_s"] == pytest.approx(4.0)
     assert r["failsafe"]["activations"] == 1 and r["failsafe"]["action"] == "zero"
-    assert r["failsafe"]["windows"] == [[pytest.approx(2.155), None]]  # never released
+    assert r["failsafe"]["windows"] == [[pytest.approx(2.15), None]]  # never released
     kinds = [e["kind"] for e in events(tmp_path / "kill")]
     assert kinds.index("controller_kill") < kinds.index("failsafe_on")
     on = events(tmp_path / "kill", "failsafe_on")[0]
-    assert on["t"] == pytest.approx(1.9 + 0.25 + 0.005)  # last command at 1.9 s
+    assert on["t"] == pytest.approx(1.9 + 0.25)  # last command at 1.9 s
     inputs = [m.data for m in read_log(tmp_path / "kill" / "log.mcap", ["/plant/inputs"])]
     assert inputs[-1]["source"] == "failsafe"
     assert all(v == 0.0 for v in inputs[-1]["signals"].values())
@@ -124,3 +124,41 @@ def test_bad_impairment_config_is_named(make_scenario, extra, message):
     with pytest.raises(ConfigError) as exc:
         load_scenario(path)
     assert message in str(exc.value) and str(path) in str(exc.value)
+
+
+def test_realtime_factor_scales_delays_and_deadlines(make_scenario, tmp_path):
+    """At twice real time a 20 ms delay is still 20 ms of simulated time."""
+    from testbench.audit import audit_log
+
+    s = scenario(make_scenario, '\n[realtime]\nfactor = 2.0\n'
+                 '\n[link.impair.to_controller]\ndelay_ms = 20.0\n',
+                 **{'clock = "lockstep"': 'clock = "realtime"',
+                    "duration = 4.0": "duration = 2.0"})
+    r = run_scenario(s, tmp_path / "rt2", say=lambda *_: None).result
+    assert r["wall_s"] == pytest.approx(1.0, abs=0.2)
+    age = audit_log(tmp_path / "rt2" / "log.mcap").report["link"]["/link/mav0/to_controller"]
+    assert 19.0 < age["sample_age_ms"]["p50"] < 26.0  # not 40: the wait is in wall seconds
+    assert r["metrics"]["timing"]["deadline_miss_ratio"] < 0.2
+
+
+NAN_CONTROLLER = '''
+import sys
+from hil.endpoint import ControllerEndpoint
+args = dict(zip(sys.argv[1::2], sys.argv[2::2]))
+ControllerEndpoint(args["--link"], args["--binding"]).serve(
+    lambda t, s: ({"tau_u": float("nan") if t >= 0.5 else 0.3, "tau_r": 0.0}, {}))
+'''
+
+
+def test_a_non_finite_command_is_rejected_not_applied(make_scenario, tmp_path):
+    script = tmp_path / "nan.py"
+    script.write_text(NAN_CONTROLLER)
+    s = scenario(make_scenario, '\n[failsafe]\ntimeout = 0.3\naction = "zero"\n', **{
+        'command = ["{python}", "-m", "controllers.hovercraft_nmpc", "--reference", '
+        '"{reference}"]': f'command = ["{{python}}", "{script}"]'})
+    outcome = run_scenario(s, tmp_path / "nan", say=lambda *_: None)
+    r = outcome.result
+    assert (tmp_path / "nan" / "result.json").exists() and r["verdict"] != "error"
+    invalid = [e for e in events(tmp_path / "nan", "invalid_command")]
+    assert len(invalid) == 35 and "tau_u not finite" in invalid[0]["message"]
+    assert r["failsafe"]["activations"] == 1  # a rejected command is no valid command

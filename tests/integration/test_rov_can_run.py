@@ -106,6 +106,9 @@ def test_audit_recovers_can_loss_and_corruption_from_counters(rov_scenario, tmp_
     for m in read_log(out / "log.mcap", ["/link/can0/to_plant", "/link/can0/to_controller"]):
         key = (m.data["direction"], m.data["msg_type"], m.data["fate"])
         truth[key] = truth.get(key, 0) + 1
+    timing = r["metrics"]["timing"]
+    assert timing["samples"] == 300  # lost SYNCs are samples too: they miss their deadline
+    assert timing["deadline_misses"] >= truth.get(("to_controller", "SYNC", "dropped"), 0) > 0
     link = audit_log(out / "log.mcap").report["link"]
     down, up = link["/link/can0/to_controller"], link["/link/can0/to_plant"]
     counted = ("SYNC", "PLANT_HEARTBEAT")  # the plant's frames with a counter of their own
@@ -113,7 +116,8 @@ def test_audit_recovers_can_loss_and_corruption_from_counters(rov_scenario, tmp_
     up_types = {k[1] for k in truth if k[0] == "to_plant"}
     assert up["corrupted"] == sum(truth.get(("to_plant", m, "corrupted"), 0) for m in up_types)
     assert up["corrupted"] == r["transport"]["bus"]["crc_errors"]["to_plant"] > 0
-    # a corrupted answer frame is lost to the receiver as much as a dropped one
-    answer_types = up_types - {"CTRL_HEARTBEAT"}
-    assert up["lost"] == sum(truth.get(("to_plant", m, f), 0) for m in answer_types
-                             for f in ("dropped", "corrupted"))
+    # per answer stream (counters echoing SYNC), a corrupted frame is lost to the receiver
+    # as much as a dropped one
+    for m in up_types - {"CTRL_HEARTBEAT"}:
+        assert up["streams"][m]["lost"] == sum(truth.get(("to_plant", m, f), 0)
+                                               for f in ("dropped", "corrupted")), m
