@@ -172,7 +172,9 @@ def _timing(c: _Collected, period: float, clock: str, factor: float = 1.0) -> di
         latency = latency_wall
         sim_latency = [lat * factor for lat in latency_wall]
     else:
-        latency = sim_latency = [(d["t"] - d["sample_t"]) * 1e3 for d in first.values()]
+        # simulated times are k h: round off the float noise (to the ns) before differencing
+        latency = sim_latency = [round((d["t"] - d["sample_t"]) * 1e3, 6)
+                                 for d in first.values()]
     jitter = [abs(b - a) for a, b in zip(latency, latency[1:], strict=False)]
     overruns = sum(1 for st in c.steps if st.get("overrun"))
     late = [st["lateness_ms"] for st in c.steps] if clock == "realtime" else []
