@@ -138,10 +138,12 @@ def load_binding(path: str | Path) -> Binding:
 
 def _can(path: Path, problems: list[Problem]) -> SessionBinding | None:
     """The CAN mapping ([can] table, message/signal on each signal), checked by its loader."""
-    from hil.can_session import load_session_binding  # it reads this module's files too
+    from hil.can_session import SessionProtocol, load_session_binding  # they read bindings
 
     try:
-        return load_session_binding(path)
+        session = load_session_binding(path)
+        SessionProtocol(session)  # every message and signal the binding names is in the DBC
+        return session
     except ConfigError as exc:
         problems.extend(exc.problems)
         return None

@@ -85,3 +85,17 @@ tau_u = { var = "u", channel = 0 }
     assert "signals.state.psi.unit = 'deg': expected the FMU's unit 'rad'" in text
     assert "signals.actuators.tau_u.var = 'u': expected a variable with causality in " \
            "['input'], the FMU declares 'output'" in text
+
+
+def test_can_binding_is_checked_against_its_dbc(tmp_path):
+    """A signal the DBC lacks is a configuration error when the binding loads, before a run."""
+    rov = Path(__file__).parents[2] / "fmus" / "rov"
+    text = (rov / "binding.toml").read_text()
+    text = text.replace('dbc = "rov.dbc"', f'dbc = "{rov / "rov.dbc"}"')
+    text = text.replace('message = "THR1_CMD", signal = "Setpoint"',
+                        'message = "THR1_CMD", signal = "SetPoint"', 1)
+    text = text.replace('message = "NAV_POS_XY", signal = "X"',
+                        'message = "NAV_POSXY", signal = "X"', 1)
+    msg = problems(write(tmp_path, text))
+    assert "signals.actuators.thrust_1.signal = 'SetPoint': expected a signal of THR1_CMD" in msg
+    assert "NAV_POSXY" in msg
