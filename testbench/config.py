@@ -31,6 +31,7 @@ CRITERIA = {
     "max_mean_error_m": ("tracking.mean_euclidean_m", "max"),
     "max_mse_x": ("tracking.mse.x", "max"),
     "max_mse_y": ("tracking.mse.y", "max"),
+    "max_mse_z": ("tracking.mse.z", "max"),
     "max_mse_psi": ("tracking.mse.psi", "max"),
     "max_deadline_miss_ratio": ("timing.deadline_miss_ratio", "max"),
     "max_solve_ms_p99": ("timing.solve_ms.p99", "max"),
