@@ -167,12 +167,7 @@ class CanPlantPort:
 
     def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]:
         """Hand frames the controller sent at `send_t` to the to_plant impairment."""
-        metas = []
-        for frame, wall in frames:
-            meta = self.peek(frame)
-            self.link.accept(frame, send_t, wall, meta)
-            metas.append(meta)
-        return metas
+        return self.link.accept_all(frames, send_t, self.peek)
 
     # -- delivery ------------------------------------------------------------------------
 

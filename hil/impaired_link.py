@@ -134,6 +134,16 @@ class ImpairedLink:
             else:
                 self._lines["to_plant"].push(c)
 
+    def accept_all(self, frames: list[tuple[Frame, float]], send_t: float,
+                   describe: Callable[[Frame], dict]) -> list[dict]:
+        """`accept` each frame with the description a port gives it; returns those."""
+        metas = []
+        for frame, wall in frames:
+            meta = describe(frame)
+            self.accept(frame, send_t, wall, meta)
+            metas.append(meta)
+        return metas
+
     def due_to_plant(self, now: float) -> list[Copy]:
         """Copies due by `now`; the caller decodes, logs and applies them (in realtime at
         `now`, the plant step that takes them)."""

@@ -116,12 +116,7 @@ class MavlinkPlantPort:
 
     def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]:
         """Hand frames the controller sent at `send_t` to the to_plant impairment."""
-        metas = []
-        for frame, wall in frames:
-            meta = self.peek(frame)
-            self.link.accept(frame, send_t, wall, meta)
-            metas.append(meta)
-        return metas
+        return self.link.accept_all(frames, send_t, self.peek)
 
     def deliver(self, now: float, handle: Handler) -> int:
         """Decode the copies due by `now` as a receiver would; log each, then hand its
