@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.peer import await_hello
 from hil.can_codec import COUNTER_MODULO, CanCodec
 from hil.can_link import CanAddress, CanLink, frame_bits
 from hil.can_session import (
@@ -99,18 +100,9 @@ def _start_node(address: CanAddress, binding: Path) -> subprocess.Popen:
                             text=True)
 
 
-def _await_node(link: CanLink, proto: SessionProtocol, child: subprocess.Popen,
-                timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if child.poll() is not None:
-            raise RuntimeError(f"thruster node exited with {child.returncode} before its "
-                               "first PLANT_HEARTBEAT")
-        frame = link.recv(0.2)
-        d = proto.decode(frame) if frame is not None else None
-        if d is not None and proto.heartbeat_state(d, "plant") == PLANT_ACTIVE:
-            return
-    raise RuntimeError(f"no PLANT_HEARTBEAT from the thruster node within {timeout} s")
+def _plant_active(proto: SessionProtocol, frame) -> bool:
+    d = proto.decode(frame)
+    return d is not None and proto.heartbeat_state(d, "plant") == PLANT_ACTIVE
 
 
 def _stop(child: subprocess.Popen, timeout: float = 5.0) -> dict | None:
@@ -148,7 +140,8 @@ def round_trips(n: int = 2000, warmup: int = 50, timeout: float = 2.0,
                  record=False) as link:
         child = _start_node(address, binding)
         try:
-            _await_node(link, proto, child, timeout=startup_timeout)
+            await_hello(link, child, lambda f: _plant_active(proto, f), "thruster node",
+                        "PLANT_HEARTBEAT", timeout=startup_timeout)
             t_first = time.monotonic()
             frames_before, bits_before = link.load.frames, link.load.bits
             for k in range(warmup + n):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.peer import await_hello
 from hil import mavlink_codec as mc
 from hil.link import Address, UdpLink
 
@@ -71,19 +72,6 @@ def _start_echo(link: UdpLink, binding: Path) -> subprocess.Popen:
     return subprocess.Popen(argv, cwd=REPO, stdin=subprocess.DEVNULL)
 
 
-def _await_heartbeat(link: UdpLink, codec: mc.MavlinkCodec, child: subprocess.Popen,
-                     timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if child.poll() is not None:
-            raise RuntimeError(f"echo controller exited with {child.returncode} before its "
-                               "first HEARTBEAT")
-        frame = link.recv(0.2)
-        if frame is not None and any(m.get_type() == "HEARTBEAT" for m in codec.decode(frame)):
-            return
-    raise RuntimeError(f"no HEARTBEAT from the echo controller within {timeout} s")
-
-
 def round_trips(n: int = 2000, warmup: int = 50, timeout: float = 2.0) -> dict:
     """Send ODOMETRY, wait for the matching command; wall time of each of `n` round trips."""
     codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
@@ -92,7 +80,9 @@ def round_trips(n: int = 2000, warmup: int = 50, timeout: float = 2.0) -> dict:
     with UdpLink.listen(Address.parse("udp:127.0.0.1:0")) as link:
         child = _start_echo(link, BINDING)
         try:
-            _await_heartbeat(link, codec, child, timeout=60.0)
+            await_hello(link, child, lambda f: any(m.get_type() == "HEARTBEAT"
+                                                   for m in codec.decode(f)),
+                        "echo controller", "HEARTBEAT", timeout=60.0)
             for k in range(warmup + n):
                 want = mc.usec(k * PERIOD_S)
                 sent = time.perf_counter()
