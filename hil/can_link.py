@@ -1,11 +1,14 @@
 """CAN as a `Link`: classic frames over python-can (udp_multicast, socketcan, virtual).
 
-- `udp_multicast` (default): works between processes on a kernel without vcan. On Linux a
-  socket bound to a port receives every joined group's datagrams on that port
-  (IP_MULTICAST_ALL), so a run is isolated by its *port*, not only its group: `fresh()` picks
-  a random group in 239.255.0.0/16 (organisation-local scope, RFC 2365) and a port the
-  kernel reports free. Multicast loops back to the sender, so each link tags what it sends
-  (the packed `channel` field) and drops its own frames.
+- `udp_multicast` (default): works between processes on a kernel without vcan. `fresh()`
+  picks a random IPv6 group in ff01::/16, the interface-local scope (RFC 4291): the kernel
+  never puts such a datagram on a wire, so a run's frames stay on this host. An IPv4 group
+  (239.x) or a wider IPv6 scope leaves the host on the LAN interface; a scenario may name one
+  on purpose, and `CanAddress.host_local` says so. On Linux a socket bound to a port receives
+  every joined group's datagrams on that port (IP(V6)_MULTICAST_ALL), so a run is isolated by
+  its *port*, not only its group: `fresh()` also picks a port the kernel reports free.
+  Multicast loops back to the sender, so each link tags what it sends (the packed `channel`
+  field) and drops its own frames.
 - `socketcan`: a real or virtual (`vcan0`) SocketCAN interface where the kernel has one.
 - `virtual`: python-can's in-process bus, for tests.
 
@@ -17,6 +20,7 @@ through python-can's own writers.
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import os
 import secrets
@@ -68,17 +72,30 @@ class CanAddress:
             group, _, port = rest.rpartition(":")
         if not group or not port.isdigit() or not 0 < int(port) <= 65535:
             raise ValueError(f"CAN address {text!r}: expected GROUP:PORT with a port 1..65535 "
-                             "(an IPv6 group as [ff15::1]:PORT)")
+                             "(an IPv6 group as [ff01::1]:PORT)")
         return cls(interface, group, int(port))
 
     @classmethod
     def fresh(cls) -> CanAddress:
-        """A udp_multicast address of its own for one run (random group, free port)."""
-        group = f"239.255.{secrets.randbelow(256)}.{1 + secrets.randbelow(254)}"
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind(("", 0))
+        """A udp_multicast address of its own for one run: a random interface-local IPv6
+        group (ff01::/16, never leaves the host) and a free port."""
+        group = str(ipaddress.IPv6Address((0xFF01 << 112) | (1 + secrets.randbits(64))))
+        with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as probe:
+            probe.bind(("::1", 0))
             port = probe.getsockname()[1]
         return cls("udp_multicast", group, port)
+
+    @property
+    def host_local(self) -> bool:
+        """True where the bus cannot put a frame on the LAN: an interface-local IPv6 group,
+        SocketCAN (a kernel interface) or python-can's in-process virtual bus."""
+        if self.interface != "udp_multicast":
+            return True
+        try:
+            group = ipaddress.ip_address(self.channel)
+        except ValueError:
+            return False
+        return group.version == 6 and (int(group) >> 112) & 0xFF0F == 0xFF01
 
     def __str__(self) -> str:
         if self.interface != "udp_multicast":
@@ -341,7 +358,8 @@ class CanLink(Link):
 
     def stats(self) -> dict:
         """Counts, rejections and the bus load, for the run's result and log."""
-        return {"address": str(self.address), "sent": self.sent, "received": self.received,
+        return {"address": str(self.address), "host_local": self.address.host_local,
+                "sent": self.sent, "received": self.received,
                 "rejected": dict(self.rejections.counts), "bus_load": self.load.report()}
 
     def export(self, path: str | Path) -> Path:

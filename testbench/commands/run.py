@@ -41,6 +41,10 @@ def summary_table(result: dict) -> str:
         ("deadline misses", _fmt(ti.get("deadline_miss_ratio"))),
         ("saturation", _fmt(co.get("saturation_fraction"))),
     ]
+    bus = result.get("transport", {}).get("bus", {})
+    if bus.get("host_local") is False:
+        rows.append(("CAN bus", f"{bus['address']} can leave this host (not an "
+                                "interface-local ff01::/16 group)"))
     width = max(len(k) for k, _ in rows)
     lines = [f"  {k:<{width}}  {v}" for k, v in rows]
     lines += [f"  - {r}" for r in result.get("reasons", [])]

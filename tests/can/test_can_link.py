@@ -33,7 +33,11 @@ def test_address_parse_and_fresh() -> None:
         with pytest.raises(ValueError):
             CanAddress.parse(bad)
     f1, f2 = CanAddress.fresh(), CanAddress.fresh()
-    assert f1.channel.startswith("239.255.") and (f1.channel, f1.port) != (f2.channel, f2.port)
+    assert f1.channel.startswith("ff01::") and (f1.channel, f1.port) != (f2.channel, f2.port)
+    assert f1.host_local and f2.host_local
+    assert not a.host_local and not b.host_local  # 239.x and ff15:: leave the host
+    assert CanAddress.parse("can:udp_multicast:[ff11::7]:4000").host_local
+    assert CanAddress.parse("can:virtual:x").host_local
 
 
 def test_virtual_in_process(protocol: CanProtocol) -> None:
@@ -82,10 +86,12 @@ def test_udp_multicast_between_two_processes(protocol: CanProtocol) -> None:
 def test_udp_multicast_garbage_datagram_is_a_rejection(protocol: CanProtocol) -> None:
     address = CanAddress.fresh()
     with CanLink(address, expected=protocol.codec.frame_lengths()) as link, \
-            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
-        raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+            socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as raw:
+        raw.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, 1)
         raw.sendto(b"\xc1 not msgpack", (address.channel, address.port))
-        assert link.recv(0.3) is None
+        deadline = time.monotonic() + 5.0
+        while not link.rejections.counts["undecodable"] and time.monotonic() < deadline:
+            assert link.recv(0.05) is None
         assert link.rejections.counts["undecodable"] == 1
 
 

@@ -37,6 +37,7 @@ def test_rov_docks_over_can_and_logs_every_frame(rov_scenario, tmp_path):
     assert r["commands"] == r["samples"] == 200
     tr = r["transport"]
     assert tr["kind"] == "can" and tr["bus"]["rejected"] == {}
+    assert tr["bus"]["host_local"] and tr["bus"]["address"].startswith("can:udp_multicast:[ff01::")
     # 20 frames of <= 135 bits every 10 ms of simulated time, plus node status: ~28 %
     assert 0.2 < tr["bus"]["bus_load"]["mean_load"] < 0.35
     mse = r["metrics"]["tracking"]["mse"]
