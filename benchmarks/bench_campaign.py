@@ -22,10 +22,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from testbench.campaign import load_campaign
-from testbench.campaign_run import Progress, execute, write_outputs
-from testbench.config import load_scenario
-from testbench.run import run_scenario
+from testbench.campaign.execute import Progress, execute, write_outputs
+from testbench.campaign.spec import load_campaign
+from testbench.running.run import run_scenario
+from testbench.scenario.schema import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
 THROUGHPUT_MIN = 0.8

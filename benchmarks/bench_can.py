@@ -3,9 +3,10 @@
 Why: on the ROV's CAN protocol every thruster command is answered by its node's status
 frame, so command -> status is the shortest exchange the bench does over CAN and a floor
 under what a CAN sample costs in wall time. Both sides run the product's code: this process
-is the controller (``hil.can_session.SessionProtocol.command_frames`` -> THR1_CMD with a
-set-point and the counter, over ``hil.can_link.CanLink`` on a ``CanAddress.fresh()``
-address); the child is the plant-side thruster node 1 (``hil.thruster_nodes.ThrusterBank``
+is the controller (``hil.transports.can.session.SessionProtocol.command_frames`` -> THR1_CMD with a
+set-point and the counter, over ``hil.transports.can.link.CanLink`` on a ``CanAddress.fresh()``
+address); the child is the plant-side thruster node 1
+(``hil.transports.can.thruster_nodes.ThrusterBank``
 fed by the DBC decode, answering with ``status_frame`` THR1_STATUS whose Counter echoes the
 command's). One command is in flight at a time; a round trip is send of THR1_CMD -> receipt
 of the THR1_STATUS carrying the same counter.
@@ -30,15 +31,15 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.peer import await_hello
-from hil.can_codec import COUNTER_MODULO, CanCodec
-from hil.can_link import CanAddress, CanLink, frame_bits
-from hil.can_session import (
+from hil.transports.can.codec import COUNTER_MODULO, CanCodec
+from hil.transports.can.link import CanAddress, CanLink, frame_bits
+from hil.transports.can.session import (
     CTRL_STOPPING,
     PLANT_ACTIVE,
     SessionProtocol,
     load_session_binding,
 )
-from hil.thruster_nodes import NodeSettings, ThrusterBank
+from hil.transports.can.thruster_nodes import NodeSettings, ThrusterBank
 
 REPO = Path(__file__).resolve().parent.parent
 BINDING = REPO / "fmus" / "rov" / "binding.toml"

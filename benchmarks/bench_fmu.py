@@ -19,7 +19,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 
 from hil.binding import load_binding
-from hil.plant import FmuPlant
+from hil.fmu.plant import FmuPlant
 
 REPO = Path(__file__).resolve().parent.parent
 BINDING = REPO / "fmus" / "hovercraft" / "binding.toml"

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hil import mavlink_codec as mc
 from hil.impair import BurstLoss, Impairment, ImpairmentSpec, Jitter, link_rng
 from hil.impaired_link import ImpairedLink
 from hil.link import Frame, Link
-from hil.plant_port import describe
-from testbench.log_writer import RunLogWriter
-from testbench.recorder import Recorder
+from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.plant_port import describe
+from testbench.log.writer import RunLogWriter
+from testbench.running.recorder import Recorder
 
 TARGET_US = 20.0
 FULL = ImpairmentSpec(delay=0.02, jitter=Jitter("normal", sigma=0.005), loss=0.05,

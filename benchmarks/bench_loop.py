@@ -3,7 +3,7 @@
 Why: these are the numbers a user of the testbench sees: how much faster than real time a
 lockstep run goes with the NMPC in its own process and full MCAP logging, what it tracks
 (next to the paper's DMPC values), and how close to the wall clock a realtime run keeps.
-Every run goes through ``testbench.run.run_scenario`` into a temp dir; the numbers come from
+Every run goes through ``testbench.running.run.run_scenario`` into a temp dir; the numbers come from
 the run's own result (computed from its MCAP log), plus the real-time factor over windows of
 the log's ``/timing/step`` messages.
 
@@ -20,9 +20,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from testbench.config import load_scenario
-from testbench.log_reader import read_log
-from testbench.run import run_scenario
+from testbench.log.reader import read_log
+from testbench.running.run import run_scenario
+from testbench.scenario.schema import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = {"case1": REPO / "scenarios" / "hovercraft_case1.toml",

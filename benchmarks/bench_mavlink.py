@@ -1,9 +1,10 @@
 """MAVLink round trip between two OS processes over loopback UDP, and raw codec cost.
 
 Why: in lockstep every controller sample waits one round trip, so this is a floor under the
-wall time per sample. The parent plays the plant (``hil.mavlink_codec.odometry`` +
+wall time per sample. The parent plays the plant (``hil.transports.mavlink.codec.odometry`` +
 ``MavlinkCodec.encode`` over ``hil.link.UdpLink``); the child is the product's own
-``hil.endpoint.ControllerEndpoint`` with a step function that does nothing, so what is
+``hil.transports.mavlink.endpoint.ControllerEndpoint`` with a step function that does nothing, so
+what is
 measured is hil's link, codec and endpoint, not a controller. One sample is in flight at a
 time; the round trip is send of ODOMETRY -> receipt of the HIL_ACTUATOR_CONTROLS that carries
 its ``time_usec``.
@@ -22,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.peer import await_hello
-from hil import mavlink_codec as mc
-from hil.link import Address, UdpLink
+from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.udp import Address, UdpLink
 
 REPO = Path(__file__).resolve().parent.parent
 BINDING = REPO / "fmus" / "hovercraft" / "binding.toml"
@@ -119,7 +120,7 @@ def run(n_round_trips: int = 2000, n_codec: int = 20000) -> dict:
 
 def _echo_main(argv: list[str]) -> int:
     """The child: hil's ControllerEndpoint answering every sample with a zero command."""
-    from hil.endpoint import ControllerEndpoint
+    from hil.transports.mavlink.endpoint import ControllerEndpoint
 
     ap = argparse.ArgumentParser(prog="benchmarks.bench_mavlink")
     ap.add_argument("--echo", action="store_true", required=True)

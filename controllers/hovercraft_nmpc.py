@@ -17,8 +17,8 @@ import numpy as np
 from controllers.hovercraft.model import load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
 from controllers.references import reference
-from hil.endpoint import ControllerEndpoint
 from hil.errors import HilError
+from hil.transports.mavlink.endpoint import ControllerEndpoint
 
 STATE = ("x", "y", "psi", "u", "v", "r")
 # NAMED_VALUE_FLOAT "status": 0 the solver succeeded, 1 it returned anything else

@@ -32,8 +32,8 @@ from controllers.rov.model import load_params
 from controllers.rov.nmpc import NmpcSettings, RovNMPC
 from controllers.rov.simulate import PAPER_START_DOCKING, PAPER_START_TRAJECTORY
 from controllers.rov.trajectory import RecedingTrajectory, TrajectorySettings
-from hil.can_endpoint import CanControllerEndpoint
 from hil.errors import HilError
+from hil.transports.can.endpoint import CanControllerEndpoint
 
 STATE = ("x", "y", "z", "psi", "u", "v", "w", "r")
 THRUSTERS = tuple(f"thrust_{i}" for i in range(1, 7))

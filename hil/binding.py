@@ -15,7 +15,7 @@ from hil.errors import ConfigError, Problem
 from hil.toml_file import read_toml
 
 if TYPE_CHECKING:
-    from hil.can_session import SessionBinding
+    from hil.transports.can.session import SessionBinding
 
 GROUPS = ("state", "actuators", "parameters")
 INTERFACES = ("auto", "cs", "me")
@@ -138,7 +138,10 @@ def load_binding(path: str | Path) -> Binding:
 
 def _can(path: Path, problems: list[Problem]) -> SessionBinding | None:
     """The CAN mapping ([can] table, message/signal on each signal), checked by its loader."""
-    from hil.can_session import SessionProtocol, load_session_binding  # they read bindings
+    from hil.transports.can.session import (  # they read bindings
+        SessionProtocol,
+        load_session_binding,
+    )
 
     try:
         session = load_session_binding(path)

@@ -1,20 +1,12 @@
-"""The plant side of a MAVLink link: samples out, commands and telemetry in.
-
-Frames go through an `ImpairedLink`. What the plant sends is described (message type, seq,
-fields) when it is encoded; what the controller sends is described when it arrives (`peek`),
-before any impairment touches it, and decoded again as received when it is delivered, so a
-corrupted copy fails the receiver's CRC exactly as it would on a wire.
-"""
+"""What the plant loop sees of any transport's plant side: the `PlantPort` protocol and the
+commands and telemetry it hands over."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from hil import mavlink_codec as mc
-from hil.binding import Binding
 from hil.impaired_link import ImpairedLink
 from hil.link import Frame
 
@@ -52,96 +44,3 @@ class PlantPort(Protocol):
     def answered(self, metas: list[dict], sample_t: float) -> bool: ...
     def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]: ...
     def deliver(self, now: float, handle: Handler) -> int: ...
-
-
-def describe(msg) -> dict:
-    """What the log records of a message, and what the loop matches answers by."""
-    meta = {"msg_type": msg.get_type(), "msg_id": msg.get_msgId(), "seq": msg.get_seq(),
-            "fields": mc.log_fields(msg)}
-    if meta["msg_type"] == "ODOMETRY":
-        meta["sample_t"], meta["is_sample"] = msg.time_usec * 1e-6, True
-    elif meta["msg_type"] == "HIL_ACTUATOR_CONTROLS":
-        meta["answers"] = msg.time_usec * 1e-6
-    return meta
-
-
-class MavlinkPlantPort:
-    def __init__(self, link: ImpairedLink, binding: Binding) -> None:
-        self.link = link
-        self.binding = binding
-        self.codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
-        self._peek = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
-        self._actuators = list(binding.actuators.values())
-        self.controller_seen = False
-
-    @property
-    def receive_errors(self) -> int:
-        """Delivered frames the plant's decoder rejected (CRC or length)."""
-        return self.codec.receive_errors
-
-    def _send(self, msg, t: float) -> None:
-        frame = self.codec.encode(msg)
-        self.link.send(frame, describe(msg), t)
-
-    def send_sample(self, t: float, state: dict[str, float]) -> None:
-        """ODOMETRY for the sample at simulation time t."""
-        self._send(mc.odometry(t, state), t)
-
-    def send_heartbeat(self, t: float) -> None:
-        self._send(mc.heartbeat(self.binding.vehicle), t)
-
-    def send_poweroff(self, t: float) -> None:
-        """End of run: a HEARTBEAT with POWEROFF, past the impairment (it is not part of the
-        experiment, and a dropped one would leave the controller waiting)."""
-        msg = mc.heartbeat(self.binding.vehicle)
-        msg.system_status = mc.mav.MAV_STATE_POWEROFF
-        frame = self.codec.encode(msg)
-        self.link.send_direct(frame, describe(msg), t)
-
-    def peek(self, frame: Frame) -> dict:
-        """Describe a frame as the controller sent it (the sender's view, for the log)."""
-        msgs = self._peek.decode(frame)
-        if not msgs:
-            return {"msg_type": "UNKNOWN", "msg_id": -1, "seq": -1, "fields": {}}
-        meta = describe(msgs[0])
-        if meta["msg_type"] == "HEARTBEAT":
-            self.controller_seen = True
-            # start-up announcements are paced by the wall clock: control traffic
-            meta["control"] = msgs[0].system_status == mc.mav.MAV_STATE_BOOT
-        return meta
-
-    def answered(self, metas: list[dict], sample_t: float) -> bool:
-        """One HIL_ACTUATOR_CONTROLS naming the sample is the whole answer."""
-        return any(abs(m.get("answers", -1.0) - sample_t) < 5e-7 for m in metas)
-
-    def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]:
-        """Hand frames the controller sent at `send_t` to the to_plant impairment."""
-        return self.link.accept_all(frames, send_t, self.peek)
-
-    def deliver(self, now: float, handle: Handler) -> int:
-        """Decode the copies due by `now` as a receiver would; log each, then hand its
-        command or telemetry over at once, so the log order never depends on batching."""
-        count = 0
-        for copy in self.link.due_to_plant(now):
-            count += 1
-            copy.meta["deliver_wall"] = time.monotonic()
-            msgs = self.codec.decode(copy.frame)
-            copy.meta["rx_ok"] = bool(msgs)
-            self.link.observer("to_plant", copy)
-            for msg in msgs:
-                item = self._handle(msg)
-                if item is not None:
-                    handle(item)
-        return count
-
-    def _handle(self, msg) -> Command | Telemetry | None:
-        handler = getattr(self, f"_handle_{msg.get_type().lower()}", None)
-        return handler(msg) if handler else None
-
-    def _handle_hil_actuator_controls(self, msg) -> Command:
-        values = {s: s.to_physical(msg.controls[s.channel]) for s in self._actuators}
-        return Command(msg.time_usec * 1e-6, values)
-
-    def _handle_named_value_float(self, msg) -> Telemetry:
-        name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
-        return Telemetry(msg.time_boot_ms * 1e-3, name.rstrip("\x00"), msg.value)

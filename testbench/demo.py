@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from testbench.campaign_run import run_campaign
+from testbench.campaign.execute import run_campaign
 from testbench.commands.campaign import summary_text
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -63,9 +63,9 @@ def run_one(scenario: str | Path, out: Path, *, clock: str | None = None,
     """One scenario, with dotted-key overrides, into `out`; the result as an AttrDict."""
     import tomli_w
 
-    from testbench.campaign import absolute_paths, check_key, set_key
-    from testbench.config import load_scenario
-    from testbench.run import run_scenario
+    from testbench.campaign.spec import absolute_paths, check_key, set_key
+    from testbench.running.run import run_scenario
+    from testbench.scenario.schema import load_scenario
 
     scenario = Path(scenario)
     try:
@@ -114,7 +114,7 @@ def hil_run(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[..., Att
 def hil_campaign(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[..., AttrDict]:
     """`hil_campaign(file, jobs=, out=, resume=, report=)` runs a campaign and returns its
     summary.json (`.cases`, `.counts`, `.passed`, `.out_dir`, `.case(id)`)."""
-    from testbench.campaign_run import run_campaign
+    from testbench.campaign.execute import run_campaign
 
     root = request.config.rootpath
     count = [0]

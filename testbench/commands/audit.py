@@ -14,8 +14,8 @@ EXIT_OK = 0
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
-    from testbench.audit import audit_log
-    from testbench.audit_report import format_table, write_json
+    from testbench.audit.core import audit_log
+    from testbench.audit.report import format_table, write_json
 
     audit = audit_log(Path(args.log))
     print(format_table(audit.report))
@@ -23,7 +23,7 @@ def cmd_audit(args: argparse.Namespace) -> int:
         write_json(audit.report, Path(args.json))
         print(f"json: {args.json}")
     if args.plots:
-        from testbench.audit_plots import write_plots
+        from testbench.audit.plots import write_plots
 
         for path in write_plots(audit, Path(args.plots)):
             print(f"plot: {path}")

@@ -37,7 +37,7 @@ def summary_text(summary: dict, max_rows: int = 200) -> str:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from testbench.campaign_run import run_campaign
+    from testbench.campaign.execute import run_campaign
 
     summary, out = run_campaign(args.file, Path(args.out) if args.out else None, jobs=args.j,
                                 cluster=args.cluster, resume=args.resume,

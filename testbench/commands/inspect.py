@@ -10,7 +10,7 @@ EXIT_OK = 0
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from hil.fmu_inspect import binding_template, format_table, inspect_fmu
+    from hil.fmu.inspect import binding_template, format_table, inspect_fmu
 
     info = inspect_fmu(args.fmu)
     if args.json:

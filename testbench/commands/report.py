@@ -7,8 +7,8 @@ from pathlib import Path
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from testbench.junit import write_junit
-    from testbench.report import build_report, load_summary
+    from testbench.campaign.junit import write_junit
+    from testbench.campaign.report import build_report, load_summary
 
     out = Path(args.dir)
     summary = load_summary(out)

@@ -52,8 +52,8 @@ def summary_table(result: dict) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from testbench.config import load_scenario
-    from testbench.run import run_scenario
+    from testbench.running.run import run_scenario
+    from testbench.scenario.schema import load_scenario
 
     scenario = load_scenario(args.scenario, {"clock": args.clock, "seed": args.seed})
     out = Path(args.out) if args.out else Path("runs") / scenario.name

@@ -10,7 +10,7 @@ import pytest
 
 from benchmarks import __main__ as bm
 from benchmarks import bench_fmu, bench_loop, bench_mavlink
-from testbench.config import load_scenario
+from testbench.scenario.schema import load_scenario
 
 
 def positive(x) -> bool:

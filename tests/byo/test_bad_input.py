@@ -13,7 +13,7 @@ import pytest
 
 from hil.binding import load_binding
 from hil.errors import ConfigError
-from testbench.plant_setup import check_contract, contract_problems, resolve_parameter
+from testbench.running.plant_setup import check_contract, contract_problems, resolve_parameter
 from tests.byo.conftest import BOAT_ACTUATORS, boat_binding, need, write_binding
 from tests.byo.test_closed_loop import scenario
 
@@ -112,7 +112,7 @@ def test_contract_check_names_the_missing_signals(tmp_path, byo_fmus) -> None:
 
 
 def test_unknown_scenario_parameter_and_sweepable_parameters(tmp_path, byo_fmus) -> None:
-    from hil.plant import open_model_description
+    from hil.fmu.plant import open_model_description
 
     fmu = byo_fmus["boat3"]
     binding = load_binding(boat_binding(tmp_path / "b.toml", fmu))

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from testbench.config import load_scenario
-from testbench.run import run_scenario
+from testbench.running.run import run_scenario
+from testbench.scenario.schema import load_scenario
 from tests.byo.conftest import boat_binding, need
 
 SCENARIO = """\

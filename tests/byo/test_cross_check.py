@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from hil.binding import load_binding
-from hil.plant import FmuPlant
+from hil.fmu.plant import FmuPlant
 from tests.byo.conftest import BOAT_STATES, boat_binding, need
 
 DRIVER = Path(__file__).parents[1] / "fmus" / "libcosim_driver.py"

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from hil.binding import load_binding
-from hil.plant import FmuPlant
+from hil.fmu.plant import FmuPlant
 from tests.byo.test_bad_input import cli
 
 ROOT = Path(__file__).parents[2]

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from hil.binding import SolverSettings, load_binding
-from hil.me_stepper import MeStepper
-from hil.plant import FmuPlant
+from hil.fmu.me_stepper import MeStepper
+from hil.fmu.plant import FmuPlant
 from tests.byo.conftest import ball_analytic, boat_binding, write_binding
 
 STEP = 0.01

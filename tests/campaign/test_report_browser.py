@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from testbench.campaign_run import run_campaign
+from testbench.campaign.execute import run_campaign
 
 from .conftest import SCEN, SMALL
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from junitparser import Error, JUnitXml, Skipped
 
-from testbench.campaign import load_campaign
-from testbench.campaign_run import Job, Progress, execute, run_campaign
+from testbench.campaign.execute import Job, Progress, execute, run_campaign
+from testbench.campaign.spec import load_campaign
 
 from .conftest import HILBENCH, SMALL
 

@@ -9,8 +9,8 @@ import tomllib
 import pytest
 
 from hil.errors import ConfigError
-from testbench.campaign import check_key, load_campaign
-from testbench.config import load_scenario
+from testbench.campaign.spec import check_key, load_campaign
+from testbench.scenario.schema import load_scenario
 
 from .conftest import HILBENCH, SMALL
 

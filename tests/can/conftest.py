@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from fmus.build import FMUS_DIR, ensure_fmu
-from hil.can_binding import CanBinding, load_can_binding
-from hil.can_codec import CanProtocol
+from hil.transports.can.binding import CanBinding, load_can_binding
+from hil.transports.can.codec import CanProtocol
 from tests.fmus.helpers import Plant, extract_fmu
 
 ROV_DIR = FMUS_DIR / "rov"

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import sys
 
-from hil.can_binding import load_can_binding
-from hil.can_codec import CanProtocol
-from hil.can_link import CanLink
+from hil.transports.can.binding import load_can_binding
+from hil.transports.can.codec import CanProtocol
+from hil.transports.can.link import CanLink
 
 
 def main() -> int:

@@ -13,10 +13,10 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.can_codec import CanProtocol
-from hil.can_link import BusLoad, CanAddress, CanLink, frame_bits
 from hil.errors import LinkError
 from hil.link import Frame
+from hil.transports.can.codec import CanProtocol
+from hil.transports.can.link import BusLoad, CanAddress, CanLink, frame_bits
 from tests.can.conftest import BINDING, DBC
 
 ROOT = Path(__file__).parents[2]

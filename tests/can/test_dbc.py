@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from hil.can_binding import load_can_binding
-from hil.can_codec import CanCodec, CanProtocol, CanRangeError, SyncCounter
 from hil.errors import ConfigError
 from hil.link import Frame
+from hil.transports.can.binding import load_can_binding
+from hil.transports.can.codec import CanCodec, CanProtocol, CanRangeError, SyncCounter
 from tests.can.conftest import BINDING, DBC
 
 # The paper's values (Sec. 5): starts [-10, 4, 2, pi/3] and [-8, 1, 2, pi/3], |v| <= 0.5 m/s,

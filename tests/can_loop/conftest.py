@@ -15,14 +15,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hil.can_codec import CanCodec
-from hil.can_link import CanAddress, CanLink
-from hil.can_plant_port import CanPlantPort
-from hil.can_session import load_session_binding
 from hil.impair import Copy, Impairment, ImpairmentSpec
 from hil.impaired_link import ImpairedLink
 from hil.link import Frame
-from testbench.loop import LoopParts, LoopSettings, PlantLoop
+from hil.transports.can.codec import CanCodec
+from hil.transports.can.link import CanAddress, CanLink
+from hil.transports.can.plant_port import CanPlantPort
+from hil.transports.can.session import load_session_binding
+from testbench.running.loop import LoopParts, LoopSettings, PlantLoop
 
 ROOT = Path(__file__).resolve().parents[2]
 BINDING = ROOT / "fmus" / "rov" / "binding.toml"

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import sys
 
-from hil.can_endpoint import CanControllerEndpoint
+from hil.transports.can.endpoint import CanControllerEndpoint
 
 
 def step(t: float, s: dict[str, float]):

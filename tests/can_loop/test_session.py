@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from hil.can_plant_port import REJECTED
-from hil.can_session import SessionProtocol, load_session_binding
 from hil.errors import ConfigError
 from hil.link import Frame
+from hil.transports.can.plant_port import REJECTED
+from hil.transports.can.session import SessionProtocol, load_session_binding
 from tests.can_loop.conftest import BINDING, ROOT, finish
 
 NODE = ["-m", "tests.can_loop.endpoint_node"]

@@ -9,8 +9,8 @@ import time
 import pytest
 
 from hil.plant_port import Command
-from hil.thruster_nodes import NodeSettings, ThrusterFault, ThrusterNode
-from testbench.thruster_config import parse_thruster_config
+from hil.transports.can.thruster_nodes import NodeSettings, ThrusterFault, ThrusterNode
+from testbench.scenario.thrusters import parse_thruster_config
 
 STATE = {"x": -8.0, "y": 1.0, "z": 2.0, "psi": 1.0, "u": 0.0, "v": 0.0, "w": 0.0, "r": 0.0}
 

@@ -13,7 +13,7 @@ from fmpy import read_model_description
 from fmus.build import ensure_fmu
 from hil.binding import Binding, Signal
 from hil.faults import Event
-from testbench.fault_config import check_tunable, parse_faults
+from testbench.scenario.faults import check_tunable, parse_faults
 
 FILE = "scen.toml"
 

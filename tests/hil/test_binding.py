@@ -9,7 +9,7 @@ import pytest
 from fmus.build import ensure_fmu
 from hil.binding import load_binding
 from hil.errors import ConfigError
-from hil.plant import FmuPlant
+from hil.fmu.plant import FmuPlant
 
 BUILTIN = Path(__file__).parents[2] / "fmus" / "hovercraft" / "binding.toml"
 

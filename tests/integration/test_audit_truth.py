@@ -14,14 +14,14 @@ import math
 
 import pytest
 
-from testbench.audit import audit_log
-from testbench.config import load_scenario
-from testbench.log_reader import read_log
-from testbench.run import run_scenario
+from testbench.audit.core import audit_log
+from testbench.log.reader import read_log
+from testbench.running.run import run_scenario
+from testbench.scenario.schema import load_scenario
 
 ECHO = '''
 import sys
-from hil.endpoint import ControllerEndpoint
+from hil.transports.mavlink.endpoint import ControllerEndpoint
 args = dict(zip(sys.argv[1::2], sys.argv[2::2]))
 ControllerEndpoint(args["--link"], args["--binding"]).serve(
     lambda t, s: ({"tau_u": 0.3, "tau_r": 0.1}, {"solve_ms": 0.01}))

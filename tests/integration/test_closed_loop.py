@@ -9,9 +9,9 @@ import pytest
 from mcap.reader import make_reader
 
 from testbench.cli import main as cli_main
-from testbench.config import load_scenario
-from testbench.log_reader import read_log
-from testbench.run import run_scenario
+from testbench.log.reader import read_log
+from testbench.running.run import run_scenario
+from testbench.scenario.schema import load_scenario
 
 CONTRACT = ["scenario", "verdict", "reasons", "seed", "clock", "sim_s", "wall_s",
             "realtime_factor"]
@@ -137,7 +137,7 @@ def test_dead_controller_gives_error_verdict(make_scenario, tmp_path):
 
 QUITTER = '''
 import sys
-from hil.endpoint import ControllerEndpoint
+from hil.transports.mavlink.endpoint import ControllerEndpoint
 args = dict(zip(sys.argv[1::2], sys.argv[2::2]))
 ep = ControllerEndpoint(args["--link"], args["--binding"])
 answered = 0

@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 
 from hil.errors import ConfigError
-from testbench.config import load_scenario
-from testbench.log_reader import read_log
-from testbench.run import run_scenario
+from testbench.log.reader import read_log
+from testbench.running.run import run_scenario
+from testbench.scenario.schema import load_scenario
 
 from .test_closed_loop import _comparable
 
@@ -128,7 +128,7 @@ def test_bad_impairment_config_is_named(make_scenario, extra, message):
 
 def test_realtime_factor_scales_delays_and_deadlines(make_scenario, tmp_path):
     """At twice real time a 20 ms delay is still 20 ms of simulated time."""
-    from testbench.audit import audit_log
+    from testbench.audit.core import audit_log
 
     s = scenario(make_scenario, '\n[realtime]\nfactor = 2.0\n'
                  '\n[link.impair.to_controller]\ndelay_ms = 20.0\n',
@@ -143,7 +143,7 @@ def test_realtime_factor_scales_delays_and_deadlines(make_scenario, tmp_path):
 
 NAN_CONTROLLER = '''
 import sys
-from hil.endpoint import ControllerEndpoint
+from hil.transports.mavlink.endpoint import ControllerEndpoint
 args = dict(zip(sys.argv[1::2], sys.argv[2::2]))
 ControllerEndpoint(args["--link"], args["--binding"]).serve(
     lambda t, s: ({"tau_u": float("nan") if t >= 0.5 else 0.3, "tau_r": 0.0}, {}))

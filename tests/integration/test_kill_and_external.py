@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from testbench.log_reader import read_log, scan_log
+from testbench.log.reader import read_log, scan_log
 
 ROOT = Path(__file__).parents[2]
 FLUSH_S = 0.25  # the scenario's log.flush_period_s (the default)

@@ -10,7 +10,7 @@ import pytest
 from controllers.hovercraft.model import load_params, nominal_rhs
 from fmus.build import ensure_fmu
 from hil.binding import load_binding
-from hil.plant import FmuPlant
+from hil.fmu.plant import FmuPlant
 
 BINDING = Path(__file__).parents[2] / "fmus" / "hovercraft" / "binding.toml"
 STATE = ("x", "y", "psi", "u", "v", "r")

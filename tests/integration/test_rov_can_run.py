@@ -9,9 +9,9 @@ import sys
 
 import pytest
 
-from testbench.config import load_scenario
-from testbench.log_reader import read_log
-from testbench.run import run_scenario
+from testbench.log.reader import read_log
+from testbench.running.run import run_scenario
+from testbench.scenario.schema import load_scenario
 
 from .conftest import ROOT
 from .test_closed_loop import _comparable
@@ -96,7 +96,7 @@ def test_degraded_thruster_caps_its_thrust(rov_scenario, tmp_path):
 def test_audit_recovers_can_loss_and_corruption_from_counters(rov_scenario, tmp_path):
     """CAN: loss from the counters (SYNC's own, the commands' echo of SYNC), corruption from
     the bus's CRC verdict; both checked against the injector's records."""
-    from testbench.audit import audit_log
+    from testbench.audit.core import audit_log
 
     out = tmp_path / "lossy"
     s = rov_scenario(duration=3.0, extra='[link.impair.to_controller]\nloss = 0.05\n'

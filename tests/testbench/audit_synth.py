@@ -4,7 +4,8 @@ A small seeded event simulation of one run: plant steps, ODOMETRY samples, a con
 answers the newest sample with telemetry and a command, both link directions through a seeded
 impairment (delay, jitter, loss, outages, reordering, duplication, bit flips), a failsafe, and
 the records written with ``RunLogWriter`` in the run-log format the audit reads. Real MAVLink
-frames (``hil.mavlink_codec``); the truth is counted from what the impairment did, by frame id.
+frames (``hil.transports.mavlink.codec``); the truth is counted from what the impairment did, by
+frame id.
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ import random
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hil import mavlink_codec as mc
-from testbench import log_schemas as ls
-from testbench.log_writer import RunLogWriter
+from hil.transports.mavlink import codec as mc
+from testbench.log import schemas as ls
+from testbench.log.writer import RunLogWriter
 
 LINK = "mav0"
 SIGNALS = ("x", "y", "psi", "u", "v", "r")

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from matplotlib import image
 
-from testbench.audit import LinkEvents, SeqStream, audit_log
-from testbench.audit_plots import PLOTS
+from testbench.audit.core import LinkEvents, SeqStream, audit_log
+from testbench.audit.plots import PLOTS
 from testbench.cli import main
 from tests.testbench.audit_synth import Impair, SynthConfig, write_log
 
@@ -149,8 +149,8 @@ class TestSeqStream:
 
 def test_no_impairment_run_is_clean(tmp_path) -> None:
     """A real short run (FMU, controller process, UDP): nothing lost, no deadline missed."""
-    from testbench.config import load_scenario
-    from testbench.run import run_scenario
+    from testbench.running.run import run_scenario
+    from testbench.scenario.schema import load_scenario
 
     text = (ROOT / "scenarios" / "hovercraft_case1.toml").read_text()
     text = text.replace('"../fmus', f'"{ROOT}/fmus').replace("duration = 60.0", "duration = 3.0")

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from hil.errors import ConfigError
-from testbench.config import load_scenario
+from testbench.scenario.schema import load_scenario
 
 ROOT = Path(__file__).parents[2]
 CASE1 = ROOT / "scenarios" / "hovercraft_case1.toml"

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from testbench import log_schemas as S
-from testbench.log_reader import ReadSummary, read_attachments, read_log, scan_log
-from testbench.log_writer import RunLogWriter
+from testbench.log import schemas as S
+from testbench.log.reader import ReadSummary, read_attachments, read_log, scan_log
+from testbench.log.writer import RunLogWriter
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = b'[run]\nname = "demo"\nseed = 7\n'
@@ -393,8 +393,8 @@ KILL_MARGIN_S = 0.3
 CHILD = r"""
 import sys, time
 from pathlib import Path
-from testbench import log_schemas as S
-from testbench.log_writer import RunLogWriter
+from testbench.log import schemas as S
+from testbench.log.writer import RunLogWriter
 w = RunLogWriter(Path(sys.argv[1]), flush_period_s=float(sys.argv[3]))
 w.attach(S.ATTACHMENT_SCENARIO, b"[run]\nseed = 7\n", "application/toml")
 w.metadata(S.METADATA_RUN, {"seed": "7"})

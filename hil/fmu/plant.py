@@ -1,0 +1,497 @@
+"""A plant FMU behind one version-neutral object: the loop never branches on the FMI version,
+nor on whether the FMU brings its own solver (co-simulation) or needs ours (model exchange).
+
+Every FMU call goes through one chokepoint (`FmuPlant._call`) that turns a failure into an
+`FmuError` naming the FMU, the function and the FMU's last log messages; the FMU's log is
+kept in `FmuPlant.log_messages` for the run's result and log.
+"""
+
+from __future__ import annotations
+
+import difflib
+import itertools
+import math
+import shutil
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import fmpy
+from fmpy import extract, read_model_description
+
+from hil.binding import Binding, Signal
+from hil.errors import ConfigError, FmuError, Problem
+from hil.fmu.me_stepper import MeStepper
+
+_CAUSALITY = {
+    "state": {"output", "local"},
+    "actuators": {"input"},
+    "parameters": {"parameter", "input"},
+}
+REAL_TYPES = ("Real", "Float64", "Float32")
+LOG_LIMIT = 1000  # FMU log messages kept; later ones are counted, not stored
+STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    ok: bool
+    t: float
+
+
+def variable_unit(var) -> str:
+    """A variable's unit, from the variable or its declared type ('' when it has none)."""
+    unit = var.unit
+    if unit is None and var.declaredType is not None:
+        unit = var.declaredType.unit
+    return unit or ""
+
+
+def open_model_description(path: str | Path):
+    """Read an FMU's modelDescription.xml, or say precisely why it cannot be read.
+
+    Returns (model_description, warnings): a description that fails fmpy's schema check but
+    still parses is used (exporters often omit unit definitions), the problems kept as
+    warnings.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FmuError(f"{path}: no such FMU file")
+    if not zipfile.is_zipfile(path):
+        raise FmuError(f"{path}: not an FMU (an FMU is a zip archive; this file is not one)")
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise FmuError(f"{path}: not an FMU: {exc}") from None
+    if "modelDescription.xml" not in names:
+        raise FmuError(f"{path}: not an FMU: the archive has no modelDescription.xml at its "
+                       "top level")
+    from fmpy.model_description import ValidationError
+    from lxml import etree
+
+    warnings: list[str] = []
+    try:
+        md = read_model_description(str(path), validate=True)
+    except ValidationError as exc:
+        warnings = [f"modelDescription.xml: {p}" for p in exc.problems]
+        md = None
+    except etree.XMLSyntaxError as exc:
+        raise FmuError(f"{path}: modelDescription.xml does not parse: {exc}") from None
+    except Exception as exc:
+        raise FmuError(f"{path}: modelDescription.xml is not valid: {exc}") from None
+    if md is None:
+        try:
+            md = read_model_description(str(path), validate=False)
+        except Exception as exc:
+            raise FmuError(f"{path}: modelDescription.xml is not valid: {exc}") from None
+    if md.coSimulation is None and md.modelExchange is None:
+        raise FmuError(f"{path}: modelDescription.xml declares neither CoSimulation nor "
+                       "ModelExchange")
+    return md, warnings
+
+
+def fmi_major(md) -> int:
+    return int(str(md.fmiVersion).split(".")[0])
+
+
+def binary_path(md, kind: str) -> str:
+    """Where this machine's shared library must sit inside the FMU for `kind` (cs | me)."""
+    iface = md.coSimulation if kind == "cs" else md.modelExchange
+    platform = fmpy.platform if fmi_major(md) == 2 else fmpy.platform_tuple
+    return f"binaries/{platform}/{iface.modelIdentifier}{fmpy.sharedLibraryExtension}"
+
+
+def check_platform_binary(path: Path, md, kind: str) -> None:
+    """A missing binary for this machine is a load error, said before any instantiation."""
+    want = binary_path(md, kind)
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+    if want in names:
+        return
+    have = sorted({"/".join(n.split("/")[:2]) for n in names
+                   if n.startswith("binaries/") and n.count("/") >= 2 and not n.endswith("/")})
+    has_sources = any(n.startswith("sources/") for n in names)
+    hint = (f"; it has {', '.join(have)}" if have else "; it has no binaries at all")
+    if has_sources:
+        hint += " (it ships sources/: compile them for this platform, e.g. with fmpy's "\
+                "build_platform_binary)"
+    raise FmuError(f"{path.name}: no platform binary for this machine: {want} is missing{hint}")
+
+
+def choose_interface(binding: Binding, md) -> str:
+    """cs or me, from the binding's solver.interface and what the FMU has."""
+    have = [k for k, iface in (("cs", md.coSimulation), ("me", md.modelExchange)) if iface]
+    want = binding.solver.interface
+    if want == "auto":
+        return have[0]
+    if want not in have:
+        raise ConfigError([Problem(str(binding.path), "solver.interface", want,
+                                   f"an interface the FMU has: {have}")])
+    return want
+
+
+def check_binding(binding: Binding, model_description) -> None:
+    """Match every bound signal against the FMU's variables; report all mismatches at once."""
+    by_name = {v.name: v for v in model_description.modelVariables}
+    problems: list[Problem] = []
+    file = str(binding.path)
+    for sig in binding.all_signals():
+        key = f"signals.{sig.group}.{sig.name}.var"
+        var = by_name.get(sig.var)
+        if var is None:
+            close = difflib.get_close_matches(sig.var, list(by_name), n=3)
+            hint = f" (closest: {', '.join(close)})" if close else ""
+            problems.append(Problem(file, key, sig.var, f"a variable of the FMU{hint}"))
+            continue
+        if var.causality not in _CAUSALITY[sig.group]:
+            problems.append(Problem(file, key, sig.var, f"a variable with causality in "
+                                    f"{sorted(_CAUSALITY[sig.group])}, the FMU declares "
+                                    f"'{var.causality}'"))
+        elif sig.group == "parameters" and var.variability == "constant":
+            problems.append(Problem(file, key, sig.var, "a settable variable, the FMU "
+                                    "declares it constant"))
+        if var.type not in REAL_TYPES and sig.group != "parameters":
+            problems.append(Problem(file, key, sig.var, f"a real variable, the FMU declares "
+                                    f"{var.type}"))
+        unit = variable_unit(var)
+        if sig.unit and unit and sig.unit != unit:
+            problems.append(Problem(file, f"signals.{sig.group}.{sig.name}.unit", sig.unit,
+                                    f"the FMU's unit '{unit}' for {sig.var}"))
+    if problems:
+        raise ConfigError(problems)
+
+
+# FMI 2.0 logging. fmpy's logger proxy (which formats the FMU's printf-style arguments) keeps
+# ONE global target function, so it is installed once, here, with a target that lives as long
+# as the process and routes each message by componentEnvironment to its plant; messages of
+# other instances (fmpy's default callbacks) are printed as fmpy would.
+_FMI2_SINKS: dict[int, object] = {}
+_FMI2_KEYS = itertools.count(1)
+_FMI2_BASE: list = []
+
+
+def _fmi2_route(env, instance, status, category, message) -> None:
+    sink = _FMI2_SINKS.get(env or 0)
+    if sink is not None:
+        sink(status, category, message)
+    else:
+        from fmpy.fmi1 import printLogMessage
+        printLogMessage(env, instance, status, category, message)
+
+
+def _fmi2_base_callbacks():
+    if not _FMI2_BASE:
+        from ctypes import byref
+
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        base = fmi2CallbackFunctions()
+        base.logger = fmi2CallbackLoggerTYPE(_fmi2_route)
+        base.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        base.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(byref(base))
+        except Exception:  # without the proxy the raw format string is logged
+            pass
+        _FMI2_BASE.append((base, _fmi2_route))
+    return _FMI2_BASE[0][0]
+
+
+class FmuPlant:
+    """Instantiate, initialise and step one FMU (CS or ME, FMI 2.0 or 3.0) through its binding.
+
+    API the loop relies on: setup, read_state, set_actuators, set_values, do_step,
+    get_values, close, md, version, fmu_path, model_description_xml. Added here: kind
+    ("cs" | "me"), log_messages (the FMU's log, dicts with t, status, category, message),
+    warnings (modelDescription problems that did not stop the load) and events (ME only).
+    """
+
+    def __init__(self, fmu_path: Path, binding: Binding, instance_name: str = "plant") -> None:
+        self.fmu_path = Path(fmu_path)
+        self.binding = binding
+        self.md, self.warnings = open_model_description(self.fmu_path)
+        self.version = fmi_major(self.md)
+        if self.version not in (2, 3):
+            raise FmuError(f"{self.fmu_path.name}: FMI {self.md.fmiVersion} is not supported "
+                           "(FMI 2.0 and 3.0 are)")
+        self.kind = choose_interface(binding, self.md)
+        check_platform_binary(self.fmu_path, self.md, self.kind)
+        check_binding(binding, self.md)
+        self._vars = {v.name: v for v in self.md.modelVariables}
+        self._vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self._dir = tempfile.mkdtemp(prefix="hilbench-fmu-")
+        self._fmu = None
+        self._stepper: MeStepper | None = None
+        self._instance_name = instance_name
+        self._state_sigs = list(binding.state.values())
+        self._state_vrs = [self._vr[s.var] for s in self._state_sigs]
+        self._initialized = False
+        self._running = False
+        self._callbacks = None
+        self._fmi2_key = 0
+        self._failed = 0  # worst status of a failed call: 3 error, 4 fatal
+        self.log_messages: list[dict] = []
+        self.log_dropped = 0
+        self.t = 0.0
+
+    @property
+    def model_description_xml(self) -> bytes:
+        with zipfile.ZipFile(self.fmu_path) as z:
+            return z.read("modelDescription.xml")
+
+    @property
+    def events(self) -> list:
+        """Events the model-exchange integrator handled (time, state, step); [] for CS."""
+        return list(self._stepper.stats.events) if self._stepper else []
+
+    def vr(self, var: str) -> int:
+        try:
+            return self._vr[var]
+        except KeyError:
+            raise FmuError(f"{self.fmu_path}: no variable '{var}'") from None
+
+    # --- the FMU's log ---------------------------------------------------------------------
+
+    def _log(self, status: int, category: bytes | None, message: bytes | None) -> None:
+        if len(self.log_messages) >= LOG_LIMIT:
+            self.log_dropped += 1
+            return
+        label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
+        self.log_messages.append({
+            "t": self.t, "status": label,
+            "category": (category or b"").decode("utf-8", "replace"),
+            "message": (message or b"").decode("utf-8", "replace"),
+        })
+
+    def _log_tail(self, n: int = 5) -> str:
+        worst = [m for m in self.log_messages if m["status"] not in ("OK",)] or self.log_messages
+        lines = [f"[{m['status']}] {m['message']}" for m in worst[-n:]]
+        return ("; FMU log: " + " | ".join(lines)) if lines else ""
+
+    def _fmi2_callbacks(self):
+        """Callbacks whose componentEnvironment routes this instance's log to this plant."""
+        from fmpy.fmi2 import fmi2CallbackFunctions
+
+        base = _fmi2_base_callbacks()
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = base.logger
+        callbacks.allocateMemory = base.allocateMemory
+        callbacks.freeMemory = base.freeMemory
+        key = next(_FMI2_KEYS)
+        callbacks.componentEnvironment = key
+        _FMI2_SINKS[key] = self._log
+        self._fmi2_key = key
+        return callbacks
+
+    # --- life cycle ------------------------------------------------------------------------
+
+    def setup(self, start_values: dict[str, float], t0: float = 0.0) -> None:
+        """Instantiate and initialise; `start_values` are FMU variable names -> values."""
+        try:
+            extract(str(self.fmu_path), unzipdir=self._dir)
+        except Exception as exc:
+            raise FmuError(f"{self.fmu_path.name}: cannot unpack: {exc}") from None
+        iface = self.md.coSimulation if self.kind == "cs" else self.md.modelExchange
+        kwargs = dict(guid=self.md.guid, unzipDirectory=self._dir,
+                      modelIdentifier=iface.modelIdentifier, instanceName=self._instance_name)
+        cls = self._fmu_class()
+        try:
+            fmu = cls(**kwargs)
+        except Exception as exc:
+            raise FmuError(f"{self.fmu_path.name}: cannot load the platform binary: "
+                           f"{exc}") from None
+        self.t = t0
+        if self.version == 2:
+            self._callbacks = self._fmi2_callbacks()
+            self._instantiate(fmu, callbacks=self._callbacks)
+            self._call("setupExperiment", fmu.setupExperiment, startTime=t0)
+            self._call("enterInitializationMode", fmu.enterInitializationMode)
+        else:
+            self._callbacks = self._log_fmi3
+            self._instantiate(fmu, logMessage=self._log_fmi3)
+            self._call("enterInitializationMode", fmu.enterInitializationMode, startTime=t0)
+        self._initialized = True
+        self.set_values(start_values)
+        self._call("exitInitializationMode", fmu.exitInitializationMode)
+        if self.kind == "me":
+            self._stepper = MeStepper(fmu, self.md, self.version, self.binding.solver,
+                                      self._call)
+            self._stepper.start()
+        self._running = True
+
+    def _log_fmi3(self, env, status, category, message) -> None:
+        self._log(status, category, message)
+
+    def _fmu_class(self):
+        if self.version == 2:
+            from fmpy.fmi2 import FMU2Model, FMU2Slave
+            return FMU2Slave if self.kind == "cs" else FMU2Model
+        from fmpy.fmi3 import FMU3Model, FMU3Slave
+        return FMU3Slave if self.kind == "cs" else FMU3Model
+
+    def _instantiate(self, fmu, **kwargs) -> None:
+        try:
+            fmu.instantiate(loggingOn=True, **kwargs)
+        except Exception:
+            try:
+                fmu.freeLibrary()
+            except Exception:
+                pass
+            raise FmuError(f"{self.fmu_path.name}: instantiate failed{self._log_tail()}") \
+                from None
+        self._fmu = fmu
+
+    def _call(self, name: str, fn, *args, **kwargs):
+        """The one chokepoint for FMU calls: a failure names the FMU, the function and the
+        FMU's last log messages."""
+        try:
+            return fn(*args, **kwargs)
+        except FmuError:
+            raise
+        except Exception as exc:
+            self._failed = max(self._failed, int(getattr(exc, "status", 3) or 3))
+            raise FmuError(f"{self.fmu_path.name}: {name} failed at t = {self.t:.6f} s: "
+                           f"{exc}{self._log_tail()}") from None
+
+    # --- values ------------------------------------------------------------------------------
+
+    def _setter_getter(self, type_name: str):
+        fmu = self._fmu
+        if self.version == 2:
+            table = {"Real": (fmu.setReal, fmu.getReal), "Integer": (fmu.setInteger,
+                     fmu.getInteger), "Enumeration": (fmu.setInteger, fmu.getInteger),
+                     "Boolean": (fmu.setBoolean, fmu.getBoolean)}
+        else:
+            table = {"Float64": (fmu.setFloat64, fmu.getFloat64),
+                     "Float32": (fmu.setFloat32, fmu.getFloat32),
+                     "Int32": (fmu.setInt32, fmu.getInt32), "Int64": (fmu.setInt64,
+                     fmu.getInt64), "Enumeration": (fmu.setInt64, fmu.getInt64),
+                     "Boolean": (fmu.setBoolean, fmu.getBoolean)}
+        if type_name not in table:
+            raise FmuError(f"{self.fmu_path.name}: variables of type {type_name} cannot be "
+                           "set or read by hilbench")
+        return table[type_name]
+
+    def _convert(self, type_name: str, value: float):
+        if type_name in REAL_TYPES:
+            return float(value)
+        if type_name == "Boolean":
+            return bool(value)
+        if float(value) != int(value):
+            raise FmuError(f"{self.fmu_path.name}: {value} is not a whole number for a "
+                           f"{type_name} variable")
+        return int(value)
+
+    def set_values(self, values: dict[str, float]) -> None:
+        """Set FMU variables by name (inputs, tunable parameters, or start values in init).
+
+        For model exchange a parameter change during the run goes through event mode (as FMI
+        requires) and restarts the integrator."""
+        if not values:
+            return
+        if self._fmu is None:
+            raise FmuError(f"{self.fmu_path.name}: set before setup")
+        by_type: dict[str, tuple[list[int], list]] = {}
+        params = False
+        for name, value in values.items():
+            self.vr(name)
+            var = self._vars[name]
+            params = params or var.causality == "parameter"
+            vrs, vals = by_type.setdefault(var.type, ([], []))
+            vrs.append(var.valueReference)
+            vals.append(self._convert(var.type, value))
+        event_mode = self._stepper is not None and self._running and params
+        if event_mode:
+            self._call("enterEventMode", self._fmu.enterEventMode)
+        for type_name, (vrs, vals) in by_type.items():
+            setter, _ = self._setter_getter(type_name)
+            self._call("set", setter, vrs, vals)
+        if event_mode:
+            self._stepper.event_iteration()
+            self._call("enterContinuousTimeMode", self._fmu.enterContinuousTimeMode)
+        if self._stepper is not None:
+            self._stepper.inputs_changed()
+
+    def set_actuators(self, values: dict[Signal, float]) -> None:
+        if self.version == 2:
+            setter = self._fmu.setReal
+        else:
+            setter = self._fmu.setFloat64
+        self._call("set", setter, [self._vr[s.var] for s in values],
+                   [float(v) for v in values.values()])
+        if self._stepper is not None:
+            self._stepper.inputs_changed()
+
+    def get_values(self, names: list[str]) -> list[float]:
+        out = []
+        for name in names:
+            self.vr(name)
+            var = self._vars[name]
+            _, getter = self._setter_getter(var.type)
+            out.append(float(self._call("get", getter, [var.valueReference])[0]))
+        return out
+
+    def read_state(self) -> dict[str, float]:
+        """The bound state signals (signal name -> value); NaN or Inf is an FMU error."""
+        getter = self._fmu.getReal if self.version == 2 else self._fmu.getFloat64
+        values = self._call("get", getter, self._state_vrs)
+        out = {}
+        for sig, val in zip(self._state_sigs, values, strict=True):
+            if not math.isfinite(val):
+                raise FmuError(f"{self.fmu_path.name}: output {sig.var} is {val} at "
+                               f"t = {self.t:.6f} s{self._log_tail()}")
+            out[sig.name] = val
+        return out
+
+    def do_step(self, t: float, h: float) -> None:
+        """Advance from t to t + h: the FMU's own doStep (CS) or our integrator (ME)."""
+        if self._stepper is not None:
+            self._stepper.advance(t, h)
+        else:
+            result = self._call("doStep", self._fmu.doStep, currentCommunicationPoint=t,
+                                communicationStepSize=h)
+            if self.version == 3 and result[1]:
+                raise FmuError(f"{self.fmu_path.name}: doStep asked to terminate at t = {t}"
+                               f"{self._log_tail()}")
+        self.t = t + h
+
+    def close(self) -> None:
+        """Terminate and free; safe to call twice, and after a failed setup.
+
+        FMI's rules after a failure: after an error only freeInstance, after a fatal status
+        no call at all (an FMU may crash the process otherwise; PythonFMU does)."""
+        fmu, self._fmu = self._fmu, None
+        stepper, self._stepper = self._stepper, None
+        if stepper is not None:
+            stepper.close()
+        if fmu is not None and self._failed >= 4:
+            fmu = None
+        if fmu is not None:
+            try:
+                if self._initialized and not self._failed:
+                    fmu.terminate()
+            except Exception:
+                pass  # a failed FMU may refuse to terminate; freeing it is what matters
+            finally:
+                try:
+                    fmu.freeInstance()
+                except Exception:
+                    pass
+        self._running = False
+        _FMI2_SINKS.pop(self._fmi2_key, None)
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+    def __enter__(self) -> FmuPlant:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,794 @@
+"""Timing audit of a run from its MCAP log alone (``hilbench audit``), in one streaming pass.
+
+Why from the log alone: a number the audit reports can be checked by anyone holding the file,
+and the audit of a killed or damaged run reports what could be read (``ReadSummary``).
+
+Definitions (``docs/audit.md`` has the long form):
+
+- Channel: each topic, and each link direction per ``msg_type``. Link channels hold only the
+  records that were delivered (``deliver_t`` not null), i.e. what the receiver saw. Rate =
+  (count - 1) / (last - first log time). Inter-arrival = differences of consecutive log times
+  (simulation time) and of publish times (wall); nominal = their median; jitter =
+  |inter-arrival - nominal|. Percentiles p50/p95/p99/max are exact (numpy over the float
+  arrays of times; nothing else is kept per message).
+- Link quality, per direction, from the delivered bytes only: every delivered record is one
+  datagram parsed by a pymavlink receiver (robust parsing; parser state reset between
+  datagrams, as datagram boundaries are real). A datagram that yields a bad message, an
+  unknown message id (its CRC cannot be checked) or nothing = corrupted. The MAVLink ``seq``
+  of the valid messages, per (system, component), is unwrapped (8 bit): a forward jump of d
+  > 1 = d - 1 lost (a long silence makes a jump of >= 128 count as forward, not as old); a
+  seq equal to one of the last 128 seen = duplicate; an older unseen seq = reordered (and no
+  longer lost). A corrupted frame's seq is unknown, so it is lost in the seq stream:
+  ``lost`` counts frames the receiver never got intact and ``dropped_est`` = lost -
+  corrupted those that never arrived at all. loss_ratio = lost / (valid - duplicated +
+  lost). ``fate``, ``reason``, ``frame_id`` and ``copy`` are never read (they are the truth
+  tests check against); the one exception is the legacy ``fate == "sent"`` of logs written
+  before per-delivery records, read as delivered at send time.
+- Latency sample -> applied command, from ``/plant/inputs``: sim = t - sample_t; wall =
+  applied ``wall_s`` - ``send_wall_s`` of the ODOMETRY with that ``time_usec``.
+- Deadline: a sample (an ODOMETRY offered on to_controller, dropped ones included) misses if
+  its command was applied later than sample_t + controller_period (1 us tolerance), or never
+  (not applied within the log and the log goes on at least a period after it). Samples still
+  open at the end of the log are ``pending_at_end``, not misses.
+- Realtime: ``/timing/step`` overruns and lateness; real-time factor over windows of W s of
+  simulation time = (sim span) / (wall span) of the steps in each window.
+- Failsafe activations: ``failsafe_on`` events; each lasts until the next ``failsafe_off`` (or
+  the end of the log, marked open).
+"""
+
+from __future__ import annotations
+
+import binascii
+import json
+import math
+import re
+import tomllib
+from array import array
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from hil.errors import HilError
+from testbench.log import schemas as ls
+from testbench.log.reader import MAGIC, ReadSummary, iter_raw, read_attachments
+
+SEQ_WINDOW = 128  # a seq within this many of the newest is "recent" (duplicate or reordered)
+DEADLINE_TOL_S = 1e-6  # times travel as integer microseconds
+FIRST_MISSES = 20
+RTF_WINDOWS_S = (1.0, 10.0)
+
+
+class AuditInputError(HilError):
+    """The file cannot be audited at all (missing, not MCAP): one line, exit code 2."""
+
+
+def pct(values: Any) -> dict[str, float | int | None]:
+    """n, p50, p95, p99, max and mean of a float array (None when empty)."""
+    a = np.asarray(values, dtype=float)
+    if a.size == 0:
+        return {"n": 0, "p50": None, "p95": None, "p99": None, "max": None, "mean": None,
+                "std": None}
+    p50, p95, p99 = np.percentile(a, (50, 95, 99))
+    return {"n": int(a.size), "p50": float(p50), "p95": float(p95), "p99": float(p99),
+            "max": float(a.max()), "mean": float(a.mean()), "std": float(a.std())}
+
+
+class Times:
+    """Log and publish times of one channel (ns); the only per-message state kept."""
+
+    __slots__ = ("log", "pub")
+
+    def __init__(self) -> None:
+        self.log = array("q")
+        self.pub = array("q")
+
+    def add(self, log_ns: int, pub_ns: int) -> None:
+        self.log.append(log_ns)
+        self.pub.append(pub_ns)
+
+    def stats(self) -> dict[str, Any]:
+        lt = np.frombuffer(self.log, dtype=np.int64) / 1e9
+        pt = np.frombuffer(self.pub, dtype=np.int64) / 1e9
+        span = float(lt[-1] - lt[0]) if lt.size > 1 else 0.0
+        return {"count": int(lt.size), "rate_hz": (lt.size - 1) / span if span > 0 else None,
+                "sim": interarrival(lt), "wall": interarrival(pt)}
+
+
+def interarrival(t: np.ndarray) -> dict[str, Any]:
+    """Inter-arrival percentiles (ms) and jitter = |inter-arrival - median| (ms)."""
+    d = np.diff(t) * 1e3
+    nominal = float(np.median(d)) if d.size else None
+    return {"nominal_ms": nominal, "interarrival_ms": pct(d),
+            "jitter_ms": pct(np.abs(d - nominal) if d.size else d)}
+
+
+# --- link quality: detectors of one direction's receiver ------------------------------------
+
+
+class SeqStream:
+    """An 8-bit sequence counter of one sender, unwrapped; counts gaps, duplicates, reorders.
+
+    A CAN detector can use the same class with its counters' modulus.
+    """
+
+    def __init__(self, modulus: int = 256, window: int = SEQ_WINDOW) -> None:
+        self.mod = modulus
+        self.window = window
+        self.slots: list[int | None] = [None] * modulus  # unwrapped seq last seen per slot
+        self.first: int | None = None
+        self.newest = 0
+        self.t_first = self.t_newest = 0.0
+        self.valid = self.lost = self.duplicated = self.reordered = 0
+
+    def see(self, seq: int, t: float, log: LinkEvents) -> None:
+        self.valid += 1
+        if self.first is None:
+            self.first = self.newest = seq
+            self.slots[seq] = seq
+            self.t_first = self.t_newest = t
+            return
+        d = (seq - self.newest) % self.mod
+        if d == 0:
+            self._dup(t, log)
+            return
+        if d < self.window or self._long_silence(d, t):
+            self.lost += d - 1
+            if d > 1:
+                log.add("lost", t, d - 1)
+            self.newest += d
+            self.slots[seq] = self.newest
+            self.t_newest = t
+            return
+        u = self.newest - (self.mod - d)
+        if self.slots[seq] == u:
+            self._dup(t, log)
+            return
+        self.reordered += 1
+        log.add("reordered", t, 1)
+        if u > self.first:  # it had been counted in a gap
+            self.lost -= 1
+            log.add("lost", t, -1)
+        self.slots[seq] = u
+
+    def _dup(self, t: float, log: LinkEvents) -> None:
+        self.duplicated += 1
+        log.add("duplicated", t, 1)
+
+    def _long_silence(self, d: int, t: float) -> bool:
+        """A jump of >= window after a silence long enough for d frames is forward, not old."""
+        span = self.t_newest - self.t_first
+        if span <= 0 or self.valid < 3:
+            return False
+        rate = (self.valid - 2) / span
+        return (t - self.t_newest) * rate >= 0.5 * d
+
+    def report(self) -> dict[str, int]:
+        return {"valid": self.valid, "lost": self.lost, "duplicated": self.duplicated,
+                "reordered": self.reordered}
+
+
+@dataclass
+class LinkEvents:
+    """Times of detections (for the loss timeline): kind -> (t, count) arrays."""
+
+    t: dict[str, array] = field(default_factory=dict)
+    n: dict[str, array] = field(default_factory=dict)
+
+    def add(self, kind: str, t: float, count: int) -> None:
+        if kind not in self.t:
+            self.t[kind], self.n[kind] = array("d"), array("i")
+        self.t[kind].append(t)
+        self.n[kind].append(count)
+
+
+_UNPROVEN = (mav.MAVLink_bad_data, mav.MAVLink_unknown)
+
+
+class MavlinkDetector:
+    """What a MAVLink receiver of one link direction can tell from the bytes it got."""
+
+    def __init__(self) -> None:
+        self.mav = mav.MAVLink(None)
+        self.mav.robust_parsing = True
+        self.streams: dict[tuple[int, int], SeqStream] = {}
+        self.events = LinkEvents()
+        self.received = self.corrupted = 0
+
+    def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
+        """One delivered datagram; returns the sample time of an intact ODOMETRY in it."""
+        self.received += 1
+        p = self.mav
+        try:
+            msgs = p.parse_buffer(raw) or []
+        except (mav.MAVError, ValueError, IndexError):
+            msgs = None
+        if p.buf_len() > 0 or msgs is None:  # an incomplete frame: datagram ends, drop it
+            p.buf, p.buf_index = bytearray(), 0
+            p.expected_length = mav.HEADER_LEN_V1 + 2
+            msgs = None
+        # an unknown message id cannot be CRC-checked (no CRC_EXTRA): its header is unproven
+        good = [m for m in msgs or () if not isinstance(m, _UNPROVEN)]
+        bad = msgs is None or len(good) < len(msgs)
+        if bad or not good:
+            self.corrupted += 1
+            self.events.add("corrupted", t, 1)
+        for m in good:
+            key = (m.get_srcSystem(), m.get_srcComponent())
+            st = self.streams.get(key)
+            if st is None:
+                st = self.streams[key] = SeqStream()
+            st.see(m.get_seq(), t, self.events)
+        for m in good:
+            if m.get_type() == "ODOMETRY":
+                return m.time_usec * 1e-6
+        return None
+
+    def report(self) -> dict[str, Any]:
+        tot = {k: sum(s.report()[k] for s in self.streams.values())
+               for k in ("valid", "lost", "duplicated", "reordered")}
+        denom = tot["valid"] - tot["duplicated"] + tot["lost"]
+        return {"received": self.received, "corrupted": self.corrupted, **tot,
+                "dropped_est": max(0, tot["lost"] - self.corrupted),
+                "loss_ratio": tot["lost"] / denom if denom > 0 else None,
+                "receiver_errors": self.mav.total_receive_errors,
+                "streams": {f"{a}/{b}": s.report() for (a, b), s in self.streams.items()}}
+
+
+class CanDetector:
+    """What the receivers of one CAN direction can tell: the bus's CRC verdict on each frame
+    (a corrupted frame never reaches software; the record says `rx_ok` false) and the 8-bit
+    `Counter` of every message that sends one per period (SYNC, the commands, telemetry,
+    reference, heartbeats), decoded from the delivered bytes with the run's DBC. Status
+    frames echo the last command's counter, so they carry no sequence and are not counted."""
+
+    def __init__(self, dbc) -> None:
+        self.db = dbc
+        self.streams: dict[int, SeqStream] = {}
+        self.names: dict[int, str] = {}
+        self.events = LinkEvents()
+        self.received = self.corrupted = self.undecodable = 0
+
+    def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
+        self.received += 1
+        record = record or {}
+        if record.get("rx_ok") is False:
+            self.corrupted += 1
+            self.events.add("corrupted", t, 1)
+            return None
+        try:
+            msg = self.db.get_message_by_frame_id(int(record.get("msg_id", -1)))
+            sig = msg.decode(raw, decode_choices=False)
+        except (KeyError, ValueError, TypeError, IndexError):
+            self.undecodable += 1
+            return None
+        if "Counter" in sig and not msg.name.endswith("_STATUS"):
+            st = self.streams.get(msg.frame_id)
+            if st is None:
+                st = self.streams[msg.frame_id] = SeqStream()
+                self.names[msg.frame_id] = msg.name
+            st.see(int(sig["Counter"]) % 256, t, self.events)
+        return float(sig["SimTime"]) if msg.name == "SYNC" and "SimTime" in sig else None
+
+    def syncs(self) -> int:
+        """Intact SYNC frames received (what the controller had to answer)."""
+        return sum(s.valid - s.duplicated for i, s in self.streams.items()
+                   if self.names[i] == "SYNC")
+
+    def report(self, expected_answers: int | None = None) -> dict[str, Any]:
+        """With `expected_answers` (the SYNCs the controller received), a stream whose
+        counter echoes SYNC has lost what it lacks of that count; its own gaps are the
+        other direction's losses, not this one's."""
+        streams = {self.names[i]: s.report() for i, s in self.streams.items()}
+        if expected_answers is not None:
+            for name, r in streams.items():
+                if not name.endswith("_HEARTBEAT"):
+                    r["lost"] = max(0, expected_answers - (r["valid"] - r["duplicated"]))
+        tot = {k: sum(r[k] for r in streams.values())
+               for k in ("valid", "lost", "duplicated", "reordered")}
+        denom = tot["valid"] - tot["duplicated"] + tot["lost"]
+        return {"received": self.received, "corrupted": self.corrupted, **tot,
+                "dropped_est": tot["lost"],
+                "loss_ratio": tot["lost"] / denom if denom > 0 else None,
+                "receiver_errors": self.corrupted + self.undecodable, "streams": streams}
+
+
+# --- the pass -------------------------------------------------------------------------------
+
+
+@dataclass
+class Audit:
+    """The report (JSON-able) and the time series the plots need."""
+
+    report: dict[str, Any]
+    series: dict[str, Any]
+
+
+class _Samples:
+    """Samples awaiting their command, bounded: old unanswered ones are settled as misses."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.horizon = max(50 * period, 5.0)
+        self.open: dict[int, tuple[float, float]] = {}  # usec -> (send_t, send_wall_s)
+        self.watermark = -1
+        self.count = self.late = self.never = self.matched = 0
+        self.first: list[dict[str, Any]] = []
+
+    def sample(self, usec: int, send_t: float, send_wall: float) -> None:
+        if usec <= self.watermark or usec in self.open:
+            return
+        self.open[usec] = (send_t, send_wall)
+        self.count += 1
+        while self.open:
+            old = next(iter(self.open))
+            if self.open[old][0] >= send_t - self.horizon:
+                break
+            self._never(old)
+
+    def _never(self, usec: int) -> None:
+        del self.open[usec]
+        self.watermark = max(self.watermark, usec)
+        self.never += 1
+        self._note(usec * 1e-6, "never", None)
+
+    def _note(self, sample_t: float, kind: str, latency_ms: float | None) -> None:
+        if len(self.first) < FIRST_MISSES:
+            self.first.append({"sample_t": sample_t, "kind": kind, "latency_ms": latency_ms})
+
+    def applied(self, usec: int, t: float, sample_t: float) -> float | None:
+        """A command applied at t; returns the matching sample's send wall time."""
+        entry = self.open.pop(usec, None)
+        if entry is None:
+            return None
+        self.matched += 1
+        if t - sample_t > self.period + DEADLINE_TOL_S:
+            self.late += 1
+            self._note(sample_t, "late", (t - sample_t) * 1e3)
+        return entry[1]
+
+    def finish(self, last_t: float) -> int:
+        pending = 0
+        for usec in list(self.open):
+            if self.open[usec][0] + self.period < last_t - DEADLINE_TOL_S:
+                self._never(usec)
+            else:
+                pending += 1
+        return pending
+
+
+_LATENESS = re.compile(rb'"lateness_ms":([^,}]+)')
+_STEP_MS = re.compile(rb'"step_wall_ms":([^,}]+)')
+
+
+def _num(data: bytes, pattern: re.Pattern[bytes]) -> float:
+    """A number field straight from JSON bytes (for the hot, tiny /timing/step)."""
+    m = pattern.search(data)
+    if m is None:
+        return math.nan
+    try:
+        return float(m.group(1))
+    except ValueError:
+        return math.nan
+
+
+_DECODED = frozenset((ls.TOPIC_PLANT_INPUTS, ls.TOPIC_CONTROLLER_TELEMETRY, ls.TOPIC_EVENTS))
+
+
+class _Pass:
+    """State of the one streaming pass over the log."""
+
+    def __init__(self, period: float | None, dbc=None) -> None:
+        self.dbc = dbc  # a CAN run's DBC (attached to the log): its frames, its counters
+        self.times: dict[str, Times] = {}
+        self.link_types: dict[str, dict[str, Times]] = {}
+        self.detectors: dict[str, MavlinkDetector] = {}
+        self.undelivered: dict[str, int] = {}
+        self.ages: dict[str, array] = {}  # topic -> sample age at delivery, ms
+        self.period = period
+        self.samples: _Samples | None = _Samples(period) if period else None
+        self.early_samples: list[tuple[int, float, float]] = []  # before the period is known
+        self.f = {k: array("d") for k in ("lat_t", "lat_sim", "lat_wall", "lat_loop", "solve",
+                                          "solve_t", "iters", "late_ms", "step_ms")}
+        self.unmatched = self.failsafe_inputs = 0
+        self.overruns = self.steps = self.status_nonzero = 0
+        self.telemetry: dict[str, int] = {}
+        self.rx: dict[str, float] = {}
+        self.events: list[dict[str, Any]] = []
+        self.bad_json = 0
+
+    def feed(self, topic: str, log_ns: int, pub_ns: int, data: bytes) -> None:
+        tm = self.times.get(topic)
+        if tm is None:
+            tm = self.times[topic] = Times()
+        if topic == ls.TOPIC_PLANT_STATE:
+            tm.add(log_ns, pub_ns)
+        elif topic == ls.TOPIC_STEP_TIMING:
+            tm.add(log_ns, pub_ns)
+            self._step(data)
+        elif topic.startswith(ls.LINK_TOPIC_PREFIX):
+            self._link(topic, tm, log_ns, pub_ns, data)
+        else:
+            tm.add(log_ns, pub_ns)
+            if topic not in _DECODED:
+                return
+            try:
+                d = json.loads(data)
+            except ValueError:
+                self.bad_json += 1
+                return
+            if topic == ls.TOPIC_PLANT_INPUTS:
+                self._inputs(d)
+            elif topic == ls.TOPIC_CONTROLLER_TELEMETRY:
+                self._telemetry(d)
+            elif topic == ls.TOPIC_EVENTS:
+                self.events.append({"kind": d.get("kind", ""), "t": d.get("t", log_ns / 1e9),
+                                    "message": d.get("message", ""),
+                                    "details": d.get("details") or {}})
+
+    def _step(self, data: bytes) -> None:
+        self.steps += 1
+        if b'"overrun":true' in data:
+            self.overruns += 1
+        self.f["late_ms"].append(_num(data, _LATENESS))
+        self.f["step_ms"].append(_num(data, _STEP_MS))
+
+    def _link(self, topic: str, tm: Times, log_ns: int, pub_ns: int, data: bytes) -> None:
+        try:
+            d = json.loads(data)
+        except ValueError:
+            self.bad_json += 1
+            return
+        fields = d.get("fields") or {}
+        if topic.endswith("/to_controller") and d.get("copy", 0) == 0:
+            usec = _sample_usec(d.get("msg_type"), fields)
+            if usec is not None:
+                self._sample(usec, d.get("send_t", log_ns / 1e9), d.get("send_wall_s", 0.0))
+        deliver_t = d.get("deliver_t")
+        if deliver_t is None and d.get("fate") == "sent":  # legacy: no impairment layer
+            deliver_t = d.get("send_t")
+        if deliver_t is None:
+            self.undelivered[topic] = self.undelivered.get(topic, 0) + 1
+            return
+        tm.add(log_ns, pub_ns)
+        by_type = self.link_types.setdefault(topic, {})
+        mt = by_type.get(d.get("msg_type", "?"))
+        if mt is None:
+            mt = by_type[d.get("msg_type", "?")] = Times()
+        mt.add(log_ns, pub_ns)
+        det = self.detectors.get(topic)
+        if det is None:
+            det = self.detectors[topic] = (CanDetector(self.dbc) if self.dbc is not None
+                                           else MavlinkDetector())
+        try:
+            raw = _b64(d.get("raw") or "")
+        except (ValueError, TypeError):
+            raw = b""
+        sampled = det.feed(deliver_t, raw, d)
+        if sampled is not None:  # the sample's own timestamp says when it was taken
+            self.ages.setdefault(topic, array("d")).append((deliver_t - sampled) * 1e3)
+
+    def _sample(self, usec: int, send_t: float, send_wall: float) -> None:
+        if self.samples is None:
+            self.early_samples.append((usec, send_t, send_wall))
+            if len(self.early_samples) >= 3:  # period from the sample times themselves
+                u = sorted({s[0] for s in self.early_samples})
+                if len(u) >= 3:
+                    self.period = float(np.median(np.diff(u))) * 1e-6
+                    self.samples = _Samples(self.period)
+                    for s in self.early_samples:
+                        self.samples.sample(*s)
+            return
+        self.samples.sample(usec, send_t, send_wall)
+
+    def _inputs(self, d: dict[str, Any]) -> None:
+        if d.get("source", "controller") != "controller":
+            self.failsafe_inputs += 1
+            return
+        t, sample_t = d.get("t"), d.get("sample_t")
+        if t is None or sample_t is None:
+            return
+        f = self.f
+        f["lat_t"].append(t)
+        f["lat_sim"].append((t - sample_t) * 1e3)
+        f["lat_loop"].append(_float(d.get("latency_wall_ms")))
+        send_wall = None
+        if self.samples is not None:
+            send_wall = self.samples.applied(int(round(sample_t * 1e6)), t, sample_t)
+        if send_wall is None:
+            self.unmatched += 1
+            f["lat_wall"].append(math.nan)
+        else:
+            f["lat_wall"].append((_float(d.get("wall_s")) - send_wall) * 1e3)
+
+    def _telemetry(self, d: dict[str, Any]) -> None:
+        name, value = d.get("name", ""), _float(d.get("value"))
+        self.telemetry[name] = self.telemetry.get(name, 0) + 1
+        if name == "solve_ms":
+            self.f["solve"].append(value)
+            self.f["solve_t"].append(_float(d.get("t")))
+        elif name == "iters":
+            self.f["iters"].append(value)
+        elif name == "status":
+            self.status_nonzero += value != 0
+        elif name in ("rx_frames", "rx_errors"):
+            self.rx[name] = value
+
+
+def _sample_usec(msg_type: str | None, fields: dict) -> int | None:
+    """The sample a frame marks, in µs: MAVLink ODOMETRY.time_usec, CAN SYNC.SimTime (s)."""
+    if msg_type == "ODOMETRY" and isinstance(fields.get("time_usec"), int):
+        return fields["time_usec"]
+    if msg_type == "SYNC" and isinstance(fields.get("SimTime"), int | float):
+        return int(round(fields["SimTime"] * 1e6))
+    return None
+
+
+def _float(v: Any) -> float:
+    return float(v) if isinstance(v, (int, float)) else math.nan
+
+
+def _b64(s: str) -> bytes:
+    return binascii.a2b_base64(s)
+
+
+def check_mcap(path: Path) -> None:
+    """Refuse, with one line, what cannot be a run log."""
+    if not path.is_file():
+        raise AuditInputError(f"audit: {path}: no such file")
+    with open(path, "rb") as f:
+        head = f.read(len(MAGIC))
+    if head != MAGIC:
+        raise AuditInputError(f"audit: {path} is not an MCAP log (no MCAP magic at its start)")
+
+
+def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S) -> Audit:
+    """Audit one log in one streaming pass (memory: a few float arrays of times)."""
+    path = Path(path)
+    check_mcap(path)
+    summary = ReadSummary()
+    attachments = read_attachments(path)
+    scenario = _scenario(attachments.get(ls.ATTACHMENT_SCENARIO))
+    # metadata comes before the first chunk in a run log; take the period from the scenario
+    period = _period(scenario)
+    p = _Pass(period, _dbc(attachments))
+    feed = p.feed
+    for topic, log_ns, pub_ns, data in iter_raw(path, summary=summary):
+        if p.period is None and summary.metadata.get(ls.METADATA_RUN):
+            p.period = _float_or_none(summary.metadata[ls.METADATA_RUN].get("controller_period"))
+            if p.period:
+                p.samples = _Samples(p.period)
+        feed(topic, log_ns, pub_ns, data)
+    return _build(p, summary, scenario, rtf_windows)
+
+
+def _dbc(attachments: dict[str, bytes]):
+    """The DBC a CAN run attached, loaded with cantools (None for a MAVLink run)."""
+    for name, data in attachments.items():
+        if name.endswith(".dbc"):
+            import cantools
+
+            return cantools.database.load_string(data.decode(errors="replace"),
+                                                 database_format="dbc", strict=False)
+    return None
+
+
+def _scenario(text: bytes | None) -> dict[str, Any]:
+    if not text:
+        return {}
+    try:
+        return tomllib.loads(text.decode(errors="replace"))
+    except tomllib.TOMLDecodeError:
+        return {}
+
+
+def _period(scenario: dict[str, Any]) -> float | None:
+    v = (scenario.get("controller") or {}).get("period")
+    return float(v) if isinstance(v, (int, float)) and v > 0 else None
+
+
+def _float_or_none(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) and f > 0 else None
+
+
+# --- from the pass to the report ------------------------------------------------------------
+
+
+def _build(p: _Pass, summary: ReadSummary, scenario: dict[str, Any],
+           rtf_windows: tuple[float, ...]) -> Audit:
+    ends = [tm.log[-1] for tm in p.times.values() if len(tm.log)]
+    last_t = max(ends) / 1e9 if ends else 0.0
+    pending = p.samples.finish(last_t) if p.samples is not None else 0
+    f = {k: np.frombuffer(v, dtype=float) if len(v) else np.zeros(0) for k, v in p.f.items()}
+    series: dict[str, Any] = {"latency_t": f["lat_t"], "latency_sim_ms": f["lat_sim"],
+                              "latency_wall_ms": f["lat_wall"], "solve_t": f["solve_t"],
+                              "solve_ms": f["solve"], "jitter": {}, "rtf": {}, "link": {}}
+    channels = {topic: tm.stats() for topic, tm in sorted(p.times.items()) if len(tm.log)}
+    for topic in (ls.TOPIC_PLANT_INPUTS,):
+        if topic in p.times and len(p.times[topic].log) > 2:
+            series["jitter"][topic] = _jitter_series(p.times[topic])
+    link = _link_report(p, series)
+    windows = _fault_windows(scenario, p.events, last_t)
+    failsafe = _failsafe(p.events, last_t)
+    report = {
+        "log": {"path": summary.path, "file_size": summary.file_size, "closed": summary.closed,
+                "truncated": summary.truncated, "skipped": list(summary.skipped),
+                "chunks": summary.chunks, "messages": summary.message_count,
+                "undecodable_json": p.bad_json},
+        "run": dict(summary.metadata.get(ls.METADATA_RUN, {})),
+        "sim_span_s": [summary.first_log_time_s, last_t],
+        "channels": channels,
+        "link": link,
+        "latency": {"sim_ms": pct(f["lat_sim"]), "wall_ms": pct(_finite(f["lat_wall"])),
+                    "loop_wall_ms": pct(_finite(f["lat_loop"])), "commands": int(f["lat_t"].size),
+                    "unmatched_commands": p.unmatched, "failsafe_inputs": p.failsafe_inputs},
+        "deadline": _deadline(p, pending),
+        "controller": {"solve_ms": pct(_finite(f["solve"])), "iters": pct(_finite(f["iters"])),
+                       "status_nonzero": int(p.status_nonzero), "telemetry": dict(p.telemetry),
+                       "rx_frames": p.rx.get("rx_frames"), "rx_errors": p.rx.get("rx_errors")},
+        "realtime": _realtime(p, f, rtf_windows, series),
+        "failsafe": failsafe,
+        "events": _event_counts(p.events),
+        "fault_windows": windows,
+    }
+    series["fault_windows"] = windows
+    series["failsafe_windows"] = [(a["t"], a["t"] + a["duration_s"]) for a in failsafe["list"]]
+    return Audit(report, series)
+
+
+def _finite(a: np.ndarray) -> np.ndarray:
+    return a[np.isfinite(a)]
+
+
+def _jitter_series(tm: Times) -> tuple[np.ndarray, np.ndarray]:
+    t = np.frombuffer(tm.log, dtype=np.int64) / 1e9
+    d = np.diff(t) * 1e3
+    return t[1:], np.abs(d - np.median(d))
+
+
+def _link_report(p: _Pass, series: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for topic in sorted(set(p.detectors) | set(p.undelivered)):
+        parsed = ls.parse_link_topic(topic) or ("?", "?")
+        det = p.detectors.get(topic)
+        rep: dict[str, Any] = {"link": parsed[0], "direction": parsed[1]}
+        if isinstance(det, CanDetector) and parsed[1] == "to_plant":
+            down = p.detectors.get(topic.replace("/to_plant", "/to_controller"))
+            rep.update(det.report(down.syncs() if isinstance(down, CanDetector) else None))
+        else:
+            rep.update(det.report() if det is not None else MavlinkDetector().report())
+        rep["records_without_delivery"] = p.undelivered.get(topic, 0)
+        if topic in p.ages:  # one-way delay: delivery time minus the sample's own timestamp
+            rep["sample_age_ms"] = pct(np.frombuffer(p.ages[topic], dtype=float))
+        rep["msg_types"] = {k: tm.stats() for k, tm in sorted(p.link_types.get(topic, {}).items())}
+        out[topic] = rep
+        if det is not None:
+            series["link"][topic] = {k: (np.frombuffer(det.events.t[k], dtype=float),
+                                         np.frombuffer(det.events.n[k], dtype=np.int32))
+                                     for k in det.events.t}
+        odo = p.link_types.get(topic, {}).get("ODOMETRY")
+        if odo is not None and len(odo.log) > 2:
+            series["jitter"][f"{topic} ODOMETRY"] = _jitter_series(odo)
+    return out
+
+
+def _deadline(p: _Pass, pending: int) -> dict[str, Any]:
+    s = p.samples
+    loop_events = sum(1 for e in p.events if e["kind"] == "deadline_miss")
+    if s is None:
+        return {"period_s": p.period, "samples": 0, "misses": 0, "late": 0, "never": 0,
+                "pending_at_end": 0, "ratio": None, "first": [], "loop_events": loop_events}
+    judged = s.count - pending
+    misses = s.late + s.never
+    return {"period_s": s.period, "samples": s.count, "misses": misses, "late": s.late,
+            "never": s.never, "pending_at_end": pending,
+            "ratio": misses / judged if judged > 0 else None,
+            "first": sorted(s.first, key=lambda m: m["sample_t"]),
+            "loop_events": loop_events}
+
+
+def _realtime(p: _Pass, f: dict[str, np.ndarray], windows: tuple[float, ...],
+              series: dict[str, Any]) -> dict[str, Any]:
+    tm = p.times.get(ls.TOPIC_STEP_TIMING) or p.times.get(ls.TOPIC_PLANT_STATE)
+    rtf: dict[str, Any] = {"overall": None}
+    if tm is not None and len(tm.log) > 1:
+        t = np.frombuffer(tm.log, dtype=np.int64) / 1e9
+        w = (np.frombuffer(tm.pub, dtype=np.int64) - tm.pub[0]) / 1e9
+        if w[-1] > w[0]:
+            rtf["overall"] = float((t[-1] - t[0]) / (w[-1] - w[0]))
+        for win in windows:
+            mid, val = rtf_series(t, w, win)
+            series["rtf"][win] = (mid, val)
+            key = f"{win:g}s"
+            rtf[key] = ({"windows": int(val.size), "min": float(val.min()),
+                         "max": float(val.max()), "mean": float(val.mean())}
+                        if val.size else {"windows": 0, "min": None, "max": None, "mean": None})
+    return {"steps": p.steps, "overruns": p.overruns,
+            "overrun_ratio": p.overruns / p.steps if p.steps else None,
+            "lateness_ms": pct(_finite(f["late_ms"])), "step_wall_ms": pct(_finite(f["step_ms"])),
+            "rtf": rtf}
+
+
+def rtf_series(t: np.ndarray, wall: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """Real-time factor per window of ``window`` s of simulation time (complete windows)."""
+    if t.size < 2 or window <= 0:
+        return np.zeros(0), np.zeros(0)
+    edges = np.arange(t[0], t[-1] + 1e-12, window)
+    idx = np.searchsorted(t, edges - 1e-9)
+    idx = idx[idx < t.size]
+    if idx.size < 2:
+        return np.zeros(0), np.zeros(0)
+    dt, dw = np.diff(t[idx]), np.diff(wall[idx])
+    ok = dw > 0
+    mid = (t[idx[:-1]] + t[idx[1:]]) / 2
+    return mid[ok], dt[ok] / dw[ok]
+
+
+def _event_counts(events: list[dict[str, Any]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for e in events:
+        out[e["kind"]] = out.get(e["kind"], 0) + 1
+    return dict(sorted(out.items()))
+
+
+def _failsafe(events: list[dict[str, Any]], last_t: float) -> dict[str, Any]:
+    acts: list[dict[str, Any]] = []
+    on: float | None = None
+    for e in events:
+        if e["kind"] == "failsafe_on" and on is None:
+            on = float(e["t"])
+        elif e["kind"] == "failsafe_off" and on is not None:
+            acts.append({"t": on, "duration_s": float(e["t"]) - on, "open": False})
+            on = None
+    if on is not None:
+        acts.append({"t": on, "duration_s": max(0.0, last_t - on), "open": True})
+    return {"activations": len(acts), "total_s": sum(a["duration_s"] for a in acts),
+            "list": acts}
+
+
+_PAIRS = {"fault_start": ("fault_end", "fault"), "controller_pause": ("controller_resume",
+                                                                      "controller pause")}
+
+
+def _fault_windows(scenario: dict[str, Any], events: list[dict[str, Any]],
+                   last_t: float) -> list[dict[str, Any]]:
+    """Windows to shade: the scenario's outages, events and controller faults, and the
+    fault/pause events the run logged (a start without end lasts to the end of the log)."""
+    out: list[dict[str, Any]] = []
+    impair = ((scenario.get("link") or {}).get("impair") or {})
+    for direction, cfg in sorted(impair.items()) if isinstance(impair, dict) else ():
+        for w in (cfg or {}).get("outages", []) if isinstance(cfg, dict) else ():
+            if isinstance(w, list) and len(w) == 2:
+                out.append(_win(f"outage {direction}", w[0], w[1], "scenario"))
+    for key, label in (("events", "event"), ("controller_faults", "controller fault")):
+        for ev in scenario.get(key) or []:
+            if isinstance(ev, dict) and isinstance(ev.get("t"), (int, float)):
+                name = ev.get("kind") or ev.get("action") or label
+                dur = ev.get("duration")
+                end = ev["t"] + dur if isinstance(dur, (int, float)) else last_t
+                out.append(_win(f"{label}: {name}", ev["t"], end, "scenario"))
+    open_: dict[tuple[str, str], float] = {}
+    for e in events:
+        kind = e["kind"]
+        name = str(e["details"].get("name") or e["details"].get("fault") or "")
+        for start, (end, label) in _PAIRS.items():
+            if kind == start:
+                open_[(label, name)] = float(e["t"])
+            elif kind == end and (label, name) in open_:
+                out.append(_win(f"{label} {name}".strip(), open_.pop((label, name)), e["t"],
+                                "events"))
+        if kind == "controller_kill":
+            out.append(_win("controller kill", e["t"], last_t, "events"))
+    for (label, name), t0 in open_.items():
+        out.append(_win(f"{label} {name}".strip(), t0, last_t, "events"))
+    return sorted(out, key=lambda w: w["start"])
+
+
+def _win(label: str, start: float, end: float, source: str) -> dict[str, Any]:
+    return {"label": label, "start": float(start), "end": float(end), "source": source}

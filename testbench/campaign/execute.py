@@ -1,0 +1,476 @@
+"""Running a campaign's cases: a local process pool or a Dask cluster, resume, Ctrl-C, progress.
+
+Why this shape:
+- Every case is its own run (`run_case` -> `run_scenario`: its own controller process, log and
+  result) in its own folder, so a case can be rerun, resumed or read on its own.
+- Lockstep cases fill the cores (`-j`, default the cpu count); realtime cases are timing
+  measurements, so they run one at a time after the lockstep ones, never beside another run.
+- A case that raises becomes an `error` verdict with its reason, and a worker process that
+  dies takes only its own case with it (the others in flight are rerun one by one), so the
+  campaign always goes on.
+- Ctrl-C stops submitting and lets the running cases finish (a second Ctrl-C terminates them,
+  cleanly: the worker stops its controller and closes its log); finished cases are kept and a
+  case counts as finished only once its `case.json` (with the content hash) is written, which
+  is what `--resume` checks.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import shutil
+import signal
+import sys
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from hil.errors import HilError
+from testbench.campaign.spec import Campaign, Case, hilbench_version
+
+VERDICTS = ("pass", "fail", "error", "aborted")
+NOT_RUN = "not_run"
+CASE_FILE = "case.json"
+CONNECT_TIMEOUT_S = 5.0
+
+
+class ClusterError(HilError):
+    """The Dask scheduler cannot be reached or used: one line, exit code 2."""
+
+
+class _Terminated(BaseException):
+    """Raised in a worker on SIGTERM, so `run_scenario`'s finally blocks stop the controller."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """What a worker needs for one case (small and picklable)."""
+
+    case_id: str
+    run_dir: str
+    text: str
+    hash: str
+    clock: str
+    seed: int
+
+
+@dataclass
+class Execution:
+    results: dict[str, dict] = field(default_factory=dict)
+    resumed: set[str] = field(default_factory=set)
+    interrupted: bool = False
+    wall_s: float = 0.0
+    backend: str = "local"
+    workers: int = 1
+
+
+# --- the case function (runs in a worker) ---------------------------------------------------
+
+
+def run_case(job: Job) -> dict:
+    """One case into its folder; never raises for a failing case (error verdict instead)."""
+    from testbench.running.run import run_scenario
+    from testbench.scenario.schema import load_scenario
+
+    d = Path(job.run_dir)
+    if d.exists():
+        shutil.rmtree(d)
+    d.mkdir(parents=True)
+    (d / "scenario.toml").write_text(job.text)
+    t0 = time.monotonic()
+    _running["case"] = True
+    try:
+        result = run_scenario(load_scenario(d / "scenario.toml"), d, say=_quiet).result
+    except _Terminated:
+        return error_result(job, "interrupted (Ctrl-C) before the case finished", "aborted")
+    except Exception as exc:  # a config error only visible at run time, an FMU failure, a bug
+        (d / "error.txt").write_text(traceback.format_exc())
+        result = error_result(job, f"{type(exc).__name__}: {exc}")
+        (d / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    finally:
+        _running["case"] = False
+    mark_finished(d, job, time.monotonic() - t0)
+    return result
+
+
+def _quiet(*_: Any) -> None:
+    pass
+
+
+def error_result(job: Job, reason: str, verdict: str = "error") -> dict:
+    return {"scenario": job.case_id, "verdict": verdict, "reasons": [reason], "seed": job.seed,
+            "clock": job.clock, "sim_s": 0.0, "wall_s": 0.0, "realtime_factor": 0.0,
+            "metrics": {}}
+
+
+def mark_finished(d: Path, job: Job, wall_s: float) -> None:
+    """Written last and atomically: a case folder without it is not finished."""
+    tmp = d / (CASE_FILE + ".tmp")
+    tmp.write_text(json.dumps({"id": job.case_id, "hash": job.hash, "wall_s": wall_s,
+                               "hilbench": hilbench_version()}, indent=2) + "\n")
+    tmp.replace(d / CASE_FILE)
+
+
+def finished_result(run_dir: Path, case_hash: str) -> dict | None:
+    """The kept result of a finished case whose content hash matches (errors are rerun)."""
+    try:
+        mark = json.loads((run_dir / CASE_FILE).read_text())
+        result = json.loads((run_dir / "result.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if mark.get("hash") != case_hash or result.get("verdict") not in ("pass", "fail", "aborted"):
+        return None
+    return result
+
+
+def _worker_init() -> None:
+    """SIGINT goes to the whole terminal process group: the parent decides, not the worker.
+    (A no-op handler, not SIG_IGN, so the controllers the worker starts get the default.)"""
+    signal.signal(signal.SIGINT, lambda *_: None)
+    signal.signal(signal.SIGTERM, _on_term)
+
+
+_running = {"case": False}  # per worker process: is a case running (what SIGTERM unwinds)?
+
+
+def _on_term(*_: Any) -> None:
+    if _running["case"]:
+        raise _Terminated()
+    os._exit(128 + signal.SIGTERM)  # an idle worker has nothing to clean up
+
+
+# --- progress -------------------------------------------------------------------------------
+
+
+class Progress:
+    """A one-line bar on a terminal (one line per case otherwise): counts and time left."""
+
+    def __init__(self, total: int, stream: IO[str] | None = None, enabled: bool = True) -> None:
+        self.total, self.done, self.ran = total, 0, 0
+        self.counts = {v: 0 for v in VERDICTS}
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self.tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.t0 = time.monotonic()
+
+    def update(self, case_id: str, verdict: str, resumed: bool = False) -> None:
+        self.done += 1
+        self.ran += 0 if resumed else 1
+        self.counts[verdict] = self.counts.get(verdict, 0) + 1
+        if not self.enabled:
+            return
+        left = self.total - self.done
+        elapsed = time.monotonic() - self.t0
+        eta = elapsed / self.ran * left if self.ran else 0.0
+        counts = " ".join(f"{k} {self.counts[k]}" for k in ("pass", "fail", "error"))
+        width = 24
+        filled = int(width * self.done / max(self.total, 1))
+        bar = "#" * filled + "-" * (width - filled)
+        line = (f"[{bar}] {self.done}/{self.total}  {counts}  "
+                f"left {int(eta // 60)}:{int(eta % 60):02d}")
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if left == 0 else ""))
+        else:
+            tag = " (resumed)" if resumed else ""
+            self.stream.write(f"{line}  {case_id}: {verdict}{tag}\n")
+        self.stream.flush()
+
+    def note(self, text: str) -> None:
+        """Always shown (also with the bar off): the user pressed Ctrl-C and waits."""
+        self.stream.write(("\n" if self.tty else "") + text + "\n")
+        self.stream.flush()
+
+
+# --- backends -------------------------------------------------------------------------------
+
+
+def connect(address: str, timeout: float = CONNECT_TIMEOUT_S):
+    """A Dask client, or ClusterError within `timeout` seconds."""
+    if not isinstance(address, str) or "://" not in address:
+        raise ClusterError(f"--cluster {address!r}: expected a scheduler address such as "
+                           "tcp://host:8786")
+    try:
+        from distributed import Client
+    except ImportError as exc:
+        raise ClusterError(f"--cluster needs dask.distributed ({exc})") from None
+    try:
+        return Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ClusterError(f"--cluster {address}: no Dask scheduler answered within "
+                           f"{timeout:g} s ({type(exc).__name__}: {exc})") from None
+
+
+Done = Callable[[Job, dict], None]
+
+
+class Stop:
+    """Ctrl-C as a counter, not an exception: the first stops submitting, the second
+    terminates the running cases. Polled by the backends, so no KeyboardInterrupt can land
+    half-way through writing a result or the summary."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self._old: Any = None
+
+    def __enter__(self) -> Stop:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._on_int)
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+    def _on_int(self, *_: Any) -> None:
+        self.count += 1
+
+
+def _local(jobs: list[Job], n: int, fn: Callable[[Job], dict], done: Done,
+           progress: Progress, stop: Stop) -> None:
+    """Jobs on a pool of `n` worker processes."""
+    suspects: list[Job] = []
+    _pool(jobs, n, fn, done, progress, suspects, stop)
+    for job in suspects:  # in flight when a worker died: rerun alone to find the culprit
+        if stop.count:
+            break
+        alone: list[Job] = []
+        _pool([job], 1, fn, done, progress, alone, stop)
+        for j in alone:
+            done(j, error_result(j, "the worker process running this case died (a crash "
+                                    "outside the run's own error handling)"))
+
+
+def _pool(jobs: Iterable[Job], n: int, fn: Callable[[Job], dict], done: Done,
+          progress: Progress, suspects: list[Job], stop: Stop) -> None:
+    queue = deque(jobs)
+    noted = 0
+    while queue and not stop.count:
+        ctx = multiprocessing.get_context("spawn")
+        pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
+        running: dict[Future, Job] = {}
+        broken = False
+        try:
+            while (queue and not stop.count and not broken) or running:
+                while queue and not stop.count and not broken and len(running) < n:
+                    job = queue.popleft()
+                    running[pool.submit(fn, job)] = job
+                finished, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
+                if stop.count and noted < min(stop.count, 2):
+                    noted = min(stop.count, 2)
+                    if noted == 1:
+                        progress.note(f"interrupted: waiting for {len(running)} running "
+                                      "case(s); Ctrl-C again terminates them")
+                    else:
+                        progress.note(f"terminating {len(running)} running case(s)")
+                        _terminate(pool)
+                for f in finished:
+                    job = running.pop(f)
+                    try:
+                        done(job, f.result())
+                    except BrokenProcessPool:
+                        broken = True
+                        suspects.append(job)
+                    except Exception as exc:  # pickling, a worker-side bug outside run_case
+                        done(job, error_result(job, f"{type(exc).__name__}: {exc}"))
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """SIGTERM each worker: its handler unwinds run_scenario, which stops the controller."""
+    for p in list(getattr(pool, "_processes", {}).values()):
+        if p.is_alive():
+            p.terminate()
+
+
+def _dask(client, lockstep: list[Job], realtime: list[Job], fn: Callable[[Job], dict],
+          done: Done, progress: Progress, stop: Stop) -> None:
+    """Lockstep cases all at once on the cluster; realtime ones one at a time after them."""
+
+    def gather(futures: dict) -> None:
+        pending = dict(futures)
+        while pending:
+            if stop.count:
+                progress.note("interrupted: cancelling the cases not yet finished")
+                client.cancel(list(pending))
+                return
+            for f in [f for f in pending if f.done()]:
+                job = pending.pop(f)
+                try:
+                    done(job, f.result())
+                except Exception as exc:  # KilledWorker and the like: this case only
+                    done(job, error_result(job, f"{type(exc).__name__}: {exc}"))
+            time.sleep(0.05)
+
+    gather({client.submit(fn, j, pure=False): j for j in lockstep})
+    for job in realtime:
+        if stop.count:
+            break
+        gather({client.submit(fn, job, pure=False): job})
+
+
+# --- the campaign ---------------------------------------------------------------------------
+
+
+def jobs_of(campaign: Campaign, out_dir: Path) -> list[Job]:
+    return [Job(c.id, str((out_dir / "runs" / c.id).resolve()), c.text, c.hash, c.clock,
+                c.seed) for c in campaign.cases]
+
+
+def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, client=None,
+            resume: bool = False, progress: Progress | None = None,
+            fn: Callable[[Job], dict] = run_case) -> Execution:
+    """Run every case not already finished (with --resume); Ctrl-C returns what is done."""
+    t0 = time.monotonic()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    n = max(1, jobs or os.cpu_count() or 1)
+    ex = Execution(backend="dask" if client is not None else "local", workers=n)
+    progress = progress or Progress(len(campaign.cases))
+    todo: list[Job] = []
+    for job in jobs_of(campaign, out_dir):
+        kept = finished_result(Path(job.run_dir), job.hash) if resume else None
+        if kept is not None:
+            ex.results[job.case_id] = kept
+            ex.resumed.add(job.case_id)
+            progress.update(job.case_id, kept["verdict"], resumed=True)
+        else:
+            todo.append(job)
+
+    def done(job: Job, result: dict) -> None:
+        ex.results[job.case_id] = result
+        progress.update(job.case_id, result.get("verdict", "error"))
+
+    lockstep = [j for j in todo if j.clock != "realtime"]
+    realtime = [j for j in todo if j.clock == "realtime"]
+    with Stop() as stop:
+        if client is not None:
+            ex.workers = len(client.scheduler_info().get("workers", {}))
+            _dask(client, lockstep, realtime, fn, done, progress, stop)
+        else:
+            _local(lockstep, n, fn, done, progress, stop)
+            if not stop.count and realtime:
+                _local(realtime, 1, fn, done, progress, stop)
+        ex.interrupted = stop.count > 0
+    # an interrupted case's result is not kept: it is not run as far as the summary goes
+    for cid, r in list(ex.results.items()):
+        if r.get("verdict") == "aborted" and r.get("reasons", [""])[0].startswith("interrupted"):
+            del ex.results[cid]
+    ex.wall_s = time.monotonic() - t0
+    return ex
+
+
+# --- summary --------------------------------------------------------------------------------
+
+
+def key_metrics(result: dict) -> dict[str, float | None]:
+    """The numbers a summary row and the comparison plots need, flat."""
+    m = result.get("metrics") or {}
+    tr, ti, co = m.get("tracking") or {}, m.get("timing") or {}, m.get("control") or {}
+    mse = tr.get("mse") or {}
+    frames = ti.get("frames") or {}
+    return {
+        "rmse_pos_m": tr.get("rmse_pos_m"), "mean_euclidean_m": tr.get("mean_euclidean_m"),
+        "mse_x": mse.get("x"), "mse_y": mse.get("y"), "mse_psi": mse.get("psi"),
+        "latency_ms_p99": (ti.get("latency_ms") or {}).get("p99"),
+        "latency_wall_ms_p99": (ti.get("latency_wall_ms") or {}).get("p99"),
+        "jitter_ms_p99": (ti.get("jitter_ms") or {}).get("p99"),
+        "solve_ms_p99": (ti.get("solve_ms") or {}).get("p99"),
+        "deadline_miss_ratio": ti.get("deadline_miss_ratio"),
+        "saturation_fraction": co.get("saturation_fraction"),
+        "frames_dropped": frames.get("dropped"),
+        "realtime_factor": result.get("realtime_factor"),
+        "wall_s": result.get("wall_s"),
+    }
+
+
+def summary(campaign: Campaign, out_dir: Path, ex: Execution) -> dict:
+    """summary.json: every case with its axis values, verdict, reasons and key metrics."""
+    cases, counts = [], {v: 0 for v in (*VERDICTS, NOT_RUN)}
+    for c in campaign.cases:
+        r = ex.results.get(c.id)
+        verdict = r.get("verdict", "error") if r else NOT_RUN
+        counts[verdict] = counts.get(verdict, 0) + 1
+        cases.append(_case_entry(c, r, verdict, c.id in ex.resumed))
+    return {
+        "campaign": campaign.name, "description": campaign.description,
+        "file": str(campaign.path), "hilbench": hilbench_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "axes": [{"name": a.name, "keys": list(a.keys), "labels": list(a.labels),
+                  "values": list(a.values)} for a in campaign.axes],
+        "repeats": campaign.repeats, "backend": ex.backend, "workers": ex.workers,
+        "wall_s": ex.wall_s, "interrupted": ex.interrupted, "counts": counts,
+        "passed": counts["pass"] == len(campaign.cases),
+        "cases": cases,
+    }
+
+
+def _case_entry(c: Case, r: dict | None, verdict: str, resumed: bool) -> dict:
+    return {"id": c.id, "axes": dict(c.axes), "axis_values": dict(c.axis_values),
+            "explicit": c.explicit, "repeat": c.repeat, "base": str(c.base),
+            "verdict": verdict,
+            "reasons": list(r.get("reasons", [])) if r else ["not run (campaign interrupted)"],
+            "seed": c.seed, "clock": c.clock, "duration": c.duration, "hash": c.hash,
+            "run_dir": f"runs/{c.id}", "resumed": resumed,
+            "metrics": key_metrics(r) if r else {}}
+
+
+def write_outputs(campaign: Campaign, out_dir: Path, ex: Execution,
+                  report: bool = True) -> dict:
+    """summary.json, junit.xml and report.html of what is done (also after Ctrl-C)."""
+    from testbench.campaign.junit import write_junit
+    from testbench.campaign.report import SUMMARY, build_report
+
+    doc = summary(campaign, out_dir, ex)
+    tmp = out_dir / (SUMMARY + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    tmp.replace(out_dir / SUMMARY)
+    write_junit(doc, out_dir / "junit.xml")
+    if report:
+        t0 = time.monotonic()
+        build_report(out_dir, doc)
+        doc["report_s"] = time.monotonic() - t0
+    return doc
+
+
+def run_campaign(path: str | Path, out_dir: Path | None = None, *, jobs: int | None = None,
+                 cluster: str | None = None, resume: bool = False, progress: bool = True,
+                 report: bool = True) -> tuple[dict, Path]:
+    """Load, validate, run and write every output; (summary, out_dir). Bad input raises
+    before anything is written (ConfigError, ClusterError)."""
+    from testbench.campaign.spec import load_campaign
+
+    campaign = load_campaign(path)
+    client = connect(cluster) if cluster else None
+    out = Path(out_dir) if out_dir is not None else Path("runs") / campaign.name
+    try:
+        if client is not None:
+            _check_shared(client, out)
+        ex = execute(campaign, out, jobs=jobs, client=client, resume=resume,
+                     progress=Progress(len(campaign.cases), enabled=progress))
+    finally:
+        if client is not None:
+            client.close()
+    return write_outputs(campaign, out, ex, report=report), out
+
+
+def _check_shared(client, out: Path) -> None:
+    """Dask workers write the run folders themselves: they must see the same path."""
+    out.mkdir(parents=True, exist_ok=True)
+    probe = out.resolve() / ".hilbench-probe"
+    probe.write_text("")
+    try:
+        seen = client.submit(os.path.exists, str(probe), pure=False).result(timeout=60)
+    finally:
+        probe.unlink(missing_ok=True)
+    if not seen:
+        raise ClusterError(f"the Dask workers do not see {out.resolve()}: --out must be on a "
+                           "file system shared with the workers, at the same path")

@@ -1,0 +1,559 @@
+"""Campaign files: a base scenario, matrix axes over any scenario key, extra cases, repeats and
+criteria, expanded into one validated scenario per case before anything runs.
+
+Why expand to scenario *text*: each case's `runs/<case-id>/scenario.toml` is then an ordinary
+scenario that `hilbench run` reproduces on its own, and `load_scenario` validates every case
+with the same rules as a hand-written file. Every problem of the campaign file and of every
+case is collected and raised as one `ConfigError` (exit code 2, nothing written).
+
+```toml
+name = "loss-delay"
+base = "../scenarios/hovercraft_case1.toml"   # relative to this file
+repeats = 1                                  # > 1: ids get _r1.._rN, seeds base seed + r - 1
+
+[set]                                        # applied to every case (dotted keys or tables)
+duration = 30.0
+
+[matrix]                                     # the cartesian product of the axes, in file order
+"plant.parameters.uncertainty" = [0.0, 0.1]  # short form: the axis is named after the last part
+[matrix.loss]                                # long form: several keys set together, labels
+keys = ["link.impair.to_controller.loss", "link.impair.to_plant.loss"]
+values = [0.0, 0.1]
+
+[criteria]                                   # merged into every case's scenario criteria
+max_rmse_pos_m = 0.5
+
+[[cases]]                                    # explicit extra cases
+id = "outage"                                # default: the base file's stem (+ its set values)
+base = "../scenarios/faults/hovercraft_outage_failsafe.toml"
+set = { duration = 20.0 }
+criteria = { max_rmse_pos_m = 0.6 }
+```
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import itertools
+import math
+import re
+import tempfile
+import tomllib
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from hil.errors import ConfigError, Problem
+from testbench.scenario.impairments import IMPAIR_KEYS, JITTER_KEYS
+from testbench.scenario.schema import CRITERIA, load_scenario
+
+TOP_KEYS = {"name", "description", "base", "repeats", "set", "matrix", "criteria", "cases"}
+CASE_KEYS = {"id", "base", "set", "criteria"}
+AXIS_KEYS = {"key", "keys", "values", "labels", "name"}
+
+ANY = "*"  # a schema node that takes any key name
+LIST = "[]"  # a schema node that is an array (set whole, or index into the base's array)
+_IMPAIR: dict[str, Any] = {k: None for k in IMPAIR_KEYS}
+_IMPAIR["jitter"] = {"dist": None, **{k: None for ks in JITTER_KEYS.values() for k in ks}}
+_IMPAIR["burst_loss"] = {k: None for k in ("p_gb", "p_bg", "loss_good", "loss_bad")}
+_IMPAIR["corrupt"] = {"p": None, "bits": None}
+# Every key a scenario may have, for axis keys the base scenario does not set.
+SCENARIO_SCHEMA: dict[str, Any] = {
+    "name": None, "description": None, "duration": None, "clock": None, "seed": None,
+    "plant": {"binding": None, "step": None, "fmi_version": None, "parameters": {ANY: None}},
+    "controller": {k: None for k in ("command", "period", "startup_timeout",
+                                     "response_timeout", "requires")},
+    "reference": {ANY: None},
+    "link": {"transport": None, "address": None, "heartbeat_hz": None,
+             "impair": {"to_controller": _IMPAIR, "to_plant": _IMPAIR}},
+    "criteria": {k: None for k in CRITERIA},
+    "realtime": {"factor": None}, "log": {"flush_period_s": None},
+    "actuator_faults": LIST, "sensor_faults": LIST, "events": LIST, "controller_faults": LIST,
+    "failsafe": {"timeout": None, "action": None, "command": {ANY: None}},
+}
+_SAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
+
+
+@dataclass(frozen=True)
+class Axis:
+    name: str
+    keys: tuple[str, ...]
+    values: tuple[Any, ...]
+    labels: tuple[str, ...]
+
+    def label_of(self, value: Any) -> str | None:
+        for v, lab in zip(self.values, self.labels, strict=True):
+            if v == value:
+                return lab
+        return None if value is None else value_label(value)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of the campaign: its scenario text is complete and validated."""
+
+    id: str
+    base: Path
+    text: str
+    seed: int
+    clock: str
+    duration: float
+    hash: str
+    axes: dict[str, str | None] = field(default_factory=dict)  # axis name -> label
+    axis_values: dict[str, Any] = field(default_factory=dict)  # axis name -> raw value
+    repeat: int = 1
+    explicit: bool = False
+
+
+@dataclass(frozen=True)
+class Campaign:
+    path: Path
+    name: str
+    description: str
+    axes: tuple[Axis, ...]
+    cases: tuple[Case, ...]
+    repeats: int = 1
+
+
+def hilbench_version() -> str:
+    try:
+        return metadata.version("hilbench")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def value_label(value: Any) -> str:
+    """A short, readable label of an axis value for case ids and tables."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, int | str):
+        return str(value)
+    return _SAFE.sub("-", tomli_w.dumps({"v": value})[4:].strip())[:40]
+
+
+def sanitise(text: str) -> str:
+    """A case id that is a safe file name on every system."""
+    out = _SAFE.sub("-", text).strip("-.")
+    return out[:120] or "case"
+
+
+def content_hash(text: str, seed: int) -> str:
+    """What --resume compares: the case's scenario text, its seed and the hilbench version."""
+    h = hashlib.sha256()
+    for part in (text, str(seed), hilbench_version()):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+# --- dotted keys ----------------------------------------------------------------------------
+
+
+def split_key(key: str) -> list[str | int]:
+    return [int(p) if p.isdigit() else p for p in key.split(".")]
+
+
+def get_key(doc: Any, key: str) -> tuple[bool, Any]:
+    node = doc
+    for part in split_key(key):
+        if isinstance(part, int) and isinstance(node, list) and part < len(node):
+            node = node[part]
+        elif isinstance(node, dict) and part in node:
+            node = node[part]
+        else:
+            return False, None
+    return True, node
+
+
+def set_key(doc: dict, key: str, value: Any) -> None:
+    """Set a dotted key, creating tables on the way (arrays are indexed by number)."""
+    parts = split_key(key)
+    node: Any = doc
+    for part in parts[:-1]:
+        if isinstance(node, list):
+            node = node[part]
+            continue
+        if not isinstance(node.get(part), dict | list):
+            node[part] = {}
+        node = node[part]
+    node[parts[-1]] = copy.deepcopy(value)
+
+
+def check_key(base: dict, key: str) -> str:
+    """'' when `key` exists in the base document or is a known scenario key, else what was
+    expected, with the keys that exist at the deepest point the key reaches."""
+    if get_key(base, key)[0]:
+        return ""
+    parts, doc, schema = split_key(key), base, SCENARIO_SCHEMA
+    where: list[str] = []
+    for part in parts:
+        if schema == LIST:
+            found, _ = get_key(doc, str(part)) if isinstance(doc, list) else (False, None)
+            n = len(doc) if isinstance(doc, list) else 0
+            return "" if found else (f"an index into the array '{'.'.join(where)}' of the "
+                                     f"base scenario (it has {n} entries), or the whole array")
+        if not isinstance(schema, dict) or isinstance(part, int):
+            return f"a scenario key: '{'.'.join(where)}' is a value, not a table"
+        if part in schema or ANY in schema:
+            schema = schema.get(part, schema.get(ANY))
+            doc = doc.get(part, {}) if isinstance(doc, dict) else {}
+            where.append(str(part))
+            continue
+        names = sorted(set(schema) - {ANY} | (set(doc) if isinstance(doc, dict) else set()))
+        close = difflib.get_close_matches(str(part), names, n=3)
+        at = f"under '{'.'.join(where)}'" if where else "at the top level"
+        hint = f" (closest: {', '.join(close)})" if close else ""
+        return f"a scenario key: {at} there are {names}{hint}"
+    return ""
+
+
+def flatten(table: dict, prefix: str = "") -> dict[str, Any]:
+    """Nested tables -> dotted leaf keys (arrays are leaves)."""
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict) and v:
+            out.update(flatten(v, key))
+        else:
+            out[key] = v
+    return out
+
+
+# --- paths ----------------------------------------------------------------------------------
+
+
+def _path_keys(doc: dict) -> list[str]:
+    """Dotted keys of the scenario that hold file paths (resolved when a case is written)."""
+    keys = ["plant.binding"]
+    impair = (doc.get("link") or {}).get("impair") or {}
+    if isinstance(impair, dict):
+        keys += [f"link.impair.{d}.jitter.file" for d in impair]
+    faults = doc.get("controller_faults")
+    if isinstance(faults, list):
+        keys += [f"controller_faults.{i}.trace" for i in range(len(faults))]
+    return keys
+
+
+def absolute_paths(doc: dict, folder: Path, only: set[str] | None = None) -> None:
+    """Relative paths of a document read from `folder` -> absolute: the folder first, then
+    the working directory (as `load_scenario` resolves them)."""
+    for key in _path_keys(doc):
+        if only is not None and not any(key == o or key.startswith(o + ".") for o in only):
+            continue
+        found, value = get_key(doc, key)
+        if not found or not isinstance(value, str) or Path(value).is_absolute():
+            continue
+        candidates = [folder / value, Path.cwd() / value]
+        hit = next((p for p in candidates if p.exists()), candidates[0])
+        set_key(doc, key, str(hit.resolve()))
+
+
+# --- loading --------------------------------------------------------------------------------
+
+
+class _Reader:
+    def __init__(self, path: Path) -> None:
+        self.path, self.file = path, str(path)
+        self.problems: list[Problem] = []
+        self.bases: dict[Path, dict] = {}
+
+    def bad(self, key: str, value: Any, expected: str) -> None:
+        self.problems.append(Problem(self.file, key, value, expected))
+
+    def base(self, key: str, value: Any) -> tuple[Path, dict] | None:
+        if not isinstance(value, str) or not value:
+            self.bad(key, value, "the path of a scenario file (relative to the campaign)")
+            return None
+        path = (self.path.parent / value).resolve()
+        if path not in self.bases:
+            try:
+                self.bases[path] = tomllib.loads(path.read_text())
+            except OSError:
+                self.bad(key, value, f"an existing scenario file (looked for {path})")
+                return None
+            except tomllib.TOMLDecodeError as exc:
+                self.problems.append(Problem(str(path), "(syntax)", str(exc), "valid TOML"))
+                return None
+        return path, self.bases[path]
+
+    def table(self, doc: dict, key: str) -> dict:
+        value = doc.get(key.rsplit(".", 1)[-1], {})
+        if not isinstance(value, dict):
+            self.bad(key, value, "a table")
+            return {}
+        return value
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Parse, expand and validate; raises one ConfigError holding every problem."""
+    path = Path(path)
+    r = _Reader(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError([Problem(str(path), "(file)", None, "an existing campaign file")]) \
+            from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([Problem(str(path), "(syntax)", str(exc), "valid TOML")]) from None
+    for extra in sorted(set(doc) - TOP_KEYS):
+        r.bad(extra, doc[extra], f"one of the campaign keys {sorted(TOP_KEYS)}")
+    name = doc.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        r.bad("name", name, "a non-empty string")
+        name = path.stem
+    repeats = doc.get("repeats", 1)
+    if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
+        r.bad("repeats", repeats, "an integer >= 1")
+        repeats = 1
+    base = r.base("base", doc["base"]) if "base" in doc else None
+    common = flatten(r.table(doc, "set"))
+    criteria = r.table(doc, "criteria")
+    axes, declared = _axes(r, doc, base)
+    raw = doc.get("cases", [])
+    if not isinstance(raw, list) or not all(isinstance(c, dict) for c in raw):
+        r.bad("cases", raw, "an array of tables ([[cases]])")
+        raw = []
+    if not declared and not raw:
+        r.bad("matrix", doc.get("matrix"), "at least one axis with values, or a [[cases]] entry")
+    if axes and base is None:
+        r.bad("base", None, "the base scenario the matrix varies")
+    drafts: list[tuple[str, Path, dict, dict[str, Any], bool]] = []
+    if base is not None and axes:
+        for key, value in common.items():
+            _check(r, base, f"set.{key}", key, value)
+        for combo in itertools.product(*(range(len(a.values)) for a in axes)):
+            values = {}
+            for a, i in zip(axes, combo, strict=True):
+                for k in a.keys:
+                    values[k] = a.values[i]
+            cid = "_".join(f"{a.name}={a.labels[i]}" for a, i in zip(axes, combo, strict=True))
+            drafts.append((cid, base[0], {**common, **values}, criteria, False))
+    for i, c in enumerate(raw):
+        draft = _explicit(r, i, c, base, common, criteria)
+        if draft is not None:
+            drafts.append(draft)
+    cases = _validate(r, _expand(r, drafts, repeats, axes))
+    return Campaign(path=path.resolve(), name=name, description=str(doc.get("description", "")),
+                    axes=tuple(axes), cases=tuple(cases), repeats=repeats)
+
+
+def _check(r: _Reader, base: tuple[Path, dict], where: str, key: str, value: Any) -> bool:
+    expected = check_key(base[1], key) if key else "a non-empty dotted key"
+    if expected:
+        r.bad(where, key, f"{expected} (base scenario {base[0]})")
+    return not expected
+
+
+def _axes(r: _Reader, doc: dict, base: tuple[Path, dict] | None) -> tuple[list[Axis], bool]:
+    """The matrix's axes in file order, and whether any axis was declared at all."""
+    matrix = r.table(doc, "matrix")
+    axes: list[Axis] = []
+    entries: list[tuple[str, Any]] = []
+
+    def walk(table: dict, prefix: str) -> None:
+        for k, v in table.items():
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if isinstance(v, dict) and "values" not in v:
+                walk(v, key)
+            else:
+                entries.append((key, v))
+
+    walk(matrix, "")
+    for path, entry in entries:
+        where = f"matrix.{path}"
+        if isinstance(entry, list):
+            entry = {"key": path, "values": entry}
+        if not isinstance(entry, dict):
+            r.bad(where, entry, "a list of values, or a table with key/keys, values, labels")
+            continue
+        for extra in sorted(set(entry) - AXIS_KEYS):
+            r.bad(f"{where}.{extra}", entry[extra], f"one of the axis keys {sorted(AXIS_KEYS)}")
+        keys = entry.get("keys", [entry.get("key", path)])
+        if "key" in entry and "keys" in entry:
+            r.bad(where, entry, "either key or keys, not both")
+        if not isinstance(keys, list) or not keys or not all(isinstance(k, str) for k in keys):
+            r.bad(f"{where}.keys", keys, "a non-empty list of dotted scenario keys")
+            continue
+        values = entry.get("values")
+        if not isinstance(values, list) or not values:
+            r.bad(f"{where}.values", values, "a non-empty list of values (an empty axis "
+                  "makes an empty matrix)")
+            continue
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            r.bad(f"{where}.values", values, "finite numbers")
+        default = [value_label(v) if isinstance(v, int | float | str | bool) else str(i + 1)
+                   for i, v in enumerate(values)]
+        labels = entry.get("labels", default)
+        if (not isinstance(labels, list) or len(labels) != len(values)
+                or not all(isinstance(x, str) and x for x in labels)):
+            r.bad(f"{where}.labels", labels, f"{len(values)} non-empty strings, one per value")
+            labels = default
+        labels = [sanitise(x) for x in labels]
+        if len(set(labels)) != len(labels):
+            r.bad(f"{where}.labels", labels, "distinct labels (they make the case ids)")
+        name = entry.get("name", path.rsplit(".", 1)[-1])
+        name = sanitise(str(name))
+        if any(a.name == name for a in axes):
+            r.bad(where, name, "an axis name not used by another axis (give it a name)")
+        if base is not None:
+            ok = all([_check(r, base, f"{where}.key" if "keys" not in entry
+                             else f"{where}.keys", k, None) for k in keys])
+            if not ok:
+                continue
+        axes.append(Axis(name, tuple(keys), tuple(values), tuple(labels)))
+    return axes, bool(entries)
+
+
+def _explicit(r: _Reader, i: int, c: dict, base: tuple[Path, dict] | None,
+              common: dict[str, Any], criteria: dict) -> tuple | None:
+    where = f"cases[{i}]"
+    for extra in sorted(set(c) - CASE_KEYS):
+        r.bad(f"{where}.{extra}", c[extra], f"one of the case keys {sorted(CASE_KEYS)}")
+    own = r.base(f"{where}.base", c["base"]) if "base" in c else base
+    if own is None:
+        if "base" not in c:
+            r.bad(f"{where}.base", None, "a base scenario (here or at the top of the file)")
+        return None
+    values = flatten(c.get("set", {})) if isinstance(c.get("set", {}), dict) else None
+    if values is None:
+        r.bad(f"{where}.set", c.get("set"), "a table of scenario keys")
+        values = {}
+    crit = c.get("criteria", {})
+    if not isinstance(crit, dict):
+        r.bad(f"{where}.criteria", crit, "a table of criteria")
+        crit = {}
+    merged = {**common, **values}
+    for key, value in merged.items():
+        _check(r, own, f"{where}.set.{key}" if key in values else f"set.{key}", key, value)
+    cid = c.get("id")
+    if cid is None:
+        cid = "_".join([own[0].stem] + [f"{k.rsplit('.', 1)[-1]}={value_label(v)}"
+                                        for k, v in values.items()])
+    elif not isinstance(cid, str) or not cid:
+        r.bad(f"{where}.id", cid, "a non-empty string")
+        return None
+    return sanitise(cid), own[0], merged, {**criteria, **crit}, True
+
+
+def _expand(r: _Reader, drafts: list[tuple], repeats: int, axes: list[Axis]) -> list[dict]:
+    """Drafts -> one document per case and repeat, with duplicate ids reported."""
+    out: list[dict] = []
+    seen: dict[str, int] = {}
+    for n, (cid, base_path, values, criteria, explicit) in enumerate(drafts):
+        doc = copy.deepcopy(r.bases[base_path])
+        absolute_paths(doc, base_path.parent)
+        for key, value in values.items():
+            set_key(doc, key, value)
+        absolute_paths(doc, r.path.parent, only=set(values))
+        if criteria:
+            doc["criteria"] = {**(doc.get("criteria") or {}), **criteria}
+        base_seed = doc.get("seed", 0) if isinstance(doc.get("seed", 0), int) else 0
+        for rep in range(1, repeats + 1):
+            case_id = f"{cid}_r{rep}" if repeats > 1 else cid
+            low = case_id.lower()
+            if low in seen:
+                r.bad("cases" if explicit else "matrix", case_id,
+                      f"distinct case ids: case {n + 1} has the same id as case "
+                      f"{seen[low] + 1} (give the case an id)")
+                continue
+            seen[low] = n
+            d = copy.deepcopy(doc)
+            d["name"] = case_id
+            if repeats > 1:
+                d["seed"] = base_seed + rep - 1
+            axis_values, labels = {}, {}
+            for a in axes:
+                found, v = get_key(d, a.keys[0])
+                axis_values[a.name] = v if found else None
+                labels[a.name] = a.label_of(v) if found else None
+            out.append({"id": case_id, "base": base_path, "doc": d, "repeat": rep,
+                        "explicit": explicit, "axis_values": axis_values, "labels": labels})
+    return out
+
+
+def case_text(doc: dict, case_id: str, campaign: Path, base: Path) -> str:
+    head = (f"# Case {case_id} of the campaign {campaign.name} (base scenario {base.name}),\n"
+            "# written by `hilbench campaign`; it runs on its own with `hilbench run`.\n")
+    return head + tomli_w.dumps(doc)
+
+
+def _validate(r: _Reader, drafts: list[dict]) -> list[Case]:
+    """Every case through `load_scenario` (and its plant parameters through the FMU), so
+    all problems of all cases are reported before the first run."""
+    problems: list[Problem] = []
+    cases: list[Case] = []
+    with tempfile.TemporaryDirectory(prefix="hilbench-campaign-") as tmp:
+        for d in drafts:
+            text = case_text(d["doc"], d["id"], r.path, d["base"])
+            file = Path(tmp) / f"{d['id']}.toml"
+            file.write_text(text)
+            where = f"{r.file} (case {d['id']}, base {d['base']})"
+            try:
+                s = load_scenario(file)
+                problems += [Problem(where, p.key, p.value, p.expected)
+                             for p in _parameter_problems(s)]
+            except ConfigError as exc:
+                problems += [Problem(where if p.file == str(file) else p.file, p.key, p.value,
+                                     p.expected) for p in exc.problems]
+                continue
+            cases.append(Case(
+                id=d["id"], base=d["base"], text=text, seed=s.seed, clock=s.clock,
+                duration=s.duration, hash=content_hash(text, s.seed),
+                axes=d["labels"], axis_values=d["axis_values"],
+                repeat=d["repeat"], explicit=d["explicit"]))
+    if problems or r.problems:
+        raise ConfigError(r.problems + _dedupe(problems))
+    return cases
+
+
+def _dedupe(problems: list[Problem]) -> list[Problem]:
+    """The same problem in many cases (a misspelt parameter of the base) is one line that
+    names the cases."""
+    groups: dict[tuple, list[Problem]] = {}
+    for p in problems:
+        groups.setdefault((p.key, p.expected), []).append(p)
+    out = []
+    for same in groups.values():
+        files = list(dict.fromkeys(p.file for p in same))
+        if len(files) == 1:
+            out.append(same[0])
+            continue
+        ids = [f.split("(case ", 1)[-1].split(",", 1)[0] for f in files]
+        shown = ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
+        head = files[0].split(" (case ", 1)[0]
+        values = list({repr(p.value): p.value for p in same}.values())
+        out.append(Problem(f"{head} (cases {shown})", same[0].key,
+                           values[0] if len(values) == 1 else values, same[0].expected))
+    return out
+
+
+_MD_CACHE: dict[tuple[str, int | None], Any] = {}
+
+
+def _parameter_problems(s) -> list[Problem]:
+    """Plant parameters against the binding and the FMU (built-in FMUs are built here, once,
+    so parallel runs never race to build them)."""
+    from fmpy import read_model_description
+
+    from testbench.running.plant_setup import resolve_fmu, resolve_parameter
+
+    if s.binding is None:
+        return []
+    key = (str(s.plant.binding), s.plant.fmi_version)
+    if key not in _MD_CACHE:
+        _MD_CACHE[key] = read_model_description(str(resolve_fmu(s.binding,
+                                                                s.plant.fmi_version)))
+    md = _MD_CACHE[key]
+    out = []
+    for name, value in s.plant.parameters.items():
+        var, expected = resolve_parameter(name, s.binding, md)
+        if var is None:
+            out.append(Problem(str(s.path), f"plant.parameters.{name}", value, expected))
+    return out

@@ -1,0 +1,199 @@
+"""Run metrics computed from the log the run wrote, so a number in result.json can always be
+recomputed from log.mcap alone."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from testbench.log import schemas as ls
+from testbench.log.reader import read_log
+
+
+def _pcts(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"p50": None, "p99": None, "max": None}
+    a = np.asarray(values, dtype=float)
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max())}
+
+
+class _Collected:
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.state: list[dict] = []
+        self.inputs: list[dict] = []
+        self.solve_ms: list[float] = []
+        self.refs: dict[float, dict[str, float]] = {}  # sample time -> reported reference
+        self.steps: list[dict] = []
+        self.fates: dict[str, dict[str, int]] = {}
+        self.sent: dict[str, int] = {}
+        self.samples: set = set()
+
+    def add(self, m) -> None:
+        d = m.data
+        if m.topic == ls.TOPIC_PLANT_STATE:
+            self.t.append(d["t"])
+            self.state.append(d["signals"])
+        elif m.topic == ls.TOPIC_PLANT_INPUTS:
+            self.inputs.append(d)
+        elif m.topic == ls.TOPIC_CONTROLLER_TELEMETRY:
+            if d["name"] == "solve_ms":
+                self.solve_ms.append(d["value"])
+            elif d["name"].startswith("ref_") and d["value"] is not None:
+                self.refs.setdefault(d["sample_t"], {})[d["name"][4:]] = d["value"]
+        elif m.topic == ls.TOPIC_STEP_TIMING:
+            self.steps.append(d)
+        elif m.topic.startswith(ls.LINK_TOPIC_PREFIX):
+            self._frame(d)
+
+    def _frame(self, d: dict) -> None:
+        """Frames by fate (the impairment's own record: what result.json reports as sent,
+        delivered and dropped; the audit finds these independently from seq numbers)."""
+        direction = d["direction"]
+        f = self.fates.setdefault(direction, {})
+        fate = d["fate"]
+        if fate == "corrupted" and "bus CRC" not in d.get("reason", ""):
+            fate = "corrupted_delivered"  # reached the receiver, whose decoder rejected it
+        f[fate] = f.get(fate, 0) + 1
+        if d.get("copy", 0) == 0 and d.get("frame_id", 0) >= 0:  # not control traffic
+            self.sent[direction] = self.sent.get(direction, 0) + 1
+        if direction == "to_controller" and d.get("copy", 0) == 0:
+            if d["msg_type"] == "ODOMETRY":  # the sample markers: MAVLink and CAN
+                self.samples.add(d["fields"].get("time_usec"))
+            elif d["msg_type"] == "SYNC":
+                self.samples.add(round(d["fields"].get("SimTime", -1.0) * 1e6))
+
+
+def compute_metrics(log_path: Path, reference, period: float, clock: str,
+                    actuator_limits: dict[str, tuple[float, float]],
+                    realtime_factor: float = 1.0) -> dict:
+    """Tracking against `reference` (an object with .at(t) -> [x, y, psi]), control effort,
+    timing; `actuator_limits` tells when an input counts as saturated."""
+    c = _Collected()
+    for m in read_log(log_path):
+        c.add(m)
+    return {"tracking": _tracking(c, reference), "control": _control(c, actuator_limits),
+            "timing": _timing(c, period, clock, realtime_factor)}
+
+
+TELEMETRY = "telemetry"  # the reference the controller reports (ref_x, ref_y, ...)
+AXES = ("x", "y", "z", "psi")
+
+
+def _tracking(c: _Collected, reference) -> dict:
+    """Errors of the plant state against the scenario's reference (at every plant step), or
+    against the reference the controller reported for each sample (`ref_<axis>` telemetry,
+    at the sample times), which is how a receding trajectory is judged. Position errors
+    combine the axes at the times all of them are known."""
+    if reference is None or not c.t:
+        return {}
+    err = _telemetry_errors(c) if reference == TELEMETRY else _scenario_errors(c, reference)
+    if not err:
+        return {}
+    mse = {k: float(np.mean(e**2)) for k, e in err.items()}
+    pos_axes = [a for a in ("x", "y", "z") if a in err]
+    common = _common_times(c, pos_axes) if reference == TELEMETRY else err
+    pos = sum(common[a] ** 2 for a in pos_axes)
+    return {"mse": mse, "rmse": {k: math.sqrt(v) for k, v in mse.items()},
+            "rmse_pos_m": float(math.sqrt(np.mean(pos))),
+            "mean_euclidean_m": float(np.mean(np.sqrt(pos))),
+            "max_euclidean_m": float(np.max(np.sqrt(pos))),
+            "samples": {k: len(e) for k, e in err.items()}}
+
+
+def _error(axis: str, value: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    e = value - ref
+    return np.angle(np.exp(1j * e)) if axis == "psi" else e
+
+
+def _scenario_errors(c: _Collected, reference) -> dict[str, np.ndarray]:
+    r = reference.at(np.asarray(c.t))
+    return {axis: _error(axis, np.array([s.get(axis, math.nan) for s in c.state]), r[:, i])
+            for i, axis in enumerate(("x", "y", "psi"))}
+
+
+def _telemetry_errors(c: _Collected) -> dict[str, np.ndarray]:
+    """Per axis, at the samples whose reported reference has that axis (a lost frame leaves
+    a sample without it)."""
+    by_t = {round(t, 6): s for t, s in zip(c.t, c.state, strict=True)}
+    out = {}
+    for axis in AXES:
+        pairs = [(refs[axis], by_t[round(t, 6)][axis]) for t, refs in sorted(c.refs.items())
+                 if axis in refs and round(t, 6) in by_t and axis in by_t[round(t, 6)]]
+        if pairs:
+            ref, val = np.array(pairs).T
+            out[axis] = _error(axis, val, ref)
+    return out
+
+
+def _common_times(c: _Collected, axes: list[str]) -> dict[str, np.ndarray]:
+    by_t = {round(t, 6): s for t, s in zip(c.t, c.state, strict=True)}
+    keep = [(t, refs) for t, refs in sorted(c.refs.items())
+            if round(t, 6) in by_t and all(a in refs for a in axes)]
+    return {a: np.array([by_t[round(t, 6)][a] - refs[a] for t, refs in keep]) for a in axes}
+
+
+def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:
+    if not c.inputs:
+        return {"effort": {}, "saturation_fraction": None, "commands": 0}
+    names = sorted({n for d in c.inputs for n in d["signals"]})  # a command may be partial
+    effort = {n: float(np.mean([v ** 2 for d in c.inputs
+                                if (v := d["signals"].get(n)) is not None]))
+              for n in names}
+    saturated = 0
+    for d in c.inputs:
+        for n, v in d["signals"].items():
+            if v is None:  # not finite when logged
+                continue
+            lo, hi = limits.get(n, (-math.inf, math.inf))
+            span = 1e-6 * max(1.0, abs(hi - lo) if math.isfinite(hi - lo) else 1.0)
+            if v <= lo + span or v >= hi - span:
+                saturated += 1
+                break
+    return {"effort": effort, "saturation_fraction": saturated / len(c.inputs),
+            "commands": len(c.inputs)}
+
+
+def _timing(c: _Collected, period: float, clock: str, factor: float = 1.0) -> dict:
+    """Latency in the clock's own time base: wall time in realtime, simulated time in
+    lockstep (where the wall-clock answer time is reported beside it). Jitter is the change
+    of latency from one answered sample to the next. A sample misses its deadline when no
+    command answering it is applied within one period of simulated time (in realtime the
+    wall latency times the realtime factor)."""
+    answers = [d for d in c.inputs if d.get("source", "controller") == "controller"]
+    first = {}
+    for d in answers:  # a command in parts: its first part decides when it was applied
+        first.setdefault(d["sample_t"], d)
+    latency_wall = [d["latency_wall_ms"] for d in first.values()]
+    if clock == "realtime":
+        latency = latency_wall
+        sim_latency = [lat * factor for lat in latency_wall]
+    else:
+        # simulated times are k h: round off the float noise (to the ns) before differencing
+        latency = sim_latency = [round((d["t"] - d["sample_t"]) * 1e3, 6)
+                                 for d in first.values()]
+    jitter = [abs(b - a) for a, b in zip(latency, latency[1:], strict=False)]
+    overruns = sum(1 for st in c.steps if st.get("overrun"))
+    late = [st["lateness_ms"] for st in c.steps] if clock == "realtime" else []
+    on_time = sum(1 for lat in sim_latency if lat <= period * 1e3 + 1e-6)
+    samples = max(len(c.samples), len(first))
+    frames = {direction: {"sent": c.sent.get(direction, 0),
+                          "delivered": f.get("delivered", 0) + f.get("duplicated", 0)
+                          + f.get("corrupted_delivered", 0),
+                          "dropped": f.get("dropped", 0), "duplicated": f.get("duplicated", 0),
+                          "corrupted": f.get("corrupted", 0) + f.get("corrupted_delivered", 0),
+                          "rejected_by_bus": f.get("corrupted", 0)}
+              for direction, f in c.fates.items()}
+    total = {k: sum(f[k] for f in frames.values()) for k in ("sent", "delivered", "dropped")}
+    return {
+        "latency_ms": _pcts(latency), "latency_wall_ms": _pcts(latency_wall),
+        "jitter_ms": _pcts(jitter), "solve_ms": _pcts(c.solve_ms),
+        "samples": samples, "deadline_misses": samples - on_time,
+        "deadline_miss_ratio": (samples - on_time) / samples if samples else None,
+        "overruns": overruns, "overrun_ratio": overruns / len(c.steps) if c.steps else None,
+        "step_lateness_ms": _pcts(late),
+        "frames": {**total, **frames},
+    }

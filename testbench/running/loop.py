@@ -1,0 +1,375 @@
+"""The plant loop, in one place for both clocks (as PX4 owns lockstep in one class).
+
+Time comes from an integer step index, t = k h; a sample is taken every `period / step`
+steps. Frames go through the impaired link: in lockstep the loop delivers them in simulated
+time, one at a time, and after each new sample it waits (on the wall clock) for the
+controller's answer, which it then stamps with simulated time; in realtime the loop keeps an
+absolute wall-clock schedule and a forwarder thread delivers frames when they are due.
+A command is applied when it is delivered, unless a newer sample's command already was.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+from hil.errors import HilError
+from hil.faults import FaultSet
+from hil.fmu.plant import FmuPlant
+from hil.impair import Copy
+from hil.impaired_link import ImpairedLink
+from hil.plant_port import Command, PlantPort, Telemetry
+from testbench.log import schemas as ls
+from testbench.running.controller_faults import ComputeDelay, Transition
+from testbench.running.failsafe import Failsafe
+from testbench.running.recorder import Recorder
+
+SPIN_S = 0.0003  # the last part of each wait is a spin: sleep wakes up too late otherwise
+STALE_PERIODS = 50  # an answer later than this many periods is no longer waited for
+
+
+class LoopAbort(HilError):
+    """The run cannot go on (controller silent or dead); the reason goes into the result."""
+
+
+@dataclass
+class LoopSettings:
+    step: float
+    period: float
+    duration: float
+    clock: str
+    response_timeout: float
+    heartbeat_period: float = 1.0
+    realtime_factor: float = 1.0
+
+
+@dataclass
+class LoopStats:
+    steps: int = 0
+    samples: int = 0
+    commands: int = 0
+    overruns: int = 0
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    aborted: str = ""
+    failsafe_activations: int = 0
+    failsafe_windows: list = field(default_factory=list)  # [on, off or None], sim s
+    pending: dict = field(default_factory=dict)  # sample time -> wall send time
+
+
+@dataclass
+class LoopParts:
+    """What the loop drives besides the plant; all optional but the port."""
+
+    controller: object | None = None  # ControllerProcess: alive, pause, resume, kill
+    faults: FaultSet | None = None
+    parameter_starts: dict = field(default_factory=dict)
+    failsafe: Failsafe | None = None
+    controller_schedule: list[Transition] = field(default_factory=list)
+    compute_delay: ComputeDelay | None = None
+
+
+class PlantLoop:
+    def __init__(self, plant: FmuPlant, port: PlantPort, link: ImpairedLink,
+                 recorder: Recorder, settings: LoopSettings, parts: LoopParts) -> None:
+        self.plant, self.port, self.link, self.rec = plant, port, link, recorder
+        self.s = settings
+        self.p = parts
+        self.stats = LoopStats()
+        self.n_steps = int(round(settings.duration / settings.step))
+        self.every = int(round(settings.period / settings.step))
+        self._next_heartbeat = 0.0
+        self._last_applied = -1.0
+        self._last_applied_wall = 0.0
+        self._newest_delivered = -1.0
+        self._owed: Copy | None = None  # newest sample delivered while the controller paused
+        self._paused = False
+        self._killed = False
+        self._answers = 0
+        self._nominal: dict = {}  # actuator Signal -> commanded value
+        self._schedule = list(parts.controller_schedule)
+        self._missed: set[float] = set()
+
+    def t(self, k: int) -> float:
+        return k * self.s.step
+
+    def run(self) -> LoopStats:
+        wall0 = time.monotonic()
+        self.rec.state(0.0, self.plant.read_state())
+        try:
+            if self.s.clock == "lockstep":
+                self._lockstep()
+            else:
+                self._realtime()
+        except LoopAbort as exc:
+            self.stats.aborted = str(exc)
+            self.rec.event(self.stats.sim_s, "abort", str(exc), level=ls.LOG_ERROR)
+        finally:
+            self.stats.wall_s = time.monotonic() - wall0
+            if self._paused and self.p.controller is not None:
+                self.p.controller.resume()
+            self.link.stop_forwarder()
+            self.link.abandon()
+            self.port.send_poweroff(self.stats.sim_s)
+            if self.p.failsafe is not None:
+                self.stats.failsafe_activations = self.p.failsafe.activations
+        return self.stats
+
+    # --- lockstep -------------------------------------------------------------------------
+
+    def _lockstep(self) -> None:
+        for k in range(self.n_steps):
+            t = self.t(k)
+            self.link.sim_now = t
+            w0 = time.monotonic()
+            self._controller_faults(t)
+            if self._owed is not None and not self._paused:
+                # resumed: it answers the newest sample queued while it was stopped, before
+                # it sees anything newer, so the answer is the same in every run
+                owed, self._owed = self._owed, None
+                self._await_answer(owed, t)
+            self._parameters(t)
+            self._take_delivered(t)  # what is due now applies before this step's sample
+            if k % self.every == 0:
+                self._check_missed(t)
+                self._sample(t)
+            self._deliver_to_controller(t, wait=True)
+            self._take_delivered(t)
+            self._step(k, t)
+            self.rec.step(k, t, (time.monotonic() - w0) * 1e3, False, 0.0)
+
+    def _take_delivered(self, t: float) -> None:
+        self.port.accept(self.link.intake(0.0), t)  # strays, e.g. late answers
+        self.port.deliver(t, lambda item: self._handle(t, item))
+
+    def _deliver_to_controller(self, t: float, wait: bool) -> None:
+        """One copy at a time; after a new sample, wait for its answer (PX4 lockstep)."""
+        while (copy := self.link.next_to_controller(t)) is not None:
+            self.link.deliver_one(copy)
+            sample_t = copy.meta.get("sample_t")
+            if (not wait or not copy.meta.get("is_sample") or copy.fate == "corrupted"
+                    or sample_t <= self._newest_delivered):
+                continue
+            self._newest_delivered = sample_t
+            if self._paused:
+                self._owed = copy
+            elif self._answering():
+                self._await_answer(copy, copy.deliver_t)
+
+    def _answering(self) -> bool:
+        ctl = self.p.controller
+        if ctl is None or self._killed:
+            return ctl is None  # an external controller is assumed to answer
+        if ctl.alive():
+            return True
+        if self.p.failsafe is None:
+            raise LoopAbort(f"the controller process ended ({ctl.exit_reason()}) at "
+                            f"t = {self.stats.sim_s:.3f} s")
+        self._killed = True
+        self.rec.event(self.stats.sim_s, "controller_died", f"controller {ctl.exit_reason()}",
+                       level=ls.LOG_ERROR)
+        return False
+
+    def _await_answer(self, sample: Copy, base_t: float) -> None:
+        """Read the controller's frames until the command for `sample`; stamp them all with
+        the simulated time the answer leaves the controller (plus any compute delay)."""
+        sample_t = sample.meta["sample_t"]
+        deadline = time.monotonic() + self.s.response_timeout
+        got: list[tuple] = []
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                if not self._answering():
+                    break
+                raise LoopAbort(f"no command for the sample at t = {sample_t:.3f} s within "
+                                f"{self.s.response_timeout} s (controller.response_timeout)")
+            frames = self.link.intake(min(remaining, 0.2))
+            got += [(f, w, self.port.peek(f)) for f, w in frames]
+            if self.port.answered([m for _, _, m in got], sample_t):
+                break
+            if not frames and not self._answering():
+                break
+        send_t = base_t
+        if self.p.compute_delay is not None and got:
+            answer_wall = got[-1][1] - sample.meta.get("deliver_wall", got[-1][1])
+            send_t += self.p.compute_delay.delay(answer_wall, self._answers)
+        self._answers += 1
+        for frame, wall, meta in got:
+            self.link.accept(frame, send_t, wall, meta)
+
+    # --- realtime -------------------------------------------------------------------------
+
+    def _realtime(self) -> None:
+        tick = self.s.step / self.s.realtime_factor
+        start = time.monotonic() + 0.01
+        self.link.clock = lambda: (time.monotonic() - start) * self.s.realtime_factor
+        self.link.start_forwarder(self.s.realtime_factor)
+        for k in range(self.n_steps):
+            deadline = start + k * tick
+            _wait_until(deadline)
+            begin = time.monotonic()
+            t = self.t(k)
+            self.link.check()
+            self._controller_faults(t)
+            self._parameters(t)
+            now = self.link.clock()
+            self.port.accept(self.link.intake(0.0), now)
+            self.port.deliver(now, lambda item, t=t: self._handle(t, item))
+            if k % self.every == 0:
+                self._check_missed(t)
+                self._sample(t)
+            self._step(k, t)
+            end = time.monotonic()
+            overrun = end > deadline + tick
+            self.stats.overruns += overrun
+            self.rec.step(k, t, (end - begin) * 1e3, overrun, (begin - deadline) * 1e3)
+            if k % self.every == 0 and not self._killed:
+                self._answering()
+
+    def _check_missed(self, t: float) -> None:
+        """A sample unanswered for a whole period is a deadline miss (said once); it stays
+        outstanding, so its command is still applied if it comes before a newer one, for
+        up to STALE_PERIODS periods."""
+        horizon = t - STALE_PERIODS * self.s.period
+        for sample_t in [x for x in self.stats.pending if x < horizon]:
+            del self.stats.pending[sample_t]
+            self._missed.discard(sample_t)
+        for sample_t in self.stats.pending:
+            if sample_t <= t - self.s.period + 1e-9 and sample_t not in self._missed:
+                self._missed.add(sample_t)
+                self.rec.event(t, "deadline_miss", f"no command for the sample at "
+                               f"{sample_t:.3f} s within one period", sample_t=sample_t)
+
+    # --- shared ---------------------------------------------------------------------------
+
+    def _controller_faults(self, t: float) -> None:
+        ctl = self.p.controller
+        while self._schedule and self._schedule[0].t <= t + 1e-9:
+            tr = self._schedule.pop(0)
+            if ctl is None or self._killed:
+                continue
+            getattr(ctl, tr.action)()
+            self._paused = tr.action == "pause"
+            self._killed = tr.action == "kill"
+            self.rec.event(t, f"controller_{tr.action}", f"controller {tr.action} "
+                           f"(scheduled at {tr.t:.3f} s)", pid=ctl.pid)
+
+    def _parameters(self, t: float) -> None:
+        faults = self.p.faults
+        if not faults:
+            return
+        changes = faults.parameters(t, self.p.parameter_starts)
+        if changes:
+            self.plant.set_values(changes)
+        for tr in faults.transitions(t):
+            self.rec.event(t, tr.kind, tr.message, level=ls.LOG_INFO, details=tr.details)
+
+    def _sample(self, t: float) -> None:
+        if t >= self._next_heartbeat - 1e-9:
+            self.port.send_heartbeat(t)
+            self._next_heartbeat = t + self.s.heartbeat_period
+        state = self.plant.read_state()
+        if self.p.faults:
+            state = self.p.faults.sensors(t, state)
+        self.stats.pending[t] = time.monotonic()
+        self.port.send_sample(t, state)
+        self.stats.samples += 1
+
+    def _handle(self, t: float, item: Command | Telemetry) -> None:
+        if isinstance(item, Telemetry):
+            self.rec.telemetry(t, item.sample_t, item.name, item.value)
+        else:
+            self._apply(t, item)
+
+    def _apply(self, t: float, cmd: Command) -> None:
+        """Apply a command unless a newer sample's command was applied already. A later part
+        of the answer last applied (a transport that carries a command in parts) is applied
+        and logged too, unless it repeats what is applied or the failsafe has taken over."""
+        bad = [s.name for s, v in cmd.values.items() if not math.isfinite(v)]
+        if bad:
+            self.rec.event(t, "invalid_command", f"command for sample {cmd.sample_t:.3f} s "
+                           f"ignored: {', '.join(bad)} not finite", sample_t=cmd.sample_t)
+            return
+        if abs(cmd.sample_t - self._last_applied) < 5e-7:
+            fresh = {s: v for s, v in cmd.values.items() if self._nominal.get(s) != v}
+            if not fresh or (self.p.failsafe is not None and self.p.failsafe.active):
+                self.rec.event(t, "stale_command", f"part of the command for sample "
+                               f"{cmd.sample_t:.3f} s ignored: a repeat, or the failsafe "
+                               "holds", sample_t=cmd.sample_t)
+                return
+            self._nominal.update(fresh)
+            self.rec.inputs(t, self._last_applied, {s.name: v for s, v in fresh.items()},
+                            (time.monotonic() - self._last_applied_wall) * 1e3)
+            if not self.p.faults:
+                self.plant.set_actuators(fresh)
+            return
+        key = _match(self.stats.pending, cmd.sample_t)
+        if key is None or key <= self._last_applied:
+            self.rec.event(t, "stale_command", f"command for sample {cmd.sample_t:.3f} s "
+                           "ignored: a newer one was applied, or it answers no sample",
+                           sample_t=cmd.sample_t)
+            return
+        sent_wall = self._last_applied_wall = self.stats.pending.pop(key)
+        for older in [s for s in self.stats.pending if s < key]:
+            del self.stats.pending[older]
+            self._missed.discard(older)
+        self._missed.discard(key)
+        self._last_applied = key
+        self._nominal.update(cmd.values)  # a transport may carry a command in parts
+        self.stats.commands += 1
+        if self.p.failsafe is not None and self.p.failsafe.command_arrived(t):
+            self.stats.failsafe_windows[-1][1] = t
+            self.rec.event(t, "failsafe_off", "valid command again: failsafe released",
+                           level=ls.LOG_INFO)
+        self.rec.inputs(t, key, {s.name: v for s, v in cmd.values.items()},
+                        (time.monotonic() - sent_wall) * 1e3)
+        if not self.p.faults:
+            self.plant.set_actuators(cmd.values)
+
+    def _failsafe(self, t: float) -> None:
+        fs = self.p.failsafe
+        if fs is None or not fs.due(t):
+            return
+        self.stats.failsafe_windows.append([t, None])
+        self.rec.event(t, "failsafe_on", f"no valid command for {fs.spec.timeout} s: "
+                       f"failsafe '{fs.spec.action}'", level=ls.LOG_ERROR,
+                       action=fs.spec.action, last_command_t=fs.last_command_t)
+        values = fs.values()
+        if values is not None:
+            by_name = self.plant.binding.actuators
+            self._nominal = {by_name[n]: v for n, v in values.items()}
+            self.rec.inputs(t, -1.0, values, 0.0, source="failsafe")
+            if not self.p.faults:
+                self.plant.set_actuators(self._nominal)
+
+    def _step(self, k: int, t: float) -> None:
+        self._failsafe(t)
+        if self.p.faults and self._nominal:
+            applied = self.p.faults.actuators(
+                t, {s.name: v for s, v in self._nominal.items()}, self.s.step)
+            by_name = self.plant.binding.actuators
+            self.plant.set_actuators({by_name[n]: v for n, v in applied.items()})
+            self.rec.applied(t, applied)
+        self.plant.do_step(t, self.s.step)
+        t_next = self.t(k + 1)
+        self.stats.steps = k + 1
+        self.stats.sim_s = t_next
+        self.rec.state(t_next, self.plant.read_state())
+
+
+def _match(pending: dict, sample_t: float) -> float | None:
+    """The outstanding sample a command names (times travel as integer microseconds)."""
+    for key in pending:
+        if abs(key - sample_t) < 5e-7:
+            return key
+    return None
+
+
+def _wait_until(deadline: float) -> None:
+    """Sleep, then spin the last SPIN_S: an absolute schedule, so no drift accumulates."""
+    remaining = deadline - time.monotonic()
+    if remaining > SPIN_S:
+        time.sleep(remaining - SPIN_S)
+    while time.monotonic() < deadline:
+        pass

@@ -1,0 +1,80 @@
+"""What the loop tells the log, in the log's own terms (topics and schemas of log_schemas)."""
+
+from __future__ import annotations
+
+import base64
+import time
+
+from hil.impair import Copy
+from testbench.log import schemas as ls
+from testbench.log.writer import RunLogWriter
+
+TOPIC_APPLIED = "/plant/applied"
+
+
+class Recorder:
+    """Thin adapter: one method per kind of record, each one MCAP message."""
+
+    def __init__(self, writer: RunLogWriter, link_name: str, wall_t0: float) -> None:
+        self.w = writer
+        self.link = link_name
+        self.wall_t0 = wall_t0
+        self._applied: int | None = None
+        self._ch = {topic: writer.channel(topic, name, fn())
+                    for topic, (name, fn) in ls.STANDARD_TOPICS.items()}
+        for direction in ls.DIRECTIONS:
+            topic = ls.link_topic(link_name, direction)
+            self._ch[topic] = writer.channel(topic, ls.SCHEMA_LINK_FRAME, ls.link_frame_schema())
+
+    def _wall(self) -> float:
+        return time.monotonic() - self.wall_t0
+
+    def state(self, t: float, signals: dict[str, float]) -> None:
+        self.w.write(self._ch[ls.TOPIC_PLANT_STATE], t, {"t": t, "signals": signals})
+
+    def inputs(self, t: float, sample_t: float, signals: dict[str, float],
+               latency_wall_ms: float, source: str = "controller") -> None:
+        """A command as applied (before actuator faults): from the controller, answering
+        `sample_t`, or from the failsafe."""
+        self.w.write(self._ch[ls.TOPIC_PLANT_INPUTS], t,
+                     {"t": t, "sample_t": sample_t, "signals": signals,
+                      "latency_wall_ms": latency_wall_ms, "source": source})
+
+    def applied(self, t: float, signals: dict[str, float]) -> None:
+        """What the FMU's inputs are set to each step when actuator faults change them."""
+        if self._applied is None:
+            self._applied = self.w.channel(TOPIC_APPLIED, ls.SCHEMA_PLANT_INPUTS,
+                                           ls.plant_inputs_schema())
+        self.w.write(self._applied, t, {"t": t, "signals": signals})
+
+    def copy(self, direction: str, c: Copy) -> None:
+        """One copy of a frame and its fate, logged when the fate is decided."""
+        m = c.meta
+        deliver_wall = m.get("deliver_wall")
+        msg = {"link": self.link, "direction": direction, "msg_type": m.get("msg_type", ""),
+               "msg_id": m.get("msg_id", -1), "seq": m.get("seq", -1), "fate": c.fate,
+               "reason": c.reason, "frame_id": c.frame_id, "copy": c.copy,
+               "send_t": c.send_t, "deliver_t": c.deliver_t,
+               "send_wall_s": c.send_wall - self.wall_t0,
+               "deliver_wall_s": None if deliver_wall is None else deliver_wall - self.wall_t0,
+               "raw": base64.b64encode(c.frame.data).decode(), "fields": m.get("fields", {})}
+        if "rx_ok" in m:
+            msg["rx_ok"] = m["rx_ok"]
+        t = c.deliver_t if c.deliver_t is not None else c.send_t
+        self.w.write(self._ch[ls.link_topic(self.link, direction)], t, msg)
+
+    def telemetry(self, t: float, sample_t: float, name: str, value: float) -> None:
+        self.w.write(self._ch[ls.TOPIC_CONTROLLER_TELEMETRY], t,
+                     {"t": t, "sample_t": sample_t, "name": name, "value": value})
+
+    def step(self, k: int, t: float, step_wall_ms: float, overrun: bool,
+             lateness_ms: float) -> None:
+        self.w.write(self._ch[ls.TOPIC_STEP_TIMING], t,
+                     {"k": k, "t": t, "step_wall_ms": step_wall_ms, "overrun": overrun,
+                      "lateness_ms": lateness_ms})
+
+    def event(self, t: float, kind: str, message: str, level: int = ls.LOG_WARNING,
+              details: dict | None = None, **more) -> None:
+        self.w.write(self._ch[ls.TOPIC_EVENTS], t,
+                     ls.event_message(t, level, message, "testbench", kind,
+                                      {**(details or {}), **more}, wall_s=self._wall()))

@@ -1,0 +1,257 @@
+"""Scenario schema of link impairments, controller faults and the failsafe.
+
+```toml
+[link.impair.to_controller]           # or to_plant: the direction names who receives
+delay_ms = 20.0
+jitter = { dist = "normal", sigma_ms = 5.0 }   # uniform: low_ms, high_ms | lognormal: mu, sigma
+                                               # (of ln ms) | trace: file (one delay in ms a line)
+loss = 0.05                           # Bernoulli probability
+burst_loss = { p_gb = 0.01, p_bg = 0.3, loss_good = 0.0, loss_bad = 1.0 }   # Gilbert-Elliott
+duplicate = 0.02
+reorder = false                       # false: jitter never swaps frames (FIFO)
+corrupt = { p = 0.01, bits = 1 }
+outages = [[10.0, 10.5]]              # [start, end) in simulated seconds
+
+[[controller_faults]]
+kind = "pause"                        # pause (t, duration) | kill (t) | compute_delay (lockstep:
+t = 20.0                              #   factor | fixed_ms | trace = file)
+duration = 0.5
+
+[failsafe]
+timeout = 0.5                         # s without a valid command
+action = "hold"                       # hold | zero | command
+command = { tau_u = 0.0 }
+```
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from hil.errors import Problem
+from hil.impair import DIRECTIONS, JITTER_KINDS, BurstLoss, ImpairmentSpec, Jitter
+from testbench.running.controller_faults import KINDS, ComputeDelay, ControllerFault
+from testbench.running.failsafe import ACTIONS, FailsafeSpec
+
+IMPAIR_KEYS = {"delay_ms", "jitter", "loss", "burst_loss", "duplicate", "reorder", "corrupt",
+               "outages"}
+JITTER_KEYS = {"uniform": {"low_ms", "high_ms"}, "normal": {"sigma_ms"},
+               "lognormal": {"mu", "sigma"}, "trace": {"file"}}
+
+
+class _Ctx:
+    def __init__(self, file: str, base: Path, problems: list[Problem]) -> None:
+        self.file, self.base, self.problems = file, base, problems
+
+    def bad(self, key: str, value: object, expected: str) -> None:
+        self.problems.append(Problem(self.file, key, value, expected))
+
+    def num(self, table: dict, key: str, path: str, default: float | None = None,
+            lo: float = -math.inf, hi: float = math.inf) -> float:
+        value = table.get(key, default)
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if not ok or not math.isfinite(value) or not lo <= value <= hi:
+            self.bad(f"{path}.{key}", value, f"a number in [{lo:g}, {hi:g}]")
+            return default if isinstance(default, int | float) else 0.0
+        return float(value)
+
+    def unknown(self, table: dict, allowed: set[str], path: str) -> None:
+        for extra in sorted(set(table) - allowed):
+            self.bad(f"{path}.{extra}", table[extra], f"one of the keys {sorted(allowed)}")
+
+    def trace(self, name: object, path: str) -> tuple[float, ...]:
+        """A recorded delay trace: one number (ms) a line; '#' starts a comment."""
+        if not isinstance(name, str):
+            self.bad(path, name, "the path of a trace file (one delay in ms a line)")
+            return ()
+        p = Path(name) if Path(name).is_absolute() else self.base / name
+        try:
+            lines = p.read_text().splitlines()
+        except OSError:
+            self.bad(path, name, f"an existing trace file (looked for {p})")
+            return ()
+        values = []
+        for i, line in enumerate(lines, 1):
+            text = line.split("#")[0].strip()
+            if not text:
+                continue
+            try:
+                v = float(text)
+            except ValueError:
+                v = math.nan
+            if not math.isfinite(v) or v < 0:
+                self.bad(f"{path} ({p}:{i})", text, "a delay in ms >= 0")
+                return ()
+            values.append(v * 1e-3)
+        if not values:
+            self.bad(path, name, "a trace file with at least one delay")
+        return tuple(values)
+
+
+def parse_impairments(link: dict, file: str, base: Path,
+                      problems: list[Problem]) -> dict[str, ImpairmentSpec]:
+    """`[link.impair.<direction>]` tables -> one spec per direction (null where absent)."""
+    c = _Ctx(file, base, problems)
+    impair = link.get("impair", {})
+    out = {d: ImpairmentSpec() for d in DIRECTIONS}
+    if not isinstance(impair, dict):
+        c.bad("link.impair", impair, f"a table with {list(DIRECTIONS)}")
+        return out
+    for direction, table in impair.items():
+        path = f"link.impair.{direction}"
+        if direction not in DIRECTIONS:
+            c.bad(path, table, f"a direction: one of {list(DIRECTIONS)}")
+        elif not isinstance(table, dict):
+            c.bad(path, table, "a table of impairments")
+        else:
+            out[direction] = _spec(c, table, path)
+    return out
+
+
+def _spec(c: _Ctx, t: dict, path: str) -> ImpairmentSpec:
+    c.unknown(t, IMPAIR_KEYS, path)
+    reorder = t.get("reorder", False)
+    if not isinstance(reorder, bool):
+        c.bad(f"{path}.reorder", reorder, "true or false")
+        reorder = False
+    corrupt = t.get("corrupt", {"p": 0.0})
+    p_corrupt, bits = 0.0, 1
+    if isinstance(corrupt, dict):
+        c.unknown(corrupt, {"p", "bits"}, f"{path}.corrupt")
+        p_corrupt = c.num(corrupt, "p", f"{path}.corrupt", 0.0, 0.0, 1.0)
+        bits = int(c.num(corrupt, "bits", f"{path}.corrupt", 1, 1, 64))
+    else:
+        c.bad(f"{path}.corrupt", corrupt, "{ p = probability, bits = count }")
+    return ImpairmentSpec(
+        delay=c.num(t, "delay_ms", path, 0.0, 0.0) * 1e-3, jitter=_jitter(c, t, path),
+        loss=c.num(t, "loss", path, 0.0, 0.0, 1.0), burst=_burst(c, t, path),
+        duplicate=c.num(t, "duplicate", path, 0.0, 0.0, 1.0), reorder=reorder,
+        corrupt=p_corrupt, corrupt_bits=bits, outages=_outages(c, t, path))
+
+
+def _jitter(c: _Ctx, t: dict, path: str) -> Jitter | None:
+    j = t.get("jitter")
+    if j is None:
+        return None
+    key = f"{path}.jitter"
+    if not isinstance(j, dict) or j.get("dist") not in JITTER_KINDS:
+        c.bad(f"{key}.dist", j.get("dist") if isinstance(j, dict) else j,
+              f"one of {list(JITTER_KINDS)}")
+        return None
+    dist = j["dist"]
+    c.unknown(j, JITTER_KEYS[dist] | {"dist"}, key)
+    if dist == "uniform":
+        low = c.num(j, "low_ms", key, 0.0)
+        high = c.num(j, "high_ms", key, 0.0)
+        if high < low:
+            c.bad(f"{key}.high_ms", high, f"high_ms >= low_ms ({low})")
+        return Jitter("uniform", low=low * 1e-3, high=high * 1e-3)
+    if dist == "normal":
+        return Jitter("normal", sigma=c.num(j, "sigma_ms", key, None, 0.0) * 1e-3)
+    if dist == "lognormal":
+        return Jitter("lognormal", mu=c.num(j, "mu", key, None),
+                      sigma=c.num(j, "sigma", key, None, 0.0))
+    return Jitter("trace", trace=c.trace(j.get("file"), f"{key}.file"))
+
+
+def _burst(c: _Ctx, t: dict, path: str) -> BurstLoss | None:
+    b = t.get("burst_loss")
+    if b is None:
+        return None
+    key = f"{path}.burst_loss"
+    if not isinstance(b, dict):
+        c.bad(key, b, "{ p_gb, p_bg, loss_good, loss_bad } probabilities")
+        return None
+    c.unknown(b, {"p_gb", "p_bg", "loss_good", "loss_bad"}, key)
+    if "loss" in t:
+        c.bad(f"{path}.loss", t["loss"], "either loss or burst_loss, not both")
+    return BurstLoss(c.num(b, "p_gb", key, None, 0.0, 1.0), c.num(b, "p_bg", key, None, 0.0, 1.0),
+                     c.num(b, "loss_good", key, 0.0, 0.0, 1.0),
+                     c.num(b, "loss_bad", key, 1.0, 0.0, 1.0))
+
+
+def _outages(c: _Ctx, t: dict, path: str) -> tuple[tuple[float, float], ...]:
+    raw = t.get("outages", [])
+    out = []
+    if not isinstance(raw, list):
+        c.bad(f"{path}.outages", raw, "a list of [start, end] pairs in s")
+        return ()
+    for i, w in enumerate(raw):
+        key = f"{path}.outages[{i}]"
+        if (not isinstance(w, list) or len(w) != 2
+                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in w)):
+            c.bad(key, w, "[start, end] in s")
+        elif w[0] < 0 or w[1] <= w[0]:
+            c.bad(key, w, "0 <= start < end (an outage must end after it starts)")
+        else:
+            out.append((float(w[0]), float(w[1])))
+    return tuple(out)
+
+
+def parse_controller_faults(doc: dict, file: str, base: Path, problems: list[Problem]
+                            ) -> tuple[tuple[ControllerFault, ...], ComputeDelay | None]:
+    c = _Ctx(file, base, problems)
+    raw = doc.get("controller_faults", [])
+    if not isinstance(raw, list):
+        c.bad("controller_faults", raw, "an array of tables ([[controller_faults]])")
+        return (), None
+    faults, delay = [], None
+    for i, f in enumerate(raw):
+        path = f"controller_faults[{i}]"
+        kind = f.get("kind") if isinstance(f, dict) else None
+        if kind not in KINDS:
+            c.bad(f"{path}.kind", kind, f"one of {list(KINDS)}")
+            continue
+        if kind == "compute_delay":
+            c.unknown(f, {"kind", "factor", "fixed_ms", "trace"}, path)
+            if sum(k in f for k in ("factor", "fixed_ms", "trace")) != 1:
+                c.bad(path, {k: v for k, v in f.items() if k != "kind"},
+                      "exactly one of factor, fixed_ms, trace")
+                continue
+            if delay is not None:
+                c.bad(path, kind, "at most one compute_delay")
+            delay = ComputeDelay(
+                factor=c.num(f, "factor", path, 0.0, 0.0) if "factor" in f else 0.0,
+                fixed=c.num(f, "fixed_ms", path, 0.0, 0.0) * 1e-3 if "fixed_ms" in f else 0.0,
+                trace=c.trace(f["trace"], f"{path}.trace") if "trace" in f else ())
+            continue
+        c.unknown(f, {"kind", "t", "duration"} if kind == "pause" else {"kind", "t"}, path)
+        t = c.num(f, "t", path, None, 0.0)
+        duration = c.num(f, "duration", path, None, 0.0) if kind == "pause" else 0.0
+        if kind == "pause" and duration <= 0:
+            c.bad(f"{path}.duration", f.get("duration"), "a pause duration > 0 s")
+        faults.append(ControllerFault(kind, t, duration))
+    return tuple(faults), delay
+
+
+def parse_failsafe(doc: dict, file: str, actuators: list[str],
+                   problems: list[Problem]) -> FailsafeSpec | None:
+    c = _Ctx(file, Path("."), problems)
+    t = doc.get("failsafe")
+    if t is None:
+        return None
+    if not isinstance(t, dict):
+        c.bad("failsafe", t, "a table with timeout and action")
+        return None
+    c.unknown(t, {"timeout", "action", "command"}, "failsafe")
+    timeout = c.num(t, "timeout", "failsafe", None, 0.0)
+    if timeout <= 0:
+        c.bad("failsafe.timeout", t.get("timeout"), "a timeout > 0 s")
+    action = t.get("action", "hold")
+    if action not in ACTIONS:
+        c.bad("failsafe.action", action, f"one of {list(ACTIONS)}")
+    command = t.get("command", {})
+    if not isinstance(command, dict):
+        c.bad("failsafe.command", command, "a table of actuator = value")
+        command = {}
+    for name, value in command.items():
+        if name not in actuators:
+            c.bad(f"failsafe.command.{name}", value, f"an actuator signal: one of {actuators}")
+        elif not isinstance(value, int | float) or isinstance(value, bool):
+            c.bad(f"failsafe.command.{name}", value, "a number")
+    if action == "command" and not command:
+        c.bad("failsafe.command", None, "the command to apply when action = 'command'")
+    return FailsafeSpec(timeout, action if action in ACTIONS else "hold",
+                        {k: float(v) for k, v in command.items()
+                         if isinstance(v, int | float) and k in actuators})

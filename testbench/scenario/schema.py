@@ -1,0 +1,325 @@
+"""Scenario files: TOML in, a validated Scenario out, every problem named at once.
+
+A problem names the file, the dotted key, the value found and what was expected, so a user
+fixes a scenario in one pass.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from hil.binding import Binding, load_binding
+from hil.errors import ConfigError, Problem
+from hil.faults import FaultSet
+from hil.impair import ImpairmentSpec
+from hil.toml_file import read_toml
+from hil.transports.can.link import CanAddress
+from hil.transports.mavlink.udp import Address
+from testbench.running.controller_faults import ComputeDelay, ControllerFault
+from testbench.running.failsafe import FailsafeSpec
+from testbench.scenario.impairments import (
+    parse_controller_faults,
+    parse_failsafe,
+    parse_impairments,
+)
+from testbench.scenario.thrusters import ThrusterConfig, parse_thruster_config
+
+CLOCKS = ("lockstep", "realtime")
+TRANSPORTS = ("mavlink", "can")
+
+# criterion key -> (metric path in result.json, comparison)
+CRITERIA = {
+    "max_rmse_pos_m": ("tracking.rmse_pos_m", "max"),
+    "max_mean_error_m": ("tracking.mean_euclidean_m", "max"),
+    "max_mse_x": ("tracking.mse.x", "max"),
+    "max_mse_y": ("tracking.mse.y", "max"),
+    "max_mse_z": ("tracking.mse.z", "max"),
+    "max_mse_psi": ("tracking.mse.psi", "max"),
+    "max_deadline_miss_ratio": ("timing.deadline_miss_ratio", "max"),
+    "max_solve_ms_p99": ("timing.solve_ms.p99", "max"),
+    "max_latency_ms_p99": ("timing.latency_ms.p99", "max"),
+    "max_saturation_fraction": ("control.saturation_fraction", "max"),
+    "min_realtime_factor": ("realtime_factor", "min"),
+    "max_overrun_ratio": ("timing.overrun_ratio", "max"),
+}
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    binding: Path
+    step: float = 0.005
+    fmi_version: int | None = None
+    parameters: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    command: tuple[str, ...]
+    period: float = 0.1
+    startup_timeout: float = 60.0
+    response_timeout: float = 5.0
+    requires: tuple[str, ...] = ()  # signals the controller's message contract needs
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    transport: str = ""  # empty: the binding's
+    address: str = "auto"
+    heartbeat_hz: float = 1.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: Path
+    text: str
+    name: str
+    duration: float
+    clock: str
+    seed: int
+    plant: PlantConfig
+    controller: ControllerConfig
+    link: LinkConfig
+    reference: dict = field(default_factory=dict)
+    criteria: dict[str, float] = field(default_factory=dict)
+    realtime_factor: float = 1.0
+    log_flush_period_s: float = 0.25
+    description: str = ""
+    binding: Binding | None = None
+    impair: dict[str, ImpairmentSpec] = field(default_factory=dict)
+    faults: FaultSet = field(default_factory=FaultSet)
+    controller_faults: tuple[ControllerFault, ...] = ()
+    compute_delay: ComputeDelay | None = None
+    failsafe: FailsafeSpec | None = None
+    thrusters: ThrusterConfig = field(default_factory=ThrusterConfig)
+
+    @property
+    def samples(self) -> int:
+        return int(round(self.duration / self.controller.period))
+
+
+class _Checker:
+    """Reads typed values out of nested tables and collects problems instead of raising."""
+
+    def __init__(self, file: str) -> None:
+        self.file = file
+        self.problems: list[Problem] = []
+
+    def bad(self, key: str, value: object, expected: str) -> None:
+        self.problems.append(Problem(self.file, key, value, expected))
+
+    def table(self, doc: dict, key: str, allowed: set[str], required: bool = True) -> dict:
+        value = doc.get(key.rsplit(".", 1)[-1])
+        if value is None:
+            if required:
+                self.bad(key, None, "a table")
+            return {}
+        if not isinstance(value, dict):
+            self.bad(key, value, "a table")
+            return {}
+        for extra in sorted(set(value) - allowed):
+            self.bad(f"{key}.{extra}", value[extra], f"one of the keys {sorted(allowed)}")
+        return value
+
+    def number(self, doc: dict, key: str, default: float | None = None, *, lo: float = -math.inf,
+               hi: float = math.inf, positive: bool = False) -> float:
+        value = doc.get(key.rsplit(".", 1)[-1], default)
+        if value is None:
+            self.bad(key, None, "a number")
+            return 0.0
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        ok = ok and math.isfinite(value) and lo <= value <= hi and (value > 0 or not positive)
+        if not ok:
+            rng = "a positive number" if positive else f"a number in [{lo}, {hi}]"
+            self.bad(key, value, rng)
+            return default if default is not None else 1.0
+        return float(value)
+
+    def choice(self, doc: dict, key: str, options: tuple[str, ...], default: str) -> str:
+        value = doc.get(key.rsplit(".", 1)[-1], default)
+        if value not in options:
+            self.bad(key, value, f"one of {list(options)}")
+            return default
+        return value
+
+    def string(self, doc: dict, key: str, default: str | None = None) -> str:
+        value = doc.get(key.rsplit(".", 1)[-1], default)
+        if not isinstance(value, str) or not value:
+            self.bad(key, value, "a non-empty string")
+            return default or ""
+        return value
+
+
+def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
+    """Parse and validate; `overrides` (clock, seed) come from the command line."""
+    path = Path(path)
+    file = str(path)
+    text, doc = read_toml(path, "scenario file")
+    doc.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    c = _Checker(file)
+    top = {"name", "description", "duration", "clock", "seed", "plant", "controller", "link",
+           "reference", "criteria", "realtime", "log", "actuator_faults", "sensor_faults",
+           "events", "controller_faults", "failsafe", "thruster_nodes", "thruster_faults"}
+    for extra in sorted(set(doc) - top):
+        c.bad(extra, doc[extra], f"one of the top-level keys {sorted(top)}")
+    seed = doc.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        c.bad("seed", seed, "a non-negative integer")
+        seed = 0
+    scenario = Scenario(
+        path=path.resolve(), text=text, name=c.string(doc, "name", path.stem),
+        description=str(doc.get("description", "")),
+        duration=c.number(doc, "duration", positive=True),
+        clock=c.choice(doc, "clock", CLOCKS, "lockstep"), seed=seed,
+        plant=_plant(c, doc, path), controller=_controller(c, doc), link=_link(c, doc),
+        reference=_reference(c, doc), criteria=_criteria(c, doc),
+        realtime_factor=c.number(c.table(doc, "realtime", {"factor"}, required=False),
+                                 "realtime.factor", 1.0, positive=True),
+        log_flush_period_s=c.number(c.table(doc, "log", {"flush_period_s"}, required=False),
+                                    "log.flush_period_s", 0.25, lo=0.01, hi=10.0),
+    )
+    scenario = _faults(c, doc, scenario)
+    _cross_checks(c, scenario)
+    if c.problems:
+        raise ConfigError(c.problems)
+    return scenario
+
+
+def _faults(c: _Checker, doc: dict, s: Scenario) -> Scenario:
+    """Impairments, faults and the failsafe; signal names are checked against the binding."""
+    from testbench.scenario.faults import parse_faults  # it uses this module's _Checker
+
+    binding = None
+    if s.plant.binding.exists():
+        try:
+            binding = load_binding(s.plant.binding)
+        except ConfigError as exc:
+            c.problems += exc.problems
+    base = s.path.parent
+    link = doc.get("link", {}) if isinstance(doc.get("link", {}), dict) else {}
+    impair = parse_impairments(link, c.file, base, c.problems)
+    cfaults, delay = parse_controller_faults(doc, c.file, base, c.problems)
+    if delay is not None and s.clock != "lockstep":
+        c.bad("controller_faults", "compute_delay", "clock = 'lockstep' (in realtime the "
+              "controller's compute time is real)")
+    failsafe, faults = None, FaultSet()
+    if binding is not None:
+        failsafe = parse_failsafe(doc, c.file, list(binding.actuators), c.problems)
+        faults, problems = parse_faults(doc, c.file, binding, s.seed)
+        c.problems += problems
+    if binding is not None and s.link.transport and s.link.transport != binding.transport:
+        c.bad("link.transport", s.link.transport,
+              f"the binding's transport '{binding.transport}' ({binding.path})")
+    if binding is not None:
+        s = replace(s, link=replace(s.link, transport=binding.transport))
+        wants = "can:" if binding.transport == "can" else "udp:"
+        if s.link.address != "auto" and not s.link.address.startswith(wants):
+            c.bad("link.address", s.link.address, f"a {binding.transport} address ({wants}...)")
+    thrusters = ThrusterConfig()
+    if binding is not None and binding.transport == "can":
+        thrusters, problems = parse_thruster_config(
+            doc, c.file, n_nodes=len(binding.actuators),
+            thrust_max=float(s.plant.parameters.get("thrust_max", 500.0)))
+        c.problems += problems
+    elif "thruster_nodes" in doc or "thruster_faults" in doc:
+        c.bad("thruster_faults", doc.get("thruster_faults", doc.get("thruster_nodes")),
+              "a CAN plant (thruster nodes exist on a binding with transport = 'can')")
+    return replace(s, binding=binding, impair=impair, faults=faults, thrusters=thrusters,
+                   controller_faults=cfaults, compute_delay=delay, failsafe=failsafe)
+
+
+def _resolve(path: Path, rel: str) -> Path:
+    """Relative paths are tried against the scenario's folder, then the working directory."""
+    p = Path(rel)
+    if p.is_absolute():
+        return p
+    for base in (path.parent, Path.cwd()):
+        if (base / p).exists():
+            return (base / p).resolve()
+    return (path.parent / p).resolve()
+
+
+def _plant(c: _Checker, doc: dict, path: Path) -> PlantConfig:
+    t = c.table(doc, "plant", {"binding", "step", "fmi_version", "parameters"})
+    binding = _resolve(path, c.string(t, "plant.binding", "binding.toml"))
+    if "binding" in t and not binding.exists():
+        c.bad("plant.binding", t["binding"], "an existing binding file")
+    fmi = t.get("fmi_version")
+    if fmi is not None and fmi not in (2, 3):
+        c.bad("plant.fmi_version", fmi, "2 or 3")
+        fmi = None
+    params = t.get("parameters", {})
+    if not isinstance(params, dict):
+        c.bad("plant.parameters", params, "a table of name = number")
+        params = {}
+    for k, v in params.items():
+        if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+            c.bad(f"plant.parameters.{k}", v, "a finite number")
+    return PlantConfig(binding=binding, step=c.number(t, "plant.step", 0.005, lo=1e-6, hi=10.0),
+                       fmi_version=fmi, parameters={k: float(v) for k, v in params.items()
+                                                    if isinstance(v, int | float)})
+
+
+def _controller(c: _Checker, doc: dict) -> ControllerConfig:
+    t = c.table(doc, "controller", {"command", "period", "startup_timeout", "response_timeout",
+                                    "requires"})
+    requires = t.get("requires", [])
+    if not isinstance(requires, list) or not all(isinstance(r, str) for r in requires):
+        c.bad("controller.requires", requires, "a list of signal names")
+        requires = []
+    command = t.get("command")
+    if (not isinstance(command, list) or not command
+            or not all(isinstance(a, str) for a in command)):
+        c.bad("controller.command", command, "a non-empty list of strings (argv)")
+        command = ["true"]
+    return ControllerConfig(
+        command=tuple(command), period=c.number(t, "controller.period", 0.1, lo=1e-4, hi=60.0),
+        startup_timeout=c.number(t, "controller.startup_timeout", 60.0, positive=True),
+        response_timeout=c.number(t, "controller.response_timeout", 5.0, positive=True),
+        requires=tuple(requires))
+
+
+def _link(c: _Checker, doc: dict) -> LinkConfig:
+    """`address`: `udp:HOST:PORT` for MAVLink (port 0: a free one); for CAN a python-can
+    address (`can:udp_multicast:GROUP:PORT`, `can:socketcan:IFACE`, `can:virtual:NAME`) or
+    "auto" (a fresh multicast group and port per run). The transport is the binding's."""
+    t = c.table(doc, "link", {"transport", "address", "heartbeat_hz", "impair"},
+                required=False)
+    transport = t.get("transport")
+    if transport is not None and transport not in TRANSPORTS:
+        c.bad("link.transport", transport, f"one of {list(TRANSPORTS)}")
+        transport = None
+    address = t.get("address", "auto")
+    try:
+        if address != "auto":
+            (CanAddress if str(address).startswith("can:") else Address).parse(address)
+    except (ValueError, AttributeError):
+        c.bad("link.address", address, "'udp:HOST:PORT' (port 0 picks a free one), "
+              "'can:udp_multicast:GROUP:PORT', 'can:socketcan:IFACE', 'can:virtual:NAME' "
+              "or 'auto'")
+    return LinkConfig(transport=transport or "", address=str(address),
+                      heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, positive=True))
+
+
+def _reference(c: _Checker, doc: dict) -> dict:
+    t = doc.get("reference", {})
+    if not isinstance(t, dict) or not isinstance(t.get("name", ""), str):
+        c.bad("reference", t, 'a table with name = "case1" and optional parameters')
+        return {}
+    return dict(t)
+
+
+def _criteria(c: _Checker, doc: dict) -> dict[str, float]:
+    t = c.table(doc, "criteria", set(CRITERIA), required=False)
+    return {k: c.number(t, f"criteria.{k}", lo=0.0) for k in t if k in CRITERIA}
+
+
+def _cross_checks(c: _Checker, s: Scenario) -> None:
+    period, step = s.controller.period, s.plant.step
+    ratio = period / step
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        c.bad("controller.period", period,
+              f"a whole multiple of plant.step = {step} (samples are taken at plant steps)")
+    if s.duration < period:
+        c.bad("duration", s.duration, f"at least one controller period ({period} s)")
