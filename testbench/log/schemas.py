@@ -11,6 +11,9 @@ Topics
 ------
 ``/plant/state``            hilbench.PlantState         plant outputs each sample
 ``/plant/inputs``           hilbench.PlantInputs        inputs applied to the plant
+``/plant/applied``          hilbench.PlantInputs        the FMU inputs after actuator faults,
+                                                        each step; only in runs whose actuator
+                                                        faults change an input
 ``/link/<link>/<direction>`` hilbench.LinkFrame         every frame with its fate; one topic per
                                                         link and direction (``link_topic``), so
                                                         a per-channel audit is a topic filter;
@@ -36,6 +39,7 @@ JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
 TOPIC_PLANT_STATE = "/plant/state"
 TOPIC_PLANT_INPUTS = "/plant/inputs"
+TOPIC_PLANT_APPLIED = "/plant/applied"  # created on first use: not in STANDARD_TOPICS
 TOPIC_CONTROLLER_TELEMETRY = "/controller/telemetry"
 TOPIC_STEP_TIMING = "/timing/step"
 TOPIC_EVENTS = "/events"
@@ -125,6 +129,14 @@ def link_frame_schema() -> dict[str, Any]:
                 "description": "frame bytes, base64",
             },
             "fields": {"type": "object", "description": "decoded fields"},
+            "sample_t": {"type": "number",
+                         "description": "on a frame that marks a sample (the one the "
+                                        "controller answers): its sim time, s"},
+            "answers": {"type": "number",
+                        "description": "on a command frame: sim time of the sample it "
+                                       "answers, s"},
+            "rx_ok": {"type": "boolean",
+                      "description": "to_plant: the plant's decoder accepted the copy"},
             "wall_s": _WALL_S,
         },
         ["link", "direction", "msg_type", "msg_id", "seq", "fate", "send_t", "send_wall_s"],

@@ -60,11 +60,8 @@ class _Collected:
         f[fate] = f.get(fate, 0) + 1
         if d.get("copy", 0) == 0 and d.get("frame_id", 0) >= 0:  # not control traffic
             self.sent[direction] = self.sent.get(direction, 0) + 1
-        if direction == "to_controller" and d.get("copy", 0) == 0:
-            if d["msg_type"] == "ODOMETRY":  # the sample markers: MAVLink and CAN
-                self.samples.add(d["fields"].get("time_usec"))
-            elif d["msg_type"] == "SYNC":
-                self.samples.add(round(d["fields"].get("SimTime", -1.0) * 1e6))
+        if direction == "to_controller" and d.get("copy", 0) == 0 and "sample_t" in d:
+            self.samples.add(round(d["sample_t"] * 1e6))  # the port marked it a sample
 
 
 def compute_metrics(log_path: Path, reference, period: float, clock: str,

@@ -9,9 +9,6 @@ from hil.impair import Copy
 from testbench.log import schemas as ls
 from testbench.log.writer import RunLogWriter
 
-TOPIC_APPLIED = "/plant/applied"
-
-
 class Recorder:
     """Thin adapter: one method per kind of record, each one MCAP message."""
 
@@ -43,7 +40,7 @@ class Recorder:
     def applied(self, t: float, signals: dict[str, float]) -> None:
         """What the FMU's inputs are set to each step when actuator faults change them."""
         if self._applied is None:
-            self._applied = self.w.channel(TOPIC_APPLIED, ls.SCHEMA_PLANT_INPUTS,
+            self._applied = self.w.channel(ls.TOPIC_PLANT_APPLIED, ls.SCHEMA_PLANT_INPUTS,
                                            ls.plant_inputs_schema())
         self.w.write(self._applied, t, {"t": t, "signals": signals})
 
@@ -60,6 +57,10 @@ class Recorder:
                "raw": base64.b64encode(c.frame.data).decode(), "fields": m.get("fields", {})}
         if "rx_ok" in m:
             msg["rx_ok"] = m["rx_ok"]
+        if m.get("is_sample"):  # what the port knows, so readers need no message names
+            msg["sample_t"] = m["sample_t"]
+        if "answers" in m:
+            msg["answers"] = m["answers"]
         t = c.deliver_t if c.deliver_t is not None else c.send_t
         self.w.write(self._ch[ls.link_topic(self.link, direction)], t, msg)
 
