@@ -9,6 +9,7 @@ from hil.impair import Copy
 from testbench.log import schemas as ls
 from testbench.log.writer import RunLogWriter
 
+
 class Recorder:
     """Thin adapter: one method per kind of record, each one MCAP message."""
 

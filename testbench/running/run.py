@@ -148,7 +148,8 @@ def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant,
 
     writer.metadata(ls.METADATA_RUN, {
         "scenario": scenario.name, "seed": str(scenario.seed), "clock": scenario.clock,
-        "transport": binding.transport, "fmu": str(plant.fmu_path), "fmi_version": str(plant.version), "fmu_kind": plant.kind,
+        "transport": binding.transport, "fmu": str(plant.fmu_path),
+        "fmi_version": str(plant.version), "fmu_kind": plant.kind,
         "python": platform.python_version(), "fmpy": fmpy.__version__,
         "controller_period": str(scenario.controller.period),
         "plant_step": str(scenario.plant.step),
