@@ -9,20 +9,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
+from hil import transports
 from hil.errors import ConfigError, Problem
 from hil.toml_file import read_toml
-
-if TYPE_CHECKING:
-    from hil.transports.can.session import SessionBinding
 
 GROUPS = ("state", "actuators", "parameters")
 INTERFACES = ("auto", "cs", "me")
 METHODS = ("cvode", "euler", "rk4")
 HOLDS = ("zoh",)
-TRANSPORTS = ("mavlink", "can")
-_TOP_KEYS = {"fmu", "fmi_version", "vehicle", "signals", "solver", "transport", "can"}
+_TOP_KEYS = {"fmu", "fmi_version", "vehicle", "signals", "solver", "transport"}
 _SOLVER_KEYS = {"interface", "method", "step", "rtol", "hold"}
 _KEYS = {
     "state": {"var", "unit", "description", "message", "signal"},
@@ -82,7 +79,7 @@ class Binding:
     parameters: dict[str, Signal] = field(default_factory=dict)
     solver: SolverSettings = field(default_factory=SolverSettings)
     transport: str = "mavlink"
-    can: SessionBinding | None = None  # the DBC mapping, when transport = "can"
+    transport_binding: Any = None  # the transport's own section (CAN: the DBC mapping)
 
     def all_signals(self) -> list[Signal]:
         return [*self.state.values(), *self.actuators.values(), *self.parameters.values()]
@@ -117,39 +114,22 @@ def load_binding(path: str | Path) -> Binding:
         if group not in GROUPS:
             problems.append(Problem(name, f"signals.{group}", None, f"one of {GROUPS}"))
     transport = doc.get("transport", "mavlink")
-    if transport not in TRANSPORTS:
-        problems.append(Problem(name, "transport", transport, f"one of {list(TRANSPORTS)}"))
+    if transport not in transports.names():
+        problems.append(Problem(name, "transport", transport,
+                                f"one of {list(transports.names())}"))
         transport = "mavlink"
-    for extra in sorted(set(doc) - _TOP_KEYS):
-        problems.append(Problem(name, extra, doc[extra], f"one of the keys {sorted(_TOP_KEYS)}"))
-    groups = {g: _parse_group(name, g, signals.get(g, {}), problems, transport)
-              for g in GROUPS}
-    can = None
-    if transport == "can":
-        can = _can(path, problems)
-    else:
-        _check_channels(name, groups["actuators"], problems)
+    plugin = transports.get(transport)
+    top_keys = _TOP_KEYS | plugin.binding_keys
+    for extra in sorted(set(doc) - top_keys):
+        problems.append(Problem(name, extra, doc[extra], f"one of the keys {sorted(top_keys)}"))
+    groups = {g: _parse_group(name, g, signals.get(g, {}), problems) for g in GROUPS}
+    section = plugin.load_binding_section(path, doc, groups["actuators"], problems)
     solver = _parse_solver(name, doc.get("solver", {}), problems)
     if problems:
         raise ConfigError(problems)
     return Binding(path=path.resolve(), fmu=fmu, fmi_version=int(fmi_version),
-                   vehicle=str(vehicle), solver=solver, transport=transport, can=can, **groups)
-
-
-def _can(path: Path, problems: list[Problem]) -> SessionBinding | None:
-    """The CAN mapping ([can] table, message/signal on each signal), checked by its loader."""
-    from hil.transports.can.session import (  # they read bindings
-        SessionProtocol,
-        load_session_binding,
-    )
-
-    try:
-        session = load_session_binding(path)
-        SessionProtocol(session)  # every message and signal the binding names is in the DBC
-        return session
-    except ConfigError as exc:
-        problems.extend(exc.problems)
-        return None
+                   vehicle=str(vehicle), solver=solver, transport=transport,
+                   transport_binding=section, **groups)
 
 
 def _parse_solver(file: str, table: object, problems: list[Problem]) -> SolverSettings:
@@ -182,8 +162,7 @@ def _parse_solver(file: str, table: object, problems: list[Problem]) -> SolverSe
     return SolverSettings(**values)
 
 
-def _parse_group(file: str, group: str, table: object, problems: list[Problem],
-                 transport: str = "mavlink") -> dict:
+def _parse_group(file: str, group: str, table: object, problems: list[Problem]) -> dict:
     if not isinstance(table, dict):
         problems.append(Problem(file, f"signals.{group}", table, "a table of signals"))
         return {}
@@ -196,14 +175,14 @@ def _parse_group(file: str, group: str, table: object, problems: list[Problem],
         for extra in set(spec) - _KEYS[group]:
             problems.append(Problem(file, f"{key}.{extra}", spec[extra],
                                     f"one of the keys {sorted(_KEYS[group])}"))
-        sig = _parse_signal(file, group, sig_name, spec, problems, transport)
+        sig = _parse_signal(file, group, sig_name, spec, problems)
         if sig is not None:
             out[sig_name] = sig
     return out
 
 
 def _parse_signal(file: str, group: str, name: str, spec: dict,
-                  problems: list[Problem], transport: str = "mavlink") -> Signal | None:
+                  problems: list[Problem]) -> Signal | None:
     key = f"signals.{group}.{name}"
     var = spec.get("var")
     if not isinstance(var, str) or not var:
@@ -226,21 +205,8 @@ def _parse_signal(file: str, group: str, name: str, spec: dict,
         limits = [-math.inf, math.inf]
     elif limits[0] > limits[1]:
         problems.append(Problem(file, f"{key}.limits", limits, "min <= max"))
-    channel = spec.get("channel", -1 if transport == "can" else None)
-    if transport == "can":  # values on the bus are physical: the DBC mapping replaces channels
-        pass
-    elif not isinstance(channel, int) or isinstance(channel, bool) or not 0 <= channel < 16:
-        problems.append(Problem(file, f"{key}.channel", channel,
-                                "an integer 0..15 (index into HIL_ACTUATOR_CONTROLS.controls)"))
+    channel = spec.get("channel", -1)  # which channels are valid is the transport's to say
+    if not isinstance(channel, int) or isinstance(channel, bool):
         channel = -1
     return Signal(name, group, var, unit, channel, float(scale),
                   (float(limits[0]), float(limits[1])))
-
-
-def _check_channels(file: str, actuators: dict[str, Signal], problems: list[Problem]) -> None:
-    seen: dict[int, str] = {}
-    for sig in actuators.values():
-        if sig.channel in seen:
-            problems.append(Problem(file, f"signals.actuators.{sig.name}.channel", sig.channel,
-                                    f"a channel not already used by '{seen[sig.channel]}'"))
-        seen[sig.channel] = sig.name

@@ -13,10 +13,11 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+from hil import transports
 from hil.binding import Binding, load_binding
 from hil.errors import ConfigError, ControllerError, HilError, LinkTimeout, Problem
 from hil.fmu.plant import FmuPlant
-from hil.transports.mavlink.plant_port import MavlinkPlantPort
+from hil.plant_port import PlantPort
 from testbench.log import schemas as ls
 from testbench.log.writer import RunLogWriter
 from testbench.results.metrics import TELEMETRY, compute_metrics
@@ -27,7 +28,7 @@ from testbench.running.failsafe import Failsafe
 from testbench.running.loop import LoopParts, LoopSettings, LoopStats, PlantLoop
 from testbench.running.plant_setup import resolve_fmu, start_values
 from testbench.running.recorder import Recorder
-from testbench.running.transport import LINK_NAMES, open_transport
+from testbench.running.transport import link_name, open_transport
 from testbench.scenario.faults import check_tunable
 from testbench.scenario.schema import Scenario
 
@@ -69,7 +70,7 @@ def reference_arg(scenario: Scenario) -> str:
 def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
                  say=print) -> RunOutcome:
     """Run one scenario into `out_dir`; config errors raise before anything starts."""
-    binding = load_binding(scenario.plant.binding)
+    binding = scenario.binding or load_binding(scenario.plant.binding)  # read once, by the loader
     fmu_path = resolve_fmu(binding, scenario.plant.fmi_version)
     reference = load_reference(scenario)
     plant = FmuPlant(fmu_path, binding)
@@ -93,7 +94,7 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
     stats, error, pid, transport_stats = LoopStats(), "", None, {}
     try:
         _write_header(writer, scenario, plant, binding)
-        recorder = Recorder(writer, LINK_NAMES[binding.transport], wall_t0)
+        recorder = Recorder(writer, link_name(binding), wall_t0)
         plant.setup(values)
         with open_transport(scenario, binding, plant, recorder, out_dir) as tr:
             if external:
@@ -157,9 +158,8 @@ def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant,
     writer.attach(ls.ATTACHMENT_SCENARIO, scenario.text.encode(), "application/toml")
     writer.attach(ls.ATTACHMENT_MODEL_DESCRIPTION, plant.model_description_xml,
                   "application/xml")
-    if binding.can is not None:
-        dbc = binding.can.can.dbc
-        writer.attach(dbc.name, dbc.read_bytes(), "text/x-dbc")
+    for name, data, media_type in transports.get(binding.transport).attachments(binding):
+        writer.attach(name, data, media_type)
 
 
 def _start_controller(scenario: Scenario, binding: Binding, address: str,
@@ -186,7 +186,7 @@ def _loop_parts(scenario: Scenario, controller: ControllerProcess | None, plant:
                      compute_delay=scenario.compute_delay)
 
 
-def _handshake(port: MavlinkPlantPort, scenario: Scenario,
+def _handshake(port: PlantPort, scenario: Scenario,
                controller: ControllerProcess | None) -> None:
     """Wait for the controller's HEARTBEAT before the first step (PX4's lockstep rule)."""
     deadline = time.monotonic() + scenario.controller.startup_timeout

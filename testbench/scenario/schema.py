@@ -10,13 +10,12 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from hil import transports
 from hil.binding import Binding, load_binding
 from hil.errors import ConfigError, Problem
 from hil.faults import FaultSet
 from hil.impair import ImpairmentSpec
 from hil.toml_file import read_toml
-from hil.transports.can.link import CanAddress
-from hil.transports.mavlink.udp import Address
 from testbench.running.controller_faults import ComputeDelay, ControllerFault
 from testbench.running.failsafe import FailsafeSpec
 from testbench.scenario.impairments import (
@@ -27,7 +26,6 @@ from testbench.scenario.impairments import (
 from testbench.scenario.thrusters import ThrusterConfig, parse_thruster_config
 
 CLOCKS = ("lockstep", "realtime")
-TRANSPORTS = ("mavlink", "can")
 
 # criterion key -> (metric path in result.json, comparison)
 CRITERIA = {
@@ -213,9 +211,7 @@ def _faults(c: _Checker, doc: dict, s: Scenario) -> Scenario:
               f"the binding's transport '{binding.transport}' ({binding.path})")
     if binding is not None:
         s = replace(s, link=replace(s.link, transport=binding.transport))
-        wants = "can:" if binding.transport == "can" else "udp:"
-        if s.link.address != "auto" and not s.link.address.startswith(wants):
-            c.bad("link.address", s.link.address, f"a {binding.transport} address ({wants}...)")
+    _check_address(c, s.link.address, binding.transport if binding is not None else None)
     thrusters = ThrusterConfig()
     if binding is not None and binding.transport == "can":
         thrusters, problems = parse_thruster_config(
@@ -281,25 +277,33 @@ def _controller(c: _Checker, doc: dict) -> ControllerConfig:
 
 
 def _link(c: _Checker, doc: dict) -> LinkConfig:
-    """`address`: `udp:HOST:PORT` for MAVLink (port 0: a free one); for CAN a python-can
-    address (`can:udp_multicast:GROUP:PORT`, `can:socketcan:IFACE`, `can:virtual:NAME`) or
-    "auto" (a fresh multicast group and port per run). The transport is the binding's."""
+    """`address`: one the binding's transport accepts (checked once the binding is read), or
+    "auto" (the transport picks a fresh one per run). The transport is the binding's."""
     t = c.table(doc, "link", {"transport", "address", "heartbeat_hz", "impair"},
                 required=False)
     transport = t.get("transport")
-    if transport is not None and transport not in TRANSPORTS:
-        c.bad("link.transport", transport, f"one of {list(TRANSPORTS)}")
+    if transport is not None and transport not in transports.names():
+        c.bad("link.transport", transport, f"one of {list(transports.names())}")
         transport = None
     address = t.get("address", "auto")
-    try:
-        if address != "auto":
-            (CanAddress if str(address).startswith("can:") else Address).parse(address)
-    except (ValueError, AttributeError):
-        c.bad("link.address", address, "'udp:HOST:PORT' (port 0 picks a free one), "
-              "'can:udp_multicast:GROUP:PORT', 'can:socketcan:IFACE', 'can:virtual:NAME' "
-              "or 'auto'")
     return LinkConfig(transport=transport or "", address=str(address),
                       heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, positive=True))
+
+
+def _check_address(c: _Checker, address: str, transport: str | None) -> None:
+    """"auto", or an address the binding's transport accepts (any transport's, when the
+    binding could not be read)."""
+    if address == "auto":
+        return
+    plugins = [transports.get(n) for n in ([transport] if transport else transports.names())]
+    for plugin in plugins:
+        try:
+            plugin.check_address(address)
+            return
+        except ValueError:
+            continue
+    c.bad("link.address", address,
+          ", ".join(p.address_help for p in plugins) + " or 'auto'")
 
 
 def _reference(c: _Checker, doc: dict) -> dict:

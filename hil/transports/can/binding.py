@@ -66,11 +66,13 @@ class CanBinding:
         return [*self.state.values(), *self.actuators.values()]
 
 
-def load_can_binding(path: str | Path) -> CanBinding:
-    """Read the CAN keys of a binding file; every problem is reported at once (ConfigError)."""
+def load_can_binding(path: str | Path, doc: dict | None = None) -> CanBinding:
+    """Read the CAN keys of a binding file (or of its document, when the caller has read it
+    already); every problem is reported at once (ConfigError)."""
     path = Path(path)
     name = str(path)
-    _, doc = read_toml(path, "binding file")
+    if doc is None:
+        _, doc = read_toml(path, "binding file")
     problems: list[Problem] = []
     if doc.get("transport") != "can":
         problems.append(Problem(name, "transport", doc.get("transport"), '"can"'))

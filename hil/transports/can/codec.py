@@ -17,6 +17,7 @@ file, the key, the missing message/signal and the DBC file.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections import Counter
@@ -69,10 +70,20 @@ def signal_range(sig: DbcSignal) -> tuple[float, float]:
 
 
 def load_dbc(path: str | Path) -> cantools.database.can.Database:
-    """Load a DBC file; a missing or malformed file is a ConfigError naming it."""
+    """Load a DBC file; a missing or malformed file is a ConfigError naming it. A file is
+    parsed once per process while it is unchanged (every codec of a run shares it)."""
     path = Path(path)
     try:
-        db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
+        st = path.resolve().stat()
+    except OSError:
+        raise ConfigError([Problem(str(path), "(file)", None, "an existing DBC file")]) from None
+    return _load_dbc(str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_dbc(path: str, mtime_ns: int, size: int) -> cantools.database.can.Database:
+    try:
+        db = cantools.database.load_file(path, database_format="dbc", strict=True)
     except FileNotFoundError:
         raise ConfigError([Problem(str(path), "(file)", None, "an existing DBC file")]) from None
     except Exception as exc:  # cantools raises several unrelated types for a bad file

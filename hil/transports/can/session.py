@@ -49,11 +49,13 @@ class SessionBinding:
     applied: dict[str, str] = field(default_factory=dict)  # actuator name -> FMU output
 
 
-def load_session_binding(path: str | Path) -> SessionBinding:
-    """Read a CAN binding with its session keys; all problems at once (ConfigError)."""
-    can = load_can_binding(path)
+def load_session_binding(path: str | Path, doc: dict | None = None) -> SessionBinding:
+    """Read a CAN binding with its session keys; all problems at once (ConfigError). `doc`
+    is the file's document when the caller has read it already (a binding is read once)."""
+    if doc is None:
+        _, doc = read_toml(Path(path), "binding file")
+    can = load_can_binding(path, doc)
     name = str(path)
-    _, doc = read_toml(Path(path), "binding file")
     table = doc.get("can", {})
     problems: list[Problem] = []
     hb = table.get("heartbeat")
