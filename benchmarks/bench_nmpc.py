@@ -20,10 +20,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from controllers.common.references import reference
 from controllers.hovercraft.model import initial_state, load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
 from controllers.hovercraft.simulate import SimResult, closed_loop
-from controllers.references import reference
 
 
 def _stats(ms: np.ndarray) -> dict[str, float]:

@@ -14,9 +14,9 @@ import sys
 
 import numpy as np
 
+from controllers.common.references import reference
 from controllers.hovercraft.model import load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
-from controllers.references import reference
 from hil.endpoint import ControllerEndpoint
 from hil.errors import HilError
 

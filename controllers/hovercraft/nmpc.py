@@ -31,10 +31,10 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
+from controllers.common.integrators import rk4_step
+from controllers.common.references import TrajectoryReference
+from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
-from controllers.integrators import rk4_step
-from controllers.references import TrajectoryReference
-from controllers.solver_settings import solver_problems
 
 TWO_PI = 2.0 * math.pi
 NZ = NX + NU  # augmented state [x; u_prev]

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from controllers.common.references import TrajectoryReference, reference
 from controllers.hovercraft.model import NU, NX, _rhs_expr, initial_state, load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
-from controllers.references import TrajectoryReference, reference
 
 
 def disturbance_expr(t: ca.SX, p: dict[str, float]) -> ca.SX:

@@ -38,10 +38,10 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
-from controllers.integrators import rk4_step
+from controllers.common.integrators import rk4_step
+from controllers.common.solver_settings import solver_problems
 from controllers.rov.backstepping import backstepping_tau
 from controllers.rov.model import body_reference, horizontal_allocation, horizontal_rhs
-from controllers.solver_settings import solver_problems
 
 NXE = 6  # tracked horizontal state
 NU = 4

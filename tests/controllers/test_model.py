@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from controllers.common.integrators import rk4_step
 from controllers.hovercraft.model import initial_state, load_params, nominal_rhs
-from controllers.integrators import rk4_step
 
 
 @pytest.fixture(scope="module")

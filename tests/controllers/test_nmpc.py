@@ -12,10 +12,10 @@ import math
 import numpy as np
 import pytest
 
+from controllers.common.references import reference
 from controllers.hovercraft.model import load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
 from controllers.hovercraft.simulate import SimResult, closed_loop, simulate
-from controllers.references import reference
 
 U_MAX = np.array([1.5, 2.0])
 

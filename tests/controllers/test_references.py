@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.references import reference
+from controllers.common.references import reference
 
 
 def test_lemniscate_known_values() -> None:
