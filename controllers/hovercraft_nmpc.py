@@ -15,14 +15,13 @@ import sys
 import numpy as np
 
 from controllers.common.references import reference
+from controllers.common.status import hovercraft_code
 from controllers.hovercraft.model import load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
 from hil.endpoint import ControllerEndpoint
 from hil.errors import HilError
 
 STATE = ("x", "y", "psi", "u", "v", "r")
-# NAMED_VALUE_FLOAT "status": 0 the solver succeeded, 1 it returned anything else
-SOLVED = {"success", "Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
 def parse_reference(text: str):
@@ -57,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def step(t: float, signals: dict[str, float]):
         u, info = nmpc.make_step(t, np.array([signals[k] for k in STATE]))
-        code = 0 if info["status"] in SOLVED else 1
+        code = hovercraft_code(info["status"])  # NAMED_VALUE_FLOAT "status"
         telemetry = {"solve_ms": info["solve_ms"], "status": code, "iters": info["iters"]}
         return {"tau_u": float(u[0]), "tau_r": float(u[1])}, telemetry
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.common.status import rov_code
 from controllers.rov.backstepping import BacksteppingController, BscSettings
 from controllers.rov.depth_pid import DepthPid, DepthPidSettings
 from controllers.rov.model import load_params
@@ -38,22 +39,7 @@ from hil.errors import HilError
 STATE = ("x", "y", "z", "psi", "u", "v", "w", "r")
 THRUSTERS = tuple(f"thrust_{i}" for i in range(1, 7))
 STARTS = {"docking": PAPER_START_DOCKING, "trajectory": PAPER_START_TRAJECTORY}
-SOLVED = {"success", "Solve_Succeeded", "Solved_To_Acceptable_Level"}
 START_WARN_M = 0.5
-
-
-def status_code(info: dict) -> int:
-    """The CTRL_TELEMETRY Status value table of rov.dbc."""
-    status = str(info.get("status", "success"))
-    if info.get("fallback"):
-        return 4
-    if status in SOLVED:
-        return 0
-    if "Maximum" in status or "max_iter" in status.lower():
-        return 1
-    if "nfeasible" in status:
-        return 2
-    return 3
 
 
 class DockingController:
@@ -95,7 +81,7 @@ class DockingController:
         if self.depth is not None:
             u[4:] = self.depth.make_step(x[2], x[6], pos[0, 2], vel[0, 2])
         telemetry = {"solve_ms": float(info.get("solve_ms", 0.0)),
-                     "status": status_code(info), "iters": float(info.get("iters", 0)),
+                     "status": rov_code(info), "iters": float(info.get("iters", 0)),
                      "ref_x": float(pos[0, 0]), "ref_y": float(pos[0, 1]),
                      "ref_z": float(pos[0, 2]), "ref_psi": float(pos[0, 3])}
         return dict(zip(THRUSTERS, (float(v) for v in u), strict=True)), telemetry

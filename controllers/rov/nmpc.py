@@ -40,6 +40,7 @@ import numpy as np
 
 from controllers.common.integrators import rk4_step
 from controllers.common.solver_settings import solver_problems
+from controllers.common.status import SOLVED
 from controllers.rov.backstepping import backstepping_tau
 from controllers.rov.model import body_reference, horizontal_allocation, horizontal_rhs
 
@@ -333,7 +334,7 @@ class RovNMPC:
             w, status, iters = self._solve_ipopt(w0, gvec, row * U_SCALE, lba, uba, lbw, ubw)
         solve_ms = 1e3 * (time.perf_counter() - t0)
 
-        fallback = status not in ("success", "Solve_Succeeded", "Solved_To_Acceptable_Level")
+        fallback = status not in SOLVED
         if fallback:  # a failed QP's iterate is no input: apply the auxiliary law (feasible)
             u = self._l_sat.copy()
             self._w = None
