@@ -136,8 +136,6 @@ class PiecewiseBezier:
 class BezierQP:
     """One axis's min-snap QP with a fixed structure; ``solve`` fills in the numbers."""
 
-    N_END = 4  # start/end conditions on derivatives 0..3
-
     def __init__(self, settings: BezierSettings) -> None:
         self.settings = s = settings
         n, m = s.order, s.n_segments

@@ -23,8 +23,6 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-AXES: tuple[str, ...] = ("x", "y", "z", "psi")
-
 
 @dataclass(frozen=True)
 class CorridorSettings:

@@ -21,10 +21,7 @@ import fmus
 STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "psi", "u", "v", "w", "r")
 NX = len(STATE_NAMES)
 NTHR = 6
-H_POS = (0, 1, 3)  # x, y, psi in the 8-state vector
-H_VEL = (4, 5, 7)  # u, v, r
 H_THR = (0, 1, 2, 3)  # T1..T4 drive surge, sway, yaw
-V_THR = (4, 5)  # T5, T6 drive heave
 
 
 def default_params_path() -> Path:
