@@ -1,4 +1,7 @@
-"""Reference trajectories of the hovercraft paper (shared/seeds/000, Sec. 4.2), generic in time.
+"""Reference trajectories of the hovercraft paper (Sec. 4.2), generic in time.
+
+Paper: "Trajectory Tracking of Unmanned Hovercraft: Event-Triggered NMPC Under Actuation
+Limits and Disturbances" (Actuators, 2026).
 
 Each reference gives ``[x_d, y_d, psi_d]`` for an array of times. The heading is the direction
 of the analytic velocity, ``psi_d = atan2(y_d', x_d')``, made *continuous in time*: an NMPC

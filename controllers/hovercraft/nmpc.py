@@ -1,4 +1,7 @@
-"""Conventional NMPC of the hovercraft paper ("DMPC", shared/seeds/000 Sec. 2.2 and 4.2).
+"""Conventional NMPC of the hovercraft paper ("DMPC", Sec. 2.2 and 4.2).
+
+Paper: "Trajectory Tracking of Unmanned Hovercraft: Event-Triggered NMPC Under Actuation
+Limits and Disturbances" (Actuators, 2026).
 
 Problem (fixed horizon Np, sample h):
 

@@ -1,5 +1,9 @@
-"""ROV docking controllers (shared/seeds/003): min-snap Bezier corridor trajectory, horizontal
-NMPC with a Lyapunov contraction constraint, backstepping baseline, WOA-tuned depth PID."""
+"""ROV docking controllers: min-snap Bezier corridor trajectory, horizontal NMPC with a
+Lyapunov contraction constraint, backstepping baseline, WOA-tuned depth PID.
+
+Paper: "Optimization of Trajectory Generation and Tracking Control Method for Autonomous
+Underwater Docking" (J. Mar. Sci. Eng., 2024).
+"""
 
 from controllers.rov.backstepping import BacksteppingController, BscSettings
 from controllers.rov.depth_pid import DepthPid, DepthPidSettings

@@ -1,4 +1,7 @@
-"""Docking corridor of the ROV paper (shared/seeds/003, Sec. 3.3): free box meet camera view.
+"""Docking corridor of the ROV paper (Sec. 3.3): free box meet camera view.
+
+Paper: "Optimization of Trajectory Generation and Tracking Control Method for Autonomous
+Underwater Docking" (J. Mar. Sci. Eng., 2024).
 
 The docking station is at the NED origin and the ROV approaches along the x axis. For a point
 at distance |x| from the station, the lights (spaced L_h across, L_v up-down) stay inside a

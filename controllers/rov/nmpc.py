@@ -1,4 +1,7 @@
-"""Horizontal docking NMPC of the ROV paper (shared/seeds/003, Sec. 4, Eq. (28)).
+"""Horizontal docking NMPC of the ROV paper (Sec. 4, Eq. (28)).
+
+Paper: "Optimization of Trajectory Generation and Tracking Control Method for Autonomous
+Underwater Docking" (J. Mar. Sci. Eng., 2024).
 
     min  sum_{k=1..N} |xi_k - xi_d,k|_Q^2 + |xi_N - xi_d,N|_P^2 + sum_{k=0..N-1} |u_k - u_d,k|_R^2
     s.t. xi_{k+1} = F(xi_k, u_k)  (RK4 of the nominal horizontal model), xi_0 = measured
