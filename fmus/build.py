@@ -33,6 +33,8 @@ from pathlib import Path
 
 import fmpy
 
+from hil.errors import FmuBuildError
+
 FMUS_DIR = Path(__file__).resolve().parent
 SHELL_DIR = FMUS_DIR / "shell"
 BUILD_DIR = FMUS_DIR / "_build"
@@ -62,10 +64,6 @@ UNIT_ATOMS: dict[str, dict[str, int]] = {
 BASE_UNIT_ORDER = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 KINDS = ("VK_INDEPENDENT", "VK_STATE", "VK_INPUT", "VK_FIXED", "VK_TUNABLE", "VK_LOCAL")
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-
-
-class FmuBuildError(RuntimeError):
-    """The FMU could not be built; the message names the file and the cause."""
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,10 @@ class FmuError(HilError):
     """An FMU call failed or the FMU cannot be loaded; names the FMU and the call."""
 
 
+class FmuBuildError(HilError):
+    """A built-in plant's FMU could not be built; names the plant folder or file and the cause."""
+
+
 class LinkError(HilError):
     """A transport could not be opened or used."""
 
