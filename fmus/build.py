@@ -1,11 +1,10 @@
 """Build the built-in plant FMUs (FMI 2.0 and FMI 3.0 co-simulation) from C sources.
 
-A plant is a folder ``fmus/<name>/`` with ``params.toml`` (parameters and initial state,
-the single source of the numbers), ``variables.toml`` (states, inputs, locals) and
-``model.c`` (the right-hand side). The shared FMI layer is ``fmus/shell/``. The build
-generates ``config.h`` and ``modelDescription.xml``, compiles with gcc and zips the FMU to
-``fmus/_build/fmi<V>/<name>.fmu``. A content hash of every input is stored beside the FMU
-(``<name>.fmu.sha256``); the FMU is rebuilt only when the hash changes.
+A plant is a folder ``fmus/<name>/`` with ``params.toml``, ``variables.toml`` and ``model.c``
+(read by :mod:`fmus.plant_spec`). The shared FMI layer is ``fmus/shell/``. The build
+generates ``config.h`` and ``modelDescription.xml`` (:mod:`fmus.description`), compiles with
+gcc and zips the FMU to ``fmus/_build/fmi<V>/<name>.fmu``. A content hash of every input is
+stored beside the FMU (``<name>.fmu.sha256``); the FMU is rebuilt only when the hash changes.
 
 Command line: ``python -m fmus.build [NAME ...] [--fmi 2 3] [--force]``.
 """
@@ -16,29 +15,42 @@ import argparse
 import contextlib
 import fcntl
 import hashlib
-import math
 import os
-import re
 import shutil
 import subprocess
 import sys
 import tempfile
-import tomllib
 import uuid
-import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import fmpy
 
+from fmus.description import (
+    GENERATION_TOOL,
+    build_description_fmi3,
+    config_header,
+    model_description_fmi2,
+    model_description_fmi3,
+)
+from fmus.plant_spec import Plant, Variable, load_plant, parse_unit, value_references
 from hil.errors import FmuBuildError
+
+__all__ = [
+    "BUILD_DIR", "FMUS_DIR", "GENERATION_TOOL", "FmuBuildError", "Plant", "Variable",
+    "build_description_fmi3", "build_fmu", "builtin_plants", "compile_binary", "config_header",
+    "ensure_fmu", "fmu_path", "input_hash", "instantiation_token", "load_plant", "main",
+    "model_description_fmi2", "model_description_fmi3", "parse_unit", "plant_dir",
+    "value_references",
+]
 
 FMUS_DIR = Path(__file__).resolve().parent
 SHELL_DIR = FMUS_DIR / "shell"
 BUILD_DIR = FMUS_DIR / "_build"
 FMI_HEADER_DIR = Path(fmpy.__file__).resolve().parent / "c-code"
+# The Python that writes the FMU's files: a change to any of them rebuilds the FMUs.
+GENERATORS = tuple(FMUS_DIR / f for f in ("build.py", "plant_spec.py", "description.py"))
 
 CC = "gcc"
 CFLAGS = ("-shared", "-fPIC", "-O2", "-fvisibility=hidden")
@@ -50,46 +62,9 @@ FMI_HEADERS = {
     3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"),
 }
 PLATFORM = {2: "linux64", 3: "x86_64-linux"}
-H_INT_DEFAULT = 0.001
-GENERATION_TOOL = "hilbench fmus/build.py"
-
-# Base-unit exponents (kg, m, s, rad) of the unit atoms used in the toml files.
-UNIT_ATOMS: dict[str, dict[str, int]] = {
-    "kg": {"kg": 1},
-    "m": {"m": 1},
-    "s": {"s": 1},
-    "rad": {"rad": 1},
-    "N": {"kg": 1, "m": 1, "s": -2},
-}
-BASE_UNIT_ORDER = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-KINDS = ("VK_INDEPENDENT", "VK_STATE", "VK_INPUT", "VK_FIXED", "VK_TUNABLE", "VK_LOCAL")
-_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
-@dataclass(frozen=True)
-class Variable:
-    """One scalar float64 variable of the FMU; the value reference is its list index."""
-
-    name: str
-    kind: str  # one of KINDS without the VK_ prefix, lower case
-    unit: str
-    description: str
-    start: float | None = None
-
-
-@dataclass(frozen=True)
-class Plant:
-    """Everything the generators need about one plant."""
-
-    name: str
-    folder: Path
-    variables: tuple[Variable, ...]
-    states: tuple[str, ...]
-    experiment: dict[str, float]
-    description: str
-
-
-# ---------------------------------------------------------------- plants and variables
+# ---------------------------------------------------------------- plant folders
 
 
 def builtin_plants(plants_dir: Path = FMUS_DIR) -> list[str]:
@@ -110,132 +85,7 @@ def plant_dir(name: str, plants_dir: Path = FMUS_DIR) -> Path:
     return folder
 
 
-def _read_toml(path: Path) -> dict:
-    try:
-        return tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise FmuBuildError(f"{path}: {exc}") from exc
-
-
-def _parameters(params: dict, path: Path) -> list[Variable]:
-    out = []
-    for name, entry in params.get("parameters", {}).items():
-        try:
-            kind = "tunable" if entry.get("variability", "fixed") == "tunable" else "fixed"
-            out.append(
-                Variable(name, kind, entry["unit"], entry["description"], float(entry["value"]))
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise FmuBuildError(f"{path}: parameter {name!r}: bad or missing {exc}") from exc
-        if not math.isfinite(out[-1].start or 0.0):
-            raise FmuBuildError(f"{path}: parameter {name!r} must be finite")
-    return out
-
-
-def _initial_parameters(states: dict, initial: dict, path: Path) -> list[Variable]:
-    out = []
-    for name, entry in states.items():
-        if name not in initial:
-            raise FmuBuildError(f"{path}: [initial] has no value for state {name!r}")
-        desc = f"initial value of {name}: {entry['description']}"
-        out.append(Variable(f"{name}0", "fixed", entry["unit"], desc, float(initial[name])))
-    return out
-
-
-def _spec_variables(spec: dict, path: Path) -> tuple[list[Variable], ...]:
-    """States, inputs, derivative locals and model locals from variables.toml."""
-    try:
-        states, inputs = spec.get("states", {}), spec.get("inputs", {})
-        return (
-            [Variable(n, "state", e["unit"], e["description"]) for n, e in states.items()],
-            [Variable(n, "input", e["unit"], e["description"], 0.0) for n, e in inputs.items()],
-            [
-                Variable(f"der_{n}", "local", e["der_unit"], f"time derivative of {n}")
-                for n, e in states.items()
-            ],
-            [
-                Variable(n, "local", e["unit"], e["description"])
-                for n, e in spec.get("locals", {}).items()
-            ],
-        )
-    except (KeyError, TypeError, AttributeError) as exc:
-        raise FmuBuildError(f"{path}: missing or bad entry {exc}") from exc
-
-
-def _experiment(model: dict) -> dict[str, float]:
-    defaults = {"start_time": 0.0, "stop_time": 10.0, "step_size": 0.01}
-    return {k: float(model.get(k, d)) for k, d in defaults.items()}
-
-
-def load_plant(folder: Path) -> Plant:
-    """Read params.toml and variables.toml of a plant folder into a Plant."""
-    params_path, spec_path = folder / "params.toml", folder / "variables.toml"
-    params, spec = _read_toml(params_path), _read_toml(spec_path)
-    states, inputs, ders, locals_ = _spec_variables(spec, spec_path)
-    variables = [Variable("time", "independent", "s", "simulation time"), *states, *inputs]
-    variables += _parameters(params, params_path)
-    variables += _initial_parameters(spec["states"], params.get("initial", {}), params_path)
-    variables.append(Variable("h_int", "fixed", "s", "internal RK4 step", H_INT_DEFAULT))
-    model = spec.get("model", {})
-    plant = Plant(
-        name=folder.name,
-        folder=folder,
-        variables=tuple(variables + ders + locals_),
-        states=tuple(v.name for v in states),
-        experiment=_experiment(model),
-        description=model.get("description", folder.name),
-    )
-    _check_names(plant)
-    return plant
-
-
-def _check_names(plant: Plant) -> None:
-    names = [v.name for v in plant.variables]
-    bad = [n for n in names if not _IDENTIFIER.match(n)]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if bad or dup or not _IDENTIFIER.match(plant.name):
-        raise FmuBuildError(f"{plant.folder}: invalid names {bad}, duplicates {dup}")
-
-
-def value_references(plant: Plant) -> dict[str, int]:
-    """Map variable name -> value reference."""
-    return {v.name: vr for vr, v in enumerate(plant.variables)}
-
-
-# ---------------------------------------------------------------- units
-
-
-def parse_unit(unit: str) -> dict[str, int]:
-    """Base-unit exponents of a unit like ``N.s2/m2`` (``1`` is dimensionless)."""
-    exponents: dict[str, int] = {}
-    numerator, _, denominator = unit.partition("/")
-    for sign, part in ((1, numerator), (-1, denominator)):
-        for factor in filter(None, part.split(".")):
-            _add_factor(exponents, factor, sign, unit)
-    return {k: e for k, e in exponents.items() if e != 0}
-
-
-def _add_factor(exponents: dict[str, int], factor: str, sign: int, unit: str) -> None:
-    if factor == "1":
-        return
-    match = re.fullmatch(r"([A-Za-z]+)(-?\d*)", factor)
-    if not match or match.group(1) not in UNIT_ATOMS:
-        raise FmuBuildError(f"unknown unit {unit!r} (factor {factor!r})")
-    power = sign * int(match.group(2) or 1)
-    for base, exp in UNIT_ATOMS[match.group(1)].items():
-        exponents[base] = exponents.get(base, 0) + power * exp
-
-
-def _unit_definitions(plant: Plant) -> ET.Element:
-    element = ET.Element("UnitDefinitions")
-    for unit in sorted({v.unit for v in plant.variables}):
-        exps = parse_unit(unit)
-        base = {k: str(exps[k]) for k in BASE_UNIT_ORDER if k in exps}
-        ET.SubElement(ET.SubElement(element, "Unit", name=unit), "BaseUnit", base)
-    return element
-
-
-# ---------------------------------------------------------------- generated files
+# ---------------------------------------------------------------- hashing and compiling
 
 
 def instantiation_token(input_hash: str) -> str:
@@ -243,168 +93,15 @@ def instantiation_token(input_hash: str) -> str:
     return "{" + str(uuid.UUID(input_hash[:32])) + "}"
 
 
-def config_header(plant: Plant, token: str) -> str:
-    """The generated config.h: value references, state indices, start values, kinds."""
-    head = [
-        "/* Generated by fmus/build.py from params.toml and variables.toml. Do not edit. */",
-        "#ifndef HILBENCH_CONFIG_H",
-        "#define HILBENCH_CONFIG_H",
-        f"#define MODEL_IDENTIFIER {plant.name}",
-        f'#define MODEL_IDENTIFIER_STR "{plant.name}"',
-        f'#define INSTANTIATION_TOKEN "{token}"',
-        f"#define N_VARIABLES {len(plant.variables)}",
-        f"#define N_STATES {len(plant.states)}",
-        "#define VR_H_INT vr_h_int",
-    ]
-    return "\n".join([*head, *_config_enums(plant), *_config_tables(plant), "#endif", ""])
-
-
-def _config_enums(plant: Plant) -> list[str]:
-    vrs = [f"    vr_{n} = {vr}," for n, vr in value_references(plant).items()]
-    ixs = [f"    ix_{n} = {i}," for i, n in enumerate(plant.states)]
-    return ["enum {", *vrs, "};", "enum {", *ixs, "};"]
-
-
-def _config_tables(plant: Plant) -> list[str]:
-    return [
-        _c_list("STATE_VRS", [f"vr_{s}" for s in plant.states]),
-        _c_list("STATE_START_VRS", [f"vr_{s}0" for s in plant.states]),
-        _c_list("DERIVATIVE_VRS", [f"vr_der_{s}" for s in plant.states]),
-        _c_list("START_VALUES", [repr(v.start or 0.0) for v in plant.variables]),
-        _c_list("VARIABLE_KINDS", [f"VK_{v.kind.upper()}" for v in plant.variables]),
-        _c_list("VARIABLE_NAMES", [f'"{v.name}"' for v in plant.variables]),
-    ]
-
-
-def _c_list(macro: str, items: list[str]) -> str:
-    return f"#define {macro} {{ " + ", ".join(items) + " }"
-
-
-_ATTRS = {
-    "independent": {"causality": "independent", "variability": "continuous"},
-    "state": {"causality": "output", "variability": "continuous", "initial": "calculated"},
-    "input": {"causality": "input", "variability": "continuous"},
-    "fixed": {"causality": "parameter", "variability": "fixed", "initial": "exact"},
-    "tunable": {"causality": "parameter", "variability": "tunable", "initial": "exact"},
-    "local": {"causality": "local", "variability": "continuous", "initial": "calculated"},
-}
-_CS_FMI2 = {
-    "canHandleVariableCommunicationStepSize": "true",
-    "canNotUseMemoryManagementFunctions": "true",
-    "canGetAndSetFMUstate": "false",
-    "canSerializeFMUstate": "false",
-}
-_CS_FMI3 = {
-    "canHandleVariableCommunicationStepSize": "true",
-    "canGetAndSetFMUState": "false",
-    "canSerializeFMUState": "false",
-    "hasEventMode": "false",
-    "providesIntermediateUpdate": "false",
-    "canReturnEarlyAfterIntermediateUpdate": "false",
-}
-
-
-def _xml_text(root: ET.Element) -> str:
-    ET.indent(root, space="  ")
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, "unicode") + "\n"
-
-
-def _root(plant: Plant, version: int, token: str) -> ET.Element:
-    token_attr = "guid" if version == 2 else "instantiationToken"
-    attrs = {"fmiVersion": f"{version}.0", "modelName": plant.name, token_attr: token}
-    attrs |= {"description": plant.description, "generationTool": GENERATION_TOOL}
-    return ET.Element("fmiModelDescription", attrs | {"variableNamingConvention": "flat"})
-
-
-def _common_sections(root: ET.Element, plant: Plant) -> None:
-    root.append(_unit_definitions(plant))
-    cats = ET.SubElement(root, "LogCategories")
-    ET.SubElement(cats, "Category", name="logEvents", description="informational messages")
-    ET.SubElement(cats, "Category", name="logStatusError", description="errors")
-    exp = {k: repr(v) for k, v in plant.experiment.items()}
-    ET.SubElement(
-        root,
-        "DefaultExperiment",
-        startTime=exp["start_time"],
-        stopTime=exp["stop_time"],
-        stepSize=exp["step_size"],
-    )
-
-
-def _variable_attrs(vr: int, var: Variable) -> dict[str, str]:
-    attrs = {"name": var.name, "valueReference": str(vr), "description": var.description}
-    return attrs | _ATTRS[var.kind]
-
-
-def _start(var: Variable) -> dict[str, str]:
-    return {"start": repr(var.start)} if var.start is not None else {}
-
-
-def _output_vrs(plant: Plant) -> list[int]:
-    return [vr for vr, var in enumerate(plant.variables) if var.kind == "state"]
-
-
-def model_description_fmi2(plant: Plant, token: str, sources: list[str]) -> str:
-    """modelDescription.xml for FMI 2.0 co-simulation."""
-    root = _root(plant, 2, token)
-    cs = ET.SubElement(root, "CoSimulation", {"modelIdentifier": plant.name, **_CS_FMI2})
-    files = ET.SubElement(cs, "SourceFiles")
-    for name in sources:
-        ET.SubElement(files, "File", name=name)
-    _common_sections(root, plant)
-    variables = ET.SubElement(root, "ModelVariables")
-    for vr, var in enumerate(plant.variables):
-        sv = ET.SubElement(variables, "ScalarVariable", _variable_attrs(vr, var))
-        ET.SubElement(sv, "Real", {**_start(var), "unit": var.unit})
-    structure = ET.SubElement(root, "ModelStructure")
-    outputs = ET.SubElement(structure, "Outputs")
-    initial = ET.SubElement(structure, "InitialUnknowns")
-    for vr in _output_vrs(plant):  # index = position in ModelVariables = vr + 1
-        ET.SubElement(outputs, "Unknown", index=str(vr + 1), dependencies="")
-        ET.SubElement(initial, "Unknown", index=str(vr + 1))
-    return _xml_text(root)
-
-
-def model_description_fmi3(plant: Plant, token: str) -> str:
-    """modelDescription.xml for FMI 3.0 co-simulation."""
-    root = _root(plant, 3, token)
-    ET.SubElement(root, "CoSimulation", {"modelIdentifier": plant.name, **_CS_FMI3})
-    _common_sections(root, plant)
-    variables = ET.SubElement(root, "ModelVariables")
-    for vr, var in enumerate(plant.variables):
-        attrs = _variable_attrs(vr, var) | _start(var) | {"unit": var.unit}
-        ET.SubElement(variables, "Float64", attrs)
-    structure = ET.SubElement(root, "ModelStructure")
-    for vr in _output_vrs(plant):
-        ET.SubElement(structure, "Output", valueReference=str(vr), dependencies="")
-    for vr in _output_vrs(plant):
-        ET.SubElement(structure, "InitialUnknown", valueReference=str(vr))
-    return _xml_text(root)
-
-
-def build_description_fmi3(plant: Plant, c_sources: list[str]) -> str:
-    """sources/buildDescription.xml for FMI 3.0."""
-    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
-    config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=plant.name)
-    fileset = ET.SubElement(config, "SourceFileSet", language="C99")
-    for name in c_sources:
-        ET.SubElement(fileset, "SourceFile", name=name)
-    ET.SubElement(config, "Library", name="m")
-    return _xml_text(root)
-
-
-# ---------------------------------------------------------------- hashing and compiling
-
-
 def _input_files(folder: Path, version: int) -> list[Path]:
     shell = [SHELL_DIR / f for f in (*SHELL_SOURCES, *SHELL_HEADERS, f"fmi{version}_shell.c")]
     plant = sorted(p for p in folder.iterdir() if p.suffix in (".c", ".h", ".toml"))
     headers = [FMI_HEADER_DIR / h for h in FMI_HEADERS[version]]
-    return [*shell, *plant, *headers, Path(__file__).resolve()]
+    return [*shell, *plant, *headers, *GENERATORS]
 
 
 def input_hash(folder: Path, version: int) -> str:
-    """SHA-256 over every build input: sources, headers, tomls, build.py, compiler, flags."""
+    """SHA-256 over every build input: sources, headers, tomls, generators, compiler, flags."""
     digest = hashlib.sha256(f"fmi{version}|{CC}|{CFLAGS}|{LIBS}".encode())
     for path in _input_files(folder, version):
         try:
