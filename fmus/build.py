@@ -62,6 +62,7 @@ FMI_HEADERS = {
     3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"),
 }
 PLATFORM = {2: "linux64", 3: "x86_64-linux"}
+GCC_LINES = 8  # of gcc's stderr in a compile error
 
 
 # ---------------------------------------------------------------- plant folders
@@ -131,8 +132,14 @@ def _stage_sources(plant: Plant, version: int, token: str, sources: Path) -> lis
     return sorted(p.name for p in sources.glob("*.c"))
 
 
-def compile_binary(sources: Path, c_files: list[str], output: Path) -> None:
-    """Compile ``c_files`` in ``sources`` into the shared library ``output``."""
+def compile_binary(
+    sources: Path, c_files: list[str], output: Path, plant_folder: Path | None = None
+) -> None:
+    """Compile ``c_files`` in ``sources`` into the shared library ``output``.
+
+    A compile error raises FmuBuildError naming ``plant_folder`` (the staging folder is
+    temporary, the user edits the plant) with gcc's first error and its first lines.
+    """
     output.parent.mkdir(parents=True, exist_ok=True)
     cmd = [
         CC,
@@ -144,12 +151,24 @@ def compile_binary(sources: Path, c_files: list[str], output: Path) -> None:
         str(output),
         *LIBS,
     ]
+    where = plant_folder or sources
     try:
         result = subprocess.run(cmd, capture_output=True, text=True, check=False)
     except OSError as exc:
-        raise FmuBuildError(f"{output.name}: cannot run {CC}: {exc}") from exc
+        raise FmuBuildError(f"{where}: cannot run {CC}: {exc}") from exc
     if result.returncode != 0:
-        raise FmuBuildError(f"{sources}: {CC} failed ({' '.join(cmd)}):\n{result.stderr}")
+        raise FmuBuildError(_compile_error(where, sources, result.returncode, result.stderr))
+
+
+def _compile_error(where: Path, sources: Path, returncode: int, stderr: str) -> str:
+    """One headline (folder, gcc's first error) and gcc's first lines, staging paths cut."""
+    lines = [ln.replace(f"{sources}/", "") for ln in stderr.splitlines() if ln.strip()]
+    first = next((ln for ln in lines if "error:" in ln), lines[0] if lines else "")
+    head = f"{where}: {CC} failed (exit {returncode})" + (f": {first.strip()}" if first else "")
+    shown = [f"  {ln}" for ln in lines[:GCC_LINES]]
+    if len(lines) > GCC_LINES:
+        shown.append(f"  ... ({len(lines) - GCC_LINES} more lines)")
+    return "\n".join([head, *shown])
 
 
 def _zip_dir(folder: Path, archive: Path) -> None:
@@ -164,7 +183,7 @@ def _assemble(plant: Plant, version: int, token: str, stage: Path) -> Path:
     content = stage / "fmu"
     c_files = _stage_sources(plant, version, token, content / "sources")
     binary = content / "binaries" / PLATFORM[version] / f"{plant.name}.so"
-    compile_binary(content / "sources", c_files, binary)
+    compile_binary(content / "sources", c_files, binary, plant.folder)
     if version == 2:
         all_sources = sorted(p.name for p in (content / "sources").iterdir())
         xml = model_description_fmi2(plant, token, [f for f in all_sources if f.endswith(".c")])

@@ -14,6 +14,7 @@ from fmpy.validation import validate_fmu
 
 from fmus import build
 from fmus.build import FmuBuildError, build_fmu, builtin_plants, ensure_fmu, plant_dir
+from hil.errors import HilError
 
 REPO = Path(build.__file__).resolve().parent.parent
 
@@ -85,6 +86,35 @@ def test_compile_error_names_file(plants_copy: Path, tmp_path: Path) -> None:
     with pytest.raises(FmuBuildError, match=r"model\.c.*error"):
         ensure_fmu("hovercraft", 2, plants_dir=plants_copy, build_dir=tmp_path / "out")
     assert not (tmp_path / "out" / "fmi2" / "hovercraft.fmu").exists()
+
+
+def test_compile_error_is_a_hil_error_naming_the_plant(plants_copy: Path, tmp_path: Path) -> None:
+    """gcc's failure is a HilError (one message, exit 2 in the CLI) naming the plant folder,
+    with gcc's first error in the first line and its first lines below, not the temp paths."""
+    model = plants_copy / "hovercraft" / "model.c"
+    text = model.read_text()
+    bad_line = text.count("\n") + 1
+    model.write_text(text + "this is not C;\n")  # a syntax error after the real model
+    with pytest.raises(FmuBuildError) as info:
+        build_fmu("hovercraft", 3, plants_dir=plants_copy, build_dir=tmp_path / "out")
+    assert isinstance(info.value, HilError)
+    head, *rest = str(info.value).splitlines()
+    assert head.startswith(f"{plants_copy / 'hovercraft'}: gcc failed")
+    assert f"model.c:{bad_line}:" in head and "error:" in head
+    assert rest and all(line.startswith("  ") for line in rest)
+    assert len(rest) <= build.GCC_LINES + 1
+    assert ".hovercraft-" not in str(info.value)  # the temporary staging folder is not named
+    assert not (tmp_path / "out" / "fmi3" / "hovercraft.fmu").exists()
+
+
+def test_cli_build_error_is_one_line_and_exit_2() -> None:
+    """`hilbench build` with a plant it cannot build: one line on stderr, exit 2, no trace."""
+    out = subprocess.run([sys.executable, "-m", "testbench.cli", "build", "no_such_plant"],
+                         cwd=REPO, capture_output=True, text=True, timeout=120, check=False)
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    assert out.stderr.count("\n") == 1 and out.stderr.startswith("hilbench: ")
+    assert "no_such_plant: not a plant" in out.stderr
 
 
 def test_concurrent_builds(plants_copy: Path, tmp_path: Path) -> None:
