@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from controllers.common.references import reference
+from controllers.common.references import TrajectoryReference, reference
 from controllers.common.status import hovercraft_code
 from controllers.hovercraft.model import load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
@@ -25,7 +25,7 @@ from hil.errors import HilError
 STATE = ("x", "y", "psi", "u", "v", "r")
 
 
-def parse_reference(text: str):
+def parse_reference(text: str) -> TrajectoryReference:
     """`case1` or `case1:A=3,w=0.2` -> a reference object."""
     name, _, rest = text.partition(":")
     params = {}
@@ -36,6 +36,7 @@ def parse_reference(text: str):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Serve the MAVLink link until the plant ends the run; 2 (one line) on a bad argument."""
     ap = argparse.ArgumentParser(prog="controllers.hovercraft", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--link", required=True, help="plant address, udp:HOST:PORT")
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"controllers.hovercraft: {exc}", file=sys.stderr)
         return 2
 
-    def step(t: float, signals: dict[str, float]):
+    def step(t: float, signals: dict[str, float]) -> tuple[dict[str, float], dict]:
         u, info = nmpc.make_step(t, np.array([signals[k] for k in STATE]))
         code = hovercraft_code(info["status"])  # NAMED_VALUE_FLOAT "status"
         telemetry = {"solve_ms": info["solve_ms"], "status": code, "iters": info["iters"]}

@@ -67,7 +67,8 @@ class DockingController:
         self.expected_start = expected_start
         self.started = False
 
-    def step(self, t: float, signals: dict[str, float]):
+    def step(self, t: float, signals: dict[str, float]) -> tuple[dict[str, float], dict]:
+        """Thruster commands and telemetry for one SYNC's measured state."""
         x = np.array([signals[k] for k in STATE], dtype=float)
         if not self.started:
             self._check_start(x)
@@ -99,6 +100,7 @@ class DockingController:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Serve the CAN bus until the plant ends the run; 2 (one line) on a bad argument."""
     ap = argparse.ArgumentParser(prog="controllers.rov", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--controller", choices=("nmpc", "bsc"), default="nmpc")
