@@ -1,4 +1,7 @@
-"""Conventional NMPC of the hovercraft paper ("DMPC", shared/seeds/000 Sec. 2.2 and 4.2).
+"""Conventional NMPC of the hovercraft paper ("DMPC", Sec. 2.2 and 4.2).
+
+Paper: "Trajectory Tracking of Unmanned Hovercraft: Event-Triggered NMPC Under Actuation
+Limits and Disturbances" (Actuators, 2026).
 
 Problem (fixed horizon Np, sample h):
 
@@ -31,10 +34,10 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
+from controllers.common.integrators import rk4_step
+from controllers.common.references import TrajectoryReference
+from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
-from controllers.integrators import rk4_step
-from controllers.references import TrajectoryReference
-from controllers.solver_settings import solver_problems
 
 TWO_PI = 2.0 * math.pi
 NZ = NX + NU  # augmented state [x; u_prev]

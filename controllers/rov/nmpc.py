@@ -1,4 +1,7 @@
-"""Horizontal docking NMPC of the ROV paper (shared/seeds/003, Sec. 4, Eq. (28)).
+"""Horizontal docking NMPC of the ROV paper (Sec. 4, Eq. (28)).
+
+Paper: "Optimization of Trajectory Generation and Tracking Control Method for Autonomous
+Underwater Docking" (J. Mar. Sci. Eng., 2024).
 
     min  sum_{k=1..N} |xi_k - xi_d,k|_Q^2 + |xi_N - xi_d,N|_P^2 + sum_{k=0..N-1} |u_k - u_d,k|_R^2
     s.t. xi_{k+1} = F(xi_k, u_k)  (RK4 of the nominal horizontal model), xi_0 = measured
@@ -38,10 +41,11 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
-from controllers.integrators import rk4_step
+from controllers.common.integrators import rk4_step
+from controllers.common.solver_settings import solver_problems
+from controllers.common.status import SOLVED
 from controllers.rov.backstepping import backstepping_tau
 from controllers.rov.model import body_reference, horizontal_allocation, horizontal_rhs
-from controllers.solver_settings import solver_problems
 
 NXE = 6  # tracked horizontal state
 NU = 4
@@ -333,7 +337,7 @@ class RovNMPC:
             w, status, iters = self._solve_ipopt(w0, gvec, row * U_SCALE, lba, uba, lbw, ubw)
         solve_ms = 1e3 * (time.perf_counter() - t0)
 
-        fallback = status not in ("success", "Solve_Succeeded", "Solved_To_Acceptable_Level")
+        fallback = status not in SOLVED
         if fallback:  # a failed QP's iterate is no input: apply the auxiliary law (feasible)
             u = self._l_sat.copy()
             self._w = None
