@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-from testbench.running.loop import LoopStats
-from testbench.scenario.schema import CRITERIA, Scenario
+from typing import TYPE_CHECKING
 
+from testbench.results.criteria import CRITERIA, value
 
-def _lookup(tree: dict, path: str):
-    node = tree
-    for part in path.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return None
-        node = node[part]
-    return node
+if TYPE_CHECKING:
+    from testbench.running.loop import LoopStats
+    from testbench.scenario.schema import Scenario
 
 
 def judge(scenario: Scenario, metrics: dict, stats: LoopStats, error: str) -> tuple[str, list]:
@@ -22,15 +18,20 @@ def judge(scenario: Scenario, metrics: dict, stats: LoopStats, error: str) -> tu
     if stats.aborted:
         return "aborted", [stats.aborted]
     rtf = stats.sim_s / stats.wall_s if stats.wall_s > 0 else 0.0
-    tree = {**metrics, "realtime_factor": rtf}
+    return judge_criteria(scenario.criteria, {"metrics": metrics, "realtime_factor": rtf})
+
+
+def judge_criteria(criteria: dict[str, float], result: dict) -> tuple[str, list[str]]:
+    """`pass`, or `fail` with one reason per criterion that does not hold (or has no metric)
+    in a result.json-shaped dict; split from `judge` so it can be checked without a run."""
     reasons = []
-    for key, limit in scenario.criteria.items():
+    for key, limit in criteria.items():
         path, kind = CRITERIA[key]
-        value = _lookup(tree, path)
-        if value is None or value != value:  # missing, or NaN
+        v = value(result, path)
+        if v is None or v != v:  # missing, or NaN
             reasons.append(f"{key}: metric {path} is not available for this run")
-        elif kind == "max" and value > limit:
-            reasons.append(f"{key}: {path} = {value:.6g} > {limit:g}")
-        elif kind == "min" and value < limit:
-            reasons.append(f"{key}: {path} = {value:.6g} < {limit:g}")
+        elif kind == "max" and v > limit:
+            reasons.append(f"{key}: {path} = {v:.6g} > {limit:g}")
+        elif kind == "min" and v < limit:
+            reasons.append(f"{key}: {path} = {v:.6g} < {limit:g}")
     return ("fail" if reasons else "pass"), reasons

@@ -17,6 +17,7 @@ from hil.impair import ImpairmentSpec
 from hil.toml_file import read_toml
 from hil.transports.can.link import CanAddress
 from hil.transports.mavlink.udp import Address
+from testbench.results.criteria import CRITERIA  # re-exported: the keys a scenario takes
 from testbench.running.controller_faults import ComputeDelay, ControllerFault
 from testbench.running.failsafe import FailsafeSpec
 from testbench.scenario.impairments import (
@@ -28,22 +29,6 @@ from testbench.scenario.thrusters import ThrusterConfig, parse_thruster_config
 
 CLOCKS = ("lockstep", "realtime")
 TRANSPORTS = ("mavlink", "can")
-
-# criterion key -> (metric path in result.json, comparison)
-CRITERIA = {
-    "max_rmse_pos_m": ("tracking.rmse_pos_m", "max"),
-    "max_mean_error_m": ("tracking.mean_euclidean_m", "max"),
-    "max_mse_x": ("tracking.mse.x", "max"),
-    "max_mse_y": ("tracking.mse.y", "max"),
-    "max_mse_z": ("tracking.mse.z", "max"),
-    "max_mse_psi": ("tracking.mse.psi", "max"),
-    "max_deadline_miss_ratio": ("timing.deadline_miss_ratio", "max"),
-    "max_solve_ms_p99": ("timing.solve_ms.p99", "max"),
-    "max_latency_ms_p99": ("timing.latency_ms.p99", "max"),
-    "max_saturation_fraction": ("control.saturation_fraction", "max"),
-    "min_realtime_factor": ("realtime_factor", "min"),
-    "max_overrun_ratio": ("timing.overrun_ratio", "max"),
-}
 
 
 @dataclass(frozen=True)

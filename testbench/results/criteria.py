@@ -1,0 +1,88 @@
+"""The one table of metrics and criteria: every surface that names a metric reads it from here.
+
+Why one table: the scenario schema (which `[criteria]` keys exist), the verdict (where a
+criterion's metric is in result.json and how it compares), summary.json's case rows, the
+JUnit output, the report's columns and the run summary used to keep their own lists, and
+they drifted (`mse_z` was judged but shown nowhere). A row here is all of that for one metric.
+
+A metric's `path` is dotted into result.json's `metrics` block, or names a top-level number
+of result.json (`realtime_factor`, `wall_s`), which is where `value` looks when `metrics`
+has no such path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One metric: its summary.json/report column, where result.json has it, its label, the
+    scenario criterion that judges it (if any) and whether the report shows it."""
+
+    column: str  # the key in a summary.json case's metrics, and the report's column
+    path: str  # dotted path into result.json (see the module docstring)
+    label: str  # what a reader sees: report headers, the run summary, the campaign table
+    criterion: str = ""  # the scenario's [criteria] key that judges it ("": none)
+    compare: str = ""  # "max": passes when value <= limit; "min": when value >= limit
+    report: bool = True  # a column of the report's summary table and case pages
+    axis_mean: bool = False  # also averaged per axis value in the report's comparison
+
+
+METRICS: tuple[Metric, ...] = (
+    Metric("rmse_pos_m", "tracking.rmse_pos_m", "position RMSE m", "max_rmse_pos_m", "max",
+           axis_mean=True),
+    Metric("mean_euclidean_m", "tracking.mean_euclidean_m", "mean error m", "max_mean_error_m",
+           "max"),
+    Metric("mse_x", "tracking.mse.x", "MSE x", "max_mse_x", "max", axis_mean=True),
+    Metric("mse_y", "tracking.mse.y", "MSE y", "max_mse_y", "max", axis_mean=True),
+    Metric("mse_z", "tracking.mse.z", "MSE z", "max_mse_z", "max", axis_mean=True),
+    Metric("mse_psi", "tracking.mse.psi", "MSE psi", "max_mse_psi", "max", axis_mean=True),
+    Metric("latency_ms_p99", "timing.latency_ms.p99", "latency p99 ms", "max_latency_ms_p99",
+           "max", axis_mean=True),
+    Metric("latency_wall_ms_p99", "timing.latency_wall_ms.p99", "answer p99 ms (wall)",
+           report=False),
+    Metric("jitter_ms_p99", "timing.jitter_ms.p99", "jitter p99 ms", axis_mean=True),
+    Metric("deadline_miss_ratio", "timing.deadline_miss_ratio", "deadline miss ratio",
+           "max_deadline_miss_ratio", "max", axis_mean=True),
+    Metric("solve_ms_p99", "timing.solve_ms.p99", "solve p99 ms", "max_solve_ms_p99", "max",
+           axis_mean=True),
+    Metric("overrun_ratio", "timing.overrun_ratio", "overrun ratio", "max_overrun_ratio", "max"),
+    Metric("saturation_fraction", "control.saturation_fraction", "saturation",
+           "max_saturation_fraction", "max"),
+    Metric("frames_dropped", "timing.frames.dropped", "frames dropped", report=False),
+    Metric("realtime_factor", "realtime_factor", "realtime factor", "min_realtime_factor",
+           "min"),
+    Metric("wall_s", "wall_s", "wall s"),
+)
+
+# criterion key -> (metric path, comparison): what the scenario schema accepts and judges
+CRITERIA: dict[str, tuple[str, str]] = {m.criterion: (m.path, m.compare)
+                                        for m in METRICS if m.criterion}
+REPORTED: tuple[Metric, ...] = tuple(m for m in METRICS if m.report)
+_BY_COLUMN = {m.column: m for m in METRICS}
+
+
+def by_column(column: str) -> Metric:
+    """The row of a summary.json column; a KeyError names a column the table does not have."""
+    return _BY_COLUMN[column]
+
+
+def _walk(tree: object, path: str) -> object:
+    node = tree
+    for part in path.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def value(result: dict, path: str) -> object:
+    """The number at `path` in a result.json dict, or None when the run has none there."""
+    found = _walk(result.get("metrics") or {}, path)
+    return found if found is not None else _walk(result, path)
+
+
+def key_metrics(result: dict) -> dict[str, object]:
+    """A summary.json case row's metrics: every column of the table, flat, from result.json."""
+    return {m.column: value(result, m.path) for m in METRICS}
