@@ -34,9 +34,8 @@ from typing import IO, Any
 
 from hil.errors import HilError
 from testbench.campaign.spec import Campaign, Case, hilbench_version
+from testbench.results.verdict import NOT_RUN, VERDICTS
 
-VERDICTS = ("pass", "fail", "error", "aborted")
-NOT_RUN = "not_run"
 CASE_FILE = "case.json"
 CONNECT_TIMEOUT_S = 5.0
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from testbench.campaign.execute import NOT_RUN
+from testbench.results.verdict import NOT_RUN
 
 EXTRA_GROUP = "cases"
 

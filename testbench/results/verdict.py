@@ -1,4 +1,8 @@
-"""Verdicts: pass, fail, error or aborted, each with the reasons a reader needs."""
+"""Verdicts: pass, fail, error or aborted, each with the reasons a reader needs.
+
+The verdict names live here, beside the judging, so the campaign's runner and its JUnit
+writer both read them from the verdict rather than from each other.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,9 @@ from testbench.results.criteria import CRITERIA, value
 if TYPE_CHECKING:
     from testbench.running.loop import LoopStats
     from testbench.scenario.schema import Scenario
+
+VERDICTS = ("pass", "fail", "error", "aborted")
+NOT_RUN = "not_run"  # a campaign case that never ran (interrupted): not a verdict of a run
 
 
 def judge(scenario: Scenario, metrics: dict, stats: LoopStats, error: str) -> tuple[str, list]:
