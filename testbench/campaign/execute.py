@@ -34,6 +34,7 @@ from typing import IO, Any
 
 from hil.errors import HilError
 from testbench.campaign.spec import Campaign, Case, hilbench_version
+from testbench.results.criteria import key_metrics
 from testbench.results.verdict import NOT_RUN, VERDICTS
 
 CASE_FILE = "case.json"
@@ -368,27 +369,6 @@ def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, clien
 
 
 # --- summary --------------------------------------------------------------------------------
-
-
-def key_metrics(result: dict) -> dict[str, float | None]:
-    """The numbers a summary row and the comparison plots need, flat."""
-    m = result.get("metrics") or {}
-    tr, ti, co = m.get("tracking") or {}, m.get("timing") or {}, m.get("control") or {}
-    mse = tr.get("mse") or {}
-    frames = ti.get("frames") or {}
-    return {
-        "rmse_pos_m": tr.get("rmse_pos_m"), "mean_euclidean_m": tr.get("mean_euclidean_m"),
-        "mse_x": mse.get("x"), "mse_y": mse.get("y"), "mse_psi": mse.get("psi"),
-        "latency_ms_p99": (ti.get("latency_ms") or {}).get("p99"),
-        "latency_wall_ms_p99": (ti.get("latency_wall_ms") or {}).get("p99"),
-        "jitter_ms_p99": (ti.get("jitter_ms") or {}).get("p99"),
-        "solve_ms_p99": (ti.get("solve_ms") or {}).get("p99"),
-        "deadline_miss_ratio": ti.get("deadline_miss_ratio"),
-        "saturation_fraction": co.get("saturation_fraction"),
-        "frames_dropped": frames.get("dropped"),
-        "realtime_factor": result.get("realtime_factor"),
-        "wall_s": result.get("wall_s"),
-    }
 
 
 def summary(campaign: Campaign, out_dir: Path, ex: Execution) -> dict:

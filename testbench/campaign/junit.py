@@ -11,6 +11,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+from testbench.results.criteria import METRICS
 from testbench.results.verdict import NOT_RUN
 
 EXTRA_GROUP = "cases"
@@ -76,8 +77,9 @@ def _testcase(suite: ET.Element, campaign: str, group: str, case: dict, counts: 
         counts["skipped"] += 1
         ET.SubElement(tc, "skipped", message=first or "not run")
     axes = ", ".join(f"{k}={v}" for k, v in (case.get("axes") or {}).items())
-    metrics = ", ".join(f"{k}={_fmt(v)}" for k, v in (case.get("metrics") or {}).items()
-                        if v is not None)
+    m = case.get("metrics") or {}
+    metrics = ", ".join(f"{x.column}={_fmt(m[x.column])}" for x in METRICS
+                        if m.get(x.column) is not None)
     out = ET.SubElement(tc, "system-out")
     out.text = (f"verdict: {verdict}\naxes: {axes}\nseed: {case.get('seed')}\n"
                 f"metrics: {metrics}\nrun: {case.get('run_dir')}\n")

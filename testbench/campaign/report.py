@@ -25,19 +25,17 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import HilError
+from testbench.results.criteria import REPORTED, by_column
 
 SUMMARY = "summary.json"
 REPORT = "report.html"
 CASE_PAGE = "report.html"
 COLOURS = {"pass": "#c8efc8", "fail": "#f6c6c6", "error": "#f3d19c", "aborted": "#f3d19c",
            "not_run": "#e2e2e2"}
-METRICS = [("rmse_pos_m", "pos. RMSE m"), ("mse_x", "MSE x"), ("mse_y", "MSE y"),
-           ("mse_psi", "MSE psi"), ("latency_ms_p99", "latency p99 ms"),
-           ("jitter_ms_p99", "jitter p99 ms"), ("deadline_miss_ratio", "deadline miss"),
-           ("solve_ms_p99", "solve p99 ms"), ("saturation_fraction", "saturation"),
-           ("wall_s", "wall s")]
-PLOTTED = [("rmse_pos_m", "position RMSE (m)"), ("latency_ms_p99", "latency p99 (ms)"),
-           ("deadline_miss_ratio", "deadline miss ratio")]
+COLUMNS = [(m.column, m.label) for m in REPORTED]  # the summary table and the case pages
+AXIS_MEANS = [(m.column, m.label) for m in REPORTED if m.axis_mean]  # per axis value
+PLOTTED = [(c, by_column(c).label)
+           for c in ("rmse_pos_m", "latency_ms_p99", "deadline_miss_ratio")]
 PARALLEL_FROM = 6  # fewer case pages than this: build them in this process
 CSS = """
 body{font-family:system-ui,sans-serif;margin:1.5em;color:#222}
@@ -144,7 +142,7 @@ def _main(summary: dict) -> str:
 
 def _summary_table(cases: list[dict], axes: list[dict]) -> str:
     head = ("<tr><th class=l>case</th>" + "".join(f"<th>{_e(a['name'])}</th>" for a in axes)
-            + "<th>verdict</th>" + "".join(f"<th>{_e(lab)}</th>" for _, lab in METRICS)
+            + "<th>verdict</th>" + "".join(f"<th>{_e(lab)}</th>" for _, lab in COLUMNS)
             + "<th class=l>reasons</th></tr>")
     rows = [head]
     for c in cases:
@@ -156,7 +154,7 @@ def _summary_table(cases: list[dict], axes: list[dict]) -> str:
             f"<tr><td class=l>{link}</td>"
             + "".join(f"<td>{_fmt(c['axes'].get(a['name']))}</td>" for a in axes)
             + f'<td class="{_e(c["verdict"])}">{_e(c["verdict"])}</td>'
-            + "".join(f"<td>{_fmt(m.get(k))}</td>" for k, _ in METRICS)
+            + "".join(f"<td>{_fmt(m.get(k))}</td>" for k, _ in COLUMNS)
             + f'<td class="l reasons">{reasons}</td></tr>')
     return "<table>" + "\n".join(rows) + "</table>"
 
@@ -168,7 +166,7 @@ def _mean(values: list[Any]) -> float | None:
 
 def _axis_table(cases: list[dict], axis: dict) -> str:
     head = (f"<tr><th class=l>{_e(axis['name'])}</th><th>cases</th><th>pass</th>"
-            + "".join(f"<th>mean {_e(lab)}</th>" for _, lab in METRICS[:8]) + "</tr>")
+            + "".join(f"<th>mean {_e(lab)}</th>" for _, lab in AXIS_MEANS) + "</tr>")
     rows = [head]
     for lab in axis["labels"]:
         cs = [c for c in cases if c["axes"].get(axis["name"]) == lab]
@@ -179,7 +177,7 @@ def _axis_table(cases: list[dict], axis: dict) -> str:
         rows.append(f"<tr><td class=l>{_e(lab)}</td><td>{len(cs)}</td>"
                     f'<td class="{cls}">{n_pass}</td>'
                     + "".join(f"<td>{_fmt(_mean([(c.get('metrics') or {}).get(k) for c in cs]))}"
-                              "</td>" for k, _ in METRICS[:8]) + "</tr>")
+                              "</td>" for k, _ in AXIS_MEANS) + "</tr>")
     return "<table>" + "\n".join(rows) + "</table>"
 
 
@@ -220,7 +218,7 @@ def _case_page(arg: tuple[str, dict]) -> str:
                    for k, v in case.get("axes", {}).items())
     m = case.get("metrics") or {}
     metrics = "".join(f"<tr><td class=l>{_e(lab)}</td><td>{_fmt(m.get(k))}</td></tr>"
-                      for k, lab in METRICS)
+                      for k, lab in COLUMNS)
     reasons = "\n".join(case.get("reasons") or []) or "all criteria hold"
     body = (f'<p><a href="../../{REPORT}">campaign report</a></p>'
             f"<h1>{_e(case['id'])}</h1>"
