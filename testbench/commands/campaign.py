@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from testbench.results.criteria import by_column
+
 EXIT_PASS, EXIT_FAIL = 0, 1
-TABLE_METRICS = (("rmse_pos_m", "RMSE m"), ("latency_ms_p99", "lat p99"),
-                 ("deadline_miss_ratio", "miss"))
+TABLE_METRICS = tuple((c, by_column(c).label)
+                      for c in ("rmse_pos_m", "latency_ms_p99", "deadline_miss_ratio"))
 
 
 def _fmt(v) -> str:

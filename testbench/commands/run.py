@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from testbench.results.criteria import METRICS, by_column, value
+
 EXIT_PASS, EXIT_FAIL = 0, 1
 
 
@@ -20,11 +22,23 @@ def _triple(block: dict, keys=("p50", "p99", "max")) -> str:
     return "/".join(_fmt(block.get(k), 3) for k in keys)
 
 
+def _mse_row(result: dict) -> tuple[str, str]:
+    """One row for the per-axis MSEs the table has, naming only the axes this run has."""
+    axes = [(m.column.removeprefix("mse_"), value(result, m.path)) for m in METRICS
+            if m.column.startswith("mse_")]
+    shown = [(a, v) for a, v in axes if v is not None]
+    return (f"MSE {', '.join(a for a, _ in shown or axes)}",
+            ", ".join(_fmt(v) for _, v in shown) or "-")
+
+
+def _one(result: dict, column: str) -> tuple[str, str]:
+    m = by_column(column)
+    return m.label, _fmt(value(result, m.path))
+
+
 def summary_table(result: dict) -> str:
-    """A short human summary of result.json."""
-    m = result.get("metrics", {})
-    tr, ti, co = m.get("tracking", {}), m.get("timing", {}), m.get("control", {})
-    mse = tr.get("mse", {})
+    """A short human summary of result.json (labels and paths from the metrics table)."""
+    ti = result.get("metrics", {}).get("timing", {})
     base = "wall" if result["clock"] == "realtime" else "sim"
     rows = [
         ("scenario", result["scenario"]),
@@ -32,14 +46,13 @@ def summary_table(result: dict) -> str:
         ("clock / seed", f"{result['clock']} / {result['seed']}"),
         ("sim / wall", f"{_fmt(result['sim_s'])} s / {_fmt(result['wall_s'])} s "
                        f"(x{_fmt(result['realtime_factor'], 3)})"),
-        (f"MSE {', '.join(mse) or 'x, y, psi'}", ", ".join(_fmt(v) for v in mse.values())
-         or "-"),
-        ("position RMSE", f"{_fmt(tr.get('rmse_pos_m'))} m"),
+        _mse_row(result),
+        _one(result, "rmse_pos_m"),
         ("solve ms p50/p99/max", _triple(ti.get("solve_ms", {}))),
         (f"latency ms p50/p99 ({base})", _triple(ti.get("latency_ms", {}), ("p50", "p99"))),
         ("answer ms p50/p99 (wall)", _triple(ti.get("latency_wall_ms", {}), ("p50", "p99"))),
-        ("deadline misses", _fmt(ti.get("deadline_miss_ratio"))),
-        ("saturation", _fmt(co.get("saturation_fraction"))),
+        _one(result, "deadline_miss_ratio"),
+        _one(result, "saturation_fraction"),
     ]
     bus = result.get("transport", {}).get("bus", {})
     if bus.get("host_local") is False:
