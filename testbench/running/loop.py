@@ -20,6 +20,7 @@ from hil.fmu.plant import FmuPlant
 from hil.impair import Copy
 from hil.impaired_link import ImpairedLink
 from hil.plant_port import Command, PlantPort, Telemetry
+from hil.sample_time import same_sample
 from testbench.log import schemas as ls
 from testbench.running.controller_faults import ComputeDelay, Transition
 from testbench.running.failsafe import Failsafe
@@ -291,7 +292,7 @@ class PlantLoop:
             self.rec.event(t, "invalid_command", f"command for sample {cmd.sample_t:.3f} s "
                            f"ignored: {', '.join(bad)} not finite", sample_t=cmd.sample_t)
             return
-        if abs(cmd.sample_t - self._last_applied) < 5e-7:
+        if same_sample(cmd.sample_t, self._last_applied):
             fresh = {s: v for s, v in cmd.values.items() if self._nominal.get(s) != v}
             if not fresh or (self.p.failsafe is not None and self.p.failsafe.active):
                 self.rec.event(t, "stale_command", f"part of the command for sample "
@@ -361,7 +362,7 @@ class PlantLoop:
 def _match(pending: dict, sample_t: float) -> float | None:
     """The outstanding sample a command names (times travel as integer microseconds)."""
     for key in pending:
-        if abs(key - sample_t) < 5e-7:
+        if same_sample(key, sample_t):
             return key
     return None
 

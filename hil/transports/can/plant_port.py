@@ -27,6 +27,7 @@ from pathlib import Path
 from hil.impaired_link import ImpairedLink
 from hil.link import Frame
 from hil.plant_port import Command, Handler, Telemetry
+from hil.sample_time import same_sample
 from hil.transports.can.codec import CanCodec, Decoded, SyncCounter
 from hil.transports.can.session import (
     CTRL_BOOT,
@@ -44,7 +45,6 @@ from hil.transports.can.thruster_nodes import (
 )
 
 REJECTED = "REJECTED"
-SAME_TIME = 5e-7  # sample times travel as integer microseconds
 
 
 class CanPlantPort:
@@ -168,7 +168,7 @@ class CanPlantPort:
     def answered(self, metas: list[dict], sample_t: float) -> bool:
         """The whole answer is in: every thruster's command for that sample."""
         got = {m["msg_type"] for m in metas
-               if abs(m.get("answers", -1.0) - sample_t) < SAME_TIME}
+               if same_sample(m.get("answers", -1.0), sample_t)}
         return all(s.message in got for s in self._actuators)
 
     def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]:

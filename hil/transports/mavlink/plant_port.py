@@ -14,6 +14,7 @@ from hil.binding import Binding
 from hil.impaired_link import ImpairedLink
 from hil.link import Frame
 from hil.plant_port import Command, Handler, Telemetry
+from hil.sample_time import same_sample
 from hil.transports.mavlink import codec as mc
 
 
@@ -75,7 +76,7 @@ class MavlinkPlantPort:
 
     def answered(self, metas: list[dict], sample_t: float) -> bool:
         """One HIL_ACTUATOR_CONTROLS naming the sample is the whole answer."""
-        return any(abs(m.get("answers", -1.0) - sample_t) < 5e-7 for m in metas)
+        return any(same_sample(m.get("answers", -1.0), sample_t) for m in metas)
 
     def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]:
         """Hand frames the controller sent at `send_t` to the to_plant impairment."""

@@ -1,0 +1,137 @@
+"""The controller side of any transport: one serve loop, whatever carries the frames.
+
+A controller announces itself (BOOT) every `announce_period` of wall time until the plant's
+first sample arrives, then answers every sample newer than any it has answered, exactly
+once (a duplicate or a reordered older sample is skipped), with a heartbeat at 1 Hz of
+*sample* time so a lockstep log does not depend on the wall clock. It stops when the plant
+says POWEROFF, on SIGTERM, or when no sample arrives for `idle_timeout` seconds, and says
+goodbye where its transport has a word for it. A transport implements only the hooks:
+`_on_frame` (decode), `_announce`, `_heartbeat`, `_send_answer` and `_goodbye`.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any
+
+from hil.link import Link
+from hil.sample_time import newer_sample
+
+# step(t, state by signal name) -> (command by actuator name, telemetry by name)
+StepFn = Callable[[float, dict[str, float]], tuple[dict[str, float], dict[str, float]]]
+
+
+class ControllerEndpoint(ABC):
+    """Base of the MAVLink and CAN endpoints; a sample is any object with `t` and `signals`."""
+
+    what = "sample"  # what the transport calls a sample, for the idle message
+
+    def __init__(self, link: Link, idle_timeout: float = 30.0,
+                 announce_period: float = 0.2) -> None:
+        self.link = link
+        self.idle_timeout = idle_timeout
+        self.announce_period = announce_period
+        self.samples_answered = 0
+        self.duplicates = 0
+        self.poweroff = False
+        self._stop = False
+        self._last_answered = -1.0
+        self._last_announce = -1e9  # wall clock, before the first sample
+        self._last_heartbeat_t = -1e9  # sample time, after it
+
+    # -- what a transport implements --------------------------------------------------
+
+    @abstractmethod
+    def _on_frame(self, frame: Any) -> Any | None:
+        """Decode one frame: return a new sample, or None (state, status, or noise). A
+        POWEROFF from the plant calls `_plant_poweroff()`."""
+
+    @abstractmethod
+    def _announce(self) -> None:
+        """Say BOOT: the controller is up and waits for its first sample."""
+
+    @abstractmethod
+    def _heartbeat(self, t: float) -> None:
+        """Say ACTIVE at sample time t."""
+
+    @abstractmethod
+    def _send_answer(self, sample: Any, command: dict[str, float],
+                     telemetry: dict[str, float]) -> None:
+        """Telemetry first, the command last: the command completes the answer."""
+
+    def _goodbye(self) -> None:
+        """Say the controller is stopping (where the transport has a word for it)."""
+        return None
+
+    def _compute(self, step: StepFn, sample: Any) -> tuple[dict[str, float], dict[str, float]]:
+        """The step's answer to a sample; a transport may answer incomplete state itself."""
+        return step(sample.t, sample.signals)
+
+    # -- the loop ---------------------------------------------------------------------
+
+    def _plant_poweroff(self) -> None:
+        self.poweroff = self._stop = True
+
+    def _maybe_announce(self) -> None:
+        now = time.monotonic()
+        if self.samples_answered == 0 and now - self._last_announce >= self.announce_period:
+            self._announce()
+            self._last_announce = now
+
+    def next_sample(self, timeout: float) -> Any | None:
+        """The newest sample waiting (older ones are stale in real time), or None."""
+        deadline = time.monotonic() + timeout
+        newest = None
+        while not self._stop:
+            self._maybe_announce()
+            wait = 0.0 if newest is not None else min(0.2, deadline - time.monotonic())
+            frame = self.link.recv(max(wait, 0.0))
+            if frame is None:
+                if newest is not None or time.monotonic() >= deadline:
+                    return newest
+                continue
+            sample = self._on_frame(frame)
+            if sample is not None:
+                newest = sample
+        return None
+
+    def answer(self, sample: Any, command: dict[str, float],
+               telemetry: dict[str, float]) -> None:
+        """Heartbeat (1 Hz of sample time), then the transport's answer to this sample."""
+        if sample.t - self._last_heartbeat_t >= 1.0 - 1e-9:
+            self._heartbeat(sample.t)
+            self._last_heartbeat_t = sample.t
+        self._send_answer(sample, command, telemetry)
+        self.samples_answered += 1
+
+    def serve(self, step: StepFn) -> int:
+        """Answer samples until told to stop; returns the process exit code."""
+        signal.signal(signal.SIGTERM, self._on_term)
+        try:
+            while not self._stop:
+                sample = self.next_sample(self.idle_timeout)
+                if sample is None:
+                    if not self._stop:
+                        print(f"controller: no {self.what} for {self.idle_timeout} s, exiting",
+                              file=sys.stderr)
+                    break
+                if not newer_sample(sample.t, self._last_answered):
+                    self.duplicates += 1
+                    continue  # a duplicate or a reordered older sample: answer each once
+                command, telemetry = self._compute(step, sample)
+                self.answer(sample, command, telemetry)
+                self._last_answered = sample.t
+        finally:
+            try:
+                self._goodbye()
+            except Exception:  # noqa: BLE001 - the link may be gone; we exit either way
+                pass
+            self.link.close()
+        return 0
+
+    def _on_term(self, signum: int, frame: object) -> None:
+        self._stop = True
