@@ -11,19 +11,11 @@ Definitions (``docs/audit.md`` has the long form):
   (simulation time) and of publish times (wall); nominal = their median; jitter =
   |inter-arrival - nominal|. Percentiles p50/p95/p99/max are exact (numpy over the float
   arrays of times; nothing else is kept per message).
-- Link quality, per direction, from the delivered bytes only: every delivered record is one
-  datagram parsed by a pymavlink receiver (robust parsing; parser state reset between
-  datagrams, as datagram boundaries are real). A datagram that yields a bad message, an
-  unknown message id (its CRC cannot be checked) or nothing = corrupted. The MAVLink ``seq``
-  of the valid messages, per (system, component), is unwrapped (8 bit): a forward jump of d
-  > 1 = d - 1 lost (a long silence makes a jump of >= 128 count as forward, not as old); a
-  seq equal to one of the last 128 seen = duplicate; an older unseen seq = reordered (and no
-  longer lost). A corrupted frame's seq is unknown, so it is lost in the seq stream:
-  ``lost`` counts frames the receiver never got intact and ``dropped_est`` = lost -
-  corrupted those that never arrived at all. loss_ratio = lost / (valid - duplicated +
-  lost). ``fate``, ``reason``, ``frame_id`` and ``copy`` are never read (they are the truth
-  tests check against); the one exception is the legacy ``fate == "sent"`` of logs written
-  before per-delivery records, read as delivered at send time.
+- Link quality, per direction, from the delivered bytes only, by the transport's detector
+  (``hil/transports/<name>/audit.py``). ``fate``, ``reason``, ``frame_id`` and ``copy`` are
+  never read (they are the truth tests check against); the one exception is the legacy
+  ``fate == "sent"`` of logs written before per-delivery records, read as delivered at send
+  time.
 - Latency sample -> applied command, from ``/plant/inputs``: sim = t - sample_t; wall =
   applied ``wall_s`` - ``send_wall_s`` of the ODOMETRY with that ``time_usec``.
 - Deadline: a sample (an ODOMETRY offered on to_controller, dropped ones included) misses if
@@ -44,18 +36,18 @@ import math
 import re
 import tomllib
 from array import array
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mav
 
 from hil.errors import HilError
+from hil.transports.can.audit import CanDetector, load_dbc
+from hil.transports.mavlink.audit import MavlinkDetector
 from testbench.log import schemas as ls
 from testbench.log.reader import MAGIC, ReadSummary, iter_raw, read_attachments
 
-SEQ_WINDOW = 128  # a seq within this many of the newest is "recent" (duplicate or reordered)
 DEADLINE_TOL_S = 1e-6  # times travel as integer microseconds
 FIRST_MISSES = 20
 RTF_WINDOWS_S = (1.0, 10.0)
@@ -103,196 +95,6 @@ def interarrival(t: np.ndarray) -> dict[str, Any]:
     nominal = float(np.median(d)) if d.size else None
     return {"nominal_ms": nominal, "interarrival_ms": pct(d),
             "jitter_ms": pct(np.abs(d - nominal) if d.size else d)}
-
-
-# --- link quality: detectors of one direction's receiver ------------------------------------
-
-
-class SeqStream:
-    """An 8-bit sequence counter of one sender, unwrapped; counts gaps, duplicates, reorders.
-
-    A CAN detector can use the same class with its counters' modulus.
-    """
-
-    def __init__(self, modulus: int = 256, window: int = SEQ_WINDOW) -> None:
-        self.mod = modulus
-        self.window = window
-        self.slots: list[int | None] = [None] * modulus  # unwrapped seq last seen per slot
-        self.first: int | None = None
-        self.newest = 0
-        self.t_first = self.t_newest = 0.0
-        self.valid = self.lost = self.duplicated = self.reordered = 0
-
-    def see(self, seq: int, t: float, log: LinkEvents) -> None:
-        self.valid += 1
-        if self.first is None:
-            self.first = self.newest = seq
-            self.slots[seq] = seq
-            self.t_first = self.t_newest = t
-            return
-        d = (seq - self.newest) % self.mod
-        if d == 0:
-            self._dup(t, log)
-            return
-        if d < self.window or self._long_silence(d, t):
-            self.lost += d - 1
-            if d > 1:
-                log.add("lost", t, d - 1)
-            self.newest += d
-            self.slots[seq] = self.newest
-            self.t_newest = t
-            return
-        u = self.newest - (self.mod - d)
-        if self.slots[seq] == u:
-            self._dup(t, log)
-            return
-        self.reordered += 1
-        log.add("reordered", t, 1)
-        if u > self.first:  # it had been counted in a gap
-            self.lost -= 1
-            log.add("lost", t, -1)
-        self.slots[seq] = u
-
-    def _dup(self, t: float, log: LinkEvents) -> None:
-        self.duplicated += 1
-        log.add("duplicated", t, 1)
-
-    def _long_silence(self, d: int, t: float) -> bool:
-        """A jump of >= window after a silence long enough for d frames is forward, not old."""
-        span = self.t_newest - self.t_first
-        if span <= 0 or self.valid < 3:
-            return False
-        rate = (self.valid - 2) / span
-        return (t - self.t_newest) * rate >= 0.5 * d
-
-    def report(self) -> dict[str, int]:
-        return {"valid": self.valid, "lost": self.lost, "duplicated": self.duplicated,
-                "reordered": self.reordered}
-
-
-@dataclass
-class LinkEvents:
-    """Times of detections (for the loss timeline): kind -> (t, count) arrays."""
-
-    t: dict[str, array] = field(default_factory=dict)
-    n: dict[str, array] = field(default_factory=dict)
-
-    def add(self, kind: str, t: float, count: int) -> None:
-        if kind not in self.t:
-            self.t[kind], self.n[kind] = array("d"), array("i")
-        self.t[kind].append(t)
-        self.n[kind].append(count)
-
-
-_UNPROVEN = (mav.MAVLink_bad_data, mav.MAVLink_unknown)
-
-
-class MavlinkDetector:
-    """What a MAVLink receiver of one link direction can tell from the bytes it got."""
-
-    def __init__(self) -> None:
-        self.mav = mav.MAVLink(None)
-        self.mav.robust_parsing = True
-        self.streams: dict[tuple[int, int], SeqStream] = {}
-        self.events = LinkEvents()
-        self.received = self.corrupted = 0
-
-    def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
-        """One delivered datagram; returns the sample time of an intact ODOMETRY in it."""
-        self.received += 1
-        p = self.mav
-        try:
-            msgs = p.parse_buffer(raw) or []
-        except (mav.MAVError, ValueError, IndexError):
-            msgs = None
-        if p.buf_len() > 0 or msgs is None:  # an incomplete frame: datagram ends, drop it
-            p.buf, p.buf_index = bytearray(), 0
-            p.expected_length = mav.HEADER_LEN_V1 + 2
-            msgs = None
-        # an unknown message id cannot be CRC-checked (no CRC_EXTRA): its header is unproven
-        good = [m for m in msgs or () if not isinstance(m, _UNPROVEN)]
-        bad = msgs is None or len(good) < len(msgs)
-        if bad or not good:
-            self.corrupted += 1
-            self.events.add("corrupted", t, 1)
-        for m in good:
-            key = (m.get_srcSystem(), m.get_srcComponent())
-            st = self.streams.get(key)
-            if st is None:
-                st = self.streams[key] = SeqStream()
-            st.see(m.get_seq(), t, self.events)
-        for m in good:
-            if m.get_type() == "ODOMETRY":
-                return m.time_usec * 1e-6
-        return None
-
-    def report(self) -> dict[str, Any]:
-        tot = {k: sum(s.report()[k] for s in self.streams.values())
-               for k in ("valid", "lost", "duplicated", "reordered")}
-        denom = tot["valid"] - tot["duplicated"] + tot["lost"]
-        return {"received": self.received, "corrupted": self.corrupted, **tot,
-                "dropped_est": max(0, tot["lost"] - self.corrupted),
-                "loss_ratio": tot["lost"] / denom if denom > 0 else None,
-                "receiver_errors": self.mav.total_receive_errors,
-                "streams": {f"{a}/{b}": s.report() for (a, b), s in self.streams.items()}}
-
-
-class CanDetector:
-    """What the receivers of one CAN direction can tell: the bus's CRC verdict on each frame
-    (a corrupted frame never reaches software; the record says `rx_ok` false) and the 8-bit
-    `Counter` of every message that sends one per period (SYNC, the commands, telemetry,
-    reference, heartbeats), decoded from the delivered bytes with the run's DBC. Status
-    frames echo the last command's counter, so they carry no sequence and are not counted."""
-
-    def __init__(self, dbc) -> None:
-        self.db = dbc
-        self.streams: dict[int, SeqStream] = {}
-        self.names: dict[int, str] = {}
-        self.events = LinkEvents()
-        self.received = self.corrupted = self.undecodable = 0
-
-    def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
-        self.received += 1
-        record = record or {}
-        if record.get("rx_ok") is False:
-            self.corrupted += 1
-            self.events.add("corrupted", t, 1)
-            return None
-        try:
-            msg = self.db.get_message_by_frame_id(int(record.get("msg_id", -1)))
-            sig = msg.decode(raw, decode_choices=False)
-        except (KeyError, ValueError, TypeError, IndexError):
-            self.undecodable += 1
-            return None
-        if "Counter" in sig and not msg.name.endswith("_STATUS"):
-            st = self.streams.get(msg.frame_id)
-            if st is None:
-                st = self.streams[msg.frame_id] = SeqStream()
-                self.names[msg.frame_id] = msg.name
-            st.see(int(sig["Counter"]) % 256, t, self.events)
-        return float(sig["SimTime"]) if msg.name == "SYNC" and "SimTime" in sig else None
-
-    def syncs(self) -> int:
-        """Intact SYNC frames received (what the controller had to answer)."""
-        return sum(s.valid - s.duplicated for i, s in self.streams.items()
-                   if self.names[i] == "SYNC")
-
-    def report(self, expected_answers: int | None = None) -> dict[str, Any]:
-        """With `expected_answers` (the SYNCs the controller received), a stream whose
-        counter echoes SYNC has lost what it lacks of that count; its own gaps are the
-        other direction's losses, not this one's."""
-        streams = {self.names[i]: s.report() for i, s in self.streams.items()}
-        if expected_answers is not None:
-            for name, r in streams.items():
-                if not name.endswith("_HEARTBEAT"):
-                    r["lost"] = max(0, expected_answers - (r["valid"] - r["duplicated"]))
-        tot = {k: sum(r[k] for r in streams.values())
-               for k in ("valid", "lost", "duplicated", "reordered")}
-        denom = tot["valid"] - tot["duplicated"] + tot["lost"]
-        return {"received": self.received, "corrupted": self.corrupted, **tot,
-                "dropped_est": tot["lost"],
-                "loss_ratio": tot["lost"] / denom if denom > 0 else None,
-                "receiver_errors": self.corrupted + self.undecodable, "streams": streams}
 
 
 # --- the pass -------------------------------------------------------------------------------
@@ -553,7 +355,7 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S) 
     scenario = _scenario(attachments.get(ls.ATTACHMENT_SCENARIO))
     # metadata comes before the first chunk in a run log; take the period from the scenario
     period = _period(scenario)
-    p = _Pass(period, _dbc(attachments))
+    p = _Pass(period, load_dbc(attachments))
     feed = p.feed
     for topic, log_ns, pub_ns, data in iter_raw(path, summary=summary):
         if p.period is None and summary.metadata.get(ls.METADATA_RUN):
@@ -562,17 +364,6 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S) 
                 p.samples = _Samples(p.period)
         feed(topic, log_ns, pub_ns, data)
     return _build(p, summary, scenario, rtf_windows)
-
-
-def _dbc(attachments: dict[str, bytes]):
-    """The DBC a CAN run attached, loaded with cantools (None for a MAVLink run)."""
-    for name, data in attachments.items():
-        if name.endswith(".dbc"):
-            import cantools
-
-            return cantools.database.load_string(data.decode(errors="replace"),
-                                                 database_format="dbc", strict=False)
-    return None
 
 
 def _scenario(text: bytes | None) -> dict[str, Any]:

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from matplotlib import image
 
-from testbench.audit.core import LinkEvents, SeqStream, audit_log
+from hil.seq_audit import LinkEvents, SeqStream
+from testbench.audit.core import audit_log
 from testbench.audit.plots import PLOTS
 from testbench.cli import main
 from tests.testbench.audit_synth import Impair, SynthConfig, write_log

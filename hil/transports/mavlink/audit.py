@@ -1,0 +1,74 @@
+"""The MAVLink audit detector: what a receiver of one link direction can tell from the bytes.
+
+Why in the transport: only MAVLink knows how a datagram parses and where its sequence
+counter is, so the audit (``testbench/audit``) gets link quality from here without
+importing pymavlink.
+
+Every delivered record is one datagram parsed by a pymavlink receiver (robust parsing;
+parser state reset between datagrams, as datagram boundaries are real). A datagram that
+yields a bad message, an unknown message id (its CRC cannot be checked) or nothing =
+corrupted. The ``seq`` of the valid messages, per (system, component), is unwrapped (8 bit,
+``hil.seq_audit.SeqStream``). A corrupted frame's seq is unknown, so it is lost in the seq
+stream: ``lost`` counts frames the receiver never got intact and ``dropped_est`` = lost -
+corrupted those that never arrived at all. loss_ratio = lost / (valid - duplicated + lost).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from hil.seq_audit import LinkEvents, SeqStream
+
+_UNPROVEN = (mav.MAVLink_bad_data, mav.MAVLink_unknown)
+
+
+class MavlinkDetector:
+    """What a MAVLink receiver of one link direction can tell from the bytes it got."""
+
+    def __init__(self) -> None:
+        self.mav = mav.MAVLink(None)
+        self.mav.robust_parsing = True
+        self.streams: dict[tuple[int, int], SeqStream] = {}
+        self.events = LinkEvents()
+        self.received = self.corrupted = 0
+
+    def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
+        """One delivered datagram; returns the sample time of an intact ODOMETRY in it."""
+        self.received += 1
+        p = self.mav
+        try:
+            msgs = p.parse_buffer(raw) or []
+        except (mav.MAVError, ValueError, IndexError):
+            msgs = None
+        if p.buf_len() > 0 or msgs is None:  # an incomplete frame: datagram ends, drop it
+            p.buf, p.buf_index = bytearray(), 0
+            p.expected_length = mav.HEADER_LEN_V1 + 2
+            msgs = None
+        # an unknown message id cannot be CRC-checked (no CRC_EXTRA): its header is unproven
+        good = [m for m in msgs or () if not isinstance(m, _UNPROVEN)]
+        bad = msgs is None or len(good) < len(msgs)
+        if bad or not good:
+            self.corrupted += 1
+            self.events.add("corrupted", t, 1)
+        for m in good:
+            key = (m.get_srcSystem(), m.get_srcComponent())
+            st = self.streams.get(key)
+            if st is None:
+                st = self.streams[key] = SeqStream()
+            st.see(m.get_seq(), t, self.events)
+        for m in good:
+            if m.get_type() == "ODOMETRY":
+                return m.time_usec * 1e-6
+        return None
+
+    def report(self) -> dict[str, Any]:
+        tot = {k: sum(s.report()[k] for s in self.streams.values())
+               for k in ("valid", "lost", "duplicated", "reordered")}
+        denom = tot["valid"] - tot["duplicated"] + tot["lost"]
+        return {"received": self.received, "corrupted": self.corrupted, **tot,
+                "dropped_est": max(0, tot["lost"] - self.corrupted),
+                "loss_ratio": tot["lost"] / denom if denom > 0 else None,
+                "receiver_errors": self.mav.total_receive_errors,
+                "streams": {f"{a}/{b}": s.report() for (a, b), s in self.streams.items()}}
