@@ -11,17 +11,19 @@ Definitions (``docs/audit.md`` has the long form):
   (simulation time) and of publish times (wall); nominal = their median; jitter =
   |inter-arrival - nominal|. Percentiles p50/p95/p99/max are exact (numpy over the float
   arrays of times; nothing else is kept per message).
-- Link quality, per direction, from the delivered bytes only, by the transport's detector
-  (``hil/transports/<name>/audit.py``). ``fate``, ``reason``, ``frame_id`` and ``copy`` are
-  never read (they are the truth tests check against); the one exception is the legacy
-  ``fate == "sent"`` of logs written before per-delivery records, read as delivered at send
-  time.
+- Link quality, per direction, from the delivered bytes only, by the run's transport's
+  detector (``hil/transports/<name>/audit.py``; the run metadata names the transport).
+  ``fate``, ``reason``, ``frame_id`` and ``copy`` are never read (they are the truth tests
+  check against); the one exception is the legacy ``fate == "sent"`` of logs written before
+  per-delivery records, read as delivered at send time.
+- Samples: the link records the plant port marked with ``sample_t`` (the frame the controller
+  answers), on to_controller, dropped ones included.
 - Latency sample -> applied command, from ``/plant/inputs``: sim = t - sample_t; wall =
-  applied ``wall_s`` - ``send_wall_s`` of the ODOMETRY with that ``time_usec``.
-- Deadline: a sample (an ODOMETRY offered on to_controller, dropped ones included) misses if
-  its command was applied later than sample_t + controller_period (1 us tolerance), or never
-  (not applied within the log and the log goes on at least a period after it). Samples still
-  open at the end of the log are ``pending_at_end``, not misses.
+  applied ``wall_s`` - ``send_wall_s`` of the sample frame with that ``sample_t``.
+- Deadline: a sample misses if its command was applied later than sample_t +
+  controller_period (1 us tolerance), or never (not applied within the log and the log goes
+  on at least a period after it). Samples still open at the end of the log are
+  ``pending_at_end``, not misses.
 - Realtime: ``/timing/step`` overruns and lateness; real-time factor over windows of W s of
   simulation time = (sim span) / (wall span) of the steps in each window.
 - Failsafe activations: ``failsafe_on`` events; each lasts until the next ``failsafe_off`` (or
@@ -36,17 +38,19 @@ import math
 import re
 import tomllib
 from array import array
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hil.errors import HilError
-from hil.transports.can.audit import CanDetector, load_dbc
-from hil.transports.mavlink.audit import MavlinkDetector
 from testbench.log import schemas as ls
 from testbench.log.reader import MAGIC, ReadSummary, iter_raw, read_attachments
+
+if TYPE_CHECKING:
+    from hil.transports.base import Detector
 
 DEADLINE_TOL_S = 1e-6  # times travel as integer microseconds
 FIRST_MISSES = 20
@@ -95,6 +99,47 @@ def interarrival(t: np.ndarray) -> dict[str, Any]:
     nominal = float(np.median(d)) if d.size else None
     return {"nominal_ms": nominal, "interarrival_ms": pct(d),
             "jitter_ms": pct(np.abs(d - nominal) if d.size else d)}
+
+
+# --- which detector reads the link -----------------------------------------------------------
+
+
+def run_transport(run: dict[str, Any], attachments: dict[str, bytes]) -> str:
+    """The run's transport: the run metadata says; a log written before it did is a CAN run
+    when it carries a DBC, else a MAVLink one."""
+    name = run.get("transport")
+    if name:
+        return str(name)
+    return "can" if any(n.endswith(".dbc") for n in attachments) else "mavlink"
+
+
+def _detector_factory(transport_name: str,
+                      attachments: dict[str, bytes]) -> Callable[[], Detector]:
+    """A factory of the transport's audit detectors (one per link direction)."""
+    # until hil.transports.get(name).detector lands: then the whole body is
+    # `return hil.transports.get(transport_name).detector(attachments)`
+    if transport_name == "mavlink":
+        from hil.transports.mavlink.audit import MavlinkDetector
+
+        return MavlinkDetector
+    if transport_name == "can":
+        from hil.transports.can.audit import CanDetector, load_dbc
+
+        dbc = load_dbc(attachments)
+        return lambda: CanDetector(dbc)
+    raise KeyError(transport_name)
+
+
+def _detectors_for(path: Path, run: dict[str, Any],
+                   attachments: dict[str, bytes]) -> tuple[Callable[[], Detector], bool]:
+    """The detector factory of the log's transport, and whether its link records predate
+    ``sample_t`` (no transport in the run metadata: the same change added both)."""
+    name = run_transport(run, attachments)
+    try:
+        factory = _detector_factory(name, attachments)
+    except (KeyError, ImportError) as e:
+        raise AuditInputError(f"audit: {path}: no audit for transport {name!r}") from e
+    return factory, "transport" not in run
 
 
 # --- the pass -------------------------------------------------------------------------------
@@ -178,15 +223,22 @@ def _num(data: bytes, pattern: re.Pattern[bytes]) -> float:
 
 _DECODED = frozenset((ls.TOPIC_PLANT_INPUTS, ls.TOPIC_CONTROLLER_TELEMETRY, ls.TOPIC_EVENTS))
 
+DetectorChoice = Callable[[], tuple[Callable[[], "Detector"], bool]]
+
 
 class _Pass:
     """State of the one streaming pass over the log."""
 
-    def __init__(self, period: float | None, dbc=None) -> None:
-        self.dbc = dbc  # a CAN run's DBC (attached to the log): its frames, its counters
+    def __init__(self, period: float | None, choose_detectors: DetectorChoice) -> None:
+        # asked at the first link record, when the run metadata has been read
+        self.choose_detectors = choose_detectors
+        self.new_detector: Callable[[], Detector] | None = None
+        self.spare: Detector | None = None  # never fed: empty reports, legacy sample marks
+        self.legacy_mark: Callable[[dict], float | None] | None = None
         self.times: dict[str, Times] = {}
         self.link_types: dict[str, dict[str, Times]] = {}
-        self.detectors: dict[str, MavlinkDetector] = {}
+        self.sample_times: dict[str, Times] = {}  # topic -> delivered sample frames
+        self.detectors: dict[str, Detector] = {}
         self.undelivered: dict[str, int] = {}
         self.ages: dict[str, array] = {}  # topic -> sample age at delivery, ms
         self.period = period
@@ -243,11 +295,12 @@ class _Pass:
         except ValueError:
             self.bad_json += 1
             return
-        fields = d.get("fields") or {}
-        if topic.endswith("/to_controller") and d.get("copy", 0) == 0:
-            usec = _sample_usec(d.get("msg_type"), fields)
-            if usec is not None:
-                self._sample(usec, d.get("send_t", log_ns / 1e9), d.get("send_wall_s", 0.0))
+        if self.new_detector is None:
+            self._choose_detectors()
+        sample_t = self._sample_t(d)
+        if sample_t is not None and topic.endswith("/to_controller") and d.get("copy", 0) == 0:
+            self._sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
+                         d.get("send_wall_s", 0.0))
         deliver_t = d.get("deliver_t")
         if deliver_t is None and d.get("fate") == "sent":  # legacy: no impairment layer
             deliver_t = d.get("send_t")
@@ -260,10 +313,14 @@ class _Pass:
         if mt is None:
             mt = by_type[d.get("msg_type", "?")] = Times()
         mt.add(log_ns, pub_ns)
+        if sample_t is not None:
+            st = self.sample_times.get(topic)
+            if st is None:
+                st = self.sample_times[topic] = Times()
+            st.add(log_ns, pub_ns)
         det = self.detectors.get(topic)
         if det is None:
-            det = self.detectors[topic] = (CanDetector(self.dbc) if self.dbc is not None
-                                           else MavlinkDetector())
+            det = self.detectors[topic] = self.new_detector()
         try:
             raw = _b64(d.get("raw") or "")
         except (ValueError, TypeError):
@@ -271,6 +328,19 @@ class _Pass:
         sampled = det.feed(deliver_t, raw, d)
         if sampled is not None:  # the sample's own timestamp says when it was taken
             self.ages.setdefault(topic, array("d")).append((deliver_t - sampled) * 1e3)
+
+    def _choose_detectors(self) -> None:
+        self.new_detector, legacy = self.choose_detectors()
+        self.spare = self.new_detector()
+        if legacy:  # records without sample_t: the transport may know its sample marker
+            self.legacy_mark = getattr(self.spare, "legacy_sample_t", None)
+
+    def _sample_t(self, d: dict[str, Any]) -> float | None:
+        """The sample time (s) of a frame the plant port marked as a sample, else None."""
+        if self.legacy_mark is not None:
+            return self.legacy_mark(d)
+        v = d.get("sample_t")
+        return float(v) if isinstance(v, int | float) else None
 
     def _sample(self, usec: int, send_t: float, send_wall: float) -> None:
         if self.samples is None:
@@ -319,15 +389,6 @@ class _Pass:
             self.rx[name] = value
 
 
-def _sample_usec(msg_type: str | None, fields: dict) -> int | None:
-    """The sample a frame marks, in µs: MAVLink ODOMETRY.time_usec, CAN SYNC.SimTime (s)."""
-    if msg_type == "ODOMETRY" and isinstance(fields.get("time_usec"), int):
-        return fields["time_usec"]
-    if msg_type == "SYNC" and isinstance(fields.get("SimTime"), int | float):
-        return int(round(fields["SimTime"] * 1e6))
-    return None
-
-
 def _float(v: Any) -> float:
     return float(v) if isinstance(v, (int, float)) else math.nan
 
@@ -355,7 +416,8 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S) 
     scenario = _scenario(attachments.get(ls.ATTACHMENT_SCENARIO))
     # metadata comes before the first chunk in a run log; take the period from the scenario
     period = _period(scenario)
-    p = _Pass(period, load_dbc(attachments))
+    p = _Pass(period, lambda: _detectors_for(
+        path, summary.metadata.get(ls.METADATA_RUN, {}), attachments))
     feed = p.feed
     for topic, log_ns, pub_ns, data in iter_raw(path, summary=summary):
         if p.period is None and summary.metadata.get(ls.METADATA_RUN):
@@ -449,24 +511,34 @@ def _link_report(p: _Pass, series: dict[str, Any]) -> dict[str, Any]:
         parsed = ls.parse_link_topic(topic) or ("?", "?")
         det = p.detectors.get(topic)
         rep: dict[str, Any] = {"link": parsed[0], "direction": parsed[1]}
-        if isinstance(det, CanDetector) and parsed[1] == "to_plant":
-            down = p.detectors.get(topic.replace("/to_plant", "/to_controller"))
-            rep.update(det.report(down.syncs() if isinstance(down, CanDetector) else None))
-        else:
-            rep.update(det.report() if det is not None else MavlinkDetector().report())
+        rep.update(_direction_report(p, topic, parsed[1]))
         rep["records_without_delivery"] = p.undelivered.get(topic, 0)
         if topic in p.ages:  # one-way delay: delivery time minus the sample's own timestamp
             rep["sample_age_ms"] = pct(np.frombuffer(p.ages[topic], dtype=float))
         rep["msg_types"] = {k: tm.stats() for k, tm in sorted(p.link_types.get(topic, {}).items())}
         out[topic] = rep
-        if det is not None:
-            series["link"][topic] = {k: (np.frombuffer(det.events.t[k], dtype=float),
-                                         np.frombuffer(det.events.n[k], dtype=np.int32))
-                                     for k in det.events.t}
-        odo = p.link_types.get(topic, {}).get("ODOMETRY")
-        if odo is not None and len(odo.log) > 2:
-            series["jitter"][f"{topic} ODOMETRY"] = _jitter_series(odo)
+        events = getattr(det, "events", None)  # the detector's LinkEvents, if it keeps them
+        if events is not None:
+            series["link"][topic] = {k: (np.frombuffer(events.t[k], dtype=float),
+                                         np.frombuffer(events.n[k], dtype=np.int32))
+                                     for k in events.t}
+        marked = p.sample_times.get(topic)
+        if marked is not None and len(marked.log) > 2:
+            series["jitter"][f"{topic} samples"] = _jitter_series(marked)
     return out
+
+
+def _direction_report(p: _Pass, topic: str, direction: str) -> dict[str, Any]:
+    """One direction's link quality from its detector. A detector that can judge the
+    answering direction (to_plant) against the samples' one has `report_against` (CAN: the
+    command counters echo the samples'); a direction with nothing delivered reports empty."""
+    det = p.detectors.get(topic)
+    if det is None:
+        return p.spare.report() if p.spare is not None else {}
+    against = getattr(det, "report_against", None)
+    if against is not None and direction == "to_plant":
+        return against(p.detectors.get(topic.replace("/to_plant", "/to_controller")))
+    return det.report()
 
 
 def _deadline(p: _Pass, pending: int) -> dict[str, Any]:

@@ -86,3 +86,18 @@ class CanDetector:
                 "dropped_est": tot["lost"],
                 "loss_ratio": tot["lost"] / denom if denom > 0 else None,
                 "receiver_errors": self.corrupted + self.undecodable, "streams": streams}
+
+    def report_against(self, samples: Any) -> dict[str, Any]:
+        """The report of the answering direction (to_plant), judged against the detector of
+        the direction that carried the samples: command counters echo SYNC, so what the
+        controller lacks of the SYNCs it received is lost here."""
+        return self.report(samples.syncs() if isinstance(samples, CanDetector) else None)
+
+    @staticmethod
+    def legacy_sample_t(record: dict) -> float | None:
+        """The sample a link record marks, for logs written before records carried
+        ``sample_t``: SYNC's ``SimTime`` (s). Not used on newer logs."""
+        sim_time = (record.get("fields") or {}).get("SimTime")
+        if record.get("msg_type") == "SYNC" and isinstance(sim_time, int | float):
+            return float(sim_time)
+        return None

@@ -72,3 +72,12 @@ class MavlinkDetector:
                 "loss_ratio": tot["lost"] / denom if denom > 0 else None,
                 "receiver_errors": self.mav.total_receive_errors,
                 "streams": {f"{a}/{b}": s.report() for (a, b), s in self.streams.items()}}
+
+    @staticmethod
+    def legacy_sample_t(record: dict) -> float | None:
+        """The sample a link record marks, for logs written before records carried
+        ``sample_t``: the ODOMETRY's ``time_usec`` (s). Not used on newer logs."""
+        usec = (record.get("fields") or {}).get("time_usec")
+        if record.get("msg_type") == "ODOMETRY" and isinstance(usec, int):
+            return usec * 1e-6
+        return None
