@@ -20,14 +20,12 @@ Definitions (``docs/audit.md`` has the long form):
   answers), on to_controller, dropped ones included.
 - Latency sample -> applied command, from ``/plant/inputs``: sim = t - sample_t; wall =
   applied ``wall_s`` - ``send_wall_s`` of the sample frame with that ``sample_t``.
-- Deadline: a sample misses if its command was applied later than sample_t +
-  controller_period (1 us tolerance), or never (not applied within the log and the log goes
-  on at least a period after it). Samples still open at the end of the log are
-  ``pending_at_end``, not misses.
+- Deadline (``samples.py``): a sample misses if its command was applied later than sample_t
+  + controller_period, or never.
 - Realtime: ``/timing/step`` overruns and lateness; real-time factor over windows of W s of
   simulation time = (sim span) / (wall span) of the steps in each window.
-- Failsafe activations: ``failsafe_on`` events; each lasts until the next ``failsafe_off`` (or
-  the end of the log, marked open).
+- Failsafe activations (``events.py``): ``failsafe_on`` events; each lasts until the next
+  ``failsafe_off`` (or the end of the log, marked open).
 """
 
 from __future__ import annotations
@@ -46,59 +44,20 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hil.errors import HilError
+from testbench.audit.events import event_counts, failsafe, fault_windows
+from testbench.audit.samples import SampleDeadlines
+from testbench.audit.stats import Times, finite, jitter_series, pct, rtf_series
 from testbench.log import schemas as ls
 from testbench.log.reader import MAGIC, ReadSummary, iter_raw, read_attachments
 
 if TYPE_CHECKING:
     from hil.transports.base import Detector
 
-DEADLINE_TOL_S = 1e-6  # times travel as integer microseconds
-FIRST_MISSES = 20
 RTF_WINDOWS_S = (1.0, 10.0)
 
 
 class AuditInputError(HilError):
     """The file cannot be audited at all (missing, not MCAP): one line, exit code 2."""
-
-
-def pct(values: Any) -> dict[str, float | int | None]:
-    """n, p50, p95, p99, max and mean of a float array (None when empty)."""
-    a = np.asarray(values, dtype=float)
-    if a.size == 0:
-        return {"n": 0, "p50": None, "p95": None, "p99": None, "max": None, "mean": None,
-                "std": None}
-    p50, p95, p99 = np.percentile(a, (50, 95, 99))
-    return {"n": int(a.size), "p50": float(p50), "p95": float(p95), "p99": float(p99),
-            "max": float(a.max()), "mean": float(a.mean()), "std": float(a.std())}
-
-
-class Times:
-    """Log and publish times of one channel (ns); the only per-message state kept."""
-
-    __slots__ = ("log", "pub")
-
-    def __init__(self) -> None:
-        self.log = array("q")
-        self.pub = array("q")
-
-    def add(self, log_ns: int, pub_ns: int) -> None:
-        self.log.append(log_ns)
-        self.pub.append(pub_ns)
-
-    def stats(self) -> dict[str, Any]:
-        lt = np.frombuffer(self.log, dtype=np.int64) / 1e9
-        pt = np.frombuffer(self.pub, dtype=np.int64) / 1e9
-        span = float(lt[-1] - lt[0]) if lt.size > 1 else 0.0
-        return {"count": int(lt.size), "rate_hz": (lt.size - 1) / span if span > 0 else None,
-                "sim": interarrival(lt), "wall": interarrival(pt)}
-
-
-def interarrival(t: np.ndarray) -> dict[str, Any]:
-    """Inter-arrival percentiles (ms) and jitter = |inter-arrival - median| (ms)."""
-    d = np.diff(t) * 1e3
-    nominal = float(np.median(d)) if d.size else None
-    return {"nominal_ms": nominal, "interarrival_ms": pct(d),
-            "jitter_ms": pct(np.abs(d - nominal) if d.size else d)}
 
 
 # --- which detector reads the link -----------------------------------------------------------
@@ -153,59 +112,6 @@ class Audit:
     series: dict[str, Any]
 
 
-class _Samples:
-    """Samples awaiting their command, bounded: old unanswered ones are settled as misses."""
-
-    def __init__(self, period: float) -> None:
-        self.period = period
-        self.horizon = max(50 * period, 5.0)
-        self.open: dict[int, tuple[float, float]] = {}  # usec -> (send_t, send_wall_s)
-        self.watermark = -1
-        self.count = self.late = self.never = self.matched = 0
-        self.first: list[dict[str, Any]] = []
-
-    def sample(self, usec: int, send_t: float, send_wall: float) -> None:
-        if usec <= self.watermark or usec in self.open:
-            return
-        self.open[usec] = (send_t, send_wall)
-        self.count += 1
-        while self.open:
-            old = next(iter(self.open))
-            if self.open[old][0] >= send_t - self.horizon:
-                break
-            self._never(old)
-
-    def _never(self, usec: int) -> None:
-        del self.open[usec]
-        self.watermark = max(self.watermark, usec)
-        self.never += 1
-        self._note(usec * 1e-6, "never", None)
-
-    def _note(self, sample_t: float, kind: str, latency_ms: float | None) -> None:
-        if len(self.first) < FIRST_MISSES:
-            self.first.append({"sample_t": sample_t, "kind": kind, "latency_ms": latency_ms})
-
-    def applied(self, usec: int, t: float, sample_t: float) -> float | None:
-        """A command applied at t; returns the matching sample's send wall time."""
-        entry = self.open.pop(usec, None)
-        if entry is None:
-            return None
-        self.matched += 1
-        if t - sample_t > self.period + DEADLINE_TOL_S:
-            self.late += 1
-            self._note(sample_t, "late", (t - sample_t) * 1e3)
-        return entry[1]
-
-    def finish(self, last_t: float) -> int:
-        pending = 0
-        for usec in list(self.open):
-            if self.open[usec][0] + self.period < last_t - DEADLINE_TOL_S:
-                self._never(usec)
-            else:
-                pending += 1
-        return pending
-
-
 _LATENESS = re.compile(rb'"lateness_ms":([^,}]+)')
 _STEP_MS = re.compile(rb'"step_wall_ms":([^,}]+)')
 
@@ -241,9 +147,7 @@ class _Pass:
         self.detectors: dict[str, Detector] = {}
         self.undelivered: dict[str, int] = {}
         self.ages: dict[str, array] = {}  # topic -> sample age at delivery, ms
-        self.period = period
-        self.samples: _Samples | None = _Samples(period) if period else None
-        self.early_samples: list[tuple[int, float, float]] = []  # before the period is known
+        self.samples = SampleDeadlines(period)
         self.f = {k: array("d") for k in ("lat_t", "lat_sim", "lat_wall", "lat_loop", "solve",
                                           "solve_t", "iters", "late_ms", "step_ms")}
         self.unmatched = self.failsafe_inputs = 0
@@ -299,8 +203,8 @@ class _Pass:
             self._choose_detectors()
         sample_t = self._sample_t(d)
         if sample_t is not None and topic.endswith("/to_controller") and d.get("copy", 0) == 0:
-            self._sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
-                         d.get("send_wall_s", 0.0))
+            self.samples.sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
+                                d.get("send_wall_s", 0.0))
         deliver_t = d.get("deliver_t")
         if deliver_t is None and d.get("fate") == "sent":  # legacy: no impairment layer
             deliver_t = d.get("send_t")
@@ -342,19 +246,6 @@ class _Pass:
         v = d.get("sample_t")
         return float(v) if isinstance(v, int | float) else None
 
-    def _sample(self, usec: int, send_t: float, send_wall: float) -> None:
-        if self.samples is None:
-            self.early_samples.append((usec, send_t, send_wall))
-            if len(self.early_samples) >= 3:  # period from the sample times themselves
-                u = sorted({s[0] for s in self.early_samples})
-                if len(u) >= 3:
-                    self.period = float(np.median(np.diff(u))) * 1e-6
-                    self.samples = _Samples(self.period)
-                    for s in self.early_samples:
-                        self.samples.sample(*s)
-            return
-        self.samples.sample(usec, send_t, send_wall)
-
     def _inputs(self, d: dict[str, Any]) -> None:
         if d.get("source", "controller") != "controller":
             self.failsafe_inputs += 1
@@ -366,9 +257,7 @@ class _Pass:
         f["lat_t"].append(t)
         f["lat_sim"].append((t - sample_t) * 1e3)
         f["lat_loop"].append(_float(d.get("latency_wall_ms")))
-        send_wall = None
-        if self.samples is not None:
-            send_wall = self.samples.applied(int(round(sample_t * 1e6)), t, sample_t)
+        send_wall = self.samples.applied(int(round(sample_t * 1e6)), t, sample_t)
         if send_wall is None:
             self.unmatched += 1
             f["lat_wall"].append(math.nan)
@@ -415,15 +304,13 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S) 
     attachments = read_attachments(path)
     scenario = _scenario(attachments.get(ls.ATTACHMENT_SCENARIO))
     # metadata comes before the first chunk in a run log; take the period from the scenario
-    period = _period(scenario)
-    p = _Pass(period, lambda: _detectors_for(
+    p = _Pass(_period(scenario), lambda: _detectors_for(
         path, summary.metadata.get(ls.METADATA_RUN, {}), attachments))
-    feed = p.feed
+    feed, deadlines = p.feed, p.samples
     for topic, log_ns, pub_ns, data in iter_raw(path, summary=summary):
-        if p.period is None and summary.metadata.get(ls.METADATA_RUN):
-            p.period = _float_or_none(summary.metadata[ls.METADATA_RUN].get("controller_period"))
-            if p.period:
-                p.samples = _Samples(p.period)
+        if deadlines.period is None and summary.metadata.get(ls.METADATA_RUN):
+            deadlines.use_period(_float_or_none(
+                summary.metadata[ls.METADATA_RUN].get("controller_period")))
         feed(topic, log_ns, pub_ns, data)
     return _build(p, summary, scenario, rtf_windows)
 
@@ -457,7 +344,7 @@ def _build(p: _Pass, summary: ReadSummary, scenario: dict[str, Any],
            rtf_windows: tuple[float, ...]) -> Audit:
     ends = [tm.log[-1] for tm in p.times.values() if len(tm.log)]
     last_t = max(ends) / 1e9 if ends else 0.0
-    pending = p.samples.finish(last_t) if p.samples is not None else 0
+    pending = p.samples.finish(last_t)
     f = {k: np.frombuffer(v, dtype=float) if len(v) else np.zeros(0) for k, v in p.f.items()}
     series: dict[str, Any] = {"latency_t": f["lat_t"], "latency_sim_ms": f["lat_sim"],
                               "latency_wall_ms": f["lat_wall"], "solve_t": f["solve_t"],
@@ -465,10 +352,11 @@ def _build(p: _Pass, summary: ReadSummary, scenario: dict[str, Any],
     channels = {topic: tm.stats() for topic, tm in sorted(p.times.items()) if len(tm.log)}
     for topic in (ls.TOPIC_PLANT_INPUTS,):
         if topic in p.times and len(p.times[topic].log) > 2:
-            series["jitter"][topic] = _jitter_series(p.times[topic])
+            series["jitter"][topic] = jitter_series(p.times[topic])
     link = _link_report(p, series)
-    windows = _fault_windows(scenario, p.events, last_t)
-    failsafe = _failsafe(p.events, last_t)
+    windows = fault_windows(scenario, p.events, last_t)
+    fs = failsafe(p.events, last_t)
+    loop_misses = sum(1 for e in p.events if e["kind"] == "deadline_miss")
     report = {
         "log": {"path": summary.path, "file_size": summary.file_size, "closed": summary.closed,
                 "truncated": summary.truncated, "skipped": list(summary.skipped),
@@ -478,31 +366,21 @@ def _build(p: _Pass, summary: ReadSummary, scenario: dict[str, Any],
         "sim_span_s": [summary.first_log_time_s, last_t],
         "channels": channels,
         "link": link,
-        "latency": {"sim_ms": pct(f["lat_sim"]), "wall_ms": pct(_finite(f["lat_wall"])),
-                    "loop_wall_ms": pct(_finite(f["lat_loop"])), "commands": int(f["lat_t"].size),
+        "latency": {"sim_ms": pct(f["lat_sim"]), "wall_ms": pct(finite(f["lat_wall"])),
+                    "loop_wall_ms": pct(finite(f["lat_loop"])), "commands": int(f["lat_t"].size),
                     "unmatched_commands": p.unmatched, "failsafe_inputs": p.failsafe_inputs},
-        "deadline": _deadline(p, pending),
-        "controller": {"solve_ms": pct(_finite(f["solve"])), "iters": pct(_finite(f["iters"])),
+        "deadline": p.samples.report(pending, loop_misses),
+        "controller": {"solve_ms": pct(finite(f["solve"])), "iters": pct(finite(f["iters"])),
                        "status_nonzero": int(p.status_nonzero), "telemetry": dict(p.telemetry),
                        "rx_frames": p.rx.get("rx_frames"), "rx_errors": p.rx.get("rx_errors")},
         "realtime": _realtime(p, f, rtf_windows, series),
-        "failsafe": failsafe,
-        "events": _event_counts(p.events),
+        "failsafe": fs,
+        "events": event_counts(p.events),
         "fault_windows": windows,
     }
     series["fault_windows"] = windows
-    series["failsafe_windows"] = [(a["t"], a["t"] + a["duration_s"]) for a in failsafe["list"]]
+    series["failsafe_windows"] = [(a["t"], a["t"] + a["duration_s"]) for a in fs["list"]]
     return Audit(report, series)
-
-
-def _finite(a: np.ndarray) -> np.ndarray:
-    return a[np.isfinite(a)]
-
-
-def _jitter_series(tm: Times) -> tuple[np.ndarray, np.ndarray]:
-    t = np.frombuffer(tm.log, dtype=np.int64) / 1e9
-    d = np.diff(t) * 1e3
-    return t[1:], np.abs(d - np.median(d))
 
 
 def _link_report(p: _Pass, series: dict[str, Any]) -> dict[str, Any]:
@@ -524,7 +402,7 @@ def _link_report(p: _Pass, series: dict[str, Any]) -> dict[str, Any]:
                                      for k in events.t}
         marked = p.sample_times.get(topic)
         if marked is not None and len(marked.log) > 2:
-            series["jitter"][f"{topic} samples"] = _jitter_series(marked)
+            series["jitter"][f"{topic} samples"] = jitter_series(marked)
     return out
 
 
@@ -539,21 +417,6 @@ def _direction_report(p: _Pass, topic: str, direction: str) -> dict[str, Any]:
     if against is not None and direction == "to_plant":
         return against(p.detectors.get(topic.replace("/to_plant", "/to_controller")))
     return det.report()
-
-
-def _deadline(p: _Pass, pending: int) -> dict[str, Any]:
-    s = p.samples
-    loop_events = sum(1 for e in p.events if e["kind"] == "deadline_miss")
-    if s is None:
-        return {"period_s": p.period, "samples": 0, "misses": 0, "late": 0, "never": 0,
-                "pending_at_end": 0, "ratio": None, "first": [], "loop_events": loop_events}
-    judged = s.count - pending
-    misses = s.late + s.never
-    return {"period_s": s.period, "samples": s.count, "misses": misses, "late": s.late,
-            "never": s.never, "pending_at_end": pending,
-            "ratio": misses / judged if judged > 0 else None,
-            "first": sorted(s.first, key=lambda m: m["sample_t"]),
-            "loop_events": loop_events}
 
 
 def _realtime(p: _Pass, f: dict[str, np.ndarray], windows: tuple[float, ...],
@@ -574,84 +437,5 @@ def _realtime(p: _Pass, f: dict[str, np.ndarray], windows: tuple[float, ...],
                         if val.size else {"windows": 0, "min": None, "max": None, "mean": None})
     return {"steps": p.steps, "overruns": p.overruns,
             "overrun_ratio": p.overruns / p.steps if p.steps else None,
-            "lateness_ms": pct(_finite(f["late_ms"])), "step_wall_ms": pct(_finite(f["step_ms"])),
+            "lateness_ms": pct(finite(f["late_ms"])), "step_wall_ms": pct(finite(f["step_ms"])),
             "rtf": rtf}
-
-
-def rtf_series(t: np.ndarray, wall: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
-    """Real-time factor per window of ``window`` s of simulation time (complete windows)."""
-    if t.size < 2 or window <= 0:
-        return np.zeros(0), np.zeros(0)
-    edges = np.arange(t[0], t[-1] + 1e-12, window)
-    idx = np.searchsorted(t, edges - 1e-9)
-    idx = idx[idx < t.size]
-    if idx.size < 2:
-        return np.zeros(0), np.zeros(0)
-    dt, dw = np.diff(t[idx]), np.diff(wall[idx])
-    ok = dw > 0
-    mid = (t[idx[:-1]] + t[idx[1:]]) / 2
-    return mid[ok], dt[ok] / dw[ok]
-
-
-def _event_counts(events: list[dict[str, Any]]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for e in events:
-        out[e["kind"]] = out.get(e["kind"], 0) + 1
-    return dict(sorted(out.items()))
-
-
-def _failsafe(events: list[dict[str, Any]], last_t: float) -> dict[str, Any]:
-    acts: list[dict[str, Any]] = []
-    on: float | None = None
-    for e in events:
-        if e["kind"] == "failsafe_on" and on is None:
-            on = float(e["t"])
-        elif e["kind"] == "failsafe_off" and on is not None:
-            acts.append({"t": on, "duration_s": float(e["t"]) - on, "open": False})
-            on = None
-    if on is not None:
-        acts.append({"t": on, "duration_s": max(0.0, last_t - on), "open": True})
-    return {"activations": len(acts), "total_s": sum(a["duration_s"] for a in acts),
-            "list": acts}
-
-
-_PAIRS = {"fault_start": ("fault_end", "fault"), "controller_pause": ("controller_resume",
-                                                                      "controller pause")}
-
-
-def _fault_windows(scenario: dict[str, Any], events: list[dict[str, Any]],
-                   last_t: float) -> list[dict[str, Any]]:
-    """Windows to shade: the scenario's outages, events and controller faults, and the
-    fault/pause events the run logged (a start without end lasts to the end of the log)."""
-    out: list[dict[str, Any]] = []
-    impair = ((scenario.get("link") or {}).get("impair") or {})
-    for direction, cfg in sorted(impair.items()) if isinstance(impair, dict) else ():
-        for w in (cfg or {}).get("outages", []) if isinstance(cfg, dict) else ():
-            if isinstance(w, list) and len(w) == 2:
-                out.append(_win(f"outage {direction}", w[0], w[1], "scenario"))
-    for key, label in (("events", "event"), ("controller_faults", "controller fault")):
-        for ev in scenario.get(key) or []:
-            if isinstance(ev, dict) and isinstance(ev.get("t"), (int, float)):
-                name = ev.get("kind") or ev.get("action") or label
-                dur = ev.get("duration")
-                end = ev["t"] + dur if isinstance(dur, (int, float)) else last_t
-                out.append(_win(f"{label}: {name}", ev["t"], end, "scenario"))
-    open_: dict[tuple[str, str], float] = {}
-    for e in events:
-        kind = e["kind"]
-        name = str(e["details"].get("name") or e["details"].get("fault") or "")
-        for start, (end, label) in _PAIRS.items():
-            if kind == start:
-                open_[(label, name)] = float(e["t"])
-            elif kind == end and (label, name) in open_:
-                out.append(_win(f"{label} {name}".strip(), open_.pop((label, name)), e["t"],
-                                "events"))
-        if kind == "controller_kill":
-            out.append(_win("controller kill", e["t"], last_t, "events"))
-    for (label, name), t0 in open_.items():
-        out.append(_win(f"{label} {name}".strip(), t0, last_t, "events"))
-    return sorted(out, key=lambda w: w["start"])
-
-
-def _win(label: str, start: float, end: float, source: str) -> dict[str, Any]:
-    return {"label": label, "start": float(start), "end": float(end), "source": source}
