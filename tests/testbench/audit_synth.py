@@ -4,8 +4,10 @@ A small seeded event simulation of one run: plant steps, ODOMETRY samples, a con
 answers the newest sample with telemetry and a command, both link directions through a seeded
 impairment (delay, jitter, loss, outages, reordering, duplication, bit flips), a failsafe, and
 the records written with ``RunLogWriter`` in the run-log format the audit reads. Real MAVLink
-frames (``hil.transports.mavlink.codec``); the truth is counted from what the impairment did, by
-frame id.
+frames (``hil.transports.mavlink.codec``), marked ``sample_t`` / ``answers`` as the MAVLink
+plant port describes them (``legacy_format`` writes the log as runs did before those fields and
+the run metadata's ``transport``); the truth is counted from what the impairment did, by frame
+id.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.plant_port import describe
 from testbench.log import schemas as ls
 from testbench.log.writer import RunLogWriter
 
@@ -52,6 +55,7 @@ class SynthConfig:
     p_overrun: float = 0.0
     flush_every_steps: int = 2000
     writer_chunk_size: int = 1 << 20
+    legacy_format: bool = False  # no sample_t / answers / transport: a log of older runs
 
 
 @dataclass
@@ -136,6 +140,12 @@ class _Sim:
         rec = {"link": LINK, "direction": direction, "msg_type": msg.get_type(),
                "msg_id": msg.get_msgId(), "seq": frame[4], "frame_id": fid, "copy": 0,
                "send_t": t, "send_wall_s": self.wall(t), "fields": mc.log_fields(msg)}
+        if not self.cfg.legacy_format:  # what the recorder writes of the port's description
+            meta = describe(msg)
+            if meta.get("is_sample"):
+                rec["sample_t"] = meta["sample_t"]
+            if "answers" in meta:
+                rec["answers"] = meta["answers"]
         active = t >= self.cfg.impair_from
         outage = active and any(a <= t < b for a, b in imp.outages)
         if outage or (active and rng.random() < imp.loss):
@@ -309,9 +319,11 @@ def write_log(path: Path, cfg: SynthConfig, scenario_toml: str = "",
     """Write a synthetic run log; ``closed=False`` leaves it like a killed run (no footer)."""
     w = RunLogWriter(path, flush_period_s=3600.0, background_flush=False,
                      chunk_size=cfg.writer_chunk_size)
-    w.metadata(ls.METADATA_RUN, {"scenario": "synthetic", "seed": cfg.seed, "clock": cfg.clock,
-                                 "controller_period": cfg.period, "plant_step": cfg.step,
-                                 "fmu": "none"})
+    run = {"scenario": "synthetic", "seed": cfg.seed, "clock": cfg.clock,
+           "controller_period": cfg.period, "plant_step": cfg.step, "fmu": "none"}
+    if not cfg.legacy_format:
+        run["transport"] = "mavlink"
+    w.metadata(ls.METADATA_RUN, run)
     if scenario_toml:
         w.attach(ls.ATTACHMENT_SCENARIO, scenario_toml.encode(), "application/toml")
     truth = _Sim(cfg, w).run()

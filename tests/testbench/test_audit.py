@@ -120,6 +120,32 @@ def test_realtime_overruns_and_rtf(tmp_path) -> None:
     assert rt["lateness_ms"]["p50"] > 0
 
 
+def test_logs_before_sample_marks_audit_the_same(tmp_path) -> None:
+    """A log written before link records carried sample_t (and the run metadata its
+    transport) gives the same audit: the transport's detector knows its sample marker."""
+    cfg = dict(duration=30.0, seed=8, to_controller=IMP, to_plant=IMP)
+    reports, jitter = [], []
+    for legacy in (False, True):
+        path = tmp_path / f"legacy_{legacy}.mcap"
+        write_log(path, SynthConfig(**cfg, legacy_format=legacy))
+        audit = audit_log(path)
+        assert (audit.report["run"].get("transport") is None) == legacy
+        reports.append(_without_wall({k: v for k, v in audit.report.items()
+                                      if k not in ("log", "run")}))
+        jitter.append({k: [a.tolist() for a in v] for k, v in audit.series["jitter"].items()})
+    assert reports[0]["deadline"]["samples"] > 250
+    assert reports[0] == reports[1]
+    assert "/link/mav0/to_controller samples" in jitter[0] and jitter[0] == jitter[1]
+
+
+def _without_wall(d):
+    """A report without publish-time statistics: MCAP publish times count from the Unix time
+    the writer started, so their float rounding differs from one file to the next."""
+    if isinstance(d, dict):
+        return {k: _without_wall(v) for k, v in d.items() if k != "wall"}
+    return d
+
+
 class TestSeqStream:
     def _feed(self, seqs, times=None) -> SeqStream:
         st, ev = SeqStream(), LinkEvents()
