@@ -10,7 +10,7 @@ import pytest
 from matplotlib import image
 
 from hil.seq_audit import LinkEvents, SeqStream
-from testbench.audit.core import audit_log
+from testbench.audit.core import audit_log, run_transport
 from testbench.audit.plots import PLOTS
 from testbench.cli import main
 from tests.testbench.audit_synth import Impair, SynthConfig, write_log
@@ -136,6 +136,14 @@ def test_logs_before_sample_marks_audit_the_same(tmp_path) -> None:
     assert reports[0]["deadline"]["samples"] > 250
     assert reports[0] == reports[1]
     assert "/link/mav0/to_controller samples" in jitter[0] and jitter[0] == jitter[1]
+
+
+def test_the_run_transport_picks_the_detector() -> None:
+    """The run metadata names the transport; older logs: CAN when a DBC is attached."""
+    assert run_transport({"transport": "can"}, {}) == "can"
+    assert run_transport({"transport": "mavlink"}, {"bus.dbc": b""}) == "mavlink"
+    assert run_transport({}, {"rov.dbc": b"", "scenario.toml": b""}) == "can"
+    assert run_transport({}, {"scenario.toml": b""}) == "mavlink"
 
 
 def _without_wall(d):
