@@ -50,7 +50,13 @@ class PlantSide:
 
 
 class Detector(Protocol):
-    """Reads one link direction's delivered frames back from the log (the audit)."""
+    """Reads one link direction's delivered frames back from the log (the audit).
+
+    Optional, looked up by name: `events` (the loss timeline for the plots),
+    `report_against(other)` (judge this direction against what the other one carried, as
+    CAN's commands against the SYNCs received) and `legacy_sample_t(record)` (the sample
+    time of a record written before link records carried `sample_t`).
+    """
 
     def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None: ...
     def report(self) -> dict[str, Any]: ...
