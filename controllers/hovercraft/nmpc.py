@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -103,10 +103,6 @@ class NmpcSettings:
         if problems:
             raise ValueError("invalid NmpcSettings: " + "; ".join(problems))
 
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        """Names of the settings (for scenario validation)."""
-        return tuple(f.name for f in fields(cls))
 
 
 class HovercraftNMPC:

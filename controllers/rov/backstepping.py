@@ -12,7 +12,7 @@ l(xi) (horizontal 3 DOF, G_p = G_d = I) in the Lyapunov contraction constraint.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -74,9 +74,6 @@ class BscSettings:
         if problems:
             raise ValueError("invalid BscSettings: " + "; ".join(problems))
 
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 class BacksteppingController:

@@ -22,7 +22,7 @@ once and reused for every axis and every receding re-plan.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -89,9 +89,6 @@ class BezierSettings:
         if problems:
             raise ValueError("invalid BezierSettings: " + "; ".join(problems))
 
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 class PiecewiseBezier:

@@ -22,7 +22,7 @@ mu in {x, y, z, psi}): the span of the start and end headings plus ``psi_margin`
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -66,9 +66,6 @@ class CorridorSettings:
         if problems:
             raise ValueError("invalid CorridorSettings: " + "; ".join(problems))
 
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 class DockingCorridor:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,9 +44,6 @@ class DepthPidSettings:
             g = tomllib.load(fh)["gains"]
         return cls(Kp=float(g["Kp"]), Ki=float(g["Ki"]), Kd=float(g["Kd"]), dt=dt)
 
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 class DepthPid:

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -110,9 +110,6 @@ class NmpcSettings:
         if problems:
             raise ValueError("invalid NmpcSettings: " + "; ".join(problems))
 
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 class RovNMPC:
@@ -209,8 +206,6 @@ class RovNMPC:
         self._w: np.ndarray | None = None
         self._thrust = np.zeros(NU)
         self._psi_prev: float | None = None
-        self.n_steps = self.n_lyap_active = self.n_lyap_relaxed = self.n_lyap_clipped = 0
-        self.n_fallback = 0
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """xi_d at t + k delta (k = 0..N, rows) and u_d = Theta_h^+ tau_d (same rows)."""
@@ -346,11 +341,6 @@ class RovNMPC:
             u = np.clip(U_SCALE * w[self._iu[0]], -self.umax, self.umax)
         lyap_val = float(row @ u)
         active = bool(s.lyapunov and np.isfinite(ub) and lyap_val >= ub - 1e-6 * self.umax)
-        self.n_steps += 1
-        self.n_fallback += int(fallback)
-        self.n_lyap_active += int(active)
-        self.n_lyap_relaxed += int(relaxed)
-        self.n_lyap_clipped += int(clipped)
         self._thrust = self._a_lag * self._thrust + (1.0 - self._a_lag) * u
         info = {"solve_ms": solve_ms, "status": status, "iters": iters,
                 "lyap_margin": ub - lyap_val, "lyap_active": active, "lyap_relaxed": relaxed,

@@ -24,7 +24,7 @@ goes to zero); after the arrival the reference holds the docking pose.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -70,9 +70,6 @@ class TrajectorySettings:
         """T_g = M * T_p = M * N * delta."""
         return self.M * self.N * self.delta
 
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 @dataclass
@@ -162,13 +159,12 @@ class RecedingTrajectory:
         self.history: list[Plan] = []
         self.n_replans = 0
         self.n_failed = 0
-        self.n_relaxed = 0
         self._next = 0  # index i of the next re-plan time i * T_g
 
     def reset(self) -> None:
         self.plan = None
         self.history.clear()
-        self.n_replans = self.n_failed = self.n_relaxed = 0
+        self.n_replans = self.n_failed = 0
         self._next = 0
 
     def start(self, t0: float, eta0: np.ndarray) -> None:
@@ -204,7 +200,6 @@ class RecedingTrajectory:
             if force:
                 raise RuntimeError(f"no feasible docking plan from {start[:, 0]} at t = {t}")
             return False
-        self.n_relaxed += int(new.corridor_relaxed)
         self.plan = new
         self.history.append(new)
         return True

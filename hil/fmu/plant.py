@@ -14,7 +14,6 @@ import math
 import shutil
 import tempfile
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import fmpy
@@ -32,12 +31,6 @@ _CAUSALITY = {
 REAL_TYPES = ("Real", "Float64", "Float32")
 LOG_LIMIT = 1000  # FMU log messages kept; later ones are counted, not stored
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
-
-
-@dataclass(frozen=True)
-class StepResult:
-    ok: bool
-    t: float
 
 
 def variable_unit(var) -> str:

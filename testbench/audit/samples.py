@@ -27,7 +27,7 @@ class PendingSamples:
         self.horizon = max(50 * period, 5.0)
         self.open: dict[int, tuple[float, float]] = {}  # usec -> (send_t, send_wall_s)
         self.watermark = -1
-        self.count = self.late = self.never = self.matched = 0
+        self.count = self.late = self.never = 0
         self.first: list[dict[str, Any]] = []
 
     def sample(self, usec: int, send_t: float, send_wall: float) -> None:
@@ -56,7 +56,6 @@ class PendingSamples:
         entry = self.open.pop(usec, None)
         if entry is None:
             return None
-        self.matched += 1
         if t - sample_t > self.period + DEADLINE_TOL_S:
             self.late += 1
             self._note(sample_t, "late", (t - sample_t) * 1e3)

@@ -159,7 +159,6 @@ class RunLogWriter:
         self._seq: list[int] = [0]  # per channel id (ids start at 1)
         self._dirty = False
         self._dirty_since = 0.0
-        self.flushes = 0
         self._writer.start(profile=profile, library=LIBRARY)
         self._flush_locked()  # header on disk before anything else
         self._stop = threading.Event()
@@ -306,7 +305,6 @@ class RunLogWriter:
             os.fsync(self._file.fileno())
         self._dirty = False
         self._last_flush = time.monotonic()
-        self.flushes += 1
 
     def _flush_loop(self) -> None:
         """Flush at latest ``flush_period_s`` after the oldest unflushed write."""

@@ -138,6 +138,7 @@ def _run(scenario, binding, plant, values, reference, out_dir, external, say) ->
                          with_metrics=False)
     result["transport"] = {"kind": binding.transport, **transport_stats}
     result["fmu_log"] = plant.log_messages
+    result["fmu_log_dropped"] = plant.log_dropped  # past LOG_LIMIT: counted, not kept
     result["fmu_warnings"] = plant.warnings
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     return RunOutcome(result, out_dir)

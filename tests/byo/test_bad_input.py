@@ -164,3 +164,4 @@ def test_dostep_error_carries_the_fmu_log(tmp_path, byo_fmus) -> None:
     reason = result["reasons"][0]
     assert "doStep failed at t = 0.200000 s" in reason, reason
     assert "pump pressure out of range: 12.5 bar" in reason, reason
+    assert result["fmu_log"] and result["fmu_log_dropped"] == 0  # under LOG_LIMIT: all kept

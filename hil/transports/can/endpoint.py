@@ -59,7 +59,6 @@ class CanControllerEndpoint(ControllerEndpoint):
                          idle_timeout, announce_period)
         self.state: dict[str, float] = {}
         self.status: dict[str, dict[str, float]] = {}  # newest thruster status by actuator
-        self.fallbacks = 0
         self._hb_counter = 0
 
     # -- receiving -----------------------------------------------------------------------
@@ -118,5 +117,4 @@ class CanControllerEndpoint(ControllerEndpoint):
         """No NAV frame of some signal yet: hold still, and say so in the telemetry."""
         if self.complete(sample):
             return step(sample.t, sample.signals)
-        self.fallbacks += 1
         return {}, {"solve_ms": 0.0, "status": STATUS_FALLBACK}

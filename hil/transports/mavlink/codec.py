@@ -20,7 +20,6 @@ CONTROLLER_COMPONENT = mav.MAV_COMP_ID_ONBOARD_COMPUTER
 # Signal names the ODOMETRY contract knows, in the field order of the message.
 POSE_SIGNALS = ("x", "y", "z", "phi", "theta", "psi")
 TWIST_SIGNALS = ("u", "v", "w", "p", "q", "r")
-ODOMETRY_SIGNALS = POSE_SIGNALS + TWIST_SIGNALS
 
 VEHICLE_TYPES = {
     "generic": mav.MAV_TYPE_GENERIC,
