@@ -132,21 +132,31 @@ class CanCodec:
         file = str(binding.path)
 
         def need(key: str, message: str, signals: list[tuple[str, str]]) -> None:
-            msg = self.db.get_message_by_name(message) if message in self._names() else None
-            if msg is None:
-                problems.append(Problem(file, key, message,
-                                        f"a message of {self.path} ({', '.join(self._names())})"))
-                return
-            have = {s.name for s in msg.signals}
-            for sub_key, sig in signals:
-                if sig not in have:
-                    problems.append(Problem(file, sub_key, sig,
-                                            f"a signal of {message} in {self.path} "
-                                            f"({', '.join(sorted(have))})"))
+            problems.extend(self._missing(file, key, message, signals))
 
         self._check_ref(need, "can.sync", binding.sync)
         if binding.telemetry is not None:
             self._check_ref(need, "can.telemetry", binding.telemetry)
+        self._check_signals(need, binding)
+        problems.extend(self._limit_problems(binding, file))
+        return problems
+
+    def _missing(self, file: str, key: str, message: str,
+                 signals: list[tuple[str, str]]) -> list[Problem]:
+        """The message, or else the listed signals of it, that the DBC does not have."""
+        msg = self.db.get_message_by_name(message) if message in self._names() else None
+        if msg is None:
+            return [Problem(file, key, message,
+                            f"a message of {self.path} ({', '.join(self._names())})")]
+        have = {s.name for s in msg.signals}
+        return [Problem(file, sub_key, sig,
+                        f"a signal of {message} in {self.path} ({', '.join(sorted(have))})")
+                for sub_key, sig in signals if sig not in have]
+
+    @staticmethod
+    def _check_signals(need, binding: CanBinding) -> None:
+        """Each bound signal's message and signal (and an actuator message's counter and
+        enable signals, and a status message) must be in the DBC."""
         for sig in binding.signals():
             key = f"signals.{sig.group}.{sig.name}"
             extra = [(f"{key}.signal", sig.signal)]
@@ -158,7 +168,11 @@ class CanCodec:
             need(f"{key}.message", sig.message, extra)
             if sig.status is not None:
                 need(f"{key}.status", sig.status, [])
-        for sig in binding.actuators.values():  # finite limits beyond the DBC range: a typo
+
+    def _limit_problems(self, binding: CanBinding, file: str) -> list[Problem]:
+        """Finite actuator limits beyond the DBC range: a typo."""
+        problems: list[Problem] = []
+        for sig in binding.actuators.values():
             if not all(math.isfinite(v) for v in sig.limits):
                 continue
             if sig.message in self._names() and sig.signal in {
