@@ -183,43 +183,52 @@ class CanPlantPort:
         sample with the thrusters whose command arrived (and any whose output a fault
         changed): a lost frame leaves that thruster's previous set-point."""
         self.bank.transitions(now)
-        applied: dict[str, float] | None = None
+        applied = _Once(lambda: self._applied(now))
         commands: dict[float, set[str]] = {}
         count = 0
         for copy in self.link.due_to_plant(now):
             count += 1
-            copy.meta["deliver_wall"] = time.monotonic()
-            d = self._rx.decode(copy.frame)
-            copy.meta["rx_ok"] = d is not None
-            self.link.observer("to_plant", copy)
+            d = self._receive(copy)
             if d is None:
                 continue
             if d.message in self.proto.command_msgs:
-                if applied is None:
-                    applied = self._applied(now)
-                name = self._command(now, d, applied)
+                name = self._command(now, d, applied())
                 if name is not None:
                     commands.setdefault(name[1], set()).add(name[0])
-                continue
-            values = self.proto.telemetry_values(d)
-            if values:
-                sample_t = self.sample_time(self.proto.counter_of(d))
-                if sample_t is None:
-                    self.unmatched[d.message] += 1
-                    continue
-                for tel_name, value in values.items():
-                    handle(Telemetry(sample_t, tel_name, value))
-            elif self.proto.heartbeat_state(d, "controller") is not None:
-                self.controller_seen = True
-                self.controller_state = int(self.proto.heartbeat_state(d, "controller"))
-        for node in self.bank.nodes:
-            if node.periodic_due(now) and node.alive(now):
-                if applied is None:
-                    applied = self._applied(now)
-                self._status(now, node, applied.get(node.name, node.output(now)))
+            else:
+                self._telemetry(d, handle)
+        self._periodic_status(now, applied)
         for sample_t in sorted(commands):
             handle(Command(sample_t, self._values(now, commands[sample_t])))
         return count
+
+    def _receive(self, copy) -> Decoded | None:
+        """Decode one delivered copy as the plant's nodes would and log it."""
+        copy.meta["deliver_wall"] = time.monotonic()
+        d = self._rx.decode(copy.frame)
+        copy.meta["rx_ok"] = d is not None
+        self.link.observer("to_plant", copy)
+        return d
+
+    def _telemetry(self, d: Decoded, handle: Handler) -> None:
+        """Hand a telemetry frame's values at its sample time; or note a heartbeat."""
+        values = self.proto.telemetry_values(d)
+        if values:
+            sample_t = self.sample_time(self.proto.counter_of(d))
+            if sample_t is None:
+                self.unmatched[d.message] += 1
+                return
+            for tel_name, value in values.items():
+                handle(Telemetry(sample_t, tel_name, value))
+        elif self.proto.heartbeat_state(d, "controller") is not None:
+            self.controller_seen = True
+            self.controller_state = int(self.proto.heartbeat_state(d, "controller"))
+
+    def _periodic_status(self, now: float, applied: _Once) -> None:
+        """Status frames of the live nodes whose period is due."""
+        for node in self.bank.nodes:
+            if node.periodic_due(now) and node.alive(now):
+                self._status(now, node, applied().get(node.name, node.output(now)))
 
     def _command(self, now: float, d: Decoded, applied: dict[str, float]
                  ) -> tuple[str, float] | None:
@@ -274,3 +283,16 @@ class CanPlantPort:
 
 def _seq(counter: int | None) -> int:
     return -1 if counter is None else int(counter)
+
+
+class _Once:
+    """A value made on first use, then kept (the FMU outputs: read at most once a delivery)."""
+
+    def __init__(self, make):
+        self._make = make
+        self._value = None
+
+    def __call__(self):
+        if self._value is None:
+            self._value = self._make()
+        return self._value
