@@ -36,9 +36,6 @@ from __future__ import annotations
 import copy
 import difflib
 import hashlib
-import itertools
-import math
-import re
 import tempfile
 import tomllib
 from dataclasses import dataclass, field
@@ -49,12 +46,12 @@ from typing import Any
 import tomli_w
 
 from hil.errors import ConfigError, Problem
+from testbench.campaign.matrix import Axis, matrix_axes, matrix_drafts, sanitise, value_label
 from testbench.scenario.impairments import IMPAIR_KEYS, JITTER_KEYS
 from testbench.scenario.schema import CRITERIA, load_scenario
 
 TOP_KEYS = {"name", "description", "base", "repeats", "set", "matrix", "criteria", "cases"}
 CASE_KEYS = {"id", "base", "set", "criteria"}
-AXIS_KEYS = {"key", "keys", "values", "labels", "name"}
 
 ANY = "*"  # a schema node that takes any key name
 LIST = "[]"  # a schema node that is an array (set whole, or index into the base's array)
@@ -76,21 +73,6 @@ SCENARIO_SCHEMA: dict[str, Any] = {
     "actuator_faults": LIST, "sensor_faults": LIST, "events": LIST, "controller_faults": LIST,
     "failsafe": {"timeout": None, "action": None, "command": {ANY: None}},
 }
-_SAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
-
-
-@dataclass(frozen=True)
-class Axis:
-    name: str
-    keys: tuple[str, ...]
-    values: tuple[Any, ...]
-    labels: tuple[str, ...]
-
-    def label_of(self, value: Any) -> str | None:
-        for v, lab in zip(self.values, self.labels, strict=True):
-            if v == value:
-                return lab
-        return None if value is None else value_label(value)
 
 
 @dataclass(frozen=True)
@@ -125,23 +107,6 @@ def hilbench_version() -> str:
         return metadata.version("hilbench")
     except metadata.PackageNotFoundError:
         return "unknown"
-
-
-def value_label(value: Any) -> str:
-    """A short, readable label of an axis value for case ids and tables."""
-    if isinstance(value, bool):
-        return str(value).lower()
-    if isinstance(value, float):
-        return f"{value:g}"
-    if isinstance(value, int | str):
-        return str(value)
-    return _SAFE.sub("-", tomli_w.dumps({"v": value})[4:].strip())[:40]
-
-
-def sanitise(text: str) -> str:
-    """A case id that is a safe file name on every system."""
-    out = _SAFE.sub("-", text).strip("-.")
-    return out[:120] or "case"
 
 
 def content_hash(text: str, seed: int) -> str:
@@ -283,6 +248,13 @@ class _Reader:
                 return None
         return path, self.bases[path]
 
+    def check(self, base: tuple[Path, dict], where: str, key: str, value: Any) -> bool:
+        """Is `key` a key of the base scenario (or a known scenario key)? Else a problem."""
+        expected = check_key(base[1], key) if key else "a non-empty dotted key"
+        if expected:
+            self.bad(where, key, f"{expected} (base scenario {base[0]})")
+        return not expected
+
     def table(self, doc: dict, key: str) -> dict:
         value = doc.get(key.rsplit(".", 1)[-1], {})
         if not isinstance(value, dict):
@@ -295,31 +267,15 @@ def load_campaign(path: str | Path) -> Campaign:
     """Parse, expand and validate; raises one ConfigError holding every problem."""
     path = Path(path)
     r = _Reader(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError([Problem(str(path), "(file)", None, "an existing campaign file")]) \
-            from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([Problem(str(path), "(syntax)", str(exc), "valid TOML")]) from None
+    doc = _read_campaign(path)
     for extra in sorted(set(doc) - TOP_KEYS):
         r.bad(extra, doc[extra], f"one of the campaign keys {sorted(TOP_KEYS)}")
-    name = doc.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        r.bad("name", name, "a non-empty string")
-        name = path.stem
-    repeats = doc.get("repeats", 1)
-    if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
-        r.bad("repeats", repeats, "an integer >= 1")
-        repeats = 1
+    name, repeats = _name_and_repeats(r, doc, path)
     base = r.base("base", doc["base"]) if "base" in doc else None
     common = flatten(r.table(doc, "set"))
     criteria = r.table(doc, "criteria")
-    axes, declared = _axes(r, doc, base)
-    raw = doc.get("cases", [])
-    if not isinstance(raw, list) or not all(isinstance(c, dict) for c in raw):
-        r.bad("cases", raw, "an array of tables ([[cases]])")
-        raw = []
+    axes, declared = matrix_axes(r, doc, base)
+    raw = _case_tables(r, doc)
     if not declared and not raw:
         r.bad("matrix", doc.get("matrix"), "at least one axis with values, or a [[cases]] entry")
     if axes and base is None:
@@ -327,14 +283,8 @@ def load_campaign(path: str | Path) -> Campaign:
     drafts: list[tuple[str, Path, dict, dict[str, Any], bool]] = []
     if base is not None and axes:
         for key, value in common.items():
-            _check(r, base, f"set.{key}", key, value)
-        for combo in itertools.product(*(range(len(a.values)) for a in axes)):
-            values = {}
-            for a, i in zip(axes, combo, strict=True):
-                for k in a.keys:
-                    values[k] = a.values[i]
-            cid = "_".join(f"{a.name}={a.labels[i]}" for a, i in zip(axes, combo, strict=True))
-            drafts.append((cid, base[0], {**common, **values}, criteria, False))
+            r.check(base, f"set.{key}", key, value)
+        drafts += matrix_drafts(base, axes, common, criteria)
     for i, c in enumerate(raw):
         draft = _explicit(r, i, c, base, common, criteria)
         if draft is not None:
@@ -344,71 +294,37 @@ def load_campaign(path: str | Path) -> Campaign:
                     axes=tuple(axes), cases=tuple(cases), repeats=repeats)
 
 
-def _check(r: _Reader, base: tuple[Path, dict], where: str, key: str, value: Any) -> bool:
-    expected = check_key(base[1], key) if key else "a non-empty dotted key"
-    if expected:
-        r.bad(where, key, f"{expected} (base scenario {base[0]})")
-    return not expected
+def _read_campaign(path: Path) -> dict:
+    """The campaign file's TOML; a missing or unparsable file is one ConfigError at once."""
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError([Problem(str(path), "(file)", None, "an existing campaign file")]) \
+            from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([Problem(str(path), "(syntax)", str(exc), "valid TOML")]) from None
 
 
-def _axes(r: _Reader, doc: dict, base: tuple[Path, dict] | None) -> tuple[list[Axis], bool]:
-    """The matrix's axes in file order, and whether any axis was declared at all."""
-    matrix = r.table(doc, "matrix")
-    axes: list[Axis] = []
-    entries: list[tuple[str, Any]] = []
+def _name_and_repeats(r: _Reader, doc: dict, path: Path) -> tuple[str, int]:
+    """The campaign's name (default: the file's stem) and its repeats (default 1)."""
+    name = doc.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        r.bad("name", name, "a non-empty string")
+        name = path.stem
+    repeats = doc.get("repeats", 1)
+    if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
+        r.bad("repeats", repeats, "an integer >= 1")
+        repeats = 1
+    return name, repeats
 
-    def walk(table: dict, prefix: str) -> None:
-        for k, v in table.items():
-            key = f"{prefix}.{k}" if prefix else str(k)
-            if isinstance(v, dict) and "values" not in v:
-                walk(v, key)
-            else:
-                entries.append((key, v))
 
-    walk(matrix, "")
-    for path, entry in entries:
-        where = f"matrix.{path}"
-        if isinstance(entry, list):
-            entry = {"key": path, "values": entry}
-        if not isinstance(entry, dict):
-            r.bad(where, entry, "a list of values, or a table with key/keys, values, labels")
-            continue
-        for extra in sorted(set(entry) - AXIS_KEYS):
-            r.bad(f"{where}.{extra}", entry[extra], f"one of the axis keys {sorted(AXIS_KEYS)}")
-        keys = entry.get("keys", [entry.get("key", path)])
-        if "key" in entry and "keys" in entry:
-            r.bad(where, entry, "either key or keys, not both")
-        if not isinstance(keys, list) or not keys or not all(isinstance(k, str) for k in keys):
-            r.bad(f"{where}.keys", keys, "a non-empty list of dotted scenario keys")
-            continue
-        values = entry.get("values")
-        if not isinstance(values, list) or not values:
-            r.bad(f"{where}.values", values, "a non-empty list of values (an empty axis "
-                  "makes an empty matrix)")
-            continue
-        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
-            r.bad(f"{where}.values", values, "finite numbers")
-        default = [value_label(v) if isinstance(v, int | float | str | bool) else str(i + 1)
-                   for i, v in enumerate(values)]
-        labels = entry.get("labels", default)
-        if (not isinstance(labels, list) or len(labels) != len(values)
-                or not all(isinstance(x, str) and x for x in labels)):
-            r.bad(f"{where}.labels", labels, f"{len(values)} non-empty strings, one per value")
-            labels = default
-        labels = [sanitise(x) for x in labels]
-        if len(set(labels)) != len(labels):
-            r.bad(f"{where}.labels", labels, "distinct labels (they make the case ids)")
-        name = entry.get("name", path.rsplit(".", 1)[-1])
-        name = sanitise(str(name))
-        if any(a.name == name for a in axes):
-            r.bad(where, name, "an axis name not used by another axis (give it a name)")
-        if base is not None:
-            ok = all([_check(r, base, f"{where}.key" if "keys" not in entry
-                             else f"{where}.keys", k, None) for k in keys])
-            if not ok:
-                continue
-        axes.append(Axis(name, tuple(keys), tuple(values), tuple(labels)))
-    return axes, bool(entries)
+def _case_tables(r: _Reader, doc: dict) -> list[dict]:
+    """The [[cases]] tables (none if the key is not an array of tables)."""
+    raw = doc.get("cases", [])
+    if not isinstance(raw, list) or not all(isinstance(c, dict) for c in raw):
+        r.bad("cases", raw, "an array of tables ([[cases]])")
+        raw = []
+    return raw
 
 
 def _explicit(r: _Reader, i: int, c: dict, base: tuple[Path, dict] | None,
@@ -431,7 +347,7 @@ def _explicit(r: _Reader, i: int, c: dict, base: tuple[Path, dict] | None,
         crit = {}
     merged = {**common, **values}
     for key, value in merged.items():
-        _check(r, own, f"{where}.set.{key}" if key in values else f"set.{key}", key, value)
+        r.check(own, f"{where}.set.{key}" if key in values else f"set.{key}", key, value)
     cid = c.get("id")
     if cid is None:
         cid = "_".join([own[0].stem] + [f"{k.rsplit('.', 1)[-1]}={value_label(v)}"
