@@ -40,9 +40,14 @@ _PAIRS = {"fault_start": ("fault_end", "fault"), "controller_pause": ("controlle
 
 
 def fault_windows(scenario: dict[str, Any], events: list[dict[str, Any]],
-                   last_t: float) -> list[dict[str, Any]]:
+                  last_t: float) -> list[dict[str, Any]]:
     """Windows to shade: the scenario's outages, events and controller faults, and the
     fault/pause events the run logged (a start without end lasts to the end of the log)."""
+    out = _scenario_windows(scenario, last_t) + _logged_windows(events, last_t)
+    return sorted(out, key=lambda w: w["start"])
+
+
+def _scenario_windows(scenario: dict[str, Any], last_t: float) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     impair = ((scenario.get("link") or {}).get("impair") or {})
     for direction, cfg in sorted(impair.items()) if isinstance(impair, dict) else ():
@@ -56,6 +61,11 @@ def fault_windows(scenario: dict[str, Any], events: list[dict[str, Any]],
                 dur = ev.get("duration")
                 end = ev["t"] + dur if isinstance(dur, (int, float)) else last_t
                 out.append(_win(f"{label}: {name}", ev["t"], end, "scenario"))
+    return out
+
+
+def _logged_windows(events: list[dict[str, Any]], last_t: float) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
     open_: dict[tuple[str, str], float] = {}
     for e in events:
         kind = e["kind"]
@@ -70,7 +80,7 @@ def fault_windows(scenario: dict[str, Any], events: list[dict[str, Any]],
             out.append(_win("controller kill", e["t"], last_t, "events"))
     for (label, name), t0 in open_.items():
         out.append(_win(f"{label} {name}".strip(), t0, last_t, "events"))
-    return sorted(out, key=lambda w: w["start"])
+    return out
 
 
 def _win(label: str, start: float, end: float, source: str) -> dict[str, Any]:
