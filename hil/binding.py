@@ -31,7 +31,9 @@ _KEYS = {
 
 @dataclass(frozen=True)
 class Signal:
-    """One bound signal; `scale` and `limits` only matter for actuators."""
+    """One bound signal, whatever the transport: `scale` and `limits` matter for actuators;
+    `channel` is MAVLink's index into HIL_ACTUATOR_CONTROLS; `message`, `signal` and
+    `status` are where a DBC carries it (CAN)."""
 
     name: str
     group: str
@@ -40,6 +42,14 @@ class Signal:
     channel: int = -1
     scale: float = 1.0
     limits: tuple[float, float] = (-math.inf, math.inf)
+    message: str = ""
+    signal: str = ""
+    status: str | None = None  # CAN actuators: the status message of the thruster node
+
+    def clip(self, value: float) -> float:
+        """Clip a physical value to the binding's limits."""
+        lo, hi = self.limits
+        return min(max(value, lo), hi)
 
     def to_physical(self, control: float) -> float:
         """Normalised command (-1..1) -> plant input, clipped to the binding's limits."""
@@ -143,13 +153,14 @@ def _parse_solver(file: str, table: object, problems: list[Problem]) -> SolverSe
                                 f"one of the keys {sorted(_SOLVER_KEYS)}"))
     out = SolverSettings()
     choices = {"interface": INTERFACES, "method": METHODS, "hold": HOLDS}
-    values: dict[str, object] = {}
+    names: dict[str, str] = {}
     for key, options in choices.items():
         value = table.get(key, getattr(out, key))
         if value not in options:
             problems.append(Problem(file, f"solver.{key}", value, f"one of {list(options)}"))
             value = getattr(out, key)
-        values[key] = value
+        names[key] = str(value)
+    numbers: dict[str, float] = {}
     for key in ("step", "rtol"):
         if key not in table:
             continue
@@ -158,8 +169,10 @@ def _parse_solver(file: str, table: object, problems: list[Problem]) -> SolverSe
                 or not math.isfinite(value) or value <= 0):
             problems.append(Problem(file, f"solver.{key}", value, "a positive number"))
             continue
-        values[key] = float(value)
-    return SolverSettings(**values)
+        numbers[key] = float(value)
+    return SolverSettings(interface=names["interface"], method=names["method"],
+                          hold=names["hold"], step=numbers.get("step"),
+                          rtol=numbers.get("rtol", out.rtol))
 
 
 def _parse_group(file: str, group: str, table: object, problems: list[Problem]) -> dict:

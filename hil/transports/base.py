@@ -32,7 +32,7 @@ class PlantContext:
     address: str  # from the scenario; "auto" asks the transport for a fresh one
     binding: Binding
     make_link: MakeLink
-    read_outputs: Callable[[list[str]], dict[str, float]]
+    read_outputs: Callable[[list[str]], list[float]]  # FMU outputs by name, in order
     event: Callable[..., None]  # (t, kind, message, **details) -> a /events record
     out_dir: Path
     options: dict[str, Any] = field(default_factory=dict)  # transport-specific scenario parts

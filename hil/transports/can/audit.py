@@ -7,7 +7,7 @@ link quality from here without importing cantools.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import cantools
 
@@ -21,8 +21,9 @@ def load_dbc(attachments: dict[str, bytes]) -> Database | None:
     """The DBC a CAN run attached to its log (``*.dbc``), loaded; None if there is none."""
     for name, data in attachments.items():
         if name.endswith(".dbc"):
-            return cantools.database.load_string(data.decode(errors="replace"),
-                                                 database_format="dbc", strict=False)
+            db = cantools.database.load_string(data.decode(errors="replace"),
+                                               database_format="dbc", strict=False)
+            return db if isinstance(db, cantools.database.can.Database) else None
     return None
 
 
@@ -53,7 +54,7 @@ class CanDetector:
             return None
         try:
             msg = self.db.get_message_by_frame_id(int(record.get("msg_id", -1)))
-            sig = msg.decode(raw, decode_choices=False)
+            sig = cast(dict[str, float], msg.decode(raw, decode_choices=False))
         except (KeyError, ValueError, TypeError, IndexError):
             self.undecodable += 1
             return None

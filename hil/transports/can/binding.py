@@ -14,30 +14,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.binding import Signal
 from hil.errors import ConfigError, Problem
 from hil.toml_file import read_toml
 
 DEFAULT_BITRATE = 1_000_000
 MAPPED_GROUPS = ("state", "actuators")
-
-
-@dataclass(frozen=True)
-class CanSignal:
-    """One binding signal carried in DBC `message`.`signal` (physical units, DBC scaling)."""
-
-    name: str
-    group: str  # "state" | "actuators"
-    var: str
-    message: str
-    signal: str
-    unit: str = ""
-    limits: tuple[float, float] = (-math.inf, math.inf)
-    status: str | None = None  # actuators: the status message of the thruster node
-
-    def clip(self, value: float) -> float:
-        """Clip a command to the binding's limits (physical units) before it is encoded."""
-        lo, hi = self.limits
-        return min(max(value, lo), hi)
 
 
 @dataclass(frozen=True)
@@ -59,10 +41,10 @@ class CanBinding:
     command_counter: str | None
     command_enable: str | None
     telemetry: MessageRef | None
-    state: dict[str, CanSignal]
-    actuators: dict[str, CanSignal]
+    state: dict[str, Signal]
+    actuators: dict[str, Signal]
 
-    def signals(self) -> list[CanSignal]:
+    def signals(self) -> list[Signal]:
         return [*self.state.values(), *self.actuators.values()]
 
 
@@ -143,7 +125,7 @@ def _message_ref(file: str, key: str, spec: object, problems: list[Problem],
 
 
 def _parse_group(file: str, group: str, table: object,
-                 problems: list[Problem]) -> dict[str, CanSignal]:
+                 problems: list[Problem]) -> dict[str, Signal]:
     if not isinstance(table, dict):
         problems.append(Problem(file, f"signals.{group}", table, "a table of signals"))
         return {}
@@ -161,8 +143,9 @@ def _parse_group(file: str, group: str, table: object,
             continue
         limits = _limits(file, key, spec.get("limits"), problems)
         status = _optional_name(file, f"{key}.status", spec.get("status"), problems)
-        out[sig_name] = CanSignal(sig_name, group, *found, unit=str(spec.get("unit", "")),
-                                  limits=limits, status=status)
+        var, message, signal = (str(v) for v in found)
+        out[sig_name] = Signal(sig_name, group, var, unit=str(spec.get("unit", "")),
+                               limits=limits, message=message, signal=signal, status=status)
     return out
 
 
@@ -177,7 +160,7 @@ def _limits(file: str, key: str, value: object, problems: list[Problem]) -> tupl
     return (float(value[0]), float(value[1]))
 
 
-def _check_unique(file: str, actuators: dict[str, CanSignal], problems: list[Problem]) -> None:
+def _check_unique(file: str, actuators: dict[str, Signal], problems: list[Problem]) -> None:
     """Two actuators in the same DBC signal would overwrite each other."""
     seen: dict[tuple[str, str], str] = {}
     for sig in actuators.values():

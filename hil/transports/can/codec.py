@@ -23,6 +23,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import cantools
 from cantools.database.can import Message
@@ -243,10 +244,12 @@ class CanCodec:
                                    f"{len(frame.data)} bytes, the DBC says {msg.length}")
             return None
         try:
-            values = msg.decode(frame.data, decode_choices=False, scaling=True)
+            decoded = msg.decode(frame.data, decode_choices=False, scaling=True)
         except (cantools.database.DecodeError, ValueError) as exc:
             self.rejections.reject("undecodable", msg.name, str(exc))
             return None
+        # a plain message decodes to numbers: no choices asked for, no multiplexed container
+        values = cast(dict[str, float], decoded)
         for name, value in values.items():
             lo, hi = self._ranges[(msg.name, name)]
             if not lo - 1e-9 * max(1.0, abs(lo)) <= value <= hi + 1e-9 * max(1.0, abs(hi)):
@@ -291,7 +294,7 @@ class CanProtocol:
 
     def sync_frame(self, counter: int, t: float) -> Frame:
         ref = self.binding.sync
-        values = {ref.counter: counter} if ref.counter else {}
+        values: dict[str, float] = {ref.counter: counter} if ref.counter else {}
         if ref.time:
             values[ref.time] = t
         return self.codec.encode(ref.message, values)

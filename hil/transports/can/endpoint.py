@@ -83,7 +83,9 @@ class CanControllerEndpoint(ControllerEndpoint):
         b = self.session.can
         if d.message == b.sync.message:
             t = d.signals[b.sync.time] if b.sync.time else float(self.samples_answered)
-            return CanSample(t, int(d.signals[b.sync.counter]), dict(self.state))
+            counter = b.sync.counter
+            assert counter is not None  # the binding loader requires SYNC's counter
+            return CanSample(t, int(d.signals[counter]), dict(self.state))
         if d.message in self.proto.state_msgs:
             self.state.update(self.proto.state_values(d))
         elif d.message in self.proto.status_msgs:

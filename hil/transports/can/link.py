@@ -202,8 +202,12 @@ class BusLoad:
 
     def report(self, duration: float | None = None) -> dict:
         """Totals and loads; the mean is over `duration` (default: first to last frame)."""
-        span = duration if duration is not None else (
-            (self.last - self.first) if self.first is not None else 0.0)
+        if duration is not None:
+            span = duration
+        elif self.first is not None and self.last is not None:
+            span = self.last - self.first
+        else:
+            span = 0.0
         mean = self.bits / (self.bitrate * span) if span > 0 else 0.0
         return {"bitrate": self.bitrate, "window_s": self.window, "frames": self.frames,
                 "bits": self.bits, "duration_s": span, "mean_load": mean,

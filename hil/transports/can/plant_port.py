@@ -222,7 +222,7 @@ class CanPlantPort:
                 handle(Telemetry(sample_t, tel_name, value))
         elif self.proto.heartbeat_state(d, "controller") is not None:
             self.controller_seen = True
-            self.controller_state = int(self.proto.heartbeat_state(d, "controller"))
+            self.controller_state = self.proto.heartbeat_state(d, "controller")
 
     def _periodic_status(self, now: float, applied: _Once) -> None:
         """Status frames of the live nodes whose period is due."""
@@ -260,8 +260,9 @@ class CanPlantPort:
         """The thrust each thruster gives now (the FMU's outputs, read once per delivery);
         empty without `read_outputs`: then a node reports its own output."""
         names = [s.name for s in self._actuators]
-        if self._read_outputs is not None and all(self._applied_vars):
-            return dict(zip(names, self._read_outputs(list(self._applied_vars)), strict=True))
+        wanted = [v for v in self._applied_vars if v]
+        if self._read_outputs is not None and len(wanted) == len(names):
+            return dict(zip(names, self._read_outputs(wanted), strict=True))
         return {}
 
     def _status(self, now: float, node: ThrusterNode, applied: float) -> None:
