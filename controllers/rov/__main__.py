@@ -121,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ctrl = DockingController(args.controller, args.period, args.t_dock, args.depth,
                                  args.depth_gains, args.solver, STARTS[args.scenario])
-        endpoint = CanControllerEndpoint(args.link, args.binding, args.idle_timeout)
+        endpoint = CanControllerEndpoint(args.link, args.binding, args.idle_timeout,
+                                         period=args.period)
     except (ValueError, OSError, KeyError, HilError) as exc:
         print(f"controllers.rov: {exc}", file=sys.stderr)
         return 2

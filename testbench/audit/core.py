@@ -136,6 +136,7 @@ class _Pass:
         self.sample_times: dict[str, Times] = {}  # topic -> delivered sample frames
         self.detectors: dict[str, Detector] = {}
         self.undelivered: dict[str, int] = {}
+        self.refused: dict[str, dict[str, int]] = {}  # topic -> reason -> frames the bus refused
         self.ages: dict[str, array] = {}  # topic -> sample age at delivery, ms
         self.samples = SampleDeadlines(period)
         self.f = {k: array("d") for k in ("lat_t", "lat_sim", "lat_wall", "lat_loop", "solve",
@@ -183,6 +184,27 @@ class _Pass:
         self.f["late_ms"].append(_num(data, _LATENESS))
         self.f["step_ms"].append(_num(data, _STEP_MS))
 
+    def _times(self, topic: str, tm: Times, log_ns: int, pub_ns: int, d: dict[str, Any],
+               is_sample: bool) -> None:
+        """Arrival times of a delivered frame: the direction's, its type's, its samples'."""
+        tm.add(log_ns, pub_ns)
+        by_type = self.link_types.setdefault(topic, {})
+        mt = by_type.get(d.get("msg_type", "?"))
+        if mt is None:
+            mt = by_type[d.get("msg_type", "?")] = Times()
+        mt.add(log_ns, pub_ns)
+        if is_sample:
+            st = self.sample_times.get(topic)
+            if st is None:
+                st = self.sample_times[topic] = Times()
+            st.add(log_ns, pub_ns)
+
+    def _refused(self, topic: str, d: dict[str, Any]) -> None:
+        """A frame the receiving bus refused (foreign sender, malformed): by reason."""
+        by = self.refused.setdefault(topic, {})
+        kind = str(d.get("reason", "")).partition(":")[0] or "unknown"
+        by[kind] = by.get(kind, 0) + 1
+
     def _link(self, topic: str, tm: Times, log_ns: int, pub_ns: int, data: bytes) -> None:
         try:
             d = json.loads(data)
@@ -195,23 +217,16 @@ class _Pass:
         if sample_t is not None and topic.endswith("/to_controller") and d.get("copy", 0) == 0:
             self.samples.sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
                                 d.get("send_wall_s", 0.0))
+        if d.get("fate") == "rejected":
+            self._refused(topic, d)
+            return
         deliver_t = d.get("deliver_t")
         if deliver_t is None and d.get("fate") == "sent":  # legacy: no impairment layer
             deliver_t = d.get("send_t")
         if deliver_t is None:
             self.undelivered[topic] = self.undelivered.get(topic, 0) + 1
             return
-        tm.add(log_ns, pub_ns)
-        by_type = self.link_types.setdefault(topic, {})
-        mt = by_type.get(d.get("msg_type", "?"))
-        if mt is None:
-            mt = by_type[d.get("msg_type", "?")] = Times()
-        mt.add(log_ns, pub_ns)
-        if sample_t is not None:
-            st = self.sample_times.get(topic)
-            if st is None:
-                st = self.sample_times[topic] = Times()
-            st.add(log_ns, pub_ns)
+        self._times(topic, tm, log_ns, pub_ns, d, sample_t is not None)
         det = self.detectors.get(topic)
         if det is None:
             det = self.detectors[topic] = self.new_detector()
@@ -375,12 +390,13 @@ def _build(p: _Pass, summary: ReadSummary, scenario: dict[str, Any],
 
 def _link_report(p: _Pass, series: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for topic in sorted(set(p.detectors) | set(p.undelivered)):
+    for topic in sorted(set(p.detectors) | set(p.undelivered) | set(p.refused)):
         parsed = ls.parse_link_topic(topic) or ("?", "?")
         det = p.detectors.get(topic)
         rep: dict[str, Any] = {"link": parsed[0], "direction": parsed[1]}
         rep.update(_direction_report(p, topic, parsed[1]))
         rep["records_without_delivery"] = p.undelivered.get(topic, 0)
+        rep["refused"] = dict(sorted(p.refused.get(topic, {}).items()))
         if topic in p.ages:  # one-way delay: delivery time minus the sample's own timestamp
             rep["sample_age_ms"] = pct(np.frombuffer(p.ages[topic], dtype=float))
         rep["msg_types"] = {k: tm.stats() for k, tm in sorted(p.link_types.get(topic, {}).items())}

@@ -47,6 +47,11 @@ def _p(block: dict[str, Any] | None) -> str:
     return "/".join(_f(block.get(k)) for k in PCT_KEYS)
 
 
+def _refused(by_reason: dict[str, int]) -> str:
+    """Frames the receiving bus refused, by reason (foreign sender, malformed)."""
+    return ", ".join(f"{n} {reason}" for reason, n in by_reason.items()) or "0"
+
+
 def _table(title: str, header: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
     if not rows:
         return []
@@ -77,10 +82,11 @@ def format_table(r: dict[str, Any]) -> str:
                      for mt, v in lk["msg_types"].items()])
     out += _table("link quality (from delivered bytes: sequence counters and CRC)",
                   ("direction", "received", "corrupted", "lost", "dup", "reordered",
-                   "loss ratio", "not delivered"),
+                   "loss ratio", "not delivered", "refused"),
                   [(k, _f(v["received"]), _f(v["corrupted"]), _f(v["lost"]),
                     _f(v["duplicated"]), _f(v["reordered"]), _f(v["loss_ratio"]),
-                    _f(v["records_without_delivery"])) for k, v in r["link"].items()])
+                    _f(v["records_without_delivery"]), _refused(v.get("refused", {})))
+                   for k, v in r["link"].items()])
     lat, dl, co, rt = r["latency"], r["deadline"], r["controller"], r["realtime"]
     rows = [("latency sim ms", _p(lat["sim_ms"]) + f"  ({lat['commands']} commands)"),
             ("latency wall ms", _p(lat["wall_ms"])),

@@ -7,6 +7,7 @@ session keys (`session`), plant side with emulated thruster nodes (`plant_port`,
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -50,7 +51,9 @@ class CanTransport:
         """A bus whose load is counted on the link's clock (sim time in lockstep), the
         thruster nodes of the scenario (`options`: node_settings, thruster_faults), and a
         candump log of every frame (`can.log`) when it closes."""
+        from hil.impair import Copy
         from hil.impaired_link import ImpairedLink
+        from hil.link import Frame
         from hil.transports.base import PlantSide
         from hil.transports.can.codec import CanCodec
         from hil.transports.can.link import CanAddress, CanLink
@@ -59,9 +62,20 @@ class CanTransport:
         session = ctx.binding.transport_binding
         address = CanAddress.fresh() if ctx.address == "auto" else CanAddress.parse(ctx.address)
         holder: list[ImpairedLink] = []
+
+        def refused(frame: Frame, reason: str, detail: str) -> None:
+            """A frame the bus refused (foreign sender, bad frame) goes into the log too."""
+            if holder:
+                meta = {"msg_type": f"0x{frame.can_id:03X}" if frame.can_id is not None
+                        else "UNDECODABLE", "msg_id": frame.can_id or -1, "seq": -1,
+                        "fields": {}}
+                holder[0].observer("to_plant", Copy(
+                    frame, holder[0].time(), None, "rejected", -1, reason=f"{reason}: {detail}",
+                    send_wall=time.monotonic(), meta=meta))
+
         bus = CanLink(address, expected=CanCodec(session.can.dbc).frame_lengths(),
                       bitrate=session.can.bitrate, record=True,
-                      clock=lambda: holder[0].time() if holder else 0.0)
+                      clock=lambda: holder[0].time() if holder else 0.0, on_reject=refused)
         link = ctx.make_link(bus, True)  # the impairment layer plays the bus's CRC
         holder.append(link)
         try:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from hil.endpoint import ControllerEndpoint, StepFn
 from hil.link import Frame
+from hil.transports.can.codec import COUNTER_MODULO
 from hil.transports.can.link import CanLink
 from hil.transports.can.session import (
     CTRL_ACTIVE,
@@ -36,6 +37,7 @@ __all__ = ["CanControllerEndpoint", "CanSample", "StepFn"]
 # names ref_x, ref_y, ref_z, ref_psi go into the reference frames, the rest into
 # CTRL_TELEMETRY (solve_ms, status, iters)
 REFERENCE_PREFIX = "ref_"
+MAX_SYNC_GAP_S = 60.0  # of simulated time between two SYNCs the controller accepts
 
 
 @dataclass
@@ -51,7 +53,8 @@ class CanControllerEndpoint(ControllerEndpoint):
     what = "SYNC"
 
     def __init__(self, link: str, binding: str | Path, idle_timeout: float = 30.0,
-                 announce_period: float = 0.2) -> None:
+                 announce_period: float = 0.2, period: float | None = None,
+                 max_gap: float = MAX_SYNC_GAP_S) -> None:
         self.session = load_session_binding(binding)
         self.proto = SessionProtocol(self.session)
         super().__init__(CanLink(link, expected=self.proto.codec.frame_lengths(),
@@ -59,6 +62,9 @@ class CanControllerEndpoint(ControllerEndpoint):
                          idle_timeout, announce_period)
         self.state: dict[str, float] = {}
         self.status: dict[str, dict[str, float]] = {}  # newest thruster status by actuator
+        self.period, self.max_gap = period, max_gap
+        self.sync_rejected = 0  # SYNCs whose time does not follow from the last one
+        self._last_sync: tuple[int, float] | None = None  # (counter, SimTime)
         self._hb_counter = 0
 
     # -- receiving -----------------------------------------------------------------------
@@ -85,7 +91,8 @@ class CanControllerEndpoint(ControllerEndpoint):
             t = d.signals[b.sync.time] if b.sync.time else float(self.samples_answered)
             counter = b.sync.counter
             assert counter is not None  # the binding loader requires SYNC's counter
-            return CanSample(t, int(d.signals[counter]), dict(self.state))
+            sample = CanSample(t, int(d.signals[counter]), dict(self.state))
+            return sample if self._plausible(sample) else None
         if d.message in self.proto.state_msgs:
             self.state.update(self.proto.state_values(d))
         elif d.message in self.proto.status_msgs:
@@ -93,6 +100,24 @@ class CanControllerEndpoint(ControllerEndpoint):
         elif self.proto.heartbeat_state(d, "plant") == PLANT_POWEROFF:
             self._plant_poweroff()
         return None
+
+    def _plausible(self, sample: CanSample) -> bool:
+        """A SYNC follows from the last one: its time advanced by as many periods as its
+        counter did (mod 256, so lost SYNCs are fine), and by at most `max_gap`. One that
+        jumps (a forged SimTime = 1000 s) would make every later sample look old."""
+        last, self._last_sync = self._last_sync, (sample.counter, sample.t)
+        if last is None or self.period is None:
+            return True
+        dt = sample.t - last[1]
+        steps = round(dt / self.period)
+        if (dt == 0.0 and sample.counter == last[0]) or (
+                0.0 < dt <= self.max_gap and steps % COUNTER_MODULO
+                == (sample.counter - last[0]) % COUNTER_MODULO
+                and abs(dt - steps * self.period) < 0.5 * self.period):
+            return True
+        self._last_sync = last  # keep judging against the last plausible SYNC
+        self.sync_rejected += 1
+        return False
 
     # -- answering -----------------------------------------------------------------------
 

@@ -35,6 +35,7 @@ import can
 
 from hil.errors import LinkError
 from hil.link import Frame, Link
+from hil.transports.can.local_bus import HostLocalMulticastBus
 
 log = logging.getLogger(__name__)
 
@@ -242,14 +243,25 @@ class Rejections:
 # ---------------------------------------------------------------- the link
 
 
+# (frame, reason, detail) of a frame the link refused, for the run's log
+RejectHook = Callable[[Frame, str, str], None]
+
+
 class CanLink(Link):
     """One node on a CAN bus. `expected` maps each accepted CAN ID to its length (from the
-    DBC, `CanCodec.frame_lengths()`); None accepts every classic frame."""
+    DBC, `CanCodec.frame_lengths()`); None accepts every classic frame.
+
+    On udp_multicast a link with `one_peer` (the default) talks to one other node: the first
+    node it hears becomes its peer, and frames from any other sender are refused as
+    `foreign` (a spoofer on the group cannot reach the plant's actuators or stop the
+    controller). `on_reject` hears every refused frame.
+    """
 
     def __init__(self, address: CanAddress | str, *, expected: Mapping[int, int] | None = None,
                  bitrate: int = DEFAULT_BITRATE, window: float = 1.0,
                  clock: Callable[[], float] = time.monotonic, record: bool = True,
-                 log_channel: str | None = None) -> None:
+                 log_channel: str | None = None, one_peer: bool = True,
+                 on_reject: RejectHook | None = None) -> None:
         super().__init__()
         self._closed = True  # until the bus is open: no warning from __del__ on failure
         self.address = CanAddress.parse(address) if isinstance(address, str) else address
@@ -261,12 +273,17 @@ class CanLink(Link):
         self._record = record
         self._frames: list[can.Message] = []
         self._tag = f"n{os.getpid()}x{secrets.token_hex(4)}"
+        self.one_peer = one_peer and self.address.interface == "udp_multicast"
+        self.peer: str | None = None  # the other node's tag, once heard
+        self.on_reject = on_reject
         self.log_channel = log_channel or (
             self.address.channel if self.address.interface == "socketcan" else "can0")
         self._bus = self._open()
         self._closed = False
 
     def _open(self) -> can.BusABC:
+        """An interface-local group gets the bus bound to the group (no unicast from the LAN
+        gets in); a group named wider on purpose gets python-can's own udp_multicast."""
         a = self.address
         kwargs: dict = {"interface": a.interface, "channel": a.channel}
         if a.interface == "udp_multicast":
@@ -274,6 +291,8 @@ class CanLink(Link):
         elif a.interface == "socketcan":
             kwargs |= {"fd": False}
         try:
+            if a.interface == "udp_multicast" and a.host_local and a.port is not None:
+                return HostLocalMulticastBus(a.channel, a.port)
             return can.Bus(**kwargs)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             cause = exc.__cause__ or exc
@@ -311,7 +330,7 @@ class CanLink(Link):
             try:
                 msg = self._bus.recv(left)
             except can.CanOperationError as exc:  # e.g. an undecodable datagram on the port
-                self.rejections.reject("undecodable", "-", str(exc))
+                self._reject(None, "undecodable", "-", str(exc))
                 msg = None
                 if deadline is None:
                     continue
@@ -329,20 +348,34 @@ class CanLink(Link):
         if self.address.interface == "udp_multicast" and msg.channel == self._tag:
             return None  # our own frame, looped back by multicast
         key = f"0x{msg.arbitration_id:03X}"
+        if self.one_peer:
+            sender = str(msg.channel)
+            if self.peer is None:
+                self.peer = sender
+            elif sender != self.peer:
+                self._reject(msg, "foreign", key, f"from {sender!r}, the peer is {self.peer!r}")
+                return None
         if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
             kind = "error" if msg.is_error_frame else "remote" if msg.is_remote_frame else "fd"
-            self.rejections.reject(f"{kind}_frame", key, f"{kind} frame, not a classic data frame")
+            self._reject(msg, f"{kind}_frame", key, f"{kind} frame, not a classic data frame")
             return None
         if self.expected is not None:
             if msg.arbitration_id not in self.expected:
-                self.rejections.reject("unknown_id", key, "ID not in the DBC")
+                self._reject(msg, "unknown_id", key, "ID not in the DBC")
                 return None
             want = self.expected[msg.arbitration_id]
             if len(msg.data) != want:
-                self.rejections.reject("wrong_length", key,
-                                       f"{len(msg.data)} bytes, the DBC says {want}")
+                self._reject(msg, "wrong_length", key,
+                             f"{len(msg.data)} bytes, the DBC says {want}")
                 return None
         return Frame(bytes(msg.data), msg.arbitration_id)
+
+    def _reject(self, msg: can.Message | None, reason: str, key: str, detail: str) -> None:
+        self.rejections.reject(reason, key, detail)
+        if self.on_reject is not None:
+            frame = (Frame(bytes(msg.data), msg.arbitration_id) if msg is not None
+                     else Frame(b""))
+            self.on_reject(frame, reason, detail)
 
     # -- accounting and export
 
