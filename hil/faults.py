@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +23,9 @@ SENSOR_KINDS = ("noise", "bias", "dropout", "reduced_rate")
 EVENT_ACTIONS = ("set", "bias", "gain", "ramp")
 EVENT_GROUPS = ("actuators", "state", "parameters")
 SOURCES = ("actuator_faults", "sensor_faults")
+
+# one stage's model: (t, input, dt, first call in the window) -> output
+StageFn = Callable[[float, float, float, bool], float]
 
 
 @dataclass(frozen=True)
@@ -91,9 +94,10 @@ class _Stage:
             self.op, self.start, self.end = spec.kind, spec.start, spec.end
         else:
             self.op, self.start, self.end = spec.action, spec.t, spec.end
-        self._fn = getattr(self, f"_{self.op}", None)
-        if self._fn is None:
+        fn = getattr(self, f"_{self.op}", None)
+        if fn is None:
             raise ValueError(f"unknown fault kind or event action {self.op!r}")
+        self._fn: StageFn = fn
         self.rng = noise_rng(seed, spec.signal, spec.index) if self.op == "noise" else None
         self.active = False
         self.prev: float | None = None  # last output (the input while inactive)
@@ -112,54 +116,79 @@ class _Stage:
         self.prev = y
         return y
 
+    @property
+    def fault(self) -> Fault:
+        """The spec of a fault stage (saturation, rate_limit, stuck, lag, noise, ...)."""
+        if not isinstance(self.spec, Fault):
+            raise TypeError(f"{self.op!r} is a fault kind; an event has none of its fields")
+        return self.spec
+
+    @property
+    def event(self) -> Event:
+        """The spec of an event stage (set, ramp)."""
+        if not isinstance(self.spec, Event):
+            raise TypeError(f"{self.op!r} is an event action; a fault has none of its fields")
+        return self.spec
+
+    @property
+    def value(self) -> float:
+        """The bias, gain or set value (a fault's is optional only for stuck)."""
+        if self.spec.value is None:
+            raise ValueError(f"{self.op!r} needs a value")
+        return self.spec.value
+
     # one method per kind / action: (t, input, dt, first call in the window) -> output
 
     def _saturation(self, t: float, x: float, dt: float, first: bool) -> float:
-        lo, hi = self.spec.limits
+        lo, hi = self.fault.limits
         return min(max(x, lo), hi)
 
     def _rate_limit(self, t: float, x: float, dt: float, first: bool) -> float:
         if self.prev is None:
             return x
-        step = self.spec.rate * dt
+        step = self.fault.rate * dt
         return min(max(x, self.prev - step), self.prev + step)
 
     def _bias(self, t: float, x: float, dt: float, first: bool) -> float:
-        return x + self.spec.value
+        return x + self.value
 
     def _gain(self, t: float, x: float, dt: float, first: bool) -> float:
-        return x * self.spec.value
+        return x * self.value
 
     def _set(self, t: float, x: float, dt: float, first: bool) -> float:
-        return self.spec.value
+        return self.value
 
     def _stuck(self, t: float, x: float, dt: float, first: bool) -> float:
-        if first:
-            self.held = x if self.spec.value is None else self.spec.value
+        if first or self.held is None:  # held is None exactly on the first call
+            self.held = x if self.fault.value is None else self.fault.value
         return self.held
 
     def _lag(self, t: float, x: float, dt: float, first: bool) -> float:
         """Exact for an input held over the step: y += (1 - exp(-dt/tau)) (u - y)."""
         y = x if self.prev is None else self.prev
-        return y + (1.0 - math.exp(-dt / self.spec.tau)) * (x - y)
+        return y + (1.0 - math.exp(-dt / self.fault.tau)) * (x - y)
 
     def _noise(self, t: float, x: float, dt: float, first: bool) -> float:
-        return x + float(self.rng.normal(0.0, self.spec.sigma))
+        if self.rng is None:  # made in __init__ for every noise stage
+            raise RuntimeError("a noise stage without its generator")
+        return x + float(self.rng.normal(0.0, self.fault.sigma))
 
     def _dropout(self, t: float, x: float, dt: float, first: bool) -> float:
         return x if self.prev is None else self.prev
 
     def _reduced_rate(self, t: float, x: float, dt: float, first: bool) -> float:
-        if self.t_update is None or t - self.t_update >= 1.0 / self.spec.rate_hz - EPS:
+        # prev is the last update's output once t_update is set
+        if (self.t_update is None or self.prev is None
+                or t - self.t_update >= 1.0 / self.fault.rate_hz - EPS):
             self.t_update = t
             return x
         return self.prev
 
     def _ramp(self, t: float, x: float, dt: float, first: bool) -> float:
-        if first:
+        if first or self.held is None:  # held is None exactly on the first call
             self.held = x
-        frac = min(max((t - self.start) / self.spec.duration, 0.0), 1.0)
-        return self.held + (self.spec.value - self.held) * frac
+        frac = min(max((t - self.start) / self.event.duration, 0.0), 1.0)
+        return self.held + (self.event.value - self.held) * frac
 
 
 class FaultSet:
