@@ -12,6 +12,7 @@ import heapq
 import math
 import zlib
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
@@ -90,6 +91,23 @@ class Copy:
     send_wall: float = 0.0
     meta: dict = field(default_factory=dict)
 
+    @property
+    def due_t(self) -> float:
+        """`deliver_t` of a copy that is on its way (delivered, duplicated, corrupted)."""
+        if self.deliver_t is None:
+            raise ValueError(f"frame {self.frame_id} copy {self.copy} was dropped: it has no "
+                             "delivery time")
+        return self.deliver_t
+
+
+class _CopyBase(TypedDict):
+    """The fields every copy of one frame shares."""
+
+    frame: Frame
+    send_t: float
+    frame_id: int
+    send_wall: float
+
 
 def link_rng(seed: int, link: str, direction: str) -> np.random.Generator:
     """A generator per link direction: one stream each, stable across runs and versions."""
@@ -124,7 +142,7 @@ class Impairment:
                  if s.jitter else (0.0, 0.0))
         if s.burst is not None:
             self._bad = (u_state >= s.burst.p_bg) if self._bad else (u_state < s.burst.p_gb)
-        base = dict(frame=frame, send_t=send_t, frame_id=frame_id, send_wall=send_wall)
+        base = _CopyBase(frame=frame, send_t=send_t, frame_id=frame_id, send_wall=send_wall)
         meta = meta or {}
         if self.in_outage(send_t):
             return [Copy(deliver_t=None, fate="dropped", reason="outage", meta=meta, **base)]
@@ -171,7 +189,7 @@ class DelayLine:
         self._n = 0
 
     def push(self, copy: Copy) -> None:
-        heapq.heappush(self._heap, (copy.deliver_t, self._n, copy))
+        heapq.heappush(self._heap, (copy.due_t, self._n, copy))
         self._n += 1
 
     def due(self, now: float) -> list[Copy]:

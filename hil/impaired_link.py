@@ -91,7 +91,7 @@ class ImpairedLink:
                 self.inner.send(copy.frame)
         copy.meta["deliver_wall"] = time.monotonic()
         if self.realtime:
-            copy.deliver_t = max(copy.deliver_t, self.clock())
+            copy.deliver_t = max(copy.due_t, self.clock())
         self.observer("to_controller", copy)
 
     def _bus_rejects(self, direction: str, copy: Copy) -> bool:
@@ -150,7 +150,7 @@ class ImpairedLink:
         due = self._lines["to_plant"].due(now)
         if self.realtime:
             for c in due:
-                c.deliver_t = max(c.deliver_t, now)
+                c.deliver_t = max(c.due_t, now)
         kept = []
         for c in due:
             if self._bus_rejects("to_plant", c):
