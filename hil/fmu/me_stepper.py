@@ -17,11 +17,20 @@ import math
 from collections.abc import Callable
 from ctypes import POINTER, c_double
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TypeAlias
 
 import numpy as np
 
 from hil.binding import SolverSettings
 from hil.errors import FmuError
+
+if TYPE_CHECKING:  # fmpy ships no type information: to mypy these names are Any
+    from fmpy.fmi2 import FMU2Model, FMU2Slave
+    from fmpy.fmi3 import FMU3Model, FMU3Slave
+    from fmpy.model_description import ModelDescription
+    from fmpy.sundials import CVodeSolver
+
+    FmuInstance: TypeAlias = FMU2Slave | FMU2Model | FMU3Slave | FMU3Model
 
 BISECTIONS = 40  # event location for fixed-step methods: 2^-40 of a step
 # An indicator this close to zero at the start of a step is where the last event left it
@@ -64,8 +73,8 @@ class MeStepper:
     failure names the FMU and the function and carries the FMU's log.
     """
 
-    def __init__(self, fmu, model_description, version: int, settings: SolverSettings,
-                 call: Callable) -> None:
+    def __init__(self, fmu: FmuInstance, model_description: ModelDescription, version: int,
+                 settings: SolverSettings, call: Callable) -> None:
         self.fmu = fmu
         self.version = version
         self.settings = settings
@@ -82,7 +91,7 @@ class MeStepper:
         self._pz = self.z.ctypes.data_as(POINTER(c_double))
         self.next_event_time: float | None = None
         self.stats = MeStats()
-        self._solver = None
+        self._solver: CVodeSolver | None = None
         self._max_step: float | None = None
         self._dirty = True
         self.terminated = False
@@ -153,6 +162,7 @@ class MeStepper:
         t_end = t + h
         if self._max_step is None:
             self._max_step = self.settings.step or h
+        max_step = self._max_step
         while not _isclose(t, t_end) and t < t_end:
             if self.terminated:
                 raise FmuError(f"the FMU asked to terminate at t = {t:.6f} s")
@@ -165,7 +175,7 @@ class MeStepper:
             if self.settings.method == "cvode":
                 state_event, t_new = self._cvode_to(t, target)
             else:
-                state_event, t_new = self._fixed_to(t, target)
+                state_event, t_new = self._fixed_to(t, target, max_step)
             self._set_time(t_new)
             step_event = False
             if self.needs_completed_step:
@@ -181,10 +191,11 @@ class MeStepper:
         return t_end
 
     def _cvode_to(self, t: float, target: float) -> tuple[bool, float]:
-        if self._solver is None or self._dirty:
-            self._restart_cvode(t)
+        solver = self._solver
+        if solver is None or self._dirty:
+            solver = self._restart_cvode(t)
         try:
-            state_event, _roots, t_ret = self._solver.step(t, target)
+            state_event, _roots, t_ret = solver.step(t, target)
         except Exception as exc:
             failure = getattr(self._solver, "failure", None)
             if isinstance(failure, FmuError):
@@ -198,20 +209,21 @@ class MeStepper:
             raise FmuError(f"CVode stopped at t = {t_ret:.9f} s before {target:.9f} s")
         return bool(state_event), (target if not state_event else float(t_ret))
 
-    def _restart_cvode(self, t: float) -> None:
+    def _restart_cvode(self, t: float) -> CVodeSolver:
         self._solver = None  # free the old CVode memory before the new one
-        self._solver = _guarded_cvode()(
+        self._solver = solver = _guarded_cvode()(
             nx=self.nx, nz=self.nz, get_x=self._get_x, set_x=self._set_x, get_dx=self._get_dx,
             get_z=self._get_z, get_nominals=self._get_nominals, set_time=self._set_time,
             input=_HeldInputs(), startTime=t, maxStep=self._max_step,
             relativeTolerance=self.settings.rtol, maxNumSteps=100000)
         self._dirty = False
+        return solver
 
-    def _fixed_to(self, t: float, target: float) -> tuple[bool, float]:
-        """Fixed steps of at most `step` up to target; on a sign change of an event indicator,
-        bisect the last step to locate the crossing and stop there."""
+    def _fixed_to(self, t: float, target: float, max_step: float) -> tuple[bool, float]:
+        """Fixed steps of at most `max_step` up to target; on a sign change of an event
+        indicator, bisect the last step to locate the crossing and stop there."""
         self._dirty = False
-        n = max(1, math.ceil((target - t) / self._max_step - 1e-9))
+        n = max(1, math.ceil((target - t) / max_step - 1e-9))
         dt = (target - t) / n
         if self.nz:
             self._get_z(self._pz, self.nz)
@@ -278,7 +290,7 @@ class MeStepper:
         self._solver = None
 
 
-def _guarded_cvode():
+def _guarded_cvode() -> type[CVodeSolver]:
     """fmpy's CVode wrapper, with its C callbacks made exception-safe: an exception raised in
     a ctypes callback would be printed and swallowed, so it is kept and CVode told to stop."""
     from fmpy.sundials import CVodeSolver
