@@ -14,14 +14,22 @@ import math
 import shutil
 import tempfile
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import fmpy
 from fmpy import extract, read_model_description
 
 from hil.binding import Binding, Signal
 from hil.errors import ConfigError, FmuError, Problem
-from hil.fmu.me_stepper import MeStepper
+from hil.fmu.me_stepper import EventRecord, MeStepper
+
+if TYPE_CHECKING:  # fmpy ships no type information: to mypy these names are Any
+    from fmpy.fmi2 import fmi2CallbackFunctions
+    from fmpy.model_description import ModelDescription, ModelVariable
+
+    from hil.fmu.me_stepper import FmuInstance
 
 _CAUSALITY = {
     "state": {"output", "local"},
@@ -32,8 +40,14 @@ REAL_TYPES = ("Real", "Float64", "Float32")
 LOG_LIMIT = 1000  # FMU log messages kept; later ones are counted, not stored
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 
+# where an instance's log messages go: (status, category, message)
+LogSink = Callable[[int, bytes | None, bytes | None], None]
+# an FMU setter (value references, values) and getter (value references) -> values
+Setter = Callable[[list[int], list[Any]], None]
+Getter = Callable[[list[int]], list[Any]]
 
-def variable_unit(var) -> str:
+
+def variable_unit(var: ModelVariable) -> str:
     """A variable's unit, from the variable or its declared type ('' when it has none)."""
     unit = var.unit
     if unit is None and var.declaredType is not None:
@@ -41,7 +55,7 @@ def variable_unit(var) -> str:
     return unit or ""
 
 
-def open_model_description(path: str | Path):
+def open_model_description(path: str | Path) -> tuple[ModelDescription, list[str]]:
     """Read an FMU's modelDescription.xml, or say precisely why it cannot be read.
 
     Returns (model_description, warnings): a description that fails fmpy's schema check but
@@ -85,18 +99,18 @@ def open_model_description(path: str | Path):
     return md, warnings
 
 
-def fmi_major(md) -> int:
+def fmi_major(md: ModelDescription) -> int:
     return int(str(md.fmiVersion).split(".")[0])
 
 
-def binary_path(md, kind: str) -> str:
+def binary_path(md: ModelDescription, kind: str) -> str:
     """Where this machine's shared library must sit inside the FMU for `kind` (cs | me)."""
     iface = md.coSimulation if kind == "cs" else md.modelExchange
     platform = fmpy.platform if fmi_major(md) == 2 else fmpy.platform_tuple
     return f"binaries/{platform}/{iface.modelIdentifier}{fmpy.sharedLibraryExtension}"
 
 
-def check_platform_binary(path: Path, md, kind: str) -> None:
+def check_platform_binary(path: Path, md: ModelDescription, kind: str) -> None:
     """A missing binary for this machine is a load error, said before any instantiation."""
     want = binary_path(md, kind)
     with zipfile.ZipFile(path) as z:
@@ -113,7 +127,7 @@ def check_platform_binary(path: Path, md, kind: str) -> None:
     raise FmuError(f"{path.name}: no platform binary for this machine: {want} is missing{hint}")
 
 
-def choose_interface(binding: Binding, md) -> str:
+def choose_interface(binding: Binding, md: ModelDescription) -> str:
     """cs or me, from the binding's solver.interface and what the FMU has."""
     have = [k for k, iface in (("cs", md.coSimulation), ("me", md.modelExchange)) if iface]
     want = binding.solver.interface
@@ -125,7 +139,7 @@ def choose_interface(binding: Binding, md) -> str:
     return want
 
 
-def check_binding(binding: Binding, model_description) -> None:
+def check_binding(binding: Binding, model_description: ModelDescription) -> None:
     """Match every bound signal against the FMU's variables; report all mismatches at once."""
     by_name = {v.name: v for v in model_description.modelVariables}
     problems: list[Problem] = []
@@ -160,12 +174,13 @@ def check_binding(binding: Binding, model_description) -> None:
 # ONE global target function, so it is installed once, here, with a target that lives as long
 # as the process and routes each message by componentEnvironment to its plant; messages of
 # other instances (fmpy's default callbacks) are printed as fmpy would.
-_FMI2_SINKS: dict[int, object] = {}
+_FMI2_SINKS: dict[int, LogSink] = {}
 _FMI2_KEYS = itertools.count(1)
-_FMI2_BASE: list = []
+_FMI2_BASE: list[tuple[fmi2CallbackFunctions, Callable[..., None]]] = []
 
 
-def _fmi2_route(env, instance, status, category, message) -> None:
+def _fmi2_route(env: int | None, instance: bytes | None, status: int, category: bytes | None,
+                message: bytes | None) -> None:
     sink = _FMI2_SINKS.get(env or 0)
     if sink is not None:
         sink(status, category, message)
@@ -174,7 +189,7 @@ def _fmi2_route(env, instance, status, category, message) -> None:
         printLogMessage(env, instance, status, category, message)
 
 
-def _fmi2_base_callbacks():
+def _fmi2_base_callbacks() -> fmi2CallbackFunctions:
     if not _FMI2_BASE:
         from ctypes import byref
 
@@ -222,14 +237,14 @@ class FmuPlant:
         self._vars = {v.name: v for v in self.md.modelVariables}
         self._vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self._dir = tempfile.mkdtemp(prefix="hilbench-fmu-")
-        self._fmu = None
+        self._fmu: FmuInstance | None = None
         self._stepper: MeStepper | None = None
         self._instance_name = instance_name
         self._state_sigs = list(binding.state.values())
         self._state_vrs = [self._vr[s.var] for s in self._state_sigs]
         self._initialized = False
         self._running = False
-        self._callbacks = None
+        self._callbacks: object = None  # kept alive while the FMU may call them
         self._fmi2_key = 0
         self._failed = 0  # worst status of a failed call: 3 error, 4 fatal
         self.log_messages: list[dict] = []
@@ -242,7 +257,7 @@ class FmuPlant:
             return z.read("modelDescription.xml")
 
     @property
-    def events(self) -> list:
+    def events(self) -> list[EventRecord]:
         """Events the model-exchange integrator handled (time, state, step); [] for CS."""
         return list(self._stepper.stats.events) if self._stepper else []
 
@@ -251,6 +266,12 @@ class FmuPlant:
             return self._vr[var]
         except KeyError:
             raise FmuError(f"{self.fmu_path}: no variable '{var}'") from None
+
+    def _live(self) -> FmuInstance:
+        """The FMU instance, between setup and close."""
+        if self._fmu is None:
+            raise FmuError(f"{self.fmu_path.name}: no FMU instance (before setup or after close)")
+        return self._fmu
 
     # --- the FMU's log ---------------------------------------------------------------------
 
@@ -270,7 +291,7 @@ class FmuPlant:
         lines = [f"[{m['status']}] {m['message']}" for m in worst[-n:]]
         return ("; FMU log: " + " | ".join(lines)) if lines else ""
 
-    def _fmi2_callbacks(self):
+    def _fmi2_callbacks(self) -> fmi2CallbackFunctions:
         """Callbacks whose componentEnvironment routes this instance's log to this plant."""
         from fmpy.fmi2 import fmi2CallbackFunctions
 
@@ -321,17 +342,18 @@ class FmuPlant:
             self._stepper.start()
         self._running = True
 
-    def _log_fmi3(self, env, status, category, message) -> None:
+    def _log_fmi3(self, env: object, status: int, category: bytes | None,
+                  message: bytes | None) -> None:
         self._log(status, category, message)
 
-    def _fmu_class(self):
+    def _fmu_class(self) -> type[FmuInstance]:
         if self.version == 2:
             from fmpy.fmi2 import FMU2Model, FMU2Slave
             return FMU2Slave if self.kind == "cs" else FMU2Model
         from fmpy.fmi3 import FMU3Model, FMU3Slave
         return FMU3Slave if self.kind == "cs" else FMU3Model
 
-    def _instantiate(self, fmu, **kwargs) -> None:
+    def _instantiate(self, fmu: FmuInstance, **kwargs: Any) -> None:
         try:
             fmu.instantiate(loggingOn=True, **kwargs)
         except Exception:
@@ -343,7 +365,7 @@ class FmuPlant:
                 from None
         self._fmu = fmu
 
-    def _call(self, name: str, fn, *args, **kwargs):
+    def _call(self, name: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         """The one chokepoint for FMU calls: a failure names the FMU, the function and the
         FMU's last log messages."""
         try:
@@ -357,8 +379,9 @@ class FmuPlant:
 
     # --- values ------------------------------------------------------------------------------
 
-    def _setter_getter(self, type_name: str):
-        fmu = self._fmu
+    def _setter_getter(self, type_name: str) -> tuple[Setter, Getter]:
+        fmu = self._live()
+        table: dict[str, tuple[Setter, Getter]]
         if self.version == 2:
             table = {"Real": (fmu.setReal, fmu.getReal), "Integer": (fmu.setInteger,
                      fmu.getInteger), "Enumeration": (fmu.setInteger, fmu.getInteger),
@@ -374,7 +397,7 @@ class FmuPlant:
                            "set or read by hilbench")
         return table[type_name]
 
-    def _convert(self, type_name: str, value: float):
+    def _convert(self, type_name: str, value: float) -> float | int | bool:
         if type_name in REAL_TYPES:
             return float(value)
         if type_name == "Boolean":
@@ -393,7 +416,8 @@ class FmuPlant:
             return
         if self._fmu is None:
             raise FmuError(f"{self.fmu_path.name}: set before setup")
-        by_type: dict[str, tuple[list[int], list]] = {}
+        fmu = self._fmu
+        by_type: dict[str, tuple[list[int], list[float | int | bool]]] = {}
         params = False
         for name, value in values.items():
             self.vr(name)
@@ -402,23 +426,22 @@ class FmuPlant:
             vrs, vals = by_type.setdefault(var.type, ([], []))
             vrs.append(var.valueReference)
             vals.append(self._convert(var.type, value))
-        event_mode = self._stepper is not None and self._running and params
-        if event_mode:
-            self._call("enterEventMode", self._fmu.enterEventMode)
+        stepper = self._stepper
+        event_mode = stepper is not None and self._running and params
+        if stepper is not None and event_mode:
+            self._call("enterEventMode", fmu.enterEventMode)
         for type_name, (vrs, vals) in by_type.items():
             setter, _ = self._setter_getter(type_name)
             self._call("set", setter, vrs, vals)
-        if event_mode:
-            self._stepper.event_iteration()
-            self._call("enterContinuousTimeMode", self._fmu.enterContinuousTimeMode)
-        if self._stepper is not None:
-            self._stepper.inputs_changed()
+        if stepper is not None and event_mode:
+            stepper.event_iteration()
+            self._call("enterContinuousTimeMode", fmu.enterContinuousTimeMode)
+        if stepper is not None:
+            stepper.inputs_changed()
 
     def set_actuators(self, values: dict[Signal, float]) -> None:
-        if self.version == 2:
-            setter = self._fmu.setReal
-        else:
-            setter = self._fmu.setFloat64
+        fmu = self._live()
+        setter = fmu.setReal if self.version == 2 else fmu.setFloat64
         self._call("set", setter, [self._vr[s.var] for s in values],
                    [float(v) for v in values.values()])
         if self._stepper is not None:
@@ -435,7 +458,8 @@ class FmuPlant:
 
     def read_state(self) -> dict[str, float]:
         """The bound state signals (signal name -> value); NaN or Inf is an FMU error."""
-        getter = self._fmu.getReal if self.version == 2 else self._fmu.getFloat64
+        fmu = self._live()
+        getter = fmu.getReal if self.version == 2 else fmu.getFloat64
         values = self._call("get", getter, self._state_vrs)
         out = {}
         for sig, val in zip(self._state_sigs, values, strict=True):
@@ -450,7 +474,7 @@ class FmuPlant:
         if self._stepper is not None:
             self._stepper.advance(t, h)
         else:
-            result = self._call("doStep", self._fmu.doStep, currentCommunicationPoint=t,
+            result = self._call("doStep", self._live().doStep, currentCommunicationPoint=t,
                                 communicationStepSize=h)
             if self.version == 3 and result[1]:
                 raise FmuError(f"{self.fmu_path.name}: doStep asked to terminate at t = {t}"
@@ -486,5 +510,5 @@ class FmuPlant:
     def __enter__(self) -> FmuPlant:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
