@@ -47,7 +47,7 @@ class HostLocalMulticastBus(can.BusABC):
     """A python-can bus on an interface-local IPv6 group, bound to the group itself."""
 
     def __init__(self, channel: str, port: int, hop_limit: int = 1,
-                 interface_index: int | None = None, **kwargs: object) -> None:
+                 interface_index: int | None = None) -> None:
         self.group, self.port = channel, port
         self.index = multicast_interface() if interface_index is None else interface_index
         self._dest = (channel, port, 0, self.index)
@@ -67,7 +67,7 @@ class HostLocalMulticastBus(can.BusABC):
                 f"[{channel}]:{port} on interface {self.index}: {exc.strerror}") from exc
         self._sock = sock
         self.channel_info = f"host-local udp_multicast [{channel}]:{port}"
-        super().__init__(channel=channel, **kwargs)
+        super().__init__(channel=channel)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         self._sock.settimeout(timeout)
