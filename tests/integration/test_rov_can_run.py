@@ -122,3 +122,51 @@ def test_audit_recovers_can_loss_and_corruption_from_counters(rov_scenario, tmp_
     for m in up_types - {"CTRL_HEARTBEAT"}:
         assert up["streams"][m]["lost"] == sum(truth.get(("to_plant", m, f), 0)
                                                for f in ("dropped", "corrupted")), m
+
+
+def test_a_killed_can_run_keeps_its_frame_log(tmp_path):
+    """can.log is written as frames pass: SIGKILL mid-run leaves every line before the last
+    flush, each a frame python-can reads back and the DBC decodes."""
+    import os
+    import signal
+    import time
+
+    import can
+    import cantools
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "testbench.cli", "run",
+                             str(ROOT / "scenarios" / "rov" / "rov_docking_nmpc.toml"),
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    log = out / "can.log"
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.exists() and log.stat().st_size > 200_000:  # a few thousand frames
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for m in read_log(out / "log.mcap", ["/events"]):  # end the orphaned controller
+            if m.data["kind"] == "controller_started":
+                try:
+                    os.kill(m.data["details"]["pid"], signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+    complete = [ln for ln in log.read_text().splitlines() if ln][:-1]  # last: maybe cut
+    frames = list(can.LogReader(_write(tmp_path / "whole.log", complete)))
+    assert len(frames) == len(complete) > 1000
+    db = cantools.database.load_file(str(ROOT / "fmus" / "rov" / "rov.dbc"))
+    assert all(db.get_message_by_frame_id(f.arbitration_id).decode(f.data) for f in frames)
+    times = [f.timestamp for f in frames]
+    assert times == sorted(times)
+
+
+def _write(path, lines):
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)

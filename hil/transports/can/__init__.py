@@ -73,8 +73,9 @@ class CanTransport:
                     frame, holder[0].time(), None, "rejected", -1, reason=f"{reason}: {detail}",
                     send_wall=time.monotonic(), meta=meta))
 
+        logs = [ctx.out_dir / f"can.{fmt}" for fmt in ctx.options.get("can_formats", ("log",))]
         bus = CanLink(address, expected=CanCodec(session.can.dbc).frame_lengths(),
-                      bitrate=session.can.bitrate, record=True,
+                      bitrate=session.can.bitrate, record=False, record_to=logs,
                       clock=lambda: holder[0].time() if holder else 0.0, on_reject=refused)
         link = ctx.make_link(bus, True)  # the impairment layer plays the bus's CRC
         holder.append(link)
@@ -94,7 +95,9 @@ class CanTransport:
             link.close()
             side.stats = {"bus": {**bus.stats(), "crc_errors": dict(link.crc_errors)},
                           "port": port.stats(),
-                          "candump": str(bus.export(ctx.out_dir / "can.log"))}
+                          "frame_logs": [str(p) for p in logs]}
+            if ctx.out_dir / "can.log" in logs:
+                side.stats["candump"] = str(ctx.out_dir / "can.log")
 
     def attachments(self, binding: Binding) -> Iterator[tuple[str, bytes, str]]:
         dbc = binding.transport_binding.can.dbc

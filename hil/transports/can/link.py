@@ -27,7 +27,7 @@ import secrets
 import socket
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +35,7 @@ import can
 
 from hil.errors import LinkError
 from hil.link import Frame, Link
+from hil.transports.can.frame_log import FrameLog
 from hil.transports.can.local_bus import HostLocalMulticastBus
 
 log = logging.getLogger(__name__)
@@ -261,7 +262,7 @@ class CanLink(Link):
                  bitrate: int = DEFAULT_BITRATE, window: float = 1.0,
                  clock: Callable[[], float] = time.monotonic, record: bool = True,
                  log_channel: str | None = None, one_peer: bool = True,
-                 on_reject: RejectHook | None = None) -> None:
+                 on_reject: RejectHook | None = None, record_to: Sequence[Path] = ()) -> None:
         super().__init__()
         self._closed = True  # until the bus is open: no warning from __del__ on failure
         self.address = CanAddress.parse(address) if isinstance(address, str) else address
@@ -279,6 +280,11 @@ class CanLink(Link):
         self.log_channel = log_channel or (
             self.address.channel if self.address.interface == "socketcan" else "can0")
         self._bus = self._open()
+        try:
+            self._frame_log = FrameLog(record_to) if record_to else None
+        except LinkError:
+            self._bus.shutdown()
+            raise
         self._closed = False
 
     def _open(self) -> can.BusABC:
@@ -382,11 +388,14 @@ class CanLink(Link):
     def _seen(self, frame: Frame, is_rx: bool) -> None:
         t = self.clock()
         self.load.add(t, frame)
-        if self._record:
-            self._frames.append(can.Message(
-                timestamp=t, arbitration_id=frame.can_id or 0, data=frame.data,
-                is_extended_id=(frame.can_id or 0) > STANDARD_ID_MAX, is_rx=is_rx,
-                channel=self.log_channel))
+        if self._record or self._frame_log is not None:
+            msg = can.Message(timestamp=t, arbitration_id=frame.can_id or 0, data=frame.data,
+                              is_extended_id=(frame.can_id or 0) > STANDARD_ID_MAX,
+                              is_rx=is_rx, channel=self.log_channel)
+            if self._record:
+                self._frames.append(msg)
+            if self._frame_log is not None:
+                self._frame_log.write(msg)
 
     @property
     def frames(self) -> list[can.Message]:
@@ -415,4 +424,8 @@ class CanLink(Link):
         return path
 
     def _close(self) -> None:
-        self._bus.shutdown()
+        try:
+            if self._frame_log is not None:
+                self._frame_log.close()
+        finally:
+            self._bus.shutdown()
