@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 import itertools
 import math
+import os
 import shutil
 import tempfile
 import zipfile
@@ -224,7 +225,7 @@ class FmuPlant:
     """
 
     def __init__(self, fmu_path: Path, binding: Binding, instance_name: str = "plant") -> None:
-        self.fmu_path = Path(fmu_path)
+        self.fmu_path = Path(fmu_path).resolve()  # absolute: fmpy changes directory
         self.binding = binding
         self.md, self.warnings = open_model_description(self.fmu_path)
         self.version = fmi_major(self.md)
@@ -239,6 +240,7 @@ class FmuPlant:
         self._dir = tempfile.mkdtemp(prefix="hilbench-fmu-")
         self._fmu: FmuInstance | None = None
         self._stepper: MeStepper | None = None
+        self._held: dict[int, float] = {}  # actuator inputs as last set (value reference)
         self._instance_name = instance_name
         self._state_sigs = list(binding.state.values())
         self._state_vrs = [self._vr[s.var] for s in self._state_sigs]
@@ -318,11 +320,14 @@ class FmuPlant:
         kwargs = dict(guid=self.md.guid, unzipDirectory=self._dir,
                       modelIdentifier=iface.modelIdentifier, instanceName=self._instance_name)
         cls = self._fmu_class()
+        cwd = os.getcwd()
         try:
             fmu = cls(**kwargs)
         except Exception as exc:
             raise FmuError(f"{self.fmu_path.name}: cannot load the platform binary: "
                            f"{exc}") from None
+        finally:  # fmpy loads the binary from its folder and stays there if loading fails
+            os.chdir(cwd)
         self.t = t0
         if self.version == 2:
             self._callbacks = self._fmi2_callbacks()
@@ -438,14 +443,21 @@ class FmuPlant:
             self._call("enterContinuousTimeMode", fmu.enterContinuousTimeMode)
         if stepper is not None:
             stepper.inputs_changed()
+        self._held.clear()  # whatever was set, the next actuator values count as new
 
     def set_actuators(self, values: dict[Signal, float]) -> None:
+        """Set the actuator inputs. The loop sets them every step, mostly to the values they
+        hold: a model-exchange integrator restarts only when one of them changes (a restart
+        throws away CVode's step history, and with it accuracy)."""
         fmu = self._live()
         setter = fmu.setReal if self.version == 2 else fmu.setFloat64
-        self._call("set", setter, [self._vr[s.var] for s in values],
-                   [float(v) for v in values.values()])
+        vrs, vals = [self._vr[s.var] for s in values], [float(v) for v in values.values()]
+        self._call("set", setter, vrs, vals)
         if self._stepper is not None:
-            self._stepper.inputs_changed()
+            changed = [self._held.get(vr) != v for vr, v in zip(vrs, vals, strict=True)]
+            self._held.update(zip(vrs, vals, strict=True))
+            if any(changed):
+                self._stepper.inputs_changed()
 
     def get_values(self, names: list[str]) -> list[float]:
         out = []

@@ -165,3 +165,19 @@ def test_dostep_error_carries_the_fmu_log(tmp_path, byo_fmus) -> None:
     assert "doStep failed at t = 0.200000 s" in reason, reason
     assert "pump pressure out of range: 12.5 bar" in reason, reason
     assert result["fmu_log"] and result["fmu_log_dropped"] == 0  # under LOG_LIMIT: all kept
+
+
+def test_a_binary_that_will_not_load_with_a_relative_out(tmp_path, byo_fmus) -> None:
+    """fmpy changes into the binary's folder to load it and stays there when loading fails:
+    the run still writes its result into the relative --out it was given."""
+    good = byo_fmus["boat3"]
+    with zipfile.ZipFile(good) as z:
+        so = next(n for n in z.namelist() if n.endswith(".so"))
+    bad = _rezip(good, tmp_path / "garbled.fmu", replace={so: b"\x7fELF not really"})
+    b = boat_binding(tmp_path / "g.toml", bad)
+    done = cli("run", str(scenario(tmp_path, "garbled", b)), "--out", "rel-out", cwd=tmp_path)
+    assert "Traceback" not in done.stderr, done.stderr
+    assert done.returncode == 1, done.stdout + done.stderr
+    result = json.loads((tmp_path / "rel-out" / "result.json").read_text())
+    assert result["verdict"] == "error"
+    assert "cannot load the platform binary" in result["reasons"][0]

@@ -108,3 +108,48 @@ def test_fmi3_me_matches_fmpy_simulate_fmu(tmp_path, byo_fmus) -> None:
         last[round(float(row["time"]) / STEP)] = [row[n] for n in BOAT_STATES]
     theirs = np.array([last[k + 1] for k in range(N)])
     np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-6)
+
+
+def _fmpy_cvode(fmu: Path, seq, step: float, rtol: float) -> np.ndarray:
+    from fmpy import simulate_fmu
+
+    rows = [(0.0, *seq[0])]  # a repeated time point only where a level changes
+    for k in range(1, len(seq)):
+        if seq[k] != seq[k - 1]:
+            rows += [(k * step, *seq[k - 1]), (k * step, *seq[k])]
+    rows.append((len(seq) * step, *seq[-1]))
+    signals = np.array(rows, dtype=[("time", float), ("tau_u", float), ("tau_r", float)])
+    res = simulate_fmu(str(fmu), validate=False, stop_time=len(seq) * step,
+                       output_interval=step, relative_tolerance=rtol, input=signals,
+                       start_values={"m": 2.75}, output=list(BOAT_STATES))
+    last = {}
+    for row in res:
+        last[round(float(row["time"]) / step)] = [row[n] for n in BOAT_STATES]
+    return np.array([last[k + 1] for k in range(len(seq))])
+
+
+def test_cvode_is_as_accurate_as_fmpys_own_at_the_same_tolerance(tmp_path, byo_fmus) -> None:
+    """A plant loop sets the inputs every 5 ms step, mostly to the same values: the
+    integrator restarts only when one actually changes, so hilbench's CVode error against a
+    tight reference stays within 2x of fmpy's own CVode at the same tolerance."""
+    fmu, step, n = byo_fmus["boat3"], 0.005, 600
+    binding = load_binding(boat_binding(tmp_path / "b.toml", fmu, 'method = "cvode"\n'
+                                        'rtol = 1e-6'))
+    seq = [inputs(n // 10)[k // 10] for k in range(n)]  # a new level every 0.5 s
+    tau_u, tau_r = binding.actuators["tau_u"], binding.actuators["tau_r"]
+    plant = FmuPlant(fmu, binding)
+    rows = []
+    with plant:
+        plant.setup({"m": 2.75})
+        for k, (a, b) in enumerate(seq):
+            plant.set_actuators({tau_u: a, tau_r: b})
+            plant.do_step(k * step, step)
+            s = plant.read_state()
+            rows.append([s[name] for name in BOAT_STATES])
+    ours = np.array(rows)
+    reference = _fmpy_cvode(fmu, seq, step, 1e-12)
+    theirs = _fmpy_cvode(fmu, seq, step, 1e-6)
+    err_ours = float(np.max(np.abs(ours - reference)))
+    err_theirs = float(np.max(np.abs(theirs - reference)))
+    print(f"max error vs rtol 1e-12: hilbench {err_ours:.3g}, fmpy {err_theirs:.3g}")
+    assert 0 < err_theirs and err_ours <= 2 * err_theirs, (err_ours, err_theirs)
