@@ -6,24 +6,25 @@ fixes a scenario in one pass.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hil import transports
 from hil.binding import Binding, load_binding
-from hil.errors import ConfigError, Problem
+from hil.errors import ConfigError
 from hil.faults import FaultSet
 from hil.impair import ImpairmentSpec
 from hil.toml_file import read_toml
 from testbench.results.criteria import CRITERIA  # re-exported: the keys a scenario takes
 from testbench.running.controller_faults import ComputeDelay, ControllerFault
 from testbench.running.failsafe import FailsafeSpec
+from testbench.scenario.faults import parse_faults
 from testbench.scenario.impairments import (
     parse_controller_faults,
     parse_failsafe,
     parse_impairments,
 )
+from testbench.scenario.problems import Problems, is_number
 from testbench.scenario.thrusters import ThrusterConfig, parse_thruster_config
 
 CLOCKS = ("lockstep", "realtime")
@@ -82,70 +83,17 @@ class Scenario:
         return int(round(self.duration / self.controller.period))
 
 
-class _Checker:
-    """Reads typed values out of nested tables and collects problems instead of raising."""
-
-    def __init__(self, file: str) -> None:
-        self.file = file
-        self.problems: list[Problem] = []
-
-    def bad(self, key: str, value: object, expected: str) -> None:
-        self.problems.append(Problem(self.file, key, value, expected))
-
-    def table(self, doc: dict, key: str, allowed: set[str], required: bool = True) -> dict:
-        value = doc.get(key.rsplit(".", 1)[-1])
-        if value is None:
-            if required:
-                self.bad(key, None, "a table")
-            return {}
-        if not isinstance(value, dict):
-            self.bad(key, value, "a table")
-            return {}
-        for extra in sorted(set(value) - allowed):
-            self.bad(f"{key}.{extra}", value[extra], f"one of the keys {sorted(allowed)}")
-        return value
-
-    def number(self, doc: dict, key: str, default: float | None = None, *, lo: float = -math.inf,
-               hi: float = math.inf, positive: bool = False) -> float:
-        value = doc.get(key.rsplit(".", 1)[-1], default)
-        if value is None:
-            self.bad(key, None, "a number")
-            return 0.0
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
-        ok = ok and math.isfinite(value) and lo <= value <= hi and (value > 0 or not positive)
-        if not ok:
-            rng = "a positive number" if positive else f"a number in [{lo}, {hi}]"
-            self.bad(key, value, rng)
-            return default if default is not None else 1.0
-        return float(value)
-
-    def choice(self, doc: dict, key: str, options: tuple[str, ...], default: str) -> str:
-        value = doc.get(key.rsplit(".", 1)[-1], default)
-        if value not in options:
-            self.bad(key, value, f"one of {list(options)}")
-            return default
-        return value
-
-    def string(self, doc: dict, key: str, default: str | None = None) -> str:
-        value = doc.get(key.rsplit(".", 1)[-1], default)
-        if not isinstance(value, str) or not value:
-            self.bad(key, value, "a non-empty string")
-            return default or ""
-        return value
-
-
 def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     """Parse and validate; `overrides` (clock, seed) come from the command line."""
     path = Path(path)
     file = str(path)
     text, doc = read_toml(path, "scenario file")
     doc.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    c = _Checker(file)
+    c = Problems(file)
     top = {"name", "description", "duration", "clock", "seed", "plant", "controller", "link",
            "reference", "criteria", "realtime", "log", "actuator_faults", "sensor_faults",
            "events", "controller_faults", "failsafe", "thruster_nodes", "thruster_faults"}
-    for extra in sorted(set(doc) - top):
-        c.bad(extra, doc[extra], f"one of the top-level keys {sorted(top)}")
+    c.unknown(doc, top, what="top-level keys")
     seed = doc.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         c.bad("seed", seed, "a non-negative integer")
@@ -169,10 +117,8 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     return scenario
 
 
-def _faults(c: _Checker, doc: dict, s: Scenario) -> Scenario:
+def _faults(c: Problems, doc: dict, s: Scenario) -> Scenario:
     """Impairments, faults and the failsafe; signal names are checked against the binding."""
-    from testbench.scenario.faults import parse_faults  # it uses this module's _Checker
-
     binding = None
     if s.plant.binding.exists():
         try:
@@ -221,7 +167,7 @@ def _resolve(path: Path, rel: str) -> Path:
     return (path.parent / p).resolve()
 
 
-def _plant(c: _Checker, doc: dict, path: Path) -> PlantConfig:
+def _plant(c: Problems, doc: dict, path: Path) -> PlantConfig:
     t = c.table(doc, "plant", {"binding", "step", "fmi_version", "parameters"})
     binding = _resolve(path, c.string(t, "plant.binding", "binding.toml"))
     if "binding" in t and not binding.exists():
@@ -235,14 +181,14 @@ def _plant(c: _Checker, doc: dict, path: Path) -> PlantConfig:
         c.bad("plant.parameters", params, "a table of name = number")
         params = {}
     for k, v in params.items():
-        if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+        if not is_number(v):
             c.bad(f"plant.parameters.{k}", v, "a finite number")
     return PlantConfig(binding=binding, step=c.number(t, "plant.step", 0.005, lo=1e-6, hi=10.0),
                        fmi_version=fmi, parameters={k: float(v) for k, v in params.items()
                                                     if isinstance(v, int | float)})
 
 
-def _controller(c: _Checker, doc: dict) -> ControllerConfig:
+def _controller(c: Problems, doc: dict) -> ControllerConfig:
     t = c.table(doc, "controller", {"command", "period", "startup_timeout", "response_timeout",
                                     "requires"})
     requires = t.get("requires", [])
@@ -261,21 +207,20 @@ def _controller(c: _Checker, doc: dict) -> ControllerConfig:
         requires=tuple(requires))
 
 
-def _link(c: _Checker, doc: dict) -> LinkConfig:
+def _link(c: Problems, doc: dict) -> LinkConfig:
     """`address`: one the binding's transport accepts (checked once the binding is read), or
     "auto" (the transport picks a fresh one per run). The transport is the binding's."""
     t = c.table(doc, "link", {"transport", "address", "heartbeat_hz", "impair"},
                 required=False)
     transport = t.get("transport")
-    if transport is not None and transport not in transports.names():
-        c.bad("link.transport", transport, f"one of {list(transports.names())}")
-        transport = None
+    if transport is not None:
+        transport = c.one_of("link.transport", transport, transports.names())
     address = t.get("address", "auto")
     return LinkConfig(transport=transport or "", address=str(address),
                       heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, positive=True))
 
 
-def _check_address(c: _Checker, address: str, transport: str | None) -> None:
+def _check_address(c: Problems, address: str, transport: str | None) -> None:
     """"auto", or an address the binding's transport accepts (any transport's, when the
     binding could not be read)."""
     if address == "auto":
@@ -291,7 +236,7 @@ def _check_address(c: _Checker, address: str, transport: str | None) -> None:
           ", ".join(p.address_help for p in plugins) + " or 'auto'")
 
 
-def _reference(c: _Checker, doc: dict) -> dict:
+def _reference(c: Problems, doc: dict) -> dict:
     t = doc.get("reference", {})
     if not isinstance(t, dict) or not isinstance(t.get("name", ""), str):
         c.bad("reference", t, 'a table with name = "case1" and optional parameters')
@@ -299,12 +244,12 @@ def _reference(c: _Checker, doc: dict) -> dict:
     return dict(t)
 
 
-def _criteria(c: _Checker, doc: dict) -> dict[str, float]:
+def _criteria(c: Problems, doc: dict) -> dict[str, float]:
     t = c.table(doc, "criteria", set(CRITERIA), required=False)
     return {k: c.number(t, f"criteria.{k}", lo=0.0) for k in t if k in CRITERIA}
 
 
-def _cross_checks(c: _Checker, s: Scenario) -> None:
+def _cross_checks(c: Problems, s: Scenario) -> None:
     period, step = s.controller.period, s.plant.step
     ratio = period / step
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
