@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 
 from hil.binding import Binding, Signal
 from hil.errors import Problem
@@ -23,6 +23,7 @@ from hil.faults import (
     Fault,
     FaultSet,
 )
+from testbench.scenario.problems import Problems, is_number
 
 SECTIONS = ("actuator_faults", "sensor_faults", "events")
 _COMMON = {"signal", "kind", "start", "end"}
@@ -38,18 +39,6 @@ _EVENT_KEYS = {"t", "signal", "action", "value", "duration"}
 _MISSING = object()
 
 
-class _Checker:
-    """Collects problems instead of raising (testbench.scenario.schema imports this module, so the
-    loader's own checker cannot be imported here)."""
-
-    def __init__(self, file: str) -> None:
-        self.file = file
-        self.problems: list[Problem] = []
-
-    def bad(self, key: str, value: object, expected: str) -> None:
-        self.problems.append(Problem(self.file, key, value, expected))
-
-
 def parse_faults(doc: dict, file: str, binding: Binding,
                  seed: int) -> tuple[FaultSet, list[Problem]]:
     """Read the three fault sections of a scenario document; absent sections mean none.
@@ -57,7 +46,7 @@ def parse_faults(doc: dict, file: str, binding: Binding,
     The FaultSet holds only the entries without problems; with any problem the caller
     reports them all and does not run.
     """
-    c = _Checker(file)
+    c = Problems(file)
     faults = [f for section in ("actuator_faults", "sensor_faults")
               for i, entry in _entries(c, doc, section)
               if (f := _fault(c, section, i, entry, binding)) is not None]
@@ -103,7 +92,7 @@ def _tunable(var) -> bool:
 
 # --- sections ----------------------------------------------------------------------------
 
-def _entries(c: _Checker, doc: dict, section: str) -> Iterator[tuple[int, dict]]:
+def _entries(c: Problems, doc: dict, section: str) -> Iterator[tuple[int, dict]]:
     """(index, table) for each entry; a generator so problems come out in file order."""
     raw = doc.get(section)
     if raw is None:
@@ -118,81 +107,79 @@ def _entries(c: _Checker, doc: dict, section: str) -> Iterator[tuple[int, dict]]
             c.bad(f"{section}[{i}]", entry, f"a table ([[{section}]] entry)")
 
 
-def _fault(c: _Checker, section: str, i: int, entry: dict, binding: Binding) -> Fault | None:
+def _fault(c: Problems, section: str, i: int, entry: dict, binding: Binding) -> Fault | None:
     key = f"{section}[{i}]"
     n0 = len(c.problems)
     kinds = _KINDS[section]
-    kind = entry.get("kind")
-    if kind not in kinds:
-        c.bad(f"{key}.kind", kind, f"one of {list(kinds)}")
+    kind = c.one_of(f"{key}.kind", entry.get("kind"), kinds)
+    if kind is None:
         allowed = _COMMON.union(*_KIND_KEYS[section].values())
         for_kind = ""
     else:
         allowed = _COMMON | _KIND_KEYS[section][kind]
         for_kind = f" for kind '{kind}'"
-    for extra in sorted(set(entry) - allowed):
-        c.bad(f"{key}.{extra}", entry[extra], f"one of the keys {sorted(allowed)}{for_kind}")
+    c.unknown(entry, allowed, key, suffix=for_kind)
     signals = binding.actuators if section == "actuator_faults" else binding.state
     what = "an actuator signal" if section == "actuator_faults" else "a state signal"
     signal = _signal(c, f"{key}.signal", entry.get("signal", _MISSING), signals, what)
-    start = _number(c, entry, key, "start", "a time >= 0 s", lambda v: v >= 0, default=0.0)
-    end = _number(c, entry, key, "end", "a time in s after start", default=math.inf)
+    start = c.checked(entry, key, "start", "a time >= 0 s", _non_negative, default=0.0)
+    end = c.checked(entry, key, "end", "a time in s after start", default=math.inf)
     if start is not None and end is not None and end <= start:
         c.bad(f"{key}.end", entry["end"], f"a time after start = {start:g} s")
-    params = _kind_params(c, entry, key, kind) if kind in kinds else {}
-    if len(c.problems) > n0:
+    params = _kind_params(c, entry, key, kind) if kind is not None else {}
+    # a missing value is always a problem: the None checks only tell the type checker
+    if len(c.problems) > n0 or kind is None or start is None or end is None:
         return None
     return Fault(section, i, signal, kind, start, end, **params)
 
 
-def _kind_params(c: _Checker, entry: dict, key: str, kind: str) -> dict:
+def _kind_params(c: Problems, entry: dict, key: str, kind: str) -> dict:
     """The fields one kind needs; missing or wrong ones are problems."""
     if kind == "saturation":
         return {"limits": _limits(c, entry, key)}
     if kind == "rate_limit":
-        return {"rate": _number(c, entry, key, "rate", "a rate > 0 in units/s", _pos,
-                                required=True)}
+        return {"rate": c.checked(entry, key, "rate", "a rate > 0 in units/s", _pos,
+                                  required=True)}
     if kind == "lag":
-        return {"tau": _number(c, entry, key, "tau_s", "a time constant > 0 s", _pos,
-                               required=True)}
+        return {"tau": c.checked(entry, key, "tau_s", "a time constant > 0 s", _pos,
+                                 required=True)}
     if kind == "noise":
-        return {"sigma": _number(c, entry, key, "sigma", "a standard deviation >= 0",
-                                 lambda v: v >= 0, required=True)}
+        return {"sigma": c.checked(entry, key, "sigma", "a standard deviation >= 0",
+                                   _non_negative, required=True)}
     if kind == "reduced_rate":
-        return {"rate_hz": _number(c, entry, key, "rate_hz", "an update rate > 0 Hz", _pos,
-                                   required=True)}
+        return {"rate_hz": c.checked(entry, key, "rate_hz", "an update rate > 0 Hz", _pos,
+                                     required=True)}
     if kind in ("bias", "gain"):
-        return {"value": _number(c, entry, key, "value", "a number", required=True)}
+        return {"value": c.checked(entry, key, "value", "a number", required=True)}
     if kind == "stuck":
-        return {"value": _number(c, entry, key, "value", "a number (or none: the value at "
-                                 "the start)")}
+        return {"value": c.checked(entry, key, "value", "a number (or none: the value at "
+                                   "the start)")}
     return {}
 
 
-def _event(c: _Checker, i: int, entry: dict, binding: Binding) -> Event | None:
+def _event(c: Problems, i: int, entry: dict, binding: Binding) -> Event | None:
     key = f"events[{i}]"
     n0 = len(c.problems)
-    for extra in sorted(set(entry) - _EVENT_KEYS):
-        c.bad(f"{key}.{extra}", entry[extra], f"one of the keys {sorted(_EVENT_KEYS)}")
-    t = _number(c, entry, key, "t", "a time >= 0 s", lambda v: v >= 0, required=True)
-    action = entry.get("action")
-    if action not in EVENT_ACTIONS:
-        c.bad(f"{key}.action", action, f"one of {list(EVENT_ACTIONS)}")
-    value = _number(c, entry, key, "value", "a number", required=True)
+    c.unknown(entry, _EVENT_KEYS, key)
+    t = c.checked(entry, key, "t", "a time >= 0 s", _non_negative, required=True)
+    action = c.one_of(f"{key}.action", entry.get("action"), EVENT_ACTIONS)
+    value = c.checked(entry, key, "value", "a number", required=True)
     if action == "ramp":
-        duration = _number(c, entry, key, "duration", "a ramp time > 0 s", _pos,
-                           required=True)
+        duration = c.checked(entry, key, "duration", "a ramp time > 0 s", _pos,
+                             required=True)
     else:
-        duration = _number(c, entry, key, "duration", "a time > 0 s (or none: to the end)",
-                           _pos, default=math.inf)
+        duration = c.checked(entry, key, "duration", "a time > 0 s (or none: to the end)",
+                             _pos, default=math.inf)
     group, name, var = _event_signal(c, f"{key}.signal", entry.get("signal", _MISSING),
                                      binding)
-    if len(c.problems) > n0:
+    # a missing value is always a problem: the None checks only tell the type checker
+    if (len(c.problems) > n0 or t is None or action is None or value is None
+            or duration is None):
         return None
     return Event(i, t, group, name, action, value, duration, var)
 
 
-def _event_signal(c: _Checker, key: str, value: object,
+def _event_signal(c: Problems, key: str, value: object,
                   binding: Binding) -> tuple[str, str, str]:
     """'group.name' -> (group, name, FMU variable); problems name the known signals."""
     if isinstance(value, str) and value.split(".", 1)[0] in EVENT_GROUPS and "." in value:
@@ -214,7 +201,7 @@ def _event_signal(c: _Checker, key: str, value: object,
     return "", "", ""
 
 
-def _signal(c: _Checker, key: str, value: object, signals: dict[str, Signal], what: str,
+def _signal(c: Problems, key: str, value: object, signals: dict[str, Signal], what: str,
             prefix: str = "") -> str:
     """A signal name of the binding; an unknown one lists the names, closest first."""
     if isinstance(value, str) and value in signals:
@@ -233,27 +220,13 @@ def _pos(v: float) -> bool:
     return v > 0
 
 
-def _number(c: _Checker, entry: dict, key: str, name: str, expected: str,
-            ok: Callable[[float], bool] = lambda v: True, default: float | None = None,
-            required: bool = False) -> float | None:
-    """A finite number (not a bool) that passes `ok`; else a problem and None."""
-    if name not in entry:
-        if required:
-            c.bad(f"{key}.{name}", None, expected)
-        return None if required else default
-    v = entry[name]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
-            or not ok(v):
-        c.bad(f"{key}.{name}", v, expected)
-        return None
-    return float(v)
+def _non_negative(v: float) -> bool:
+    return v >= 0
 
 
-def _limits(c: _Checker, entry: dict, key: str) -> tuple[float, float]:
+def _limits(c: Problems, entry: dict, key: str) -> tuple[float, float]:
     v = entry.get("limits", _MISSING)
-    good = (isinstance(v, list) and len(v) == 2
-            and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-                    for x in v))
+    good = isinstance(v, list) and len(v) == 2 and all(is_number(x) for x in v)
     if not good:
         c.bad(f"{key}.limits", None if v is _MISSING else v, "[min, max], two numbers")
         return (-math.inf, math.inf)
