@@ -33,6 +33,7 @@ from hil.errors import Problem
 from hil.impair import DIRECTIONS, JITTER_KINDS, BurstLoss, ImpairmentSpec, Jitter
 from testbench.running.controller_faults import KINDS, ComputeDelay, ControllerFault
 from testbench.running.failsafe import ACTIONS, FailsafeSpec
+from testbench.scenario.problems import Problems
 
 IMPAIR_KEYS = {"delay_ms", "jitter", "loss", "burst_loss", "duplicate", "reorder", "corrupt",
                "outages"}
@@ -40,25 +41,12 @@ JITTER_KEYS = {"uniform": {"low_ms", "high_ms"}, "normal": {"sigma_ms"},
                "lognormal": {"mu", "sigma"}, "trace": {"file"}}
 
 
-class _Ctx:
+class _Ctx(Problems):
+    """The shared collector plus the scenario's folder, against which trace files are read."""
+
     def __init__(self, file: str, base: Path, problems: list[Problem]) -> None:
-        self.file, self.base, self.problems = file, base, problems
-
-    def bad(self, key: str, value: object, expected: str) -> None:
-        self.problems.append(Problem(self.file, key, value, expected))
-
-    def num(self, table: dict, key: str, path: str, default: float | None = None,
-            lo: float = -math.inf, hi: float = math.inf) -> float:
-        value = table.get(key, default)
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
-        if not ok or not math.isfinite(value) or not lo <= value <= hi:
-            self.bad(f"{path}.{key}", value, f"a number in [{lo:g}, {hi:g}]")
-            return default if isinstance(default, int | float) else 0.0
-        return float(value)
-
-    def unknown(self, table: dict, allowed: set[str], path: str) -> None:
-        for extra in sorted(set(table) - allowed):
-            self.bad(f"{path}.{extra}", table[extra], f"one of the keys {sorted(allowed)}")
+        super().__init__(file, problems)
+        self.base = base
 
     def trace(self, name: object, path: str) -> tuple[float, ...]:
         """A recorded delay trace: one number (ms) a line; '#' starts a comment."""
@@ -119,14 +107,14 @@ def _spec(c: _Ctx, t: dict, path: str) -> ImpairmentSpec:
     p_corrupt, bits = 0.0, 1
     if isinstance(corrupt, dict):
         c.unknown(corrupt, {"p", "bits"}, f"{path}.corrupt")
-        p_corrupt = c.num(corrupt, "p", f"{path}.corrupt", 0.0, 0.0, 1.0)
-        bits = int(c.num(corrupt, "bits", f"{path}.corrupt", 1, 1, 64))
+        p_corrupt = c.in_range(corrupt, "p", f"{path}.corrupt", 0.0, 0.0, 1.0)
+        bits = int(c.in_range(corrupt, "bits", f"{path}.corrupt", 1, 1, 64))
     else:
         c.bad(f"{path}.corrupt", corrupt, "{ p = probability, bits = count }")
     return ImpairmentSpec(
-        delay=c.num(t, "delay_ms", path, 0.0, 0.0) * 1e-3, jitter=_jitter(c, t, path),
-        loss=c.num(t, "loss", path, 0.0, 0.0, 1.0), burst=_burst(c, t, path),
-        duplicate=c.num(t, "duplicate", path, 0.0, 0.0, 1.0), reorder=reorder,
+        delay=c.in_range(t, "delay_ms", path, 0.0, 0.0) * 1e-3, jitter=_jitter(c, t, path),
+        loss=c.in_range(t, "loss", path, 0.0, 0.0, 1.0), burst=_burst(c, t, path),
+        duplicate=c.in_range(t, "duplicate", path, 0.0, 0.0, 1.0), reorder=reorder,
         corrupt=p_corrupt, corrupt_bits=bits, outages=_outages(c, t, path))
 
 
@@ -142,16 +130,16 @@ def _jitter(c: _Ctx, t: dict, path: str) -> Jitter | None:
     dist = j["dist"]
     c.unknown(j, JITTER_KEYS[dist] | {"dist"}, key)
     if dist == "uniform":
-        low = c.num(j, "low_ms", key, 0.0)
-        high = c.num(j, "high_ms", key, 0.0)
+        low = c.in_range(j, "low_ms", key, 0.0)
+        high = c.in_range(j, "high_ms", key, 0.0)
         if high < low:
             c.bad(f"{key}.high_ms", high, f"high_ms >= low_ms ({low})")
         return Jitter("uniform", low=low * 1e-3, high=high * 1e-3)
     if dist == "normal":
-        return Jitter("normal", sigma=c.num(j, "sigma_ms", key, None, 0.0) * 1e-3)
+        return Jitter("normal", sigma=c.in_range(j, "sigma_ms", key, None, 0.0) * 1e-3)
     if dist == "lognormal":
-        return Jitter("lognormal", mu=c.num(j, "mu", key, None),
-                      sigma=c.num(j, "sigma", key, None, 0.0))
+        return Jitter("lognormal", mu=c.in_range(j, "mu", key, None),
+                      sigma=c.in_range(j, "sigma", key, None, 0.0))
     return Jitter("trace", trace=c.trace(j.get("file"), f"{key}.file"))
 
 
@@ -166,9 +154,10 @@ def _burst(c: _Ctx, t: dict, path: str) -> BurstLoss | None:
     c.unknown(b, {"p_gb", "p_bg", "loss_good", "loss_bad"}, key)
     if "loss" in t:
         c.bad(f"{path}.loss", t["loss"], "either loss or burst_loss, not both")
-    return BurstLoss(c.num(b, "p_gb", key, None, 0.0, 1.0), c.num(b, "p_bg", key, None, 0.0, 1.0),
-                     c.num(b, "loss_good", key, 0.0, 0.0, 1.0),
-                     c.num(b, "loss_bad", key, 1.0, 0.0, 1.0))
+    return BurstLoss(c.in_range(b, "p_gb", key, None, 0.0, 1.0),
+                     c.in_range(b, "p_bg", key, None, 0.0, 1.0),
+                     c.in_range(b, "loss_good", key, 0.0, 0.0, 1.0),
+                     c.in_range(b, "loss_bad", key, 1.0, 0.0, 1.0))
 
 
 def _outages(c: _Ctx, t: dict, path: str) -> tuple[tuple[float, float], ...]:
@@ -199,9 +188,8 @@ def parse_controller_faults(doc: dict, file: str, base: Path, problems: list[Pro
     faults, delay = [], None
     for i, f in enumerate(raw):
         path = f"controller_faults[{i}]"
-        kind = f.get("kind") if isinstance(f, dict) else None
-        if kind not in KINDS:
-            c.bad(f"{path}.kind", kind, f"one of {list(KINDS)}")
+        kind = c.one_of(f"{path}.kind", f.get("kind") if isinstance(f, dict) else None, KINDS)
+        if kind is None:
             continue
         if kind == "compute_delay":
             c.unknown(f, {"kind", "factor", "fixed_ms", "trace"}, path)
@@ -212,13 +200,13 @@ def parse_controller_faults(doc: dict, file: str, base: Path, problems: list[Pro
             if delay is not None:
                 c.bad(path, kind, "at most one compute_delay")
             delay = ComputeDelay(
-                factor=c.num(f, "factor", path, 0.0, 0.0) if "factor" in f else 0.0,
-                fixed=c.num(f, "fixed_ms", path, 0.0, 0.0) * 1e-3 if "fixed_ms" in f else 0.0,
+                factor=c.in_range(f, "factor", path, 0.0, 0.0) if "factor" in f else 0.0,
+                fixed=c.in_range(f, "fixed_ms", path, 0.0, 0.0) * 1e-3 if "fixed_ms" in f else 0.0,
                 trace=c.trace(f["trace"], f"{path}.trace") if "trace" in f else ())
             continue
         c.unknown(f, {"kind", "t", "duration"} if kind == "pause" else {"kind", "t"}, path)
-        t = c.num(f, "t", path, None, 0.0)
-        duration = c.num(f, "duration", path, None, 0.0) if kind == "pause" else 0.0
+        t = c.in_range(f, "t", path, None, 0.0)
+        duration = c.in_range(f, "duration", path, None, 0.0) if kind == "pause" else 0.0
         if kind == "pause" and duration <= 0:
             c.bad(f"{path}.duration", f.get("duration"), "a pause duration > 0 s")
         faults.append(ControllerFault(kind, t, duration))
@@ -235,12 +223,10 @@ def parse_failsafe(doc: dict, file: str, actuators: list[str],
         c.bad("failsafe", t, "a table with timeout and action")
         return None
     c.unknown(t, {"timeout", "action", "command"}, "failsafe")
-    timeout = c.num(t, "timeout", "failsafe", None, 0.0)
+    timeout = c.in_range(t, "timeout", "failsafe", None, 0.0)
     if timeout <= 0:
         c.bad("failsafe.timeout", t.get("timeout"), "a timeout > 0 s")
-    action = t.get("action", "hold")
-    if action not in ACTIONS:
-        c.bad("failsafe.action", action, f"one of {list(ACTIONS)}")
+    action = c.one_of("failsafe.action", t.get("action", "hold"), ACTIONS)
     command = t.get("command", {})
     if not isinstance(command, dict):
         c.bad("failsafe.command", command, "a table of actuator = value")
@@ -252,6 +238,6 @@ def parse_failsafe(doc: dict, file: str, actuators: list[str],
             c.bad(f"failsafe.command.{name}", value, "a number")
     if action == "command" and not command:
         c.bad("failsafe.command", None, "the command to apply when action = 'command'")
-    return FailsafeSpec(timeout, action if action in ACTIONS else "hold",
+    return FailsafeSpec(timeout, action or "hold",
                         {k: float(v) for k, v in command.items()
                          if isinstance(v, int | float) and k in actuators})
