@@ -55,7 +55,7 @@ def sanitise(text: str) -> str:
 def matrix_axes(r: _Reader, doc: dict, base: tuple[Path, dict] | None
                 ) -> tuple[list[Axis], bool]:
     """The matrix's axes in file order, and whether any axis was declared at all."""
-    entries = _entries(r.table(doc, "matrix"))
+    entries = _entries(r.table(doc, "matrix", required=False))
     axes: list[Axis] = []
     for path, entry in entries:
         axis = _axis(r, path, entry, base, axes)

@@ -48,6 +48,7 @@ import tomli_w
 from hil.errors import ConfigError, Problem
 from testbench.campaign.matrix import Axis, matrix_axes, matrix_drafts, sanitise, value_label
 from testbench.scenario.impairments import IMPAIR_KEYS, JITTER_KEYS
+from testbench.scenario.problems import Problems
 from testbench.scenario.schema import CRITERIA, load_scenario
 
 TOP_KEYS = {"name", "description", "base", "repeats", "set", "matrix", "criteria", "cases"}
@@ -223,14 +224,13 @@ def absolute_paths(doc: dict, folder: Path, only: set[str] | None = None) -> Non
 # --- loading --------------------------------------------------------------------------------
 
 
-class _Reader:
-    def __init__(self, path: Path) -> None:
-        self.path, self.file = path, str(path)
-        self.problems: list[Problem] = []
-        self.bases: dict[Path, dict] = {}
+class _Reader(Problems):
+    """The shared collector plus the campaign's path and the base scenarios it read."""
 
-    def bad(self, key: str, value: Any, expected: str) -> None:
-        self.problems.append(Problem(self.file, key, value, expected))
+    def __init__(self, path: Path) -> None:
+        super().__init__(str(path))
+        self.path = path
+        self.bases: dict[Path, dict] = {}
 
     def base(self, key: str, value: Any) -> tuple[Path, dict] | None:
         if not isinstance(value, str) or not value:
@@ -255,25 +255,17 @@ class _Reader:
             self.bad(where, key, f"{expected} (base scenario {base[0]})")
         return not expected
 
-    def table(self, doc: dict, key: str) -> dict:
-        value = doc.get(key.rsplit(".", 1)[-1], {})
-        if not isinstance(value, dict):
-            self.bad(key, value, "a table")
-            return {}
-        return value
-
 
 def load_campaign(path: str | Path) -> Campaign:
     """Parse, expand and validate; raises one ConfigError holding every problem."""
     path = Path(path)
     r = _Reader(path)
     doc = _read_campaign(path)
-    for extra in sorted(set(doc) - TOP_KEYS):
-        r.bad(extra, doc[extra], f"one of the campaign keys {sorted(TOP_KEYS)}")
+    r.unknown(doc, TOP_KEYS, what="campaign keys")
     name, repeats = _name_and_repeats(r, doc, path)
     base = r.base("base", doc["base"]) if "base" in doc else None
-    common = flatten(r.table(doc, "set"))
-    criteria = r.table(doc, "criteria")
+    common = flatten(r.table(doc, "set", required=False))
+    criteria = r.table(doc, "criteria", required=False)
     axes, declared = matrix_axes(r, doc, base)
     raw = _case_tables(r, doc)
     if not declared and not raw:
@@ -330,8 +322,7 @@ def _case_tables(r: _Reader, doc: dict) -> list[dict]:
 def _explicit(r: _Reader, i: int, c: dict, base: tuple[Path, dict] | None,
               common: dict[str, Any], criteria: dict) -> tuple | None:
     where = f"cases[{i}]"
-    for extra in sorted(set(c) - CASE_KEYS):
-        r.bad(f"{where}.{extra}", c[extra], f"one of the case keys {sorted(CASE_KEYS)}")
+    r.unknown(c, CASE_KEYS, where, what="case keys")
     own = r.base(f"{where}.base", c["base"]) if "base" in c else base
     if own is None:
         if "base" not in c:
