@@ -140,7 +140,7 @@ def scan_log(path: Path | str) -> ReadSummary:
     for _, _, log_t, _, _, _ in _raw(path, s, None):
         lo = log_t if lo is None or log_t < lo else lo
         hi = log_t if hi is None or log_t > hi else hi
-    if lo is not None:
+    if lo is not None and hi is not None:  # both are set by the first message
         s.first_log_time_s, s.last_log_time_s = lo / 1e9, hi / 1e9
     return s
 

@@ -15,7 +15,7 @@ import io
 import re
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -43,12 +43,16 @@ from mcap.stream_reader import breakup_chunk
 
 try:
     import zstandard as _zstd
+
+    _HAVE_ZSTD = True
 except ImportError:  # pragma: no cover - mcap depends on it
-    _zstd = None
+    _HAVE_ZSTD = False
 try:
     import lz4.frame as _lz4
+
+    _HAVE_LZ4 = True
 except ImportError:  # pragma: no cover
-    _lz4 = None
+    _HAVE_LZ4 = False
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _HDR = struct.Struct("<BQ")
@@ -56,7 +60,8 @@ _MSG = struct.Struct("<HIQQ")  # Message record: channel id, sequence, log time,
 _MAX_UNCOMPRESSED = 1 << 30  # refuse absurd sizes from a damaged chunk header
 _RESYNC_WINDOW = 1 << 20
 
-_PARSERS = {
+# keyed by the raw opcode byte (Opcode is an IntEnum: its members hash and compare as ints)
+_PARSERS: dict[int, Callable[[ReadDataStream], McapRecord]] = {
     Opcode.HEADER: Header.read,
     Opcode.FOOTER: Footer.read,
     Opcode.SCHEMA: Schema.read,
@@ -146,7 +151,7 @@ class _Walker:
         while pos is not None:
             recs, pos, footer = self._next_record(pos)
             yield from recs
-            if footer:
+            if footer and pos is not None:  # a footer record always has its end
                 self._check_closing_magic(pos)
                 return
 
@@ -298,20 +303,21 @@ class _Walker:
                 rec = _PARSERS[opcode](stream)
         except Exception as e:  # noqa: BLE001 - struct/EndOfFile/Unicode errors alike
             raise _Corrupt(f"cannot parse ({type(e).__name__})") from e
-        if opcode == Opcode.CHUNK:
-            return self._chunk_records(rec)  # type: ignore[arg-type]
-        if opcode == Opcode.ATTACHMENT:
+        # each opcode's parser returns its record class: isinstance is the opcode test
+        if isinstance(rec, Chunk):
+            return self._chunk_records(rec)
+        if isinstance(rec, Attachment):
             crc = struct.unpack_from("<I", body, len(body) - 4)[0] if len(body) >= 4 else 0
             if crc and zlib.crc32(memoryview(body)[:-4]) != crc:
                 raise _Corrupt("attachment CRC mismatch")
             self.s.attachments.append(
                 AttachmentInfo(rec.name, rec.media_type, len(rec.data), rec.log_time, pos)
-            )  # type: ignore
-        elif opcode == Opcode.METADATA:
-            self.s.metadata[rec.name] = dict(rec.metadata)  # type: ignore[attr-defined]
-        elif opcode == Opcode.HEADER:
-            self.s.library, self.s.profile = rec.library, rec.profile  # type: ignore
-        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            )
+        elif isinstance(rec, Metadata):
+            self.s.metadata[rec.name] = dict(rec.metadata)
+        elif isinstance(rec, Header):
+            self.s.library, self.s.profile = rec.library, rec.profile
+        elif isinstance(rec, Schema | Channel):
             self._define(rec)
         return [rec]
 
@@ -417,13 +423,13 @@ class _Walker:
 def _chunk_data(chunk: Chunk) -> bytes:
     """Uncompressed chunk content, CRC-checked (as mcap's breakup_chunk, without its stream)."""
     if chunk.compression == "zstd":
-        if _zstd is None:
+        if not _HAVE_ZSTD:
             raise _Corrupt("zstd chunk but no zstandard package")
         data = _zstd.ZstdDecompressor().decompress(
             chunk.data, max_output_size=chunk.uncompressed_size
         )
     elif chunk.compression == "lz4":
-        if _lz4 is None:
+        if not _HAVE_LZ4:
             raise _Corrupt("lz4 chunk but no lz4 package")
         data = _lz4.decompress(chunk.data)
     else:

@@ -10,9 +10,11 @@ A command is applied when it is delivered, unless a newer sample's command alrea
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from hil.errors import HilError
 from hil.faults import FaultSet
@@ -59,11 +61,29 @@ class LoopStats:
     pending: dict = field(default_factory=dict)  # sample time -> wall send time
 
 
+class Controller(Protocol):
+    """What the loop needs of a controller process (testbench.running.controller_process);
+    scheduled controller faults call pause, resume and kill by name."""
+
+    @property
+    def pid(self) -> int: ...
+
+    def alive(self) -> bool: ...
+
+    def exit_reason(self) -> str: ...
+
+    def pause(self) -> None: ...
+
+    def resume(self) -> None: ...
+
+    def kill(self) -> None: ...
+
+
 @dataclass
 class LoopParts:
     """What the loop drives besides the plant; all optional but the port."""
 
-    controller: object | None = None  # ControllerProcess: alive, pause, resume, kill
+    controller: Controller | None = None
     faults: FaultSet | None = None
     parameter_starts: dict = field(default_factory=dict)
     failsafe: Failsafe | None = None
@@ -148,14 +168,17 @@ class PlantLoop:
         """One copy at a time; after a new sample, wait for its answer (PX4 lockstep)."""
         while (copy := self.link.next_to_controller(t)) is not None:
             self.link.deliver_one(copy)
-            sample_t = copy.meta.get("sample_t")
-            if (not wait or not copy.meta.get("is_sample") or copy.fate == "corrupted"
-                    or sample_t <= self._newest_delivered):
+            if not wait or not copy.meta.get("is_sample") or copy.fate == "corrupted":
+                continue
+            sample_t: float = copy.meta["sample_t"]  # a sample's frame carries its time
+            if sample_t <= self._newest_delivered:
                 continue
             self._newest_delivered = sample_t
             if self._paused:
                 self._owed = copy
             elif self._answering():
+                # a copy on the delay line is scheduled: only dropped copies have no deliver_t
+                assert copy.deliver_t is not None
                 self._await_answer(copy, copy.deliver_t)
 
     def _answering(self) -> bool:
@@ -216,7 +239,7 @@ class PlantLoop:
             self._parameters(t)
             now = self.link.clock()
             self.port.accept(self.link.intake(0.0), now)
-            self.port.deliver(now, lambda item, t=t: self._handle(t, item))
+            self.port.deliver(now, functools.partial(self._handle, t))
             if k % self.every == 0:
                 self._check_missed(t)
                 self._sample(t)
