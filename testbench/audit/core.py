@@ -189,8 +189,9 @@ class _Pass:
         except ValueError:
             self.bad_json += 1
             return
-        if self.new_detector is None:
-            self._choose_detectors()
+        new_detector = self.new_detector
+        if new_detector is None:
+            new_detector = self._choose_detectors()
         sample_t = self._sample_t(d)
         if sample_t is not None and topic.endswith("/to_controller") and d.get("copy", 0) == 0:
             self.samples.sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
@@ -214,7 +215,7 @@ class _Pass:
             st.add(log_ns, pub_ns)
         det = self.detectors.get(topic)
         if det is None:
-            det = self.detectors[topic] = self.new_detector()
+            det = self.detectors[topic] = new_detector()
         try:
             raw = _b64(d.get("raw") or "")
         except (ValueError, TypeError):
@@ -223,11 +224,13 @@ class _Pass:
         if sampled is not None:  # the sample's own timestamp says when it was taken
             self.ages.setdefault(topic, array("d")).append((deliver_t - sampled) * 1e3)
 
-    def _choose_detectors(self) -> None:
-        self.new_detector, legacy = self.choose_detectors()
-        self.spare = self.new_detector()
+    def _choose_detectors(self) -> Callable[[], Detector]:
+        new_detector, legacy = self.choose_detectors()
+        self.new_detector = new_detector
+        self.spare = new_detector()
         if legacy:  # records without sample_t: the transport may know its sample marker
             self.legacy_mark = getattr(self.spare, "legacy_sample_t", None)
+        return new_detector
 
     def _sample_t(self, d: dict[str, Any]) -> float | None:
         """The sample time (s) of a frame the plant port marked as a sample, else None."""

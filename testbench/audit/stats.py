@@ -49,7 +49,7 @@ def interarrival(t: np.ndarray) -> dict[str, Any]:
     d = np.diff(t) * 1e3
     nominal = float(np.median(d)) if d.size else None
     return {"nominal_ms": nominal, "interarrival_ms": pct(d),
-            "jitter_ms": pct(np.abs(d - nominal) if d.size else d)}
+            "jitter_ms": pct(np.abs(d - nominal) if nominal is not None else d)}
 
 
 def jitter_series(tm: Times) -> tuple[np.ndarray, np.ndarray]:

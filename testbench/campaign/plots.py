@@ -160,6 +160,13 @@ def metric_vs_axis(cases: list[dict], axis: dict, others: list[dict],
     return _png(fig)
 
 
+def _position(v: Any, i: int, numeric: bool) -> float:
+    """Where a case sits on the x axis: its value on a numeric axis (every value is then a
+    number), else the value's index."""
+    x = _num(v)
+    return x if numeric and x is not None else float(i)
+
+
 def _lines(groups: dict[str, list[dict]], name: str, key: str, order: dict[str, int],
            axis: dict, numeric: bool) -> dict[str, tuple[list[float], list[float]]]:
     out = {}
@@ -170,7 +177,7 @@ def _lines(groups: dict[str, list[dict]], name: str, key: str, order: dict[str, 
             if v is None:
                 continue
             i = order[c["axes"][name]]
-            x = _num(axis["values"][i]) if numeric else float(i)
+            x = _position(axis["values"][i], i, numeric)
             by.setdefault(x, []).append(v)
         if by:
             xs = sorted(by)

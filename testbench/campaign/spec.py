@@ -54,6 +54,7 @@ from testbench.scenario.schema import CRITERIA, load_scenario
 TOP_KEYS = {"name", "description", "base", "repeats", "set", "matrix", "criteria", "cases"}
 CASE_KEYS = {"id", "base", "set", "criteria"}
 
+_SchemaNode = dict[str, Any] | str | None  # a table of nodes, LIST, or None: a value
 ANY = "*"  # a schema node that takes any key name
 LIST = "[]"  # a schema node that is an array (set whole, or index into the base's array)
 _IMPAIR: dict[str, Any] = {k: None for k in IMPAIR_KEYS}
@@ -144,7 +145,7 @@ def set_key(doc: dict, key: str, value: Any) -> None:
     node: Any = doc
     for part in parts[:-1]:
         if isinstance(node, list):
-            node = node[part]
+            node = node[int(part)]
             continue
         if not isinstance(node.get(part), dict | list):
             node[part] = {}
@@ -157,7 +158,8 @@ def check_key(base: dict, key: str) -> str:
     expected, with the keys that exist at the deepest point the key reaches."""
     if get_key(base, key)[0]:
         return ""
-    parts, doc, schema = split_key(key), base, SCENARIO_SCHEMA
+    parts, doc = split_key(key), base
+    schema: _SchemaNode = SCENARIO_SCHEMA
     where: list[str] = []
     for part in parts:
         if schema == LIST:

@@ -4,6 +4,7 @@ recomputed from log.mcap alone."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -126,7 +127,7 @@ def _telemetry_errors(c: _Collected) -> dict[str, np.ndarray]:
     return out
 
 
-def _common_times(c: _Collected, axes: list[str]) -> dict[str, np.ndarray]:
+def _common_times(c: _Collected, axes: Sequence[str]) -> dict[str, np.ndarray]:
     by_t = {round(t, 6): s for t, s in zip(c.t, c.state, strict=True)}
     keep = [(t, refs) for t, refs in sorted(c.refs.items())
             if round(t, 6) in by_t and all(a in refs for a in axes)]
@@ -161,7 +162,7 @@ def _timing(c: _Collected, period: float, clock: str, factor: float = 1.0) -> di
     command answering it is applied within one period of simulated time (in realtime the
     wall latency times the realtime factor)."""
     answers = [d for d in c.inputs if d.get("source", "controller") == "controller"]
-    first = {}
+    first: dict[float, dict] = {}
     for d in answers:  # a command in parts: its first part decides when it was applied
         first.setdefault(d["sample_t"], d)
     latency_wall = [d["latency_wall_ms"] for d in first.values()]

@@ -6,7 +6,7 @@ writer both read them from the verdict rather than from each other.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, SupportsFloat
 
 from testbench.results.criteria import CRITERIA, value
 
@@ -35,10 +35,10 @@ def judge_criteria(criteria: dict[str, float], result: dict) -> tuple[str, list[
     for key, limit in criteria.items():
         path, kind = CRITERIA[key]
         v = value(result, path)
-        if v is None or v != v:  # missing, or NaN
+        if not isinstance(v, SupportsFloat) or v != v:  # missing (None), or NaN
             reasons.append(f"{key}: metric {path} is not available for this run")
-        elif kind == "max" and v > limit:
+        elif kind == "max" and float(v) > limit:
             reasons.append(f"{key}: {path} = {v:.6g} > {limit:g}")
-        elif kind == "min" and v < limit:
+        elif kind == "min" and float(v) < limit:
             reasons.append(f"{key}: {path} = {v:.6g} < {limit:g}")
     return ("fail" if reasons else "pass"), reasons
