@@ -48,11 +48,13 @@ import tomli_w
 from hil.errors import ConfigError, Problem
 from testbench.campaign.matrix import Axis, matrix_axes, matrix_drafts, sanitise, value_label
 from testbench.scenario.impairments import IMPAIR_KEYS, JITTER_KEYS
+from testbench.scenario.problems import Problems
 from testbench.scenario.schema import CRITERIA, load_scenario
 
 TOP_KEYS = {"name", "description", "base", "repeats", "set", "matrix", "criteria", "cases"}
 CASE_KEYS = {"id", "base", "set", "criteria"}
 
+_SchemaNode = dict[str, Any] | str | None  # a table of nodes, LIST, or None: a value
 ANY = "*"  # a schema node that takes any key name
 LIST = "[]"  # a schema node that is an array (set whole, or index into the base's array)
 _IMPAIR: dict[str, Any] = {k: None for k in IMPAIR_KEYS}
@@ -143,7 +145,7 @@ def set_key(doc: dict, key: str, value: Any) -> None:
     node: Any = doc
     for part in parts[:-1]:
         if isinstance(node, list):
-            node = node[part]
+            node = node[int(part)]
             continue
         if not isinstance(node.get(part), dict | list):
             node[part] = {}
@@ -156,7 +158,8 @@ def check_key(base: dict, key: str) -> str:
     expected, with the keys that exist at the deepest point the key reaches."""
     if get_key(base, key)[0]:
         return ""
-    parts, doc, schema = split_key(key), base, SCENARIO_SCHEMA
+    parts, doc = split_key(key), base
+    schema: _SchemaNode = SCENARIO_SCHEMA
     where: list[str] = []
     for part in parts:
         if schema == LIST:
@@ -223,14 +226,13 @@ def absolute_paths(doc: dict, folder: Path, only: set[str] | None = None) -> Non
 # --- loading --------------------------------------------------------------------------------
 
 
-class _Reader:
-    def __init__(self, path: Path) -> None:
-        self.path, self.file = path, str(path)
-        self.problems: list[Problem] = []
-        self.bases: dict[Path, dict] = {}
+class _Reader(Problems):
+    """The shared collector plus the campaign's path and the base scenarios it read."""
 
-    def bad(self, key: str, value: Any, expected: str) -> None:
-        self.problems.append(Problem(self.file, key, value, expected))
+    def __init__(self, path: Path) -> None:
+        super().__init__(str(path))
+        self.path = path
+        self.bases: dict[Path, dict] = {}
 
     def base(self, key: str, value: Any) -> tuple[Path, dict] | None:
         if not isinstance(value, str) or not value:
@@ -255,25 +257,17 @@ class _Reader:
             self.bad(where, key, f"{expected} (base scenario {base[0]})")
         return not expected
 
-    def table(self, doc: dict, key: str) -> dict:
-        value = doc.get(key.rsplit(".", 1)[-1], {})
-        if not isinstance(value, dict):
-            self.bad(key, value, "a table")
-            return {}
-        return value
-
 
 def load_campaign(path: str | Path) -> Campaign:
     """Parse, expand and validate; raises one ConfigError holding every problem."""
     path = Path(path)
     r = _Reader(path)
     doc = _read_campaign(path)
-    for extra in sorted(set(doc) - TOP_KEYS):
-        r.bad(extra, doc[extra], f"one of the campaign keys {sorted(TOP_KEYS)}")
+    r.unknown(doc, TOP_KEYS, what="campaign keys")
     name, repeats = _name_and_repeats(r, doc, path)
     base = r.base("base", doc["base"]) if "base" in doc else None
-    common = flatten(r.table(doc, "set"))
-    criteria = r.table(doc, "criteria")
+    common = flatten(r.table(doc, "set", required=False))
+    criteria = r.table(doc, "criteria", required=False)
     axes, declared = matrix_axes(r, doc, base)
     raw = _case_tables(r, doc)
     if not declared and not raw:
@@ -330,8 +324,7 @@ def _case_tables(r: _Reader, doc: dict) -> list[dict]:
 def _explicit(r: _Reader, i: int, c: dict, base: tuple[Path, dict] | None,
               common: dict[str, Any], criteria: dict) -> tuple | None:
     where = f"cases[{i}]"
-    for extra in sorted(set(c) - CASE_KEYS):
-        r.bad(f"{where}.{extra}", c[extra], f"one of the case keys {sorted(CASE_KEYS)}")
+    r.unknown(c, CASE_KEYS, where, what="case keys")
     own = r.base(f"{where}.base", c["base"]) if "base" in c else base
     if own is None:
         if "base" not in c:
