@@ -22,6 +22,7 @@ demo: fmus
 
 lint: setup
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 # headless Chromium for the report test (Debian's package; needs root, as CI has)
 chromium:

@@ -33,7 +33,7 @@ from typing import Any
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 try:  # optional, faster encoder; stdlib json otherwise
-    import orjson as _orjson  # type: ignore[import-not-found]
+    import orjson as _orjson
 except ImportError:  # pragma: no cover - depends on the environment
     _orjson = None
 
