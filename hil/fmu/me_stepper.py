@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, TypeAlias
 
 import numpy as np
 
-from hil.binding import SolverSettings
+from hil.binding_types import SolverSettings
 from hil.errors import FmuError
 
 if TYPE_CHECKING:  # fmpy ships no type information: to mypy these names are Any

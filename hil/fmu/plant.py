@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import fmpy
 from fmpy import extract, read_model_description
 
-from hil.binding import Binding, Signal
+from hil.binding_types import Binding, Signal
 from hil.errors import ConfigError, FmuError, Problem
 from hil.fmu.me_stepper import EventRecord, MeStepper
 

@@ -19,7 +19,7 @@ from hil.link import Link
 from hil.plant_port import PlantPort
 
 if TYPE_CHECKING:
-    from hil.binding import Binding, Signal
+    from hil.binding_types import Binding, Signal
 
 # inner link, bus_crc -> that link inside the run's impairment layer
 MakeLink = Callable[[Link, bool], ImpairedLink]

@@ -10,12 +10,19 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import tomli_w
 
-if TYPE_CHECKING:
-    from testbench.campaign.spec import _Reader
+
+class _Reader(Protocol):
+    """What the matrix needs of the campaign's reader: the shared collector, and whether a
+    key exists in the base scenario."""
+
+    def bad(self, key: str, value: object, expected: str) -> None: ...
+    def table(self, doc: dict[str, Any], key: str, allowed: Any = None,
+              required: bool = True) -> dict[str, Any]: ...
+    def check(self, base: tuple[Path, dict], where: str, key: str, value: Any) -> bool: ...
 
 AXIS_KEYS = {"key", "keys", "values", "labels", "name"}
 _SAFE = re.compile(r"[^A-Za-z0-9._=+-]+")

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 from hil.errors import ConfigError, Problem
 
 if TYPE_CHECKING:
-    from hil.binding import Binding, Signal
+    from hil.binding_types import Binding, Signal
     from hil.transports.base import Detector, PlantContext, PlantSide
 
 

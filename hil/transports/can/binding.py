@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hil.binding import Signal
+from hil.binding_types import Signal
 from hil.errors import ConfigError, Problem
 from hil.toml_file import read_toml
 

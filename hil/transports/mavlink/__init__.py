@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 from hil.errors import Problem
 
 if TYPE_CHECKING:
-    from hil.binding import Binding, Signal
+    from hil.binding_types import Binding, Signal
     from hil.transports.base import Detector, PlantContext, PlantSide
 
 CHANNELS = 16  # HIL_ACTUATOR_CONTROLS.controls

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 
-from hil.binding import Binding
+from hil.binding_types import Binding
 from hil.impaired_link import ImpairedLink
 from hil.link import Frame
 from hil.plant_port import Command, Handler, Telemetry
