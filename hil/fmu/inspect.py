@@ -12,7 +12,12 @@ from pathlib import Path
 
 import attrs
 
-from hil.fmu.plant import binary_path, fmi_major, open_model_description, variable_unit
+from hil.fmu.model_description import (
+    binary_path,
+    fmi_major,
+    open_model_description,
+    variable_unit,
+)
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 

@@ -112,7 +112,7 @@ def test_contract_check_names_the_missing_signals(tmp_path, byo_fmus) -> None:
 
 
 def test_unknown_scenario_parameter_and_sweepable_parameters(tmp_path, byo_fmus) -> None:
-    from hil.fmu.plant import open_model_description
+    from hil.fmu.model_description import open_model_description
 
     fmu = byo_fmus["boat3"]
     binding = load_binding(boat_binding(tmp_path / "b.toml", fmu))
