@@ -7,7 +7,9 @@ hovercraft works for an FMU nobody here wrote.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from hil import transports
 from hil.binding_types import Binding, Signal, SolverSettings
@@ -103,16 +105,25 @@ def _parse_solver(file: str, table: object, problems: list[Problem]) -> SolverSe
                           rtol=numbers.get("rtol", out.rtol))
 
 
-def _parse_group(file: str, group: str, table: object, problems: list[Problem]) -> dict:
+def signal_specs(file: str, group: str, table: object, problems: list[Problem],
+                 shape: str = '{ var = "<FMU variable>", ... }'
+                 ) -> Iterator[tuple[str, str, dict[str, Any]]]:
+    """(name, key, spec) of each signal of a `[signals.<group>]` table that is a table;
+    what is not is a problem. The CAN section reads the same tables for its own keys."""
     if not isinstance(table, dict):
         problems.append(Problem(file, f"signals.{group}", table, "a table of signals"))
-        return {}
-    out = {}
+        return
     for sig_name, spec in table.items():
         key = f"signals.{group}.{sig_name}"
         if not isinstance(spec, dict):
-            problems.append(Problem(file, key, spec, '{ var = "<FMU variable>", ... }'))
+            problems.append(Problem(file, key, spec, shape))
             continue
+        yield sig_name, key, spec
+
+
+def _parse_group(file: str, group: str, table: object, problems: list[Problem]) -> dict:
+    out = {}
+    for sig_name, key, spec in signal_specs(file, group, table, problems):
         for extra in set(spec) - _KEYS[group]:
             problems.append(Problem(file, f"{key}.{extra}", spec[extra],
                                     f"one of the keys {sorted(_KEYS[group])}"))

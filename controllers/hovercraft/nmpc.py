@@ -36,6 +36,7 @@ import numpy as np
 
 from controllers.common.integrators import rk4_step
 from controllers.common.references import TrajectoryReference
+from controllers.common.shooting import split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
 
@@ -138,13 +139,9 @@ class HovercraftNMPC:
         )
 
         # --- decision vector w = [z0, du0, z1, du1, ..., z_{N-1}, du_{N-1}, z_N] -----------
-        stride = NZ + NU
-        self._nw = n * stride + NZ
-        self._iz = np.array([[k * stride + i for i in range(NZ)] for k in range(n + 1)])
-        self._idu = np.array([[k * stride + NZ + i for i in range(NU)] for k in range(n)])
+        self._nw, self._iz, self._idu = stage_indices(n, NZ, NU)
         w = ca.SX.sym("w", self._nw)
-        zs = [w[self._iz[k].tolist()] for k in range(n + 1)]
-        dus = [w[self._idu[k].tolist()] for k in range(n)]
+        zs, dus = split(w, self._iz, self._idu)
         gaps = ca.vertcat(*[self._G(zs[k], dus[k]) - zs[k + 1] for k in range(n)])
 
         # --- constant Gauss-Newton Hessian and the reference-to-gradient map -----------------

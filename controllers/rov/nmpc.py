@@ -42,6 +42,7 @@ import casadi as ca
 import numpy as np
 
 from controllers.common.integrators import rk4_step
+from controllers.common.shooting import split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.common.status import SOLVED
 from controllers.rov.backstepping import backstepping_tau
@@ -136,13 +137,9 @@ class RovNMPC:
         self._F = ca.Function(
             "Fs", [xs_sym, us_sym],
             [f_phys(self._sx * xs_sym, U_SCALE * us_sym) / self._sx])
-        stride = nx + NU
-        self._nw = n * stride + nx
-        self._ix = np.array([[k * stride + i for i in range(nx)] for k in range(n + 1)])
-        self._iu = np.array([[k * stride + nx + i for i in range(NU)] for k in range(n)])
+        self._nw, self._ix, self._iu = stage_indices(n, nx, NU)
         w = ca.SX.sym("w", self._nw)
-        xs = [w[self._ix[k].tolist()] for k in range(n + 1)]
-        us = [w[self._iu[k].tolist()] for k in range(n)]
+        xs, us = split(w, self._ix, self._iu)
         cl = ca.SX.sym("cl", NU)
         # constraint rows, stage-wise for HPIPM: dynamics of stage k, then its general rows
         rows = [self._F(xs[0], us[0]) - xs[1], ca.dot(cl, us[0])]

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.binding import signal_specs
 from hil.binding_types import Signal
 from hil.errors import ConfigError, Problem
 from hil.toml_file import read_toml
@@ -126,15 +127,9 @@ def _message_ref(file: str, key: str, spec: object, problems: list[Problem],
 
 def _parse_group(file: str, group: str, table: object,
                  problems: list[Problem]) -> dict[str, Signal]:
-    if not isinstance(table, dict):
-        problems.append(Problem(file, f"signals.{group}", table, "a table of signals"))
-        return {}
     out = {}
-    for sig_name, spec in table.items():
-        key = f"signals.{group}.{sig_name}"
-        if not isinstance(spec, dict):
-            problems.append(Problem(file, key, spec, '{ var = ..., message = ..., signal = ... }'))
-            continue
+    for sig_name, key, spec in signal_specs(file, group, table, problems,
+                                            '{ var = ..., message = ..., signal = ... }'):
         found = [spec.get(k) for k in ("var", "message", "signal")]
         for k, v in zip(("var", "message", "signal"), found, strict=True):
             if not isinstance(v, str) or not v:
