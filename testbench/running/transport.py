@@ -45,6 +45,7 @@ def open_transport(scenario: Scenario, binding: Binding, plant: FmuPlant,
                                                   transport.link_name, bus_crc),
         read_outputs=plant.get_values, event=recorder.event, out_dir=out_dir,
         options={"node_settings": scenario.thrusters.settings,
-                 "thruster_faults": scenario.thrusters.faults})
+                 "thruster_faults": scenario.thrusters.faults,
+                 "can_formats": scenario.can_formats})
     with transport.open_plant(ctx) as side:
         yield side

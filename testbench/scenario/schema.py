@@ -69,6 +69,7 @@ class Scenario:
     criteria: dict[str, float] = field(default_factory=dict)
     realtime_factor: float = 1.0
     log_flush_period_s: float = 0.25
+    can_formats: tuple[str, ...] = ("log",)  # frame logs of a CAN run: can.log, can.asc, ...
     description: str = ""
     binding: Binding | None = None
     impair: dict[str, ImpairmentSpec] = field(default_factory=dict)
@@ -107,14 +108,30 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
         reference=_reference(c, doc), criteria=_criteria(c, doc),
         realtime_factor=c.number(c.table(doc, "realtime", {"factor"}, required=False),
                                  "realtime.factor", 1.0, positive=True),
-        log_flush_period_s=c.number(c.table(doc, "log", {"flush_period_s"}, required=False),
+        log_flush_period_s=c.number(c.table(doc, "log", {"flush_period_s", "can_formats"},
+                                            required=False),
                                     "log.flush_period_s", 0.25, lo=0.01, hi=10.0),
+        can_formats=_can_formats(c, doc),
     )
     scenario = _faults(c, doc, scenario)
     _cross_checks(c, scenario)
     if c.problems:
         raise ConfigError(c.problems)
     return scenario
+
+
+def _can_formats(c: Problems, doc: dict) -> tuple[str, ...]:
+    """`[log] can_formats`: the frame logs a CAN run writes as frames pass (python-can's
+    writers: candump `log`, Vector `asc`, `blf`, `csv`)."""
+    from hil.transports.can.frame_log import FORMATS
+
+    table = doc.get("log", {})
+    value = table.get("can_formats", ["log"]) if isinstance(table, dict) else ["log"]
+    if (not isinstance(value, list) or not value
+            or not all(isinstance(v, str) and v in FORMATS for v in value)):
+        c.bad("log.can_formats", value, f"a non-empty list of {list(FORMATS)}")
+        return ("log",)
+    return tuple(dict.fromkeys(value))
 
 
 def _faults(c: Problems, doc: dict, s: Scenario) -> Scenario:

@@ -170,3 +170,24 @@ def test_a_killed_can_run_keeps_its_frame_log(tmp_path):
 def _write(path, lines):
     path.write_text("\n".join(lines) + "\n")
     return str(path)
+
+
+def test_frame_logs_in_the_formats_the_scenario_asks(rov_scenario, tmp_path):
+    import can
+
+    scenario = rov_scenario(extra='[log]\ncan_formats = ["log", "asc"]')
+    r = run_scenario(scenario, tmp_path / "fmt", say=lambda *_: None).result
+    assert r["verdict"] == "pass", r["reasons"]
+    logs = r["transport"]["frame_logs"]
+    assert [p.rsplit(".", 1)[1] for p in logs] == ["log", "asc"]
+    candump = list(can.LogReader(logs[0]))
+    asc = list(can.ASCReader(logs[1]))
+    assert len(candump) == len(asc) > 1000
+    assert [m.arbitration_id for m in candump] == [m.arbitration_id for m in asc]
+
+
+def test_an_unknown_frame_log_format_is_a_config_error(rov_scenario):
+    from hil.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"log.can_formats = \['mf4'\]: expected a non-empty"):
+        rov_scenario(extra='[log]\ncan_formats = ["mf4"]')
