@@ -1,0 +1,94 @@
+"""The one controller-side serve loop (`hil.endpoint.ControllerEndpoint`), tested once for
+both transports: each endpoint's own decode and answer hooks on real encoded frames, fed
+one at a time by a scripted link, so the loop's rules are checked exactly: BOOT before the
+first sample, each sample newer than any answered is answered once (a repeat, a time within
+half a microsecond and an older sample are not), POWEROFF ends `serve` with exit code 0."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from hil.link import Frame, Link
+from hil.transports.can.endpoint import CanControllerEndpoint
+from hil.transports.can.session import (
+    CTRL_BOOT,
+    PLANT_POWEROFF,
+    SessionProtocol,
+    load_session_binding,
+)
+from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.endpoint import ControllerEndpoint
+
+ROOT = Path(__file__).parents[2]
+HOVERCRAFT = ROOT / "fmus" / "hovercraft" / "binding.toml"
+ROV = ROOT / "fmus" / "rov" / "binding.toml"
+TIMES = [0.1, 0.1, 0.1 + 1e-7, 0.05, 0.2]  # answered: 0.1 and 0.2; three skipped
+
+
+class ScriptedLink(Link):
+    """Hands out one scripted frame per receive, with a quiet receive after each (so the
+    endpoint takes each sample on its own), and keeps what the endpoint sends."""
+
+    def __init__(self, frames: list[Frame]) -> None:
+        super().__init__()
+        self.script: list[Frame | None] = [x for f in frames for x in (f, None)]
+        self.sent: list[Frame] = []
+
+    def send(self, frame: Frame) -> None:
+        self.sent.append(frame)
+
+    def _recv_internal(self, timeout: float | None) -> Frame | None:
+        return self.script.pop(0) if self.script else None
+
+    def _close(self) -> None:
+        pass
+
+
+def _mavlink() -> tuple[ControllerEndpoint, list[Frame], Callable[[Frame], bool]]:
+    ep = ControllerEndpoint("udp:127.0.0.1:9", HOVERCRAFT, idle_timeout=2.0)
+    plant = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
+    state = dict.fromkeys(("x", "y", "psi", "u", "v", "r"), 0.0)
+    bye = mc.heartbeat("surface_boat")
+    bye.system_status = mc.mav.MAV_STATE_POWEROFF
+    frames = [plant.encode(mc.odometry(t, state)) for t in TIMES] + [plant.encode(bye)]
+
+    def is_boot(frame: Frame) -> bool:
+        msgs = plant.decode(frame)
+        return bool(msgs) and msgs[0].get_type() == "HEARTBEAT" \
+            and msgs[0].system_status == mc.mav.MAV_STATE_BOOT
+    return ep, frames, is_boot
+
+
+def _can() -> tuple[CanControllerEndpoint, list[Frame], Callable[[Frame], bool]]:
+    ep = CanControllerEndpoint("can:virtual:t_endpoint_loop", ROV, idle_timeout=2.0)
+    proto = SessionProtocol(load_session_binding(ROV))
+    nav = dict.fromkeys(("x", "y", "z", "psi", "u", "v", "w", "r"), 0.0)
+    frames = proto.state_frames(nav)
+    for k, t in enumerate(TIMES):
+        frames.append(proto.sync_frame(k, t))
+    frames.append(proto.heartbeat_frame("plant", PLANT_POWEROFF, 0, 0.3))
+
+    def is_boot(frame: Frame) -> bool:
+        d = proto.decode(frame)
+        return d is not None and proto.heartbeat_state(d, "controller") == CTRL_BOOT
+    return ep, frames, is_boot
+
+
+@pytest.mark.parametrize("make", [_mavlink, _can], ids=["mavlink", "can"])
+def test_one_serve_loop_for_both_transports(make) -> None:
+    ep, frames, is_boot = make()
+    ep.link.close()
+    ep.link = link = ScriptedLink(frames)
+    asked: list[float] = []
+
+    def step(t: float, signals: dict[str, float]) -> tuple[dict[str, float], dict]:
+        asked.append(t)
+        return {}, {"solve_ms": 0.0}
+
+    assert ep.serve(step) == 0
+    assert asked == pytest.approx([0.1, 0.2], abs=1e-6)
+    assert ep.samples_answered == 2 and ep.duplicates == 3 and ep.poweroff
+    assert is_boot(link.sent[0])  # announced itself before the first sample
