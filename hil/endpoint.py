@@ -4,14 +4,21 @@ A controller announces itself (BOOT) every `announce_period` of wall time until 
 first sample arrives, then answers every sample newer than any it has answered, exactly
 once (a duplicate or a reordered older sample is skipped), with a heartbeat at 1 Hz of
 *sample* time so a lockstep log does not depend on the wall clock. It stops when the plant
-says POWEROFF, on SIGTERM, or when no sample arrives for `idle_timeout` seconds, and says
-goodbye where its transport has a word for it. A transport implements only the hooks:
-`_on_frame` (decode), `_announce`, `_heartbeat`, `_send_answer` and `_goodbye`.
+says POWEROFF, on SIGTERM, when the testbench that started it is gone (EOF on the lifeline
+pipe named by HILBENCH_LIFELINE_FD, checked at least every 0.2 s), or when no sample arrives
+for `idle_timeout` seconds, and says goodbye where its transport has a word for it. The
+lifeline, not a shorter idle timeout, is what ends a controller whose plant is gone: a live
+plant may send nothing for a long time (a scheduled link outage, a slow lockstep step), and
+only the testbench's death is proof that it will not come back. A transport implements
+only the hooks: `_on_frame` (decode), `_announce`, `_heartbeat`, `_send_answer` and `_goodbye`.
 """
 
 from __future__ import annotations
 
+import os
+import select
 import signal
+import stat
 import sys
 import time
 from abc import ABC, abstractmethod
@@ -23,6 +30,30 @@ from hil.sample_time import newer_sample
 
 # step(t, state by signal name) -> (command by actuator name, telemetry by name)
 StepFn = Callable[[float, dict[str, float]], tuple[dict[str, float], dict[str, float]]]
+
+LIFELINE_ENV = "HILBENCH_LIFELINE_FD"  # read end of a pipe the testbench holds open
+
+
+def lifeline_fd() -> int | None:
+    """The lifeline pipe the testbench passed, or None (started by hand, or the variable was
+    inherited by something it does not name a pipe in)."""
+    raw = os.environ.get(LIFELINE_ENV, "")
+    try:
+        fd = int(raw)
+        return fd if stat.S_ISFIFO(os.fstat(fd).st_mode) else None
+    except (ValueError, OSError):
+        return None
+
+
+def lifeline_cut(fd: int | None) -> bool:
+    """True once every write end is closed: the testbench exited or was killed (nobody ever
+    writes to it, so readable means EOF)."""
+    if fd is None:
+        return False
+    try:
+        return bool(select.select([fd], [], [], 0)[0])
+    except (OSError, ValueError):
+        return True
 
 
 class ControllerEndpoint(ABC):
@@ -42,6 +73,8 @@ class ControllerEndpoint(ABC):
         self._last_answered = -1.0
         self._last_announce = -1e9  # wall clock, before the first sample
         self._last_heartbeat_t = -1e9  # sample time, after it
+        self._lifeline = lifeline_fd()
+        self.testbench_gone = False
 
     # -- what a transport implements --------------------------------------------------
 
@@ -91,6 +124,9 @@ class ControllerEndpoint(ABC):
             wait = 0.0 if newest is not None else min(0.2, deadline - time.monotonic())
             frame = self.link.recv(max(wait, 0.0))
             if frame is None:
+                if lifeline_cut(self._lifeline):
+                    self.testbench_gone = self._stop = True
+                    return None
                 if newest is not None or time.monotonic() >= deadline:
                     return newest
                 continue
@@ -115,9 +151,7 @@ class ControllerEndpoint(ABC):
             while not self._stop:
                 sample = self.next_sample(self.idle_timeout)
                 if sample is None:
-                    if not self._stop:
-                        print(f"controller: no {self.what} for {self.idle_timeout} s, exiting",
-                              file=sys.stderr)
+                    self._say_why()
                     break
                 if not newer_sample(sample.t, self._last_answered):
                     self.duplicates += 1
@@ -132,6 +166,14 @@ class ControllerEndpoint(ABC):
                 pass
             self.link.close()
         return 0
+
+    def _say_why(self) -> None:
+        if self.testbench_gone:
+            print("controller: the testbench is gone (lifeline closed), exiting",
+                  file=sys.stderr)
+        elif not self._stop:
+            print(f"controller: no {self.what} for {self.idle_timeout} s, exiting",
+                  file=sys.stderr)
 
     def _on_term(self, signum: int, frame: object) -> None:
         self._stop = True
