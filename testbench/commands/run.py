@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from testbench.results.criteria import METRICS, by_column, value
@@ -65,12 +66,18 @@ def summary_table(result: dict) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from testbench.running.out_dir import OutputError, prepare_out_dir
     from testbench.running.run import run_scenario
     from testbench.scenario.schema import load_scenario
 
     scenario = load_scenario(args.scenario, {"clock": args.clock, "seed": args.seed})
     out = Path(args.out) if args.out else Path("runs") / scenario.name
-    outcome = run_scenario(scenario, out, external=args.external)
+    try:
+        prepare_out_dir(out, force=args.force)
+        outcome = run_scenario(scenario, out, external=args.external, handle_signals=True)
+    except OutputError as exc:
+        print(f"hilbench: {exc}", file=sys.stderr)
+        return exc.exit_code
     print(summary_table(outcome.result))
     print(f"  log: {out / 'log.mcap'}\n  result: {out / 'result.json'}")
     return EXIT_PASS if outcome.result["verdict"] == "pass" else EXIT_FAIL
@@ -84,4 +91,7 @@ def register(sub) -> None:
     run.add_argument("--seed", type=int)
     run.add_argument("--external", action="store_true",
                      help="do not start the controller: wait for one started by hand")
+    run.add_argument("--force", action="store_true",
+                     help="replace a run already in the output folder (its result.json, "
+                          "log.mcap, controller.log, error.txt and can.* are removed first)")
     run.set_defaults(fn=cmd_run)

@@ -315,7 +315,10 @@ class RunLogWriter:
                     return
                 wait = self._dirty_since + period - time.monotonic() if self._dirty else period
                 if wait <= 0:
-                    self._flush_locked()
+                    try:
+                        self._flush_locked()
+                    except OSError:  # a full disk: the next write or close() reports it
+                        return
                     continue
             if self._stop.wait(wait):
                 return

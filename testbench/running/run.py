@@ -10,8 +10,11 @@ import json
 import platform
 import time
 import traceback
-from dataclasses import dataclass
+from collections.abc import Callable
+from contextlib import nullcontext
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from hil import transports
 from hil.binding import Binding, load_binding
@@ -25,7 +28,9 @@ from testbench.results.verdict import judge
 from testbench.running.controller_faults import schedule
 from testbench.running.controller_process import ControllerProcess, expand_command
 from testbench.running.failsafe import Failsafe
+from testbench.running.interrupt import RunInterrupted, StopSignals
 from testbench.running.loop import LoopParts, LoopSettings, LoopStats, PlantLoop
+from testbench.running.out_dir import EXIT_USAGE, OutputError, describe, is_output_error
 from testbench.running.plant_setup import resolve_fmu, start_values
 from testbench.running.recorder import Recorder
 from testbench.running.transport import link_name, open_transport
@@ -68,80 +73,176 @@ def reference_arg(scenario: Scenario) -> str:
 
 
 def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
-                 say=print) -> RunOutcome:
-    """Run one scenario into `out_dir`; config errors raise before anything starts."""
+                 say=print, handle_signals: bool = False) -> RunOutcome:
+    """Run one scenario into `out_dir`; config errors raise before anything starts.
+
+    `handle_signals` (the `hilbench run` command): SIGINT and SIGTERM end the run as
+    `aborted`, with the log closed and result.json written (testbench.running.interrupt).
+    Library callers (campaign workers, the pytest plugin) keep their own signal handling."""
     binding = scenario.binding or load_binding(scenario.plant.binding)  # read once, by the loader
     fmu_path = resolve_fmu(binding, scenario.plant.fmi_version)
     reference = load_reference(scenario)
-    plant = FmuPlant(fmu_path, binding)
-    try:
-        values = start_values(scenario, binding, plant)
-        problems = check_tunable(scenario.faults.events, binding, plant.md, str(scenario.path))
-        if problems:
-            raise ConfigError(problems)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        return _run(scenario, binding, plant, values, reference, out_dir, external, say)
-    finally:
-        plant.close()
-
-
-def _run(scenario, binding, plant, values, reference, out_dir, external, say) -> RunOutcome:
-    wall_t0 = time.monotonic()
-    log_path = out_dir / "log.mcap"
-    writer = RunLogWriter(log_path, flush_period_s=scenario.log_flush_period_s,
-                          wall_t0=wall_t0)
-    controller: ControllerProcess | None = None
-    stats, error, pid, transport_stats = LoopStats(), "", None, {}
-    try:
-        _write_header(writer, scenario, plant, binding)
-        recorder = Recorder(writer, link_name(binding), wall_t0)
-        plant.setup(values)
-        with open_transport(scenario, binding, plant, recorder, out_dir) as tr:
-            if external:
-                say(f"waiting for an external controller at {tr.address} "
-                    f"(binding {binding.path})")
-            else:
-                controller = _start_controller(scenario, binding, tr.address, out_dir)
-                pid = controller.pid
-                recorder.event(0.0, "controller_started", f"controller pid {pid}",
-                               level=ls.LOG_INFO, pid=pid, argv=controller.argv)
+    with StopSignals() if handle_signals else nullcontext(None) as signals:
+        plant = FmuPlant(fmu_path, binding)
+        try:
+            values = start_values(scenario, binding, plant)
+            problems = check_tunable(scenario.faults.events, binding, plant.md,
+                                     str(scenario.path))
+            if problems:
+                raise ConfigError(problems)
             try:
-                _handshake(tr.port, scenario, controller)
-                loop = PlantLoop(plant, tr.port, tr.link, recorder, _loop_settings(scenario),
-                                 _loop_parts(scenario, controller, plant, values))
-                stats = loop.stats  # what it got through, should it raise
-                loop.run()
-            except (LinkTimeout, ControllerError) as exc:
-                error = str(exc)
-                recorder.event(0.0, "abort", error, level=ls.LOG_ERROR)
-            finally:
-                if controller is not None:
-                    controller.stop()
-        transport_stats = tr.stats
+                out_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise OutputError(describe(out_dir, exc), EXIT_USAGE) from None
+            parts = _Parts(scenario, binding, plant, values, reference, out_dir, external, say)
+            return _run(parts, signals)
+        finally:
+            plant.close()
+
+
+@dataclass
+class _Parts:
+    """What one run is made of, handed down as one object."""
+
+    scenario: Scenario
+    binding: Binding
+    plant: FmuPlant
+    values: dict[str, float]
+    reference: Any
+    out_dir: Path
+    external: bool
+    say: Callable[[str], Any]
+
+
+@dataclass
+class _State:
+    """What the run found out, whatever way it ended."""
+
+    stats: LoopStats = field(default_factory=LoopStats)
+    error: str = ""
+    pid: int | None = None
+    transport_stats: dict = field(default_factory=dict)
+    controller: ControllerProcess | None = None
+    output_error: OSError | None = None
+
+
+def _run(p: _Parts, signals: StopSignals | None) -> RunOutcome:
+    wall_t0 = time.monotonic()
+    log_path = p.out_dir / "log.mcap"
+    try:
+        writer = RunLogWriter(log_path, flush_period_s=p.scenario.log_flush_period_s,
+                              wall_t0=wall_t0)
+    except OSError as exc:
+        if not is_output_error(exc):
+            raise
+        raise OutputError(describe(p.out_dir, exc)) from None
+    st = _State()
+    try:
+        if signals is not None:
+            signals.arm()
+        _drive(p, writer, wall_t0, st)
+    except RunInterrupted as exc:
+        st.stats.aborted = _interrupted(exc.signame, st.stats, p.scenario)
     except HilError as exc:
-        error = str(exc)
+        st.error = str(exc)
     except Exception as exc:  # a bug must not lose the run: error verdict, log kept
-        (out_dir / "error.txt").write_text(traceback.format_exc())
-        error = f"internal error: {exc!r} (traceback in {out_dir / 'error.txt'})"
+        if is_output_error(exc):
+            st.output_error = exc  # type: ignore[assignment]
+        else:
+            _save_traceback(p.out_dir)
+            st.error = f"internal error: {exc!r} (traceback in {p.out_dir / 'error.txt'})"
     finally:
+        if signals is not None:
+            signals.disarm()
+        if st.controller is not None:
+            st.controller.stop()  # again, should an interrupt have cut the first one short
+        _close_log(writer, st)
+    if signals is not None and signals.received and not st.stats.aborted:
+        st.stats.aborted = _interrupted(signals.received, st.stats, p.scenario)
+    if st.output_error is not None:
+        raise OutputError(describe(p.out_dir, st.output_error) + "; what was written is "
+                          f"kept in {p.out_dir}")
+    return _finish(p, log_path, st)
+
+
+def _interrupted(signame: str, stats: LoopStats, scenario: Scenario) -> str:
+    return (f"interrupted by {signame} at {stats.sim_s:.6g} s of {scenario.duration:g} s "
+            "simulated")
+
+
+def _close_log(writer: RunLogWriter, st: _State) -> None:
+    """Close the log (indexed); a full disk here is an output error, not a traceback."""
+    try:
         writer.close()
+    except OSError as exc:
+        if not is_output_error(exc):
+            raise
+        st.output_error = st.output_error or exc
+
+
+def _save_traceback(out_dir: Path) -> None:
+    try:
+        (out_dir / "error.txt").write_text(traceback.format_exc())
+    except OSError:
+        pass  # the verdict still names the error
+
+
+def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State) -> None:
+    """Header, transport, controller, handshake and loop: the part a signal may cut short."""
+    scenario, binding = p.scenario, p.binding
+    _write_header(writer, scenario, p.plant, binding)
+    recorder = Recorder(writer, link_name(binding), wall_t0)
+    p.plant.setup(p.values)
+    with open_transport(scenario, binding, p.plant, recorder, p.out_dir) as tr:
+        if p.external:
+            p.say(f"waiting for an external controller at {tr.address} "
+                  f"(binding {binding.path})")
+        else:
+            st.controller = _start_controller(scenario, binding, tr.address, p.out_dir)
+            st.pid = st.controller.pid
+            recorder.event(0.0, "controller_started", f"controller pid {st.pid}",
+                           level=ls.LOG_INFO, pid=st.pid, argv=st.controller.argv)
+        try:
+            _handshake(tr.port, scenario, st.controller)
+            loop = PlantLoop(p.plant, tr.port, tr.link, recorder, _loop_settings(scenario),
+                             _loop_parts(scenario, st.controller, p.plant, p.values))
+            st.stats = loop.stats  # what it got through, should it raise
+            loop.run()
+        except (LinkTimeout, ControllerError) as exc:
+            st.error = str(exc)
+            recorder.event(0.0, "abort", str(exc), level=ls.LOG_ERROR)
+        finally:
+            if st.controller is not None:
+                st.controller.stop()
+    st.transport_stats = tr.stats
+
+
+def _finish(p: _Parts, log_path: Path, st: _State) -> RunOutcome:
+    """Metrics, verdict and result.json (a full disk here is one clear line, exit 1)."""
+    error, stats, controller = st.error, st.stats, st.controller
     if controller is not None and (error or stats.aborted):
         tail = controller.tail()
         if tail:
             error = (error or stats.aborted) + f"\ncontroller output (last lines):\n{tail}"
+    args = (p.scenario, p.binding, log_path, p.reference, stats)
     try:
-        result = _result(scenario, binding, log_path, reference, stats, error, pid)
+        result = _result(*args, error, st.pid)
     except Exception as exc:  # metrics must not lose the run either
-        (out_dir / "error.txt").write_text(traceback.format_exc())
-        result = _result(scenario, binding, log_path, reference, stats,
-                         error or f"internal error computing metrics: {exc!r}", pid,
+        _save_traceback(p.out_dir)
+        result = _result(*args, error or f"internal error computing metrics: {exc!r}", st.pid,
                          with_metrics=False)
-    result["transport"] = {"kind": binding.transport, **transport_stats}
-    result["fmu_log"] = plant.log_messages
-    result["fmu_log_dropped"] = plant.log_dropped  # past LOG_LIMIT: counted, not kept
-    result["fmu_warnings"] = plant.warnings
-    (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
-    return RunOutcome(result, out_dir)
+    result["transport"] = {"kind": p.binding.transport, **st.transport_stats}
+    result["fmu_log"] = p.plant.log_messages
+    result["fmu_log_dropped"] = p.plant.log_dropped  # past LOG_LIMIT: counted, not kept
+    result["fmu_warnings"] = p.plant.warnings
+    try:
+        (p.out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    except OSError as exc:
+        if not is_output_error(exc):
+            raise
+        raise OutputError(describe(p.out_dir, exc) + f"; the log is kept in {log_path}") \
+            from None
+    return RunOutcome(result, p.out_dir)
 
 
 def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant,
