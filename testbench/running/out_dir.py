@@ -36,8 +36,8 @@ def is_output_error(exc: BaseException) -> bool:
 
 def describe(out_dir: Path, exc: OSError) -> str:
     """One line: which folder, and what the system said."""
-    where = exc.filename or out_dir
-    return f"cannot write the run's output in {out_dir}: {exc.strerror or exc} ({where})"
+    where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(out_dir) else ""
+    return f"cannot write the run's output in {out_dir}: {exc.strerror or exc}{where}"
 
 
 def run_files(out_dir: Path) -> list[Path]:

@@ -1,0 +1,42 @@
+"""SIGINT and SIGTERM of `hilbench run` end the run as `aborted`: a closed, indexed log, a
+result.json naming the signal, exit 1, and the controller stopped."""
+
+from __future__ import annotations
+
+import json
+import signal
+
+import pytest
+
+from testbench.log.reader import read_log, scan_log
+
+from .lifecycle_helpers import controller_pids, hilbench, kill_leftovers, running, wait_for_steps
+
+
+@pytest.mark.parametrize(("sig", "clock"), [
+    (signal.SIGINT, "realtime"), (signal.SIGTERM, "realtime"),
+    (signal.SIGINT, "lockstep"), (signal.SIGTERM, "lockstep"),
+])
+def test_a_stop_signal_aborts_the_run_cleanly(make_scenario, tmp_path, sig, clock):
+    scenario = make_scenario(**{'clock = "lockstep"': f'clock = "{clock}"'})
+    out = tmp_path / "run"
+    proc = hilbench("run", str(scenario), "--out", str(out))
+    wait_for_steps(proc, out / "log.mcap", 200)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    pids = controller_pids(out / "log.mcap")
+    try:
+        assert proc.returncode == 1, (stdout, stderr)
+        assert "Traceback" not in stderr + stdout
+        summary = scan_log(out / "log.mcap")
+        assert summary.closed and not summary.truncated and not summary.skipped
+        result = json.loads((out / "result.json").read_text())
+        assert result["verdict"] == "aborted"
+        assert any(f"interrupted by {sig.name}" in r for r in result["reasons"])
+        assert 0 < result["sim_s"] < 60.0
+        steps = [m.data["k"] for m in read_log(out / "log.mcap", ["/timing/step"])]
+        assert steps == list(range(len(steps))) and len(steps) >= 200
+        assert pids and not any(running(pid) for pid in pids)
+        assert "ABORTED" in stdout
+    finally:
+        kill_leftovers(pids)
