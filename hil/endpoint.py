@@ -5,7 +5,7 @@ first sample arrives, then answers every sample newer than any it has answered, 
 once (a duplicate or a reordered older sample is skipped), with a heartbeat at 1 Hz of
 *sample* time so a lockstep log does not depend on the wall clock. It stops when the plant
 says POWEROFF, on SIGTERM, when the testbench that started it is gone (EOF on the lifeline
-pipe named by HILBENCH_LIFELINE_FD, checked at least every 0.2 s), or when no sample arrives
+pipe named by HILBENCH_LIFELINE_FD, checked every 0.1 s), or when no sample arrives
 for `idle_timeout` seconds, and says goodbye where its transport has a word for it. The
 lifeline, not a shorter idle timeout, is what ends a controller whose plant is gone: a live
 plant may send nothing for a long time (a scheduled link outage, a slow lockstep step), and
@@ -32,6 +32,7 @@ from hil.sample_time import newer_sample
 StepFn = Callable[[float, dict[str, float]], tuple[dict[str, float], dict[str, float]]]
 
 LIFELINE_ENV = "HILBENCH_LIFELINE_FD"  # read end of a pipe the testbench holds open
+LIFELINE_CHECK_S = 0.1
 
 
 def lifeline_fd() -> int | None:
@@ -74,6 +75,7 @@ class ControllerEndpoint(ABC):
         self._last_announce = -1e9  # wall clock, before the first sample
         self._last_heartbeat_t = -1e9  # sample time, after it
         self._lifeline = lifeline_fd()
+        self._lifeline_checked = -1e9
         self.testbench_gone = False
 
     # -- what a transport implements --------------------------------------------------
@@ -109,6 +111,17 @@ class ControllerEndpoint(ABC):
     def _plant_poweroff(self) -> None:
         self.poweroff = self._stop = True
 
+    def _testbench_left(self) -> bool:
+        """Look at the lifeline at most every LIFELINE_CHECK_S (frames from others on a
+        shared bus must not hide that the testbench is gone)."""
+        now = time.monotonic()
+        if self._lifeline is None or now - self._lifeline_checked < LIFELINE_CHECK_S:
+            return False
+        self._lifeline_checked = now
+        if lifeline_cut(self._lifeline):
+            self.testbench_gone = self._stop = True
+        return self.testbench_gone
+
     def _maybe_announce(self) -> None:
         now = time.monotonic()
         if self.samples_answered == 0 and now - self._last_announce >= self.announce_period:
@@ -121,12 +134,11 @@ class ControllerEndpoint(ABC):
         newest = None
         while not self._stop:
             self._maybe_announce()
+            if self._testbench_left():
+                return None
             wait = 0.0 if newest is not None else min(0.2, deadline - time.monotonic())
             frame = self.link.recv(max(wait, 0.0))
             if frame is None:
-                if lifeline_cut(self._lifeline):
-                    self.testbench_gone = self._stop = True
-                    return None
                 if newest is not None or time.monotonic() >= deadline:
                     return newest
                 continue
