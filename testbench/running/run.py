@@ -140,7 +140,7 @@ def _run(p: _Parts, signals: StopSignals | None) -> RunOutcome:
     try:
         if signals is not None:
             signals.arm()
-        _drive(p, writer, wall_t0, st)
+        _drive(p, writer, wall_t0, st, signals)
     except RunInterrupted as exc:
         st.stats.aborted = _interrupted(exc.signame, st.stats, p.scenario)
     except HilError as exc:
@@ -187,8 +187,10 @@ def _save_traceback(out_dir: Path) -> None:
         pass  # the verdict still names the error
 
 
-def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State) -> None:
-    """Header, transport, controller, handshake and loop: the part a signal may cut short."""
+def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State,
+           signals: StopSignals | None) -> None:
+    """Header, transport, controller, handshake and loop: the part a signal may cut short
+    (after the loop a signal is only noted: closing the transport is not interrupted)."""
     scenario, binding = p.scenario, p.binding
     _write_header(writer, scenario, p.plant, binding)
     recorder = Recorder(writer, link_name(binding), wall_t0)
@@ -208,6 +210,8 @@ def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State) -> None:
                              _loop_parts(scenario, st.controller, p.plant, p.values))
             st.stats = loop.stats  # what it got through, should it raise
             loop.run()
+            if signals is not None:
+                signals.disarm()
         except (LinkTimeout, ControllerError) as exc:
             st.error = str(exc)
             recorder.event(0.0, "abort", str(exc), level=ls.LOG_ERROR)
