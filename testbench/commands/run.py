@@ -66,15 +66,16 @@ def summary_table(result: dict) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from testbench.running.out_dir import OutputError, prepare_out_dir
+    from testbench.running.out_dir import OutputError, refuse_reuse
     from testbench.running.run import run_scenario
     from testbench.scenario.schema import load_scenario
 
     scenario = load_scenario(args.scenario, {"clock": args.clock, "seed": args.seed})
     out = Path(args.out) if args.out else Path("runs") / scenario.name
     try:
-        prepare_out_dir(out, force=args.force)
-        outcome = run_scenario(scenario, out, external=args.external, handle_signals=True)
+        refuse_reuse(out, force=args.force)
+        outcome = run_scenario(scenario, out, external=args.external, handle_signals=True,
+                               clear_previous=args.force)
     except OutputError as exc:
         print(f"hilbench: {exc}", file=sys.stderr)
         return exc.exit_code

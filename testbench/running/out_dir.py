@@ -49,15 +49,23 @@ def run_files(out_dir: Path) -> list[Path]:
     return found
 
 
-def prepare_out_dir(out_dir: Path, force: bool = False) -> None:
-    """Create the folder; refuse one that holds a run unless `force`, which clears it."""
+def holds_run(out_dir: Path) -> bool:
+    return out_dir.is_dir() and any((out_dir / m).exists() or (out_dir / m).is_symlink()
+                                    for m in RUN_MARKERS)
+
+
+def refuse_reuse(out_dir: Path, force: bool = False) -> None:
+    """Before anything is loaded: a folder holding a run is refused unless `force`."""
+    if not force and holds_run(out_dir):
+        raise OutputError(f"{out_dir} already holds a run (result.json or log.mcap); "
+                          "use --force to replace it, or another --out", EXIT_USAGE)
+
+
+def make_out_dir(out_dir: Path, clear: bool = False) -> None:
+    """Once the configuration is known good: clear a previous run's files (`clear`, from
+    --force), create the folder and prove it writable (exit 2 if not, nothing run yet)."""
     try:
-        if out_dir.is_dir() and any((out_dir / m).exists() or (out_dir / m).is_symlink()
-                                    for m in RUN_MARKERS):
-            if not force:
-                raise OutputError(f"{out_dir} already holds a run (result.json or log.mcap); "
-                                  "use --force to replace it, or another --out",
-                                  EXIT_USAGE)
+        if clear and out_dir.is_dir():
             for path in run_files(out_dir):
                 path.unlink()
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,7 @@ from testbench.running.controller_process import ControllerProcess, expand_comma
 from testbench.running.failsafe import Failsafe
 from testbench.running.interrupt import RunInterrupted, StopSignals
 from testbench.running.loop import LoopParts, LoopSettings, LoopStats, PlantLoop
-from testbench.running.out_dir import EXIT_USAGE, OutputError, describe, is_output_error
+from testbench.running.out_dir import OutputError, describe, is_output_error, make_out_dir
 from testbench.running.plant_setup import resolve_fmu, start_values
 from testbench.running.recorder import Recorder
 from testbench.running.transport import link_name, open_transport
@@ -73,8 +73,10 @@ def reference_arg(scenario: Scenario) -> str:
 
 
 def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
-                 say=print, handle_signals: bool = False) -> RunOutcome:
-    """Run one scenario into `out_dir`; config errors raise before anything starts.
+                 say=print, handle_signals: bool = False,
+                 clear_previous: bool = False) -> RunOutcome:
+    """Run one scenario into `out_dir`; config errors raise before anything starts (and
+    before `clear_previous`, from --force, removes a previous run's files).
 
     `handle_signals` (the `hilbench run` command): SIGINT and SIGTERM end the run as
     `aborted`, with the log closed and result.json written (testbench.running.interrupt).
@@ -90,10 +92,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
                                      str(scenario.path))
             if problems:
                 raise ConfigError(problems)
-            try:
-                out_dir.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise OutputError(describe(out_dir, exc), EXIT_USAGE) from None
+            make_out_dir(out_dir, clear=clear_previous)
             parts = _Parts(scenario, binding, plant, values, reference, out_dir, external, say)
             return _run(parts, signals)
         finally:

@@ -47,6 +47,16 @@ def test_a_folder_holding_a_run_is_refused_then_replaced_with_force(make_scenari
     assert (out / "notes.txt").read_text() == "mine"  # not a run's file: kept
 
 
+def test_force_with_a_bad_config_keeps_the_previous_run(make_scenario, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "result.json").write_text("{}")
+    code, _, stderr = _run(make_scenario(**{'clock = "lockstep"': 'clock = "fast"'}), out,
+                           "--force")
+    assert code == 2 and "Traceback" not in stderr
+    assert (out / "result.json").read_text() == "{}"
+
+
 def test_a_folder_that_cannot_be_made_is_one_line(make_scenario, tmp_path):
     """Under a regular file: fails for root too (chmod 0o500 would not stop root)."""
     blocker = tmp_path / "file.txt"
@@ -70,8 +80,11 @@ def small_disk(tmp_path):
 
 
 def test_a_full_disk_is_one_line_and_the_log_stays_readable(make_scenario, small_disk):
+    """Realtime: a chunk per flush period is small, so complete chunks reach the disk before
+    it is full (a lockstep run may fill it within its first flush period)."""
     out = small_disk / "run"
-    proc = hilbench("run", str(make_scenario()), "--out", str(out))
+    scenario = make_scenario(**{'clock = "lockstep"': 'clock = "realtime"'})
+    proc = hilbench("run", str(scenario), "--out", str(out))
     stdout, stderr = proc.communicate(timeout=180)
     pids = controller_pids(out / "log.mcap")
     try:
