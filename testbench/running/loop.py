@@ -6,6 +6,13 @@ time, one at a time, and after each new sample it waits (on the wall clock) for 
 controller's answer, which it then stamps with simulated time; in realtime the loop keeps an
 absolute wall-clock schedule and a forwarder thread delivers frames when they are due.
 A command is applied when it is delivered, unless a newer sample's command already was.
+
+The loop also counts what a verdict needs to know the controller took part (LoopStats:
+commands applied, deaths, stalls), in both clocks alike: a death is an exit it sees or a
+kill it scheduled; a stall is no answer within `controller.response_timeout` (in lockstep
+the wall-clock wait for an answer, or a scheduled pause longer than that in simulated time;
+in realtime wall time since the first unanswered sample). Without a failsafe either ends the
+run (LoopAbort): nothing would control the plant.
 """
 
 from __future__ import annotations
@@ -49,6 +56,9 @@ class LoopSettings:
 
 @dataclass
 class LoopStats:
+    """What the run got through; the verdict reads `commands`, `controller_deaths` and
+    `controller_stalls` beside the log's own record of them."""
+
     steps: int = 0
     samples: int = 0
     commands: int = 0
@@ -56,6 +66,8 @@ class LoopStats:
     wall_s: float = 0.0
     sim_s: float = 0.0
     aborted: str = ""
+    controller_deaths: int = 0  # exits seen, and scheduled kills
+    controller_stalls: int = 0  # answers not in within controller.response_timeout
     failsafe_activations: int = 0
     failsafe_windows: list = field(default_factory=list)  # [on, off or None], sim s
     pending: dict = field(default_factory=dict)  # sample time -> wall send time
@@ -111,6 +123,9 @@ class PlantLoop:
         self._nominal: dict = {}  # actuator Signal -> commanded value
         self._schedule = list(parts.controller_schedule)
         self._missed: set[float] = set()
+        self._awaited_since: float | None = None  # first sample since the last answer
+        self._unanswered_t = 0.0  # its simulated time
+        self._stalled = False  # a stall was counted; cleared by the next answer
 
     def t(self, k: int) -> float:
         return k * self.s.step
@@ -154,7 +169,8 @@ class PlantLoop:
             self._take_delivered(t)  # what is due now applies before this step's sample
             if k % self.every == 0:
                 self._check_missed(t)
-                self._sample(t)
+                self._check_stall(t, t)
+                self._sample(t, t)
             self._deliver_to_controller(t, wait=True)
             self._take_delivered(t)
             self._step(k, t)
@@ -176,7 +192,7 @@ class PlantLoop:
             self._newest_delivered = sample_t
             if self._paused:
                 self._owed = copy
-            elif self._answering():
+            elif not self._stalled and self._answering():
                 # a copy on the delay line is scheduled: only dropped copies have no deliver_t
                 assert copy.deliver_t is not None
                 self._await_answer(copy, copy.deliver_t)
@@ -187,13 +203,36 @@ class PlantLoop:
             return ctl is None  # an external controller is assumed to answer
         if ctl.alive():
             return True
+        self._killed = True
+        self.stats.controller_deaths += 1
+        self.rec.event(self.stats.sim_s, "controller_died", f"controller {ctl.exit_reason()}",
+                       level=ls.LOG_ERROR)
         if self.p.failsafe is None:
             raise LoopAbort(f"the controller process ended ({ctl.exit_reason()}) at "
                             f"t = {self.stats.sim_s:.3f} s")
-        self._killed = True
-        self.rec.event(self.stats.sim_s, "controller_died", f"controller {ctl.exit_reason()}",
-                       level=ls.LOG_ERROR)
         return False
+
+    def _stall(self, t: float, message: str) -> None:
+        """Count a stall once (until the controller answers again); without a failsafe the
+        run cannot go on."""
+        if self._stalled:
+            return
+        self._stalled = True
+        self.stats.controller_stalls += 1
+        self.rec.event(t, "controller_stall", message, level=ls.LOG_ERROR)
+        if self.p.failsafe is None:
+            raise LoopAbort(message)
+
+    def _check_stall(self, t: float, now: float) -> None:
+        """A stall when no answer came for `response_timeout` since the first sample after
+        the last answer; `now` is the clock's own time (simulated in lockstep, where the
+        wall-clock wait is `_await_answer`'s; wall in realtime)."""
+        since = self._awaited_since
+        if since is None or self._killed or now - since <= self.s.response_timeout:
+            return
+        self._stall(t, f"no answer from the controller for {now - since:.3f} s after the "
+                    f"sample at t = {self._unanswered_t:.3f} s (controller.response_timeout "
+                    f"= {self.s.response_timeout} s)")
 
     def _await_answer(self, sample: Copy, base_t: float) -> None:
         """Read the controller's frames until the command for `sample`; stamp them all with
@@ -206,8 +245,10 @@ class PlantLoop:
             if remaining <= 0:
                 if not self._answering():
                     break
-                raise LoopAbort(f"no command for the sample at t = {sample_t:.3f} s within "
-                                f"{self.s.response_timeout} s (controller.response_timeout)")
+                self._stall(self.stats.sim_s, f"no command for the sample at t = "
+                            f"{sample_t:.3f} s within {self.s.response_timeout} s "
+                            "(controller.response_timeout)")
+                break  # the failsafe holds the plant; no more waiting until it answers
             frames = self.link.intake(min(remaining, 0.2))
             got += [(f, w, self.port.peek(f)) for f, w in frames]
             if self.port.answered([m for _, _, m in got], sample_t):
@@ -242,7 +283,8 @@ class PlantLoop:
             self.port.deliver(now, functools.partial(self._handle, t))
             if k % self.every == 0:
                 self._check_missed(t)
-                self._sample(t)
+                self._check_stall(t, begin)
+                self._sample(t, begin)
             self._step(k, t)
             end = time.monotonic()
             overrun = end > deadline + tick
@@ -276,6 +318,7 @@ class PlantLoop:
             getattr(ctl, tr.action)()
             self._paused = tr.action == "pause"
             self._killed = tr.action == "kill"
+            self.stats.controller_deaths += self._killed  # on purpose, but still a death
             self.rec.event(t, f"controller_{tr.action}", f"controller {tr.action} "
                            f"(scheduled at {tr.t:.3f} s)", pid=ctl.pid)
 
@@ -289,7 +332,11 @@ class PlantLoop:
         for tr in faults.transitions(t):
             self.rec.event(t, tr.kind, tr.message, level=ls.LOG_INFO, details=tr.details)
 
-    def _sample(self, t: float) -> None:
+    def _sample(self, t: float, now: float) -> None:
+        """Send a sample; `now` (the clock's own time) starts the stall clock when no
+        earlier sample is waiting for an answer."""
+        if self._awaited_since is None:
+            self._awaited_since, self._unanswered_t = now, t
         if t >= self._next_heartbeat - 1e-9:
             self.port.send_heartbeat(t)
             self._next_heartbeat = t + self.s.heartbeat_period
@@ -304,6 +351,7 @@ class PlantLoop:
         if isinstance(item, Telemetry):
             self.rec.telemetry(t, item.sample_t, item.name, item.value)
         else:
+            self._awaited_since, self._stalled = None, False  # it answered: not stalled
             self._apply(t, item)
 
     def _apply(self, t: float, cmd: Command) -> None:
