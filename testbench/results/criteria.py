@@ -8,6 +8,13 @@ they drifted (`mse_z` was judged but shown nowhere). A row here is all of that f
 A metric's `path` is dotted into result.json's `metrics` block, or names a top-level number
 of result.json (`realtime_factor`, `wall_s`), which is where `value` looks when `metrics`
 has no such path.
+
+Built-in criteria: a row with a `default` judges every run, whether or not the scenario names
+it, because a verdict must not pass a run in which the controller did not take part (it died,
+stalled, or not one of its commands was applied) or missed most of its deadlines. A scenario
+relaxes one only by naming it in `[criteria]` with a looser limit (for example
+`max_controller_deaths = 1` in a run that kills its controller on purpose). They are numbers,
+not booleans, because the scenario schema takes a criterion as a number >= 0.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ class Metric:
     compare: str = ""  # "max": passes when value <= limit; "min": when value >= limit
     report: bool = True  # a column of the report's summary table and case pages
     axis_mean: bool = False  # also averaged per axis value in the report's comparison
+    default: float | None = None  # a built-in criterion: judged in every run at this limit
 
 
 METRICS: tuple[Metric, ...] = (
@@ -43,8 +51,10 @@ METRICS: tuple[Metric, ...] = (
     Metric("latency_wall_ms_p99", "timing.latency_wall_ms.p99", "answer p99 ms (wall)",
            report=False),
     Metric("jitter_ms_p99", "timing.jitter_ms.p99", "jitter p99 ms", axis_mean=True),
+    # 0.2: the shipped lockstep scenarios miss at most 0.106 (5 % loss both ways), a
+    # realtime ROV NMPC on a loaded machine 0.53; see docs/architecture.md, Verdicts
     Metric("deadline_miss_ratio", "timing.deadline_miss_ratio", "deadline miss ratio",
-           "max_deadline_miss_ratio", "max", axis_mean=True),
+           "max_deadline_miss_ratio", "max", axis_mean=True, default=0.2),
     Metric("solve_ms_p99", "timing.solve_ms.p99", "solve p99 ms", "max_solve_ms_p99", "max",
            axis_mean=True),
     Metric("overrun_ratio", "timing.overrun_ratio", "overrun ratio", "max_overrun_ratio", "max"),
@@ -54,11 +64,22 @@ METRICS: tuple[Metric, ...] = (
     Metric("realtime_factor", "realtime_factor", "realtime factor", "min_realtime_factor",
            "min"),
     Metric("wall_s", "wall_s", "wall s"),
+    # the controller took part: read from the log's events and inputs (metrics.py) and from
+    # the loop's own counts (verdict.py takes the worse of the two)
+    Metric("commands_applied", "controller.commands_applied", "commands applied",
+           "min_commands_applied", "min", report=False, default=1),
+    Metric("controller_deaths", "controller.deaths", "controller deaths",
+           "max_controller_deaths", "max", report=False, default=0),
+    Metric("controller_stalls", "controller.stalls", "controller stalls",
+           "max_controller_stalls", "max", report=False, default=0),
 )
 
 # criterion key -> (metric path, comparison): what the scenario schema accepts and judges
 CRITERIA: dict[str, tuple[str, str]] = {m.criterion: (m.path, m.compare)
                                         for m in METRICS if m.criterion}
+# built-in criterion -> its default limit: judged in every run unless the scenario names it
+BUILT_IN: dict[str, float] = {m.criterion: m.default for m in METRICS
+                              if m.criterion and m.default is not None}
 REPORTED: tuple[Metric, ...] = tuple(m for m in METRICS if m.report)
 _BY_COLUMN = {m.column: m for m in METRICS}
 
@@ -66,6 +87,12 @@ _BY_COLUMN = {m.column: m for m in METRICS}
 def by_column(column: str) -> Metric:
     """The row of a summary.json column; a KeyError names a column the table does not have."""
     return _BY_COLUMN[column]
+
+
+def effective(criteria: dict[str, float]) -> dict[str, float]:
+    """The criteria a run is judged by: the built-in ones at their defaults, overridden (or
+    relaxed) by what the scenario names."""
+    return {**BUILT_IN, **criteria}
 
 
 def _walk(tree: object, path: str) -> object:

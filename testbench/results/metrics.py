@@ -32,6 +32,7 @@ class _Collected:
         self.fates: dict[str, dict[str, int]] = {}
         self.sent: dict[str, int] = {}
         self.samples: set = set()
+        self.events: dict[str, int] = {}  # event kind -> how many
 
     def add(self, m) -> None:
         d = m.data
@@ -47,6 +48,8 @@ class _Collected:
                 self.refs.setdefault(d["sample_t"], {})[d["name"][4:]] = d["value"]
         elif m.topic == ls.TOPIC_STEP_TIMING:
             self.steps.append(d)
+        elif m.topic == ls.TOPIC_EVENTS:
+            self.events[d["kind"]] = self.events.get(d["kind"], 0) + 1
         elif m.topic.startswith(ls.LINK_TOPIC_PREFIX):
             self._frame(d)
 
@@ -74,7 +77,24 @@ def compute_metrics(log_path: Path, reference, period: float, clock: str,
     for m in read_log(log_path):
         c.add(m)
     return {"tracking": _tracking(c, reference), "control": _control(c, actuator_limits),
-            "timing": _timing(c, period, clock, realtime_factor)}
+            "timing": _timing(c, period, clock, realtime_factor),
+            "controller": _controller(c)}
+
+
+# the loop's events (testbench.running.loop) that mean the controller left the run
+DEATH_EVENTS = ("controller_died", "controller_kill")
+STALL_EVENTS = ("controller_stall",)
+
+
+def _controller(c: _Collected) -> dict[str, int]:
+    """Whether the controller took part, for the built-in criteria: the samples a command of
+    its own was applied for (a failsafe's input is not one), its deaths (exit seen, or killed
+    by a scheduled fault) and its stalls (no answer within controller.response_timeout)."""
+    applied = {round(d["sample_t"] * 1e6) for d in c.inputs
+               if d.get("source", "controller") == "controller"}
+    return {"commands_applied": len(applied),
+            "deaths": sum(c.events.get(k, 0) for k in DEATH_EVENTS),
+            "stalls": sum(c.events.get(k, 0) for k in STALL_EVENTS)}
 
 
 TELEMETRY = "telemetry"  # the reference the controller reports (ref_x, ref_y, ...)

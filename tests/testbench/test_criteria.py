@@ -12,7 +12,7 @@ import pytest
 
 from hil.errors import ConfigError
 from testbench.campaign.spec import SCENARIO_SCHEMA
-from testbench.results.criteria import CRITERIA, METRICS, key_metrics
+from testbench.results.criteria import BUILT_IN, CRITERIA, METRICS, key_metrics
 from testbench.results.verdict import judge, judge_criteria
 from testbench.running.loop import LoopStats
 from testbench.scenario.schema import load_scenario
@@ -48,16 +48,62 @@ def test_the_scenario_schema_takes_every_criterion_of_the_table(tmp_path) -> Non
         rov_scenario(tmp_path, {"max_mse_w": 1.0})
 
 
+TOOK_PART = {"commands_applied": 10, "deaths": 0, "stalls": 0}
+
+
 def test_a_violated_max_mse_z_fails_the_run_naming_it(tmp_path) -> None:
     s = rov_scenario(tmp_path, {"max_mse_z": 1e-3, "max_mse_x": 1e-3})
-    stats = LoopStats(sim_s=1.0, wall_s=0.5)
-    metrics = {"tracking": {"mse": {"x": 1e-4, "y": 1e-4, "z": 0.5, "psi": 1e-4}}}
+    stats = LoopStats(sim_s=1.0, wall_s=0.5, commands=10)  # the controller took part
+    metrics = {"tracking": {"mse": {"x": 1e-4, "y": 1e-4, "z": 0.5, "psi": 1e-4}},
+               "timing": {"deadline_miss_ratio": 0.0}, "controller": TOOK_PART}
     assert judge(s, metrics, stats, "") == ("fail", ["max_mse_z: tracking.mse.z = 0.5 > 0.001"])
     metrics["tracking"]["mse"]["z"] = 1e-4
     assert judge(s, metrics, stats, "") == ("pass", [])
     del metrics["tracking"]["mse"]["z"]  # a plant without depth: the criterion cannot hold
     assert judge(s, metrics, stats, "")[1] == [
         "max_mse_z: metric tracking.mse.z is not available for this run"]
+
+
+def test_built_in_criteria_judge_a_run_whose_scenario_names_none(tmp_path) -> None:
+    s = rov_scenario(tmp_path, {})
+    assert s.criteria == {} and set(BUILT_IN) == {
+        "min_commands_applied", "max_deadline_miss_ratio", "max_controller_deaths",
+        "max_controller_stalls"}
+    assert all(k in CRITERIA for k in BUILT_IN)  # the schema takes each, to relax it
+    ok = {"timing": {"deadline_miss_ratio": 0.1}, "controller": TOOK_PART}
+    assert judge(s, ok, LoopStats(sim_s=1.0, wall_s=1.0, commands=10), "") == ("pass", [])
+    assert judge(s, {}, LoopStats(sim_s=1.0, wall_s=1.0), "") == ("fail", [
+        "max_deadline_miss_ratio: metric timing.deadline_miss_ratio is not available for "
+        "this run", "min_commands_applied: controller.commands_applied = 0 < 1"])
+
+
+def test_the_worse_of_the_log_and_the_loop_counts(tmp_path) -> None:
+    """A death the loop saw fails the run even if the log lost its event, and the other way."""
+    s = rov_scenario(tmp_path, {})
+    ok = {"timing": {"deadline_miss_ratio": 0.0}, "controller": TOOK_PART}
+    loop_saw = LoopStats(sim_s=1.0, wall_s=1.0, commands=10, controller_deaths=1)
+    assert judge(s, ok, loop_saw, "")[1] == ["max_controller_deaths: controller.deaths = 1 > 0"]
+    logged = {**ok, "controller": {**TOOK_PART, "stalls": 2}}
+    assert judge(s, logged, LoopStats(sim_s=1.0, wall_s=1.0, commands=10), "")[1] == [
+        "max_controller_stalls: controller.stalls = 2 > 0"]
+    relaxed = rov_scenario(tmp_path, {"max_controller_deaths": 1})
+    assert judge(relaxed, ok, loop_saw, "") == ("pass", [])
+
+
+def test_a_controller_abort_is_a_fail_and_never_a_pass(tmp_path) -> None:
+    """A death that ended the run (no failsafe) fails it, even where deaths are allowed, with
+    the loop's account (and the controller's output run.py appends to it) as the last reason;
+    any other abort stays `aborted`, and a bench error `error`."""
+    s = rov_scenario(tmp_path, {"max_controller_deaths": 1})
+    ok = {"timing": {"deadline_miss_ratio": 0.0}, "controller": TOOK_PART}
+    died = LoopStats(sim_s=1.2, wall_s=1.0, commands=12, controller_deaths=1,
+                     aborted="the controller process ended (exited with code 4)")
+    tail = died.aborted + "\ncontroller output (last lines):\nboom"
+    assert judge(s, ok, died, tail) == ("fail", [f"the run stopped at t = 1.200 s: {tail}"])
+    assert judge(s, ok, died, "")[0] == "fail"
+    other = LoopStats(sim_s=1.2, wall_s=1.0, commands=12, aborted="interrupted")
+    assert judge(s, ok, other, "") == ("aborted", ["interrupted"])
+    assert judge(s, ok, died, "the FMU crashed") == ("error", ["the FMU crashed"])
 
 
 def test_min_criteria_and_top_level_numbers() -> None:
