@@ -51,8 +51,11 @@ METRICS: tuple[Metric, ...] = (
     Metric("latency_wall_ms_p99", "timing.latency_wall_ms.p99", "answer p99 ms (wall)",
            report=False),
     Metric("jitter_ms_p99", "timing.jitter_ms.p99", "jitter p99 ms", axis_mean=True),
-    # 0.2: the shipped lockstep scenarios miss at most 0.106 (5 % loss both ways), a
-    # realtime ROV NMPC on a loaded machine 0.53; see docs/architecture.md, Verdicts
+    # default 0.2, measured on a 2-core machine: the shipped lockstep scenarios miss at most
+    # 0.097 (hovercraft_burst_loss; lost samples miss by definition), the kill 0.333 (it
+    # relaxes the bound); 15 s in realtime: hovercraft case 1 0.0, loss 0.087, burst loss
+    # 0.127, ROV docking BSC 0.159 (10 ms period); ROV docking NMPC 0.369 and lossy NMPC
+    # 0.987 do not keep up, which is what the bound is for
     Metric("deadline_miss_ratio", "timing.deadline_miss_ratio", "deadline miss ratio",
            "max_deadline_miss_ratio", "max", axis_mean=True, default=0.2),
     Metric("solve_ms_p99", "timing.solve_ms.p99", "solve p99 ms", "max_solve_ms_p99", "max",

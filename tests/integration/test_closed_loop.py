@@ -151,7 +151,9 @@ ep.serve(step)
 '''
 
 
-def test_controller_dying_mid_run_aborts_with_reason(make_scenario, tmp_path):
+def test_controller_dying_mid_run_fails_with_reason(make_scenario, tmp_path):
+    """No failsafe: the death ends the run, and the verdict is the controller's fail (with
+    the built-in criterion and the loop's account), not `aborted` (stopped from outside)."""
     script = tmp_path / "quitter.py"
     script.write_text(QUITTER)
     path = make_scenario(**{'command = ["{python}", "-m", "controllers.hovercraft_nmpc", '
@@ -159,8 +161,9 @@ def test_controller_dying_mid_run_aborts_with_reason(make_scenario, tmp_path):
                             f'command = ["{{python}}", "{script}"]'})
     outcome = run_scenario(load_scenario(path), tmp_path / "quit", say=lambda *_: None)
     r = outcome.result
-    assert r["verdict"] == "aborted" and outcome.exit_code == 1
-    assert "the controller process ended (exited with code 4) at t = 1.200 s" in r["reasons"][0]
+    assert r["verdict"] == "fail" and outcome.exit_code == 1
+    assert "max_controller_deaths: controller.deaths = 1 > 0" in r["reasons"]
+    assert "the controller process ended (exited with code 4) at t = 1.200 s" in r["reasons"][-1]
     assert r["commands"] == 12 and r["sim_s"] == pytest.approx(1.2)
     events = [m.data for m in read_log(tmp_path / "quit" / "log.mcap", ["/events"])]
     assert events[-1]["kind"] == "abort"
