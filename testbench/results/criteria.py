@@ -70,11 +70,11 @@ METRICS: tuple[Metric, ...] = (
     # the controller took part: read from the log's events and inputs (metrics.py) and from
     # the loop's own counts (verdict.py takes the worse of the two)
     Metric("commands_applied", "controller.commands_applied", "commands applied",
-           "min_commands_applied", "min", report=False, default=1),
+           "min_commands_applied", "min", default=1),
     Metric("controller_deaths", "controller.deaths", "controller deaths",
-           "max_controller_deaths", "max", report=False, default=0),
+           "max_controller_deaths", "max", default=0),
     Metric("controller_stalls", "controller.stalls", "controller stalls",
-           "max_controller_stalls", "max", report=False, default=0),
+           "max_controller_stalls", "max", default=0),
 )
 
 # criterion key -> (metric path, comparison): what the scenario schema accepts and judges
@@ -93,9 +93,9 @@ def by_column(column: str) -> Metric:
 
 
 def effective(criteria: dict[str, float]) -> dict[str, float]:
-    """The criteria a run is judged by: the built-in ones at their defaults, overridden (or
-    relaxed) by what the scenario names."""
-    return {**BUILT_IN, **criteria}
+    """The criteria a run is judged by: the scenario's own first (its reasons come first),
+    then each built-in one it does not name, at its default."""
+    return {**criteria, **{k: v for k, v in BUILT_IN.items() if k not in criteria}}
 
 
 def _walk(tree: object, path: str) -> object:
