@@ -116,3 +116,37 @@ def test_a_scenario_that_relaxes_the_deadline_bound_passes(make_scenario, tmp_pa
     s = scenario(make_scenario, SLOW, criteria=LOOSE + "\nmax_deadline_miss_ratio = 1.0")
     r = run(s, tmp_path / "slow").result
     assert r["verdict"] == "pass" and r["reasons"] == []
+
+
+FAILSAFE = '\n[failsafe]\ntimeout = 0.25\naction = "zero"\n'
+TIMEOUT = {"period = 0.1": "period = 0.1\nresponse_timeout = 1.0"}
+
+
+def test_a_lockstep_pause_longer_than_the_timeout_is_a_stall_the_failsafe_rides(
+        make_scenario, tmp_path):
+    """Lockstep does not wait for a controller it stopped itself: the stall is measured in
+    simulated time, and with a failsafe the run goes on to its end, and fails."""
+    s = scenario(make_scenario, '\n[[controller_faults]]\nkind = "pause"\nt = 1.0\n'
+                 'duration = 30.0\n' + FAILSAFE,
+                 criteria=LOOSE + "\nmax_deadline_miss_ratio = 1.0", **TIMEOUT)
+    r = run(s, tmp_path / "pause").result
+    assert r["verdict"] == "fail" and r["sim_s"] == pytest.approx(4.0)
+    assert r["reasons"] == ["max_controller_stalls: controller.stalls = 1 > 0"]
+    (stall,) = events(tmp_path / "pause", "controller_stall")
+    assert stall["t"] == pytest.approx(2.1)  # the first sample more than 1 s after 1.0 s
+
+
+def test_a_lockstep_controller_that_hangs_is_a_stall_once(make_scenario, tmp_path):
+    """A controller alive but silent: one wall-clock wait of response_timeout, then the
+    failsafe holds the plant without further waits (once: not one stall per sample)."""
+    script = tmp_path / "hang.py"
+    script.write_text(NAN_CONTROLLER.replace(
+        'lambda t, signals: ({"tau_u": float("nan"), "tau_r": 0.0}, {})',
+        'lambda t, signals: (__import__("time").sleep(3600) if t > 1.0 else None)'
+        ' or ({"tau_u": 0.5, "tau_r": 0.0}, {})'))
+    s = scenario(make_scenario, FAILSAFE, criteria=LOOSE + "\nmax_deadline_miss_ratio = 1.0",
+                 **{**TIMEOUT, COMMAND: f'command = ["{{python}}", "{script}"]'})
+    r = run(s, tmp_path / "hang").result
+    assert r["verdict"] == "fail" and r["sim_s"] == pytest.approx(4.0)
+    assert r["reasons"] == ["max_controller_stalls: controller.stalls = 1 > 0"]
+    assert r["commands"] == 11 and r["wall_s"] < 1.0 + 3.0
