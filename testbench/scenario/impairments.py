@@ -29,12 +29,14 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from hil.errors import Problem
+from hil.errors import ConfigError, Problem
 from hil.impair import DIRECTIONS, JITTER_KINDS, BurstLoss, ImpairmentSpec, Jitter
+from hil.toml_file import path_problem, read_bounded
 from testbench.running.controller_faults import KINDS, ComputeDelay, ControllerFault
 from testbench.running.failsafe import ACTIONS, FailsafeSpec
 from testbench.scenario.problems import Problems
 
+MAX_TRACE_LINES = 1_000_000
 IMPAIR_KEYS = {"delay_ms", "jitter", "loss", "burst_loss", "duplicate", "reorder", "corrupt",
                "outages"}
 JITTER_KEYS = {"uniform": {"low_ms", "high_ms"}, "normal": {"sigma_ms"},
@@ -50,14 +52,23 @@ class _Ctx(Problems):
 
     def trace(self, name: object, path: str) -> tuple[float, ...]:
         """A recorded delay trace: one number (ms) a line; '#' starts a comment."""
-        if not isinstance(name, str):
-            self.bad(path, name, "the path of a trace file (one delay in ms a line)")
+        if not isinstance(name, str) or path_problem(name) is not None:
+            why = path_problem(name) if isinstance(name, str) else None
+            self.bad(path, name[:200] if isinstance(name, str) else name,
+                     "the path of a trace file (one delay in ms a line)"
+                     + (f": {why}" if why else ""))
             return ()
         p = Path(name) if Path(name).is_absolute() else self.base / name
         try:
-            lines = p.read_text().splitlines()
-        except OSError:
-            self.bad(path, name, f"an existing trace file (looked for {p})")
+            lines = read_bounded(p, "trace file").splitlines()
+        except ConfigError as exc:
+            why = exc.problems[0].expected
+            if why == "an existing trace file":
+                why = f"an existing trace file (looked for {p})"
+            self.bad(path, name, why)
+            return ()
+        if len(lines) > MAX_TRACE_LINES:
+            self.bad(path, name, f"a trace file of at most {MAX_TRACE_LINES} lines")
             return ()
         values = []
         for i, line in enumerate(lines, 1):

@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import stat
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,7 @@ from cantools.database.can.signal import Signal as DbcSignal
 
 from hil.errors import ConfigError, HilError, Problem
 from hil.link import Frame
+from hil.toml_file import MAX_FILE_BYTES, path_problem, read_bounded
 from hil.transports.can.binding import CanBinding, MessageRef
 from hil.transports.can.link import Rejections
 
@@ -73,18 +75,30 @@ def signal_range(sig: DbcSignal) -> tuple[float, float]:
 def load_dbc(path: str | Path) -> cantools.database.can.Database:
     """Load a DBC file; a missing or malformed file is a ConfigError naming it. A file is
     parsed once per process while it is unchanged (every codec of a run shares it)."""
+    bad = path_problem(str(path))
+    if bad is not None:
+        raise ConfigError([Problem(str(path)[:200], "(file)", None, f"a DBC file: {bad}")])
     path = Path(path)
     try:
         st = path.resolve().stat()
     except OSError:
         raise ConfigError([Problem(str(path), "(file)", None, "an existing DBC file")]) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError([Problem(str(path), "(file)", None,
+                                   "an existing DBC file (a regular file, not a device)")])
+    if st.st_size > MAX_FILE_BYTES:
+        raise ConfigError([Problem(str(path), "(file)", f"{st.st_size} bytes",
+                                   f"a DBC file of at most {MAX_FILE_BYTES} bytes")])
     return _load_dbc(str(path.resolve()), st.st_mtime_ns, st.st_size)
 
 
 @functools.lru_cache(maxsize=16)
 def _load_dbc(path: str, mtime_ns: int, size: int) -> cantools.database.can.Database:
     try:
-        db = cantools.database.load_file(path, database_format="dbc", strict=True)
+        text = read_bounded(Path(path), "DBC file", encoding="cp1252")  # cantools' default
+        db = cantools.database.load_string(text, database_format="dbc", strict=True)
+    except ConfigError:
+        raise
     except FileNotFoundError:
         raise ConfigError([Problem(str(path), "(file)", None, "an existing DBC file")]) from None
     except Exception as exc:  # cantools raises several unrelated types for a bad file
