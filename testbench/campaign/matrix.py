@@ -7,12 +7,16 @@ from __future__ import annotations
 
 import itertools
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 import tomli_w
+
+from testbench.scenario.names import SAFE as _SAFE
+from testbench.scenario.names import sanitise
+
+__all__ = ["Axis", "matrix_axes", "matrix_drafts", "sanitise", "value_label"]
 
 
 class _Reader(Protocol):
@@ -25,7 +29,6 @@ class _Reader(Protocol):
     def check(self, base: tuple[Path, dict], where: str, key: str, value: Any) -> bool: ...
 
 AXIS_KEYS = {"key", "keys", "values", "labels", "name"}
-_SAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
 
 
 @dataclass(frozen=True)
@@ -51,12 +54,6 @@ def value_label(value: Any) -> str:
     if isinstance(value, int | str):
         return str(value)
     return _SAFE.sub("-", tomli_w.dumps({"v": value})[4:].strip())[:40]
-
-
-def sanitise(text: str) -> str:
-    """A case id that is a safe file name on every system."""
-    out = _SAFE.sub("-", text).strip("-.")
-    return out[:120] or "case"
 
 
 def matrix_axes(r: _Reader, doc: dict, base: tuple[Path, dict] | None

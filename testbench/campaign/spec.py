@@ -36,8 +36,8 @@ from __future__ import annotations
 import copy
 import difflib
 import hashlib
+import math
 import tempfile
-import tomllib
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -46,11 +46,14 @@ from typing import Any
 import tomli_w
 
 from hil.errors import ConfigError, Problem
+from hil.toml_file import path_problem, read_toml
 from testbench.campaign.matrix import Axis, matrix_axes, matrix_drafts, sanitise, value_label
 from testbench.scenario.impairments import IMPAIR_KEYS, JITTER_KEYS
 from testbench.scenario.problems import Problems
 from testbench.scenario.schema import CRITERIA, load_scenario
 
+MAX_REPEATS = 1000
+MAX_CASES = 10_000  # runs of one campaign (matrix product and explicit cases, x repeats)
 TOP_KEYS = {"name", "description", "base", "repeats", "set", "matrix", "criteria", "cases"}
 CASE_KEYS = {"id", "base", "set", "criteria"}
 
@@ -218,9 +221,18 @@ def absolute_paths(doc: dict, folder: Path, only: set[str] | None = None) -> Non
         found, value = get_key(doc, key)
         if not found or not isinstance(value, str) or Path(value).is_absolute():
             continue
+        if path_problem(value) is not None:
+            continue  # load_scenario names what is wrong with it
         candidates = [folder / value, Path.cwd() / value]
-        hit = next((p for p in candidates if p.exists()), candidates[0])
+        hit = next((p for p in candidates if _exists(p)), candidates[0])
         set_key(doc, key, str(hit.resolve()))
+
+
+def _exists(p: Path) -> bool:
+    try:
+        return p.exists()
+    except (OSError, ValueError):  # a path the OS refuses (too long) does not exist
+        return False
 
 
 # --- loading --------------------------------------------------------------------------------
@@ -235,18 +247,25 @@ class _Reader(Problems):
         self.bases: dict[Path, dict] = {}
 
     def base(self, key: str, value: Any) -> tuple[Path, dict] | None:
-        if not isinstance(value, str) or not value:
-            self.bad(key, value, "the path of a scenario file (relative to the campaign)")
+        why = path_problem(value)
+        if why is not None:
+            self.bad(key, value[:200] if isinstance(value, str) else value,
+                     f"the path of a scenario file (relative to the campaign): {why}")
             return None
-        path = (self.path.parent / value).resolve()
+        try:
+            path = (self.path.parent / value).resolve()
+        except OSError as exc:
+            self.bad(key, value, f"the path of a scenario file ({exc.strerror})")
+            return None
         if path not in self.bases:
             try:
-                self.bases[path] = tomllib.loads(path.read_text())
-            except OSError:
-                self.bad(key, value, f"an existing scenario file (looked for {path})")
-                return None
-            except tomllib.TOMLDecodeError as exc:
-                self.problems.append(Problem(str(path), "(syntax)", str(exc), "valid TOML"))
+                self.bases[path] = read_toml(path, "scenario file")[1]
+            except ConfigError as exc:
+                p = exc.problems[0]
+                if p.key == "(file)" and p.expected == "an existing scenario file":
+                    self.bad(key, value, f"an existing scenario file (looked for {path})")
+                else:
+                    self.problems.append(p)
                 return None
         return path, self.bases[path]
 
@@ -262,7 +281,7 @@ def load_campaign(path: str | Path) -> Campaign:
     """Parse, expand and validate; raises one ConfigError holding every problem."""
     path = Path(path)
     r = _Reader(path)
-    doc = _read_campaign(path)
+    doc = read_toml(path, "campaign file")[1]
     r.unknown(doc, TOP_KEYS, what="campaign keys")
     name, repeats = _name_and_repeats(r, doc, path)
     base = r.base("base", doc["base"]) if "base" in doc else None
@@ -275,6 +294,11 @@ def load_campaign(path: str | Path) -> Campaign:
     if axes and base is None:
         r.bad("base", None, "the base scenario the matrix varies")
     drafts: list[tuple[str, Path, dict, dict[str, Any], bool]] = []
+    n_matrix = math.prod(len(a.values) for a in axes) if axes else 0
+    if (n_matrix + len(raw)) * repeats > MAX_CASES:
+        r.bad("matrix", f"{n_matrix + len(raw)} cases x {repeats} repeats",
+              f"at most {MAX_CASES} runs in one campaign")
+        raise ConfigError(r.problems)
     if base is not None and axes:
         for key, value in common.items():
             r.check(base, f"set.{key}", key, value)
@@ -288,17 +312,6 @@ def load_campaign(path: str | Path) -> Campaign:
                     axes=tuple(axes), cases=tuple(cases), repeats=repeats)
 
 
-def _read_campaign(path: Path) -> dict:
-    """The campaign file's TOML; a missing or unparsable file is one ConfigError at once."""
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError([Problem(str(path), "(file)", None, "an existing campaign file")]) \
-            from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([Problem(str(path), "(syntax)", str(exc), "valid TOML")]) from None
-
-
 def _name_and_repeats(r: _Reader, doc: dict, path: Path) -> tuple[str, int]:
     """The campaign's name (default: the file's stem) and its repeats (default 1)."""
     name = doc.get("name", path.stem)
@@ -306,10 +319,11 @@ def _name_and_repeats(r: _Reader, doc: dict, path: Path) -> tuple[str, int]:
         r.bad("name", name, "a non-empty string")
         name = path.stem
     repeats = doc.get("repeats", 1)
-    if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
-        r.bad("repeats", repeats, "an integer >= 1")
+    if (not isinstance(repeats, int) or isinstance(repeats, bool)
+            or not 1 <= repeats <= MAX_REPEATS):
+        r.bad("repeats", repeats, f"an integer in [1, {MAX_REPEATS}]")
         repeats = 1
-    return name, repeats
+    return sanitise(name, "campaign"), repeats
 
 
 def _case_tables(r: _Reader, doc: dict) -> list[dict]:
