@@ -4,22 +4,61 @@ from __future__ import annotations
 
 import os
 import signal
+import string
 import subprocess
 import sys
 from pathlib import Path
 
 from hil.errors import ControllerError
 
+PLACEHOLDERS = ("python", "binding", "reference", "seed", "period", "link")
+MAX_ARGS = 256  # words of a controller command
+MAX_ARG_CHARS = 8192  # characters of one word
+
+
+def command_problem(arg: object) -> str | None:
+    """What is wrong with one word of a controller command (None: nothing): a string without
+    NUL of at most MAX_ARG_CHARS, whose placeholders are `{name}` of a known name only (no
+    attribute, index, conversion or format spec); `{{` and `}}` are literal braces."""
+    if not isinstance(arg, str):
+        return "a string"
+    if "\0" in arg:
+        return "a word without NUL characters"
+    if len(arg) > MAX_ARG_CHARS:
+        return f"a word of at most {MAX_ARG_CHARS} characters"
+    try:
+        fields = list(string.Formatter().parse(arg))
+    except ValueError:
+        return ("balanced placeholders such as {binding} (write {{ and }} for literal "
+                "braces)")
+    for _, name, spec, conversion in fields:
+        if name is None:
+            continue
+        if name not in PLACEHOLDERS or spec or conversion:
+            return (f"placeholders by name only, one of {{{'}, {'.join(PLACEHOLDERS)}}} "
+                    "(write {{ and }} for literal braces)")
+    return None
+
 
 def expand_command(command: tuple[str, ...], values: dict[str, str]) -> list[str]:
-    """Fill the placeholders a scenario may use: {python}, {binding}, {reference}, ..."""
+    """Fill the placeholders a scenario may use: {python}, {binding}, {reference}, ...; by
+    name only (no attribute or index access), so a command cannot reach into an object."""
+    known = {"python": sys.executable, **values}
     out = []
     for arg in command:
-        try:
-            out.append(arg.format(python=sys.executable, **values))
-        except (KeyError, IndexError) as exc:
-            raise ControllerError(f"controller.command: unknown placeholder {exc} in {arg!r}; "
-                                  f"known: python, {', '.join(sorted(values))}") from None
+        bad = command_problem(arg)
+        if bad is not None:
+            raise ControllerError(f"controller.command: {arg[:200]!r}: expected {bad}")
+        parts = []
+        for literal, name, _, _ in string.Formatter().parse(arg):
+            parts.append(literal)
+            if name is None:
+                continue
+            if name not in known:
+                raise ControllerError(f"controller.command: unknown placeholder {{{name}}} in "
+                                      f"{arg!r}; known: {', '.join(sorted(known))}")
+            parts.append(str(known[name]))
+        out.append("".join(parts))
     return out
 
 
