@@ -14,7 +14,7 @@ from typing import Any
 from hil import transports
 from hil.binding_types import Binding, Signal, SolverSettings
 from hil.errors import ConfigError, Problem
-from hil.toml_file import read_toml
+from hil.toml_file import path_problem, read_toml
 
 __all__ = ["Binding", "Signal", "SolverSettings", "load_binding"]
 
@@ -22,6 +22,7 @@ GROUPS = ("state", "actuators", "parameters")
 INTERFACES = ("auto", "cs", "me")
 METHODS = ("cvode", "euler", "rk4")
 HOLDS = ("zoh",)
+MIN_SCALE, MAX_SCALE = 1e-12, 1e12  # |scale| of an actuator signal
 _TOP_KEYS = {"fmu", "fmi_version", "vehicle", "signals", "solver", "transport"}
 _SOLVER_KEYS = {"interface", "method", "step", "rtol", "hold"}
 _KEYS = {
@@ -39,13 +40,19 @@ def load_binding(path: str | Path) -> Binding:
     _, doc = read_toml(path, "binding file")
     problems: list[Problem] = []
     fmu = doc.get("fmu")
-    if not isinstance(fmu, str) or not fmu:
-        problems.append(Problem(name, "fmu", fmu, "a built-in plant name or a path to a .fmu"))
+    if not isinstance(fmu, str) or path_problem(fmu) is not None:
+        why = path_problem(fmu) if isinstance(fmu, str) else None
+        problems.append(Problem(name, "fmu", fmu[:200] if isinstance(fmu, str) else fmu,
+                                "a built-in plant name or a path to a .fmu"
+                                + (f": {why}" if why else "")))
         fmu = ""
     fmi_version = doc.get("fmi_version", 2)
     if fmi_version not in (2, 3):
         problems.append(Problem(name, "fmi_version", fmi_version, "2 or 3"))
     vehicle = doc.get("vehicle", "generic")
+    if not isinstance(vehicle, str) or not vehicle or len(vehicle) > 64:
+        problems.append(Problem(name, "vehicle", vehicle, "a short name such as 'rov'"))
+        vehicle = "generic"
     signals = doc.get("signals", {})
     if not isinstance(signals, dict):
         problems.append(Problem(name, "signals", signals, "a table of signal groups"))
@@ -54,7 +61,7 @@ def load_binding(path: str | Path) -> Binding:
         if group not in GROUPS:
             problems.append(Problem(name, f"signals.{group}", None, f"one of {GROUPS}"))
     transport = doc.get("transport", "mavlink")
-    if transport not in transports.names():
+    if not isinstance(transport, str) or transport not in transports.names():
         problems.append(Problem(name, "transport", transport,
                                 f"one of {list(transports.names())}"))
         transport = "mavlink"
@@ -133,6 +140,11 @@ def _parse_group(file: str, group: str, table: object, problems: list[Problem]) 
     return out
 
 
+def _finite(value: object) -> bool:
+    return (isinstance(value, int | float) and not isinstance(value, bool)
+            and math.isfinite(value))
+
+
 def _parse_signal(file: str, group: str, name: str, spec: dict,
                   problems: list[Problem]) -> Signal | None:
     key = f"signals.{group}.{name}"
@@ -147,13 +159,15 @@ def _parse_signal(file: str, group: str, name: str, spec: dict,
     if group != "actuators":
         return Signal(name, group, var, unit)
     scale = spec.get("scale", 1.0)
-    if not isinstance(scale, int | float) or isinstance(scale, bool) or scale == 0:
-        problems.append(Problem(file, f"{key}.scale", scale, "a non-zero number"))
+    if not _finite(scale) or scale == 0 or not MIN_SCALE <= abs(scale) <= MAX_SCALE:
+        problems.append(Problem(file, f"{key}.scale", scale,
+                                f"a non-zero number (finite, |scale| in "
+                                f"[{MIN_SCALE:g}, {MAX_SCALE:g}])"))
         scale = 1.0
-    limits = spec.get("limits", [-math.inf, math.inf])
-    if (not isinstance(limits, list) or len(limits) != 2
-            or not all(isinstance(v, int | float) for v in limits)):
-        problems.append(Problem(file, f"{key}.limits", limits, "[min, max] numbers"))
+    limits = spec.get("limits", [-math.inf, math.inf])  # none given: no limit
+    if "limits" in spec and (not isinstance(limits, list) or len(limits) != 2
+                             or not all(_finite(v) for v in limits)):
+        problems.append(Problem(file, f"{key}.limits", limits, "[min, max] finite numbers"))
         limits = [-math.inf, math.inf]
     elif limits[0] > limits[1]:
         problems.append(Problem(file, f"{key}.limits", limits, "min <= max"))
