@@ -87,7 +87,8 @@ class Problems:
             self.bad(key, None, "a number")
             return 0.0
         if not (is_number(value) and lo <= value <= hi and (value > 0 or not positive)):
-            rng = "a positive number" if positive else f"a number in [{lo}, {hi}]"
+            rng = (f"a number in [{lo}, {hi}]" if not positive else "a positive number"
+                   + (f" up to {hi:g}" if hi < math.inf else ""))
             self.bad(key, value, rng)
             return default if default is not None else 1.0
         return float(value)

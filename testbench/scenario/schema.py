@@ -6,6 +6,7 @@ fixes a scenario in one pass.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -14,9 +15,10 @@ from hil.binding import Binding, load_binding
 from hil.errors import ConfigError
 from hil.faults import FaultSet
 from hil.impair import ImpairmentSpec
-from hil.toml_file import read_toml
+from hil.toml_file import path_problem, read_toml
 from testbench.results.criteria import CRITERIA  # re-exported: the keys a scenario takes
 from testbench.running.controller_faults import ComputeDelay, ControllerFault
+from testbench.running.controller_process import MAX_ARGS, command_problem
 from testbench.running.failsafe import FailsafeSpec
 from testbench.scenario.faults import parse_faults
 from testbench.scenario.impairments import (
@@ -24,10 +26,17 @@ from testbench.scenario.impairments import (
     parse_failsafe,
     parse_impairments,
 )
+from testbench.scenario.names import sanitise
 from testbench.scenario.problems import Problems, is_number
 from testbench.scenario.thrusters import ThrusterConfig, parse_thruster_config
 
 CLOCKS = ("lockstep", "realtime")
+REFERENCE_SOURCES = ("telemetry",)  # `[reference] source`: where the reference comes from
+MAX_DURATION_S = 7 * 24 * 3600.0  # a week of simulated time
+MAX_STEPS = 10**9  # plant steps of one run (duration / plant.step)
+MAX_TIMEOUT_S = 3600.0  # controller start-up and response timeouts
+MAX_RATE_HZ = 1000.0  # heartbeat rate
+MAX_REALTIME_FACTOR = 1000.0
 
 
 @dataclass(frozen=True)
@@ -100,14 +109,16 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
         c.bad("seed", seed, "a non-negative integer")
         seed = 0
     scenario = Scenario(
-        path=path.resolve(), text=text, name=c.string(doc, "name", path.stem),
+        path=path.resolve(), text=text, name=sanitise(c.string(doc, "name", path.stem),
+                                                      "scenario"),
         description=str(doc.get("description", "")),
-        duration=c.number(doc, "duration", positive=True),
+        duration=c.number(doc, "duration", hi=MAX_DURATION_S, positive=True),
         clock=c.choice(doc, "clock", CLOCKS, "lockstep"), seed=seed,
-        plant=_plant(c, doc, path), controller=_controller(c, doc), link=_link(c, doc),
+        plant=_plant(c, doc, path), controller=_controller(c, doc, path), link=_link(c, doc),
         reference=_reference(c, doc), criteria=_criteria(c, doc),
         realtime_factor=c.number(c.table(doc, "realtime", {"factor"}, required=False),
-                                 "realtime.factor", 1.0, positive=True),
+                                 "realtime.factor", 1.0, hi=MAX_REALTIME_FACTOR,
+                                 positive=True),
         log_flush_period_s=c.number(c.table(doc, "log", {"flush_period_s", "can_formats"},
                                             required=False),
                                     "log.flush_period_s", 0.25, lo=0.01, hi=10.0),
@@ -179,15 +190,28 @@ def _resolve(path: Path, rel: str) -> Path:
     if p.is_absolute():
         return p
     for base in (path.parent, Path.cwd()):
-        if (base / p).exists():
+        if _exists(base / p):
             return (base / p).resolve()
     return (path.parent / p).resolve()
 
 
+def _exists(p: Path, file: bool = False) -> bool:
+    """Whether `p` exists (is a file); a path the OS refuses (too long) does not."""
+    try:
+        return p.is_file() if file else p.exists()
+    except (OSError, ValueError):
+        return False
+
+
 def _plant(c: Problems, doc: dict, path: Path) -> PlantConfig:
     t = c.table(doc, "plant", {"binding", "step", "fmi_version", "parameters"})
-    binding = _resolve(path, c.string(t, "plant.binding", "binding.toml"))
-    if "binding" in t and not binding.exists():
+    rel = c.string(t, "plant.binding", "binding.toml")
+    bad = path_problem(rel)
+    if bad is not None:
+        c.bad("plant.binding", rel[:200], f"the path of a binding file: {bad}")
+        rel = "binding.toml"
+    binding = _resolve(path, rel)
+    if "binding" in t and bad is None and not _exists(binding):
         c.bad("plant.binding", t["binding"], "an existing binding file")
     fmi = t.get("fmi_version")
     if fmi is not None and fmi not in (2, 3):
@@ -202,26 +226,52 @@ def _plant(c: Problems, doc: dict, path: Path) -> PlantConfig:
             c.bad(f"plant.parameters.{k}", v, "a finite number")
     return PlantConfig(binding=binding, step=c.number(t, "plant.step", 0.005, lo=1e-6, hi=10.0),
                        fmi_version=fmi, parameters={k: float(v) for k, v in params.items()
-                                                    if isinstance(v, int | float)})
+                                                    if is_number(v)})
 
 
-def _controller(c: Problems, doc: dict) -> ControllerConfig:
+def _controller(c: Problems, doc: dict, path: Path) -> ControllerConfig:
     t = c.table(doc, "controller", {"command", "period", "startup_timeout", "response_timeout",
                                     "requires"})
     requires = t.get("requires", [])
     if not isinstance(requires, list) or not all(isinstance(r, str) for r in requires):
         c.bad("controller.requires", requires, "a list of signal names")
         requires = []
-    command = t.get("command")
-    if (not isinstance(command, list) or not command
-            or not all(isinstance(a, str) for a in command)):
-        c.bad("controller.command", command, "a non-empty list of strings (argv)")
-        command = ["true"]
     return ControllerConfig(
-        command=tuple(command), period=c.number(t, "controller.period", 0.1, lo=1e-4, hi=60.0),
-        startup_timeout=c.number(t, "controller.startup_timeout", 60.0, positive=True),
-        response_timeout=c.number(t, "controller.response_timeout", 5.0, positive=True),
+        command=_command(c, t.get("command"), path),
+        period=c.number(t, "controller.period", 0.1, lo=1e-4, hi=60.0),
+        startup_timeout=c.number(t, "controller.startup_timeout", 60.0, hi=MAX_TIMEOUT_S,
+                                 positive=True),
+        response_timeout=c.number(t, "controller.response_timeout", 5.0, hi=MAX_TIMEOUT_S,
+                                  positive=True),
         requires=tuple(requires))
+
+
+def _command(c: Problems, command: object, path: Path) -> tuple[str, ...]:
+    """`controller.command`: argv, each word checked (`command_problem`); a word that names
+    a file in the scenario's folder (`./ctl.py`, `ctl/run.sh`) becomes its absolute path, as
+    `plant.binding` does. Options, the module after `-m` and words with placeholders stay."""
+    if (not isinstance(command, list) or not command or len(command) > MAX_ARGS
+            or not all(isinstance(a, str) for a in command)):
+        c.bad("controller.command", command if not isinstance(command, list)
+              else command[:8], f"a non-empty list of strings (argv, at most {MAX_ARGS} words)")
+        return ("true",)
+    ok = True
+    for i, arg in enumerate(command):
+        bad = command_problem(arg)
+        if bad is not None:
+            c.bad(f"controller.command[{i}]", arg[:200], bad)
+            ok = False
+    if not ok:
+        return ("true",)
+    out = []
+    for i, arg in enumerate(command):
+        after_m = i > 0 and command[i - 1] == "-m"
+        if after_m or arg.startswith("-") or "{" in arg or Path(arg).is_absolute():
+            out.append(arg)
+            continue
+        local = path.parent / arg
+        out.append(str(local.resolve()) if _exists(local, file=True) else arg)
+    return tuple(out)
 
 
 def _link(c: Problems, doc: dict) -> LinkConfig:
@@ -233,8 +283,13 @@ def _link(c: Problems, doc: dict) -> LinkConfig:
     if transport is not None:
         transport = c.one_of("link.transport", transport, transports.names())
     address = t.get("address", "auto")
-    return LinkConfig(transport=transport or "", address=str(address),
-                      heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, positive=True))
+    if not isinstance(address, str) or not address or "\0" in address or len(address) > 256:
+        c.bad("link.address", address if not isinstance(address, str) else address[:200],
+              "an address string (at most 256 characters) or 'auto'")
+        address = "auto"
+    return LinkConfig(transport=transport or "", address=address,
+                      heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, hi=MAX_RATE_HZ,
+                                            positive=True))
 
 
 def _check_address(c: Problems, address: str, transport: str | None) -> None:
@@ -254,11 +309,29 @@ def _check_address(c: Problems, address: str, transport: str | None) -> None:
 
 
 def _reference(c: Problems, doc: dict) -> dict:
+    """`[reference]`: a named reference (`name` and its parameters: numbers, strings,
+    booleans) or `source = "telemetry"` (what the controller reports each sample)."""
     t = doc.get("reference", {})
     if not isinstance(t, dict) or not isinstance(t.get("name", ""), str):
         c.bad("reference", t, 'a table with name = "case1" and optional parameters')
         return {}
-    return dict(t)
+    ok = True
+    if "source" in t and c.one_of("reference.source", t["source"], REFERENCE_SOURCES) is None:
+        ok = False
+    for k, v in t.items():
+        if k == "source":
+            continue
+        good = (is_number(v) or isinstance(v, bool)
+                or (isinstance(v, str) and "\0" not in v and len(v) <= 256))
+        if not good or not _WORD.fullmatch(k):
+            c.bad(f"reference.{k}"[:200], v if not isinstance(v, str) else v[:200],
+                  "a parameter name (letters, digits, _) = a finite number, boolean or short "
+                  "string")
+            ok = False
+    return dict(t) if ok else {}
+
+
+_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,63}")
 
 
 def _criteria(c: Problems, doc: dict) -> dict[str, float]:
@@ -274,3 +347,6 @@ def _cross_checks(c: Problems, s: Scenario) -> None:
               f"a whole multiple of plant.step = {step} (samples are taken at plant steps)")
     if s.duration < period:
         c.bad("duration", s.duration, f"at least one controller period ({period} s)")
+    if s.duration / step > MAX_STEPS:
+        c.bad("duration", s.duration, f"at most {MAX_STEPS:g} plant steps "
+              f"(plant.step = {step} s: at most {MAX_STEPS * step:g} s)")
