@@ -21,6 +21,8 @@ class Problem:
 
     def __str__(self) -> str:
         shown = repr(self.value) if self.value is not None else "missing"
+        if len(shown) > 300:  # a 100,000-character value is named, not printed
+            shown = f"{shown[:200]}... ({len(shown)} characters)"
         return f"{self.file}: {self.key} = {shown}: expected {self.expected}"
 
 
