@@ -148,12 +148,24 @@ def set_key(doc: dict, key: str, value: Any) -> None:
     node: Any = doc
     for part in parts[:-1]:
         if isinstance(node, list):
-            node = node[int(part)]
+            node = node[_index(node, part, key)]
             continue
+        part = str(part)
         if not isinstance(node.get(part), dict | list):
             node[part] = {}
         node = node[part]
-    node[parts[-1]] = copy.deepcopy(value)
+    last = parts[-1]
+    if isinstance(node, list):
+        node[_index(node, last, key)] = copy.deepcopy(value)
+    else:
+        node[str(last)] = copy.deepcopy(value)
+
+
+def _index(node: list, part: str | int, key: str) -> int:
+    """An index into an array of the document; anything else is a KeyError naming `key`."""
+    if not isinstance(part, int) or not 0 <= part < len(node):
+        raise KeyError(key)
+    return part
 
 
 def check_key(base: dict, key: str) -> str:
@@ -372,8 +384,13 @@ def _expand(r: _Reader, drafts: list[tuple], repeats: int, axes: list[Axis]) -> 
     for n, (cid, base_path, values, criteria, explicit) in enumerate(drafts):
         doc = copy.deepcopy(r.bases[base_path])
         absolute_paths(doc, base_path.parent)
-        for key, value in values.items():
-            set_key(doc, key, value)
+        try:
+            for key, value in values.items():
+                set_key(doc, key, value)
+        except KeyError as exc:
+            r.bad("matrix" if not explicit else "cases", exc.args[0],
+                  "a scenario key that can be set (an index into an existing array)")
+            continue
         absolute_paths(doc, r.path.parent, only=set(values))
         if criteria:
             doc["criteria"] = {**(doc.get("criteria") or {}), **criteria}
