@@ -60,8 +60,9 @@ def load_session_binding(path: str | Path, doc: dict | None = None) -> SessionBi
     problems: list[Problem] = []
     hb = table.get("heartbeat")
     heartbeat = Heartbeat("", "")
-    if not isinstance(hb, dict) or not all(isinstance(hb.get(k), str) and hb.get(k)
-                                           for k in ("controller", "plant")):
+    if (not isinstance(hb, dict)
+            or not all(isinstance(hb.get(k), str) and hb.get(k) for k in ("controller", "plant"))
+            or not all(isinstance(hb.get(k, "x"), str) for k in ("state", "counter", "time"))):
         problems.append(Problem(name, "can.heartbeat", hb,
                                 '{ controller = "<DBC message>", plant = "<DBC message>", '
                                 'state = "State", counter = "Counter", time = "SimTime" }'))
