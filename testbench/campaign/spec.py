@@ -48,9 +48,10 @@ import tomli_w
 from hil.errors import ConfigError, Problem
 from hil.toml_file import path_problem, read_toml
 from testbench.campaign.matrix import Axis, matrix_axes, matrix_drafts, sanitise, value_label
+from testbench.running.controller_process import command_problem
 from testbench.scenario.impairments import IMPAIR_KEYS, JITTER_KEYS
 from testbench.scenario.problems import Problems
-from testbench.scenario.schema import CRITERIA, load_scenario
+from testbench.scenario.schema import CRITERIA, load_scenario, resolve_command
 
 MAX_REPEATS = 1000
 MAX_CASES = 10_000  # runs of one campaign (matrix product and explicit cases, x repeats)
@@ -226,7 +227,13 @@ def _path_keys(doc: dict) -> list[str]:
 
 def absolute_paths(doc: dict, folder: Path, only: set[str] | None = None) -> None:
     """Relative paths of a document read from `folder` -> absolute: the folder first, then
-    the working directory (as `load_scenario` resolves them)."""
+    the working directory (as `load_scenario` resolves them); controller command words that
+    name a file in the folder too."""
+    found, command = get_key(doc, "controller.command")
+    if (found and isinstance(command, list) and all(isinstance(a, str) for a in command)
+            and (only is None or "controller.command" in only or "controller" in only)
+            and all(command_problem(a) is None for a in command)):
+        set_key(doc, "controller.command", list(resolve_command(command, folder)))
     for key in _path_keys(doc):
         if only is not None and not any(key == o or key.startswith(o + ".") for o in only):
             continue

@@ -261,15 +261,20 @@ def _command(c: Problems, command: object, path: Path) -> tuple[str, ...]:
         if bad is not None:
             c.bad(f"controller.command[{i}]", arg[:200], bad)
             ok = False
-    if not ok:
-        return ("true",)
+    return resolve_command(command, path.parent) if ok else ("true",)
+
+
+def resolve_command(command: list[str], folder: Path) -> tuple[str, ...]:
+    """Words of a command that name an existing file relative to `folder` -> absolute paths;
+    options, the module after `-m`, words with placeholders and other words stay."""
     out = []
     for i, arg in enumerate(command):
         after_m = i > 0 and command[i - 1] == "-m"
-        if after_m or arg.startswith("-") or "{" in arg or Path(arg).is_absolute():
+        if (after_m or not arg or arg.startswith("-") or "{" in arg
+                or Path(arg).is_absolute()):
             out.append(arg)
             continue
-        local = path.parent / arg
+        local = folder / arg
         out.append(str(local.resolve()) if _exists(local, file=True) else arg)
     return tuple(out)
 

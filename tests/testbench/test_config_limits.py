@@ -191,3 +191,17 @@ def test_sanitise():
     assert sanitise("") == "case"
     assert sanitise("x" * 500) == "x" * 120
     assert sanitise("a/../b") == "a-..-b"
+
+
+def test_campaign_cases_keep_command_paths_of_their_base(tmp_path):
+    """A case's scenario is written elsewhere (runs/<case>/scenario.toml): command words that
+    name a file beside the base scenario are absolute in the case text."""
+    (tmp_path / "my_controller.py").write_text("")
+    doc = _doc()
+    doc["controller"]["command"] = ["{python}", "my_controller.py"]
+    _write(tmp_path, doc, "base.toml")
+    f = tmp_path / "c.toml"
+    f.write_text(tomli_w.dumps({"base": "base.toml", "matrix": {"seed": [1, 2]}}))
+    for case in load_campaign(f).cases:
+        assert tomllib.loads(case.text)["controller"]["command"] == \
+            ["{python}", str(tmp_path / "my_controller.py")]
