@@ -34,10 +34,9 @@ criteria = { max_rmse_pos_m = 0.6 }
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
+import math
 import tempfile
-import tomllib
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -46,35 +45,26 @@ from typing import Any
 import tomli_w
 
 from hil.errors import ConfigError, Problem
+from hil.toml_file import path_problem, read_toml
+from testbench.campaign.keys import (  # noqa: F401 - re-exported: the campaign's key helpers
+    ANY,
+    LIST,
+    SCENARIO_SCHEMA,
+    absolute_paths,
+    check_key,
+    flatten,
+    get_key,
+    set_key,
+    split_key,
+)
 from testbench.campaign.matrix import Axis, matrix_axes, matrix_drafts, sanitise, value_label
-from testbench.scenario.impairments import IMPAIR_KEYS, JITTER_KEYS
 from testbench.scenario.problems import Problems
-from testbench.scenario.schema import CRITERIA, load_scenario
+from testbench.scenario.schema import load_scenario
 
+MAX_REPEATS = 1000
+MAX_CASES = 10_000  # runs of one campaign (matrix product and explicit cases, x repeats)
 TOP_KEYS = {"name", "description", "base", "repeats", "set", "matrix", "criteria", "cases"}
 CASE_KEYS = {"id", "base", "set", "criteria"}
-
-_SchemaNode = dict[str, Any] | str | None  # a table of nodes, LIST, or None: a value
-ANY = "*"  # a schema node that takes any key name
-LIST = "[]"  # a schema node that is an array (set whole, or index into the base's array)
-_IMPAIR: dict[str, Any] = {k: None for k in IMPAIR_KEYS}
-_IMPAIR["jitter"] = {"dist": None, **{k: None for ks in JITTER_KEYS.values() for k in ks}}
-_IMPAIR["burst_loss"] = {k: None for k in ("p_gb", "p_bg", "loss_good", "loss_bad")}
-_IMPAIR["corrupt"] = {"p": None, "bits": None}
-# Every key a scenario may have, for axis keys the base scenario does not set.
-SCENARIO_SCHEMA: dict[str, Any] = {
-    "name": None, "description": None, "duration": None, "clock": None, "seed": None,
-    "plant": {"binding": None, "step": None, "fmi_version": None, "parameters": {ANY: None}},
-    "controller": {k: None for k in ("command", "period", "startup_timeout",
-                                     "response_timeout", "requires")},
-    "reference": {ANY: None},
-    "link": {"transport": None, "address": None, "heartbeat_hz": None,
-             "impair": {"to_controller": _IMPAIR, "to_plant": _IMPAIR}},
-    "criteria": {k: None for k in CRITERIA},
-    "realtime": {"factor": None}, "log": {"flush_period_s": None},
-    "actuator_faults": LIST, "sensor_faults": LIST, "events": LIST, "controller_faults": LIST,
-    "failsafe": {"timeout": None, "action": None, "command": {ANY: None}},
-}
 
 
 @dataclass(frozen=True)
@@ -120,109 +110,6 @@ def content_hash(text: str, seed: int) -> str:
     return h.hexdigest()
 
 
-# --- dotted keys ----------------------------------------------------------------------------
-
-
-def split_key(key: str) -> list[str | int]:
-    return [int(p) if p.isdigit() else p for p in key.split(".")]
-
-
-def get_key(doc: Any, key: str) -> tuple[bool, Any]:
-    node = doc
-    for part in split_key(key):
-        if isinstance(part, int) and isinstance(node, list) and part < len(node):
-            node = node[part]
-        elif isinstance(node, dict) and part in node:
-            node = node[part]
-        else:
-            return False, None
-    return True, node
-
-
-def set_key(doc: dict, key: str, value: Any) -> None:
-    """Set a dotted key, creating tables on the way (arrays are indexed by number)."""
-    parts = split_key(key)
-    node: Any = doc
-    for part in parts[:-1]:
-        if isinstance(node, list):
-            node = node[int(part)]
-            continue
-        if not isinstance(node.get(part), dict | list):
-            node[part] = {}
-        node = node[part]
-    node[parts[-1]] = copy.deepcopy(value)
-
-
-def check_key(base: dict, key: str) -> str:
-    """'' when `key` exists in the base document or is a known scenario key, else what was
-    expected, with the keys that exist at the deepest point the key reaches."""
-    if get_key(base, key)[0]:
-        return ""
-    parts, doc = split_key(key), base
-    schema: _SchemaNode = SCENARIO_SCHEMA
-    where: list[str] = []
-    for part in parts:
-        if schema == LIST:
-            found, _ = get_key(doc, str(part)) if isinstance(doc, list) else (False, None)
-            n = len(doc) if isinstance(doc, list) else 0
-            return "" if found else (f"an index into the array '{'.'.join(where)}' of the "
-                                     f"base scenario (it has {n} entries), or the whole array")
-        if not isinstance(schema, dict) or isinstance(part, int):
-            return f"a scenario key: '{'.'.join(where)}' is a value, not a table"
-        if part in schema or ANY in schema:
-            schema = schema.get(part, schema.get(ANY))
-            doc = doc.get(part, {}) if isinstance(doc, dict) else {}
-            where.append(str(part))
-            continue
-        names = sorted(set(schema) - {ANY} | (set(doc) if isinstance(doc, dict) else set()))
-        close = difflib.get_close_matches(str(part), names, n=3)
-        at = f"under '{'.'.join(where)}'" if where else "at the top level"
-        hint = f" (closest: {', '.join(close)})" if close else ""
-        return f"a scenario key: {at} there are {names}{hint}"
-    return ""
-
-
-def flatten(table: dict, prefix: str = "") -> dict[str, Any]:
-    """Nested tables -> dotted leaf keys (arrays are leaves)."""
-    out: dict[str, Any] = {}
-    for k, v in table.items():
-        key = f"{prefix}.{k}" if prefix else str(k)
-        if isinstance(v, dict) and v:
-            out.update(flatten(v, key))
-        else:
-            out[key] = v
-    return out
-
-
-# --- paths ----------------------------------------------------------------------------------
-
-
-def _path_keys(doc: dict) -> list[str]:
-    """Dotted keys of the scenario that hold file paths (resolved when a case is written)."""
-    keys = ["plant.binding"]
-    impair = (doc.get("link") or {}).get("impair") or {}
-    if isinstance(impair, dict):
-        keys += [f"link.impair.{d}.jitter.file" for d in impair]
-    faults = doc.get("controller_faults")
-    if isinstance(faults, list):
-        keys += [f"controller_faults.{i}.trace" for i in range(len(faults))]
-    return keys
-
-
-def absolute_paths(doc: dict, folder: Path, only: set[str] | None = None) -> None:
-    """Relative paths of a document read from `folder` -> absolute: the folder first, then
-    the working directory (as `load_scenario` resolves them)."""
-    for key in _path_keys(doc):
-        if only is not None and not any(key == o or key.startswith(o + ".") for o in only):
-            continue
-        found, value = get_key(doc, key)
-        if not found or not isinstance(value, str) or Path(value).is_absolute():
-            continue
-        candidates = [folder / value, Path.cwd() / value]
-        hit = next((p for p in candidates if p.exists()), candidates[0])
-        set_key(doc, key, str(hit.resolve()))
-
-
 # --- loading --------------------------------------------------------------------------------
 
 
@@ -235,18 +122,25 @@ class _Reader(Problems):
         self.bases: dict[Path, dict] = {}
 
     def base(self, key: str, value: Any) -> tuple[Path, dict] | None:
-        if not isinstance(value, str) or not value:
-            self.bad(key, value, "the path of a scenario file (relative to the campaign)")
+        why = path_problem(value)
+        if why is not None:
+            self.bad(key, value[:200] if isinstance(value, str) else value,
+                     f"the path of a scenario file (relative to the campaign): {why}")
             return None
-        path = (self.path.parent / value).resolve()
+        try:
+            path = (self.path.parent / value).resolve()
+        except OSError as exc:
+            self.bad(key, value, f"the path of a scenario file ({exc.strerror})")
+            return None
         if path not in self.bases:
             try:
-                self.bases[path] = tomllib.loads(path.read_text())
-            except OSError:
-                self.bad(key, value, f"an existing scenario file (looked for {path})")
-                return None
-            except tomllib.TOMLDecodeError as exc:
-                self.problems.append(Problem(str(path), "(syntax)", str(exc), "valid TOML"))
+                self.bases[path] = read_toml(path, "scenario file")[1]
+            except ConfigError as exc:
+                p = exc.problems[0]
+                if p.key == "(file)" and p.expected == "an existing scenario file":
+                    self.bad(key, value, f"an existing scenario file (looked for {path})")
+                else:
+                    self.problems.append(p)
                 return None
         return path, self.bases[path]
 
@@ -262,7 +156,7 @@ def load_campaign(path: str | Path) -> Campaign:
     """Parse, expand and validate; raises one ConfigError holding every problem."""
     path = Path(path)
     r = _Reader(path)
-    doc = _read_campaign(path)
+    doc = read_toml(path, "campaign file")[1]
     r.unknown(doc, TOP_KEYS, what="campaign keys")
     name, repeats = _name_and_repeats(r, doc, path)
     base = r.base("base", doc["base"]) if "base" in doc else None
@@ -275,6 +169,11 @@ def load_campaign(path: str | Path) -> Campaign:
     if axes and base is None:
         r.bad("base", None, "the base scenario the matrix varies")
     drafts: list[tuple[str, Path, dict, dict[str, Any], bool]] = []
+    n_matrix = math.prod(len(a.values) for a in axes) if axes else 0
+    if (n_matrix + len(raw)) * repeats > MAX_CASES:
+        r.bad("matrix", f"{n_matrix + len(raw)} cases x {repeats} repeats",
+              f"at most {MAX_CASES} runs in one campaign")
+        raise ConfigError(r.problems)
     if base is not None and axes:
         for key, value in common.items():
             r.check(base, f"set.{key}", key, value)
@@ -288,17 +187,6 @@ def load_campaign(path: str | Path) -> Campaign:
                     axes=tuple(axes), cases=tuple(cases), repeats=repeats)
 
 
-def _read_campaign(path: Path) -> dict:
-    """The campaign file's TOML; a missing or unparsable file is one ConfigError at once."""
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError([Problem(str(path), "(file)", None, "an existing campaign file")]) \
-            from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([Problem(str(path), "(syntax)", str(exc), "valid TOML")]) from None
-
-
 def _name_and_repeats(r: _Reader, doc: dict, path: Path) -> tuple[str, int]:
     """The campaign's name (default: the file's stem) and its repeats (default 1)."""
     name = doc.get("name", path.stem)
@@ -306,10 +194,11 @@ def _name_and_repeats(r: _Reader, doc: dict, path: Path) -> tuple[str, int]:
         r.bad("name", name, "a non-empty string")
         name = path.stem
     repeats = doc.get("repeats", 1)
-    if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
-        r.bad("repeats", repeats, "an integer >= 1")
+    if (not isinstance(repeats, int) or isinstance(repeats, bool)
+            or not 1 <= repeats <= MAX_REPEATS):
+        r.bad("repeats", repeats, f"an integer in [1, {MAX_REPEATS}]")
         repeats = 1
-    return name, repeats
+    return sanitise(name, "campaign"), repeats
 
 
 def _case_tables(r: _Reader, doc: dict) -> list[dict]:
@@ -358,8 +247,13 @@ def _expand(r: _Reader, drafts: list[tuple], repeats: int, axes: list[Axis]) -> 
     for n, (cid, base_path, values, criteria, explicit) in enumerate(drafts):
         doc = copy.deepcopy(r.bases[base_path])
         absolute_paths(doc, base_path.parent)
-        for key, value in values.items():
-            set_key(doc, key, value)
+        try:
+            for key, value in values.items():
+                set_key(doc, key, value)
+        except KeyError as exc:
+            r.bad("matrix" if not explicit else "cases", exc.args[0],
+                  "a scenario key that can be set (an index into an existing array)")
+            continue
         absolute_paths(doc, r.path.parent, only=set(values))
         if criteria:
             doc["criteria"] = {**(doc.get("criteria") or {}), **criteria}
