@@ -11,7 +11,8 @@ Why this shape:
 - Ctrl-C stops submitting and lets the running cases finish (a second Ctrl-C terminates them,
   cleanly: the worker stops its controller and closes its log); finished cases are kept and a
   case counts as finished only once its `case.json` (with the content hash) is written, which
-  is what `--resume` checks.
+  is what `--resume` checks. One `Stop` covers the whole campaign (resume scan, every backend,
+  the outputs) and is the one place that hears Ctrl-C and says so, wherever it lands.
 """
 
 from __future__ import annotations
@@ -213,10 +214,14 @@ Done = Callable[[Job, dict], None]
 class Stop:
     """Ctrl-C as a counter, not an exception: the first stops submitting, the second
     terminates the running cases. Polled by the backends, so no KeyboardInterrupt can land
-    half-way through writing a result or the summary."""
+    half-way through writing a result or the summary. `acknowledge` says what happens next,
+    once per Ctrl-C level; `execute` calls it after the backends too, so a Ctrl-C that lands
+    between two cases (no loop left to notice it) is still reported."""
 
-    def __init__(self) -> None:
+    def __init__(self, progress: Progress | None = None) -> None:
         self.count = 0
+        self.noted = 0
+        self.progress = progress
         self._old: Any = None
 
     def __enter__(self) -> Stop:
@@ -232,6 +237,27 @@ class Stop:
 
     def _on_int(self, *_: Any) -> None:
         self.count += 1
+
+    def acknowledge(self, running: int, cancel: bool = False) -> bool:
+        """Note a Ctrl-C not yet noted; True on the first sight of the second one (terminate
+        the running cases now). `cancel`: the backend cancels at once (Dask)."""
+        level = min(self.count, 2)
+        if level <= self.noted:
+            return False
+        first = self.noted == 0
+        self.noted = level
+        if running == 0:
+            text = "interrupted: no case running; writing the outputs of the finished cases"
+        elif cancel:
+            text = f"interrupted: cancelling the {running} case(s) not yet finished"
+        elif level == 1:
+            text = (f"interrupted: waiting for {running} running case(s); Ctrl-C again "
+                    "terminates them")
+        else:
+            text = f"{'interrupted: ' if first else ''}terminating {running} running case(s)"
+        if self.progress is not None:
+            self.progress.note(text)
+        return level == 2
 
 
 def _local(jobs: list[Job], n: int, fn: Callable[[Job], dict], done: Done,
@@ -252,7 +278,6 @@ def _local(jobs: list[Job], n: int, fn: Callable[[Job], dict], done: Done,
 def _pool(jobs: Iterable[Job], n: int, fn: Callable[[Job], dict], done: Done,
           progress: Progress, suspects: list[Job], stop: Stop) -> None:
     queue = deque(jobs)
-    noted = 0
     while queue and not stop.count:
         ctx = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
@@ -264,14 +289,8 @@ def _pool(jobs: Iterable[Job], n: int, fn: Callable[[Job], dict], done: Done,
                     job = queue.popleft()
                     running[pool.submit(fn, job)] = job
                 finished, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
-                if stop.count and noted < min(stop.count, 2):
-                    noted = min(stop.count, 2)
-                    if noted == 1:
-                        progress.note(f"interrupted: waiting for {len(running)} running "
-                                      "case(s); Ctrl-C again terminates them")
-                    else:
-                        progress.note(f"terminating {len(running)} running case(s)")
-                        _terminate(pool)
+                if running and stop.acknowledge(len(running)):
+                    _terminate(pool)
                 for f in finished:
                     job = running.pop(f)
                     try:
@@ -300,7 +319,7 @@ def _dask(client, lockstep: list[Job], realtime: list[Job], fn: Callable[[Job], 
         pending = dict(futures)
         while pending:
             if stop.count:
-                progress.note("interrupted: cancelling the cases not yet finished")
+                stop.acknowledge(len(pending), cancel=True)
                 client.cancel(list(pending))
                 return
             for f in [f for f in pending if f.done()]:
@@ -328,15 +347,22 @@ def jobs_of(campaign: Campaign, out_dir: Path) -> list[Job]:
 
 def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, client=None,
             resume: bool = False, progress: Progress | None = None,
-            fn: Callable[[Job], dict] = run_case) -> Execution:
-    """Run every case not already finished (with --resume); Ctrl-C returns what is done."""
+            fn: Callable[[Job], dict] = run_case, stop: Stop | None = None) -> Execution:
+    """Run every case not already finished (with --resume); Ctrl-C returns what is done.
+    `stop`: the caller's, when it covers more than this (run_campaign: the outputs too)."""
+    progress = progress or Progress(len(campaign.cases))
+    if stop is None:
+        with Stop(progress) as own:
+            return execute(campaign, out_dir, jobs=jobs, client=client, resume=resume,
+                           progress=progress, fn=fn, stop=own)
     t0 = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
     n = max(1, jobs or os.cpu_count() or 1)
     ex = Execution(backend="dask" if client is not None else "local", workers=n)
-    progress = progress or Progress(len(campaign.cases))
     todo: list[Job] = []
     for job in jobs_of(campaign, out_dir):
+        if stop.count:
+            break
         kept = finished_result(Path(job.run_dir), job.hash) if resume else None
         if kept is not None:
             ex.results[job.case_id] = kept
@@ -351,15 +377,15 @@ def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, clien
 
     lockstep = [j for j in todo if j.clock != "realtime"]
     realtime = [j for j in todo if j.clock == "realtime"]
-    with Stop() as stop:
-        if client is not None:
-            ex.workers = len(client.scheduler_info().get("workers", {}))
-            _dask(client, lockstep, realtime, fn, done, progress, stop)
-        else:
-            _local(lockstep, n, fn, done, progress, stop)
-            if not stop.count and realtime:
-                _local(realtime, 1, fn, done, progress, stop)
-        ex.interrupted = stop.count > 0
+    if client is not None and not stop.count:
+        ex.workers = len(client.scheduler_info().get("workers", {}))
+        _dask(client, lockstep, realtime, fn, done, progress, stop)
+    elif not stop.count:
+        _local(lockstep, n, fn, done, progress, stop)
+        if not stop.count and realtime:
+            _local(realtime, 1, fn, done, progress, stop)
+    stop.acknowledge(0)  # a Ctrl-C no backend loop was left to notice
+    ex.interrupted = stop.count > 0
     # an interrupted case's result is not kept: it is not run as far as the summary goes
     for cid, r in list(ex.results.items()):
         if r.get("verdict") == "aborted" and r.get("reasons", [""])[0].startswith("interrupted"):
@@ -430,15 +456,20 @@ def run_campaign(path: str | Path, out_dir: Path | None = None, *, jobs: int | N
     campaign = load_campaign(path)
     client = connect(cluster) if cluster else None
     out = Path(out_dir) if out_dir is not None else Path("runs") / campaign.name
-    try:
-        if client is not None:
-            _check_shared(client, out)
-        ex = execute(campaign, out, jobs=jobs, client=client, resume=resume,
-                     progress=Progress(len(campaign.cases), enabled=progress))
-    finally:
-        if client is not None:
-            client.close()
-    return write_outputs(campaign, out, ex, report=report), out
+    bar = Progress(len(campaign.cases), enabled=progress)
+    with Stop(bar) as stop:  # from the first case to the last output written
+        try:
+            if client is not None:
+                _check_shared(client, out)
+            ex = execute(campaign, out, jobs=jobs, client=client, resume=resume,
+                         progress=bar, fn=run_case, stop=stop)
+        finally:
+            if client is not None:
+                client.close()
+        doc = write_outputs(campaign, out, ex, report=report)
+        if min(stop.count, 2) > stop.noted:
+            bar.note("interrupted while writing the outputs: they are complete")
+    return doc, out
 
 
 def _check_shared(client, out: Path) -> None:

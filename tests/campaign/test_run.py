@@ -3,6 +3,7 @@ Ctrl-C, Dask, outputs (summary, junit, report) and `hilbench report`."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -13,7 +14,7 @@ from pathlib import Path
 import pytest
 from junitparser import Error, JUnitXml, Skipped
 
-from testbench.campaign.execute import Job, Progress, execute, run_campaign
+from testbench.campaign.execute import Job, Progress, Stop, execute, run_campaign
 from testbench.campaign.spec import load_campaign
 
 from .conftest import HILBENCH, SMALL
@@ -135,14 +136,15 @@ def test_ctrl_c_keeps_finished_cases_and_resume_completes(write_campaign, tmp_pa
     out = tmp_path / "out"
     proc = subprocess.Popen([HILBENCH, "campaign", str(path), "--out", str(out), "-j", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while not list(out.glob("runs/*/case.json")) and time.monotonic() < deadline:
+    deadline = time.monotonic() + 120  # generous: a loaded machine starts slowly
+    while not list(out.glob("runs/*/case.json")):
+        assert proc.poll() is None and time.monotonic() < deadline, "no case finished"
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
+    proc.send_signal(signal.SIGINT)  # wherever it lands: in a case or between two
+    stdout, stderr = proc.communicate(timeout=180)
     assert proc.returncode == 1, stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["interrupted"] and "interrupted" in stderr
+    assert summary["interrupted"] and "interrupted: " in stderr, stderr
     done = [c for c in summary["cases"] if c["verdict"] != "not_run"]
     assert 1 <= len(done) < 6 and summary["counts"]["not_run"] == 6 - len(done)
     assert all(c["verdict"] == "pass" for c in done)
@@ -156,6 +158,30 @@ def test_ctrl_c_keeps_finished_cases_and_resume_completes(write_campaign, tmp_pa
     again = json.loads((out / "summary.json").read_text())
     assert again["counts"]["pass"] == 6
     assert {c["id"] for c in again["cases"] if c["resumed"]} == {c["id"] for c in done}
+
+
+class _CtrlCAfterFirst(Progress):
+    """Ctrl-C (as the SIGINT handler counts it) right after the first case is done: between
+    a case finishing and the next submit, where no pool loop is left to notice it."""
+
+    stop: Stop
+
+    def update(self, case_id: str, verdict: str, resumed: bool = False) -> None:
+        super().update(case_id, verdict, resumed)
+        self.stop.count += 1
+
+
+def test_ctrl_c_between_two_cases_is_reported(write_campaign, tmp_path) -> None:
+    campaign = load_campaign(write_campaign(SMALL))
+    stream = io.StringIO()
+    progress = _CtrlCAfterFirst(4, stream=stream, enabled=False)
+    with Stop(progress) as stop:
+        progress.stop = stop
+        ex = execute(campaign, tmp_path / "out", jobs=1, progress=progress,
+                     fn=_record_fake, stop=stop)
+    assert ex.interrupted and len(ex.results) == 1
+    assert stream.getvalue() == ("interrupted: no case running; writing the outputs of the "
+                                 "finished cases\n")
 
 
 def test_dask_local_cluster(write_campaign, tmp_path) -> None:
