@@ -34,9 +34,10 @@ from pathlib import Path
 from typing import IO, Any
 
 from hil.errors import HilError
-from testbench.campaign.spec import Campaign, Case, hilbench_version
-from testbench.results.criteria import key_metrics
-from testbench.results.verdict import NOT_RUN, VERDICTS
+from testbench.campaign.load import case_load, load_1m
+from testbench.campaign.spec import Campaign, hilbench_version
+from testbench.campaign.summary import summary
+from testbench.results.verdict import VERDICTS
 
 CASE_FILE = "case.json"
 CONNECT_TIMEOUT_S = 5.0
@@ -86,6 +87,7 @@ def run_case(job: Job) -> dict:
     d.mkdir(parents=True)
     (d / "scenario.toml").write_text(job.text)
     t0 = time.monotonic()
+    load_start = load_1m() if job.clock == "realtime" else None
     _running["case"] = True
     try:
         result = run_scenario(load_scenario(d / "scenario.toml"), d, say=_quiet).result
@@ -97,8 +99,9 @@ def run_case(job: Job) -> dict:
         (d / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     finally:
         _running["case"] = False
-    mark_finished(d, job, time.monotonic() - t0)
-    return result
+    load = case_load(load_start, load_1m()) if job.clock == "realtime" else None
+    mark_finished(d, job, time.monotonic() - t0, load)
+    return {**result, "load": load} if load else result
 
 
 def _quiet(*_: Any) -> None:
@@ -111,11 +114,15 @@ def error_result(job: Job, reason: str, verdict: str = "error") -> dict:
             "metrics": {}}
 
 
-def mark_finished(d: Path, job: Job, wall_s: float) -> None:
-    """Written last and atomically: a case folder without it is not finished."""
+def mark_finished(d: Path, job: Job, wall_s: float, load: dict | None = None) -> None:
+    """Written last and atomically: a case folder without it is not finished. `load`: the
+    machine's load around a realtime case (kept here, so a resumed case still has it)."""
+    mark: dict[str, Any] = {"id": job.case_id, "hash": job.hash, "wall_s": wall_s,
+                            "hilbench": hilbench_version()}
+    if load:
+        mark["load"] = load
     tmp = d / (CASE_FILE + ".tmp")
-    tmp.write_text(json.dumps({"id": job.case_id, "hash": job.hash, "wall_s": wall_s,
-                               "hilbench": hilbench_version()}, indent=2) + "\n")
+    tmp.write_text(json.dumps(mark, indent=2) + "\n")
     tmp.replace(d / CASE_FILE)
 
 
@@ -128,7 +135,7 @@ def finished_result(run_dir: Path, case_hash: str) -> dict | None:
         return None
     if mark.get("hash") != case_hash or result.get("verdict") not in ("pass", "fail", "aborted"):
         return None
-    return result
+    return {**result, "load": mark["load"]} if mark.get("load") else result
 
 
 def _worker_init() -> None:
@@ -394,38 +401,7 @@ def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, clien
     return ex
 
 
-# --- summary --------------------------------------------------------------------------------
-
-
-def summary(campaign: Campaign, out_dir: Path, ex: Execution) -> dict:
-    """summary.json: every case with its axis values, verdict, reasons and key metrics."""
-    cases, counts = [], {v: 0 for v in (*VERDICTS, NOT_RUN)}
-    for c in campaign.cases:
-        r = ex.results.get(c.id)
-        verdict = r.get("verdict", "error") if r else NOT_RUN
-        counts[verdict] = counts.get(verdict, 0) + 1
-        cases.append(_case_entry(c, r, verdict, c.id in ex.resumed))
-    return {
-        "campaign": campaign.name, "description": campaign.description,
-        "file": str(campaign.path), "hilbench": hilbench_version(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "axes": [{"name": a.name, "keys": list(a.keys), "labels": list(a.labels),
-                  "values": list(a.values)} for a in campaign.axes],
-        "repeats": campaign.repeats, "backend": ex.backend, "workers": ex.workers,
-        "wall_s": ex.wall_s, "interrupted": ex.interrupted, "counts": counts,
-        "passed": counts["pass"] == len(campaign.cases),
-        "cases": cases,
-    }
-
-
-def _case_entry(c: Case, r: dict | None, verdict: str, resumed: bool) -> dict:
-    return {"id": c.id, "axes": dict(c.axes), "axis_values": dict(c.axis_values),
-            "explicit": c.explicit, "repeat": c.repeat, "base": str(c.base),
-            "verdict": verdict,
-            "reasons": list(r.get("reasons", [])) if r else ["not run (campaign interrupted)"],
-            "seed": c.seed, "clock": c.clock, "duration": c.duration, "hash": c.hash,
-            "run_dir": f"runs/{c.id}", "resumed": resumed,
-            "metrics": key_metrics(r) if r else {}}
+# --- outputs --------------------------------------------------------------------------------
 
 
 def write_outputs(campaign: Campaign, out_dir: Path, ex: Execution,

@@ -5,7 +5,8 @@ machine holding the folder. Every page is self-contained (CSS inline, PNGs as ba
 URIs), so it can be mailed, archived by a CI server or opened from a zip:
 - `DIR/report.html`: counts, the summary table (verdict colours, links to the case pages),
   per axis a comparison table and plots of key metrics against it, and for two or more axes
-  a table of the position RMSE over the first two.
+  a table of the position RMSE over the first two. A realtime case run while the machine's
+  load exceeded its CPU count is flagged `overloaded` (its timing measured the machine too).
 - `DIR/runs/<case-id>/report.html`: the case's verdict, reasons, metrics, and its
   trajectory, error, input and timing plots from its log.
 Case pages are built on a process pool (matplotlib is the cost), so a 100-case report takes
@@ -25,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import HilError
+from testbench.campaign.load import overloaded
 from testbench.results.criteria import REPORTED, by_column
 
 SUMMARY = "summary.json"
@@ -45,6 +47,7 @@ th{background:#eee} td.l,th.l{text-align:left}
 .pass{background:#c8efc8}.fail{background:#f6c6c6}.error,.aborted{background:#f3d19c}
 .not_run{background:#e2e2e2} img{max-width:100%} .reasons{font-size:12px;color:#600}
 pre{background:#f6f6f6;padding:.5em;white-space:pre-wrap}
+.overloaded{background:#ffd24d;color:#000;font-weight:bold;padding:0 4px;margin-left:4px}
 """
 
 
@@ -124,7 +127,7 @@ def _main(summary: dict) -> str:
              f"{_e(summary.get('backend'))} backend, {_e(summary.get('workers'))} workers; "
              f"wall {_fmt(summary.get('wall_s'))} s"
              + ("; <b>interrupted</b>" if summary.get("interrupted") else "") + ".</p>",
-             "<h2>Summary</h2>", _summary_table(cases, axes)]
+             _overload_line(cases), "<h2>Summary</h2>", _summary_table(cases, axes)]
     varied = [a for a in axes if len({c["axes"].get(a["name"]) for c in cases} - {None}) > 1]
     if varied:
         parts.append("<h2>Comparison across the matrix</h2>")
@@ -140,6 +143,27 @@ def _main(summary: dict) -> str:
     return "\n".join(parts)
 
 
+def _overload_line(cases: list[dict]) -> str:
+    """One line naming the realtime cases run on an overloaded machine (none: no line)."""
+    hit = [c for c in cases if overloaded(c)]
+    if not hit:
+        return ""
+    worst = ", ".join(f"{_e(c['id'])} (load {_fmt(c.get('load_1m'))} on {_e(c.get('cpus'))} "
+                      "CPUs)" for c in hit[:10])
+    more = f" and {len(hit) - 10} more" if len(hit) > 10 else ""
+    return (f'<p id="overloaded"><span class="overloaded">overloaded</span> '
+            f"{len(hit)} realtime case(s) ran while the machine's 1-minute load exceeded its "
+            f"CPU count, so their timing metrics measure the machine too: {worst}{more}. "
+            "Rerun them on an idle machine before trusting their timing.</p>")
+
+
+def _flag(case: dict) -> str:
+    if not overloaded(case):
+        return ""
+    return (f'<span class="overloaded" title="1-minute load {_fmt(case.get("load_1m"))} '
+            f'on {_e(case.get("cpus"))} CPUs">overloaded</span>')
+
+
 def _summary_table(cases: list[dict], axes: list[dict]) -> str:
     head = ("<tr><th class=l>case</th>" + "".join(f"<th>{_e(a['name'])}</th>" for a in axes)
             + "<th>verdict</th>" + "".join(f"<th>{_e(lab)}</th>" for _, lab in COLUMNS)
@@ -153,7 +177,7 @@ def _summary_table(cases: list[dict], axes: list[dict]) -> str:
         rows.append(
             f"<tr><td class=l>{link}</td>"
             + "".join(f"<td>{_fmt(c['axes'].get(a['name']))}</td>" for a in axes)
-            + f'<td class="{_e(c["verdict"])}">{_e(c["verdict"])}</td>'
+            + f'<td class="{_e(c["verdict"])}">{_e(c["verdict"])}{_flag(c)}</td>'
             + "".join(f"<td>{_fmt(m.get(k))}</td>" for k, _ in COLUMNS)
             + f'<td class="l reasons">{reasons}</td></tr>')
     return "<table>" + "\n".join(rows) + "</table>"
@@ -224,7 +248,7 @@ def _case_page(arg: tuple[str, dict]) -> str:
             f"<h1>{_e(case['id'])}</h1>"
             f'<p>verdict <span class="{_e(case["verdict"])}">&nbsp;{_e(case["verdict"])}'
             f"&nbsp;</span> &middot; clock {_e(case.get('clock'))} &middot; seed "
-            f"{_e(case.get('seed'))} &middot; base {_e(case.get('base'))}</p>"
+            f"{_e(case.get('seed'))} &middot; base {_e(case.get('base'))}{_flag(case)}</p>"
             f"<pre class=reasons>{_e(reasons)}</pre>"
             f"<table><tr><th class=l>axis</th><th>value</th></tr>{axes}</table>"
             f"<table><tr><th class=l>metric</th><th>value</th></tr>{metrics}</table>"

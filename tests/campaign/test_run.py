@@ -64,6 +64,19 @@ def test_realtime_case_runs_alone_after_the_lockstep_ones(campaign_out) -> None:
             assert (out / c["run_dir"] / "case.json").stat().st_mtime <= started
 
 
+def test_a_realtime_case_row_carries_the_load(campaign_out) -> None:
+    summary, out = campaign_out
+    by = {c["id"]: c for c in summary["cases"]}
+    rt = by["realtime"]
+    assert isinstance(rt["load_1m"], float) and rt["load_1m"] >= 0
+    assert rt["load_1m"] == max(rt["load_1m_start"], rt["load_1m_end"])
+    assert rt["cpus"] == os.cpu_count()
+    assert rt["overloaded"] == (rt["load_1m"] > rt["cpus"])
+    assert "load_1m" not in by["uncertainty=0_loss=0"]  # lockstep: no timing to doubt
+    mark = json.loads((out / "runs" / "realtime" / "case.json").read_text())
+    assert mark["load"]["load_1m"] == rt["load_1m"]  # kept for --resume
+
+
 def test_junit_is_valid_and_grouped_by_the_first_axis(campaign_out) -> None:
     _, out = campaign_out
     xml = JUnitXml.fromfile(str(out / "junit.xml"))
