@@ -188,12 +188,18 @@ def test_own_and_rejected_frames_do_not_hide_what_is_queued_behind_them() -> Non
     rejected ones, and still returns the peer's frame queued after them (regression: it used
     to give up after the first skipped frame, so a realtime plant fell ever further behind)."""
     address = CanAddress.fresh()
-    with CanLink(address, expected={0x101: 8}) as plant, CanLink(address) as peer:
+    with (CanLink(address, expected={0x101: 8}) as plant, CanLink(address) as peer,
+          CanLink(address, expected={0x101: 8}, one_peer=False) as observer):
         for _ in range(5):
             plant.send(Frame(bytes(8), 0x101))  # looped back to the plant itself
         peer.send(Frame(bytes(3), 0x101))  # wrong length: rejected
         peer.send(Frame(bytes(8), 0x101))
-        time.sleep(0.3)  # everything is queued at the plant's socket
+        # the group delivers each datagram to every member at once: once a third node on the
+        # bus has all six 8-byte frames, everything is queued at the plant's socket too
+        deadline = time.monotonic() + 10.0
+        while observer.received < 6:
+            assert time.monotonic() < deadline, f"observer got {observer.received} of 6"
+            observer.recv(0.5)
         got = plant.recv(0.0)  # one non-blocking read
         assert got is not None and got.can_id == 0x101 and len(got.data) == 8
         assert plant.rejections.counts["wrong_length"] == 1

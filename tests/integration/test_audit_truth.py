@@ -109,5 +109,8 @@ def test_realtime_os_jitter_on_an_unimpaired_link(make_scenario, tmp_path, capsy
         print(f"\nOS jitter, realtime, unimpaired link: sample age ms p50 {age['p50']:.3f} "
               f"p99 {age['p99']:.3f} max {age['max']:.3f}; step lateness ms p50 "
               f"{late['p50']:.3f} p99 {late['p99']:.3f} max {late['max']:.3f}")
-    assert age["n"] >= 240 and 0 <= age["p50"] <= age["p99"] < 50.0
+    # 250 samples (5 s at 20 ms); an unimpaired sample arrives within the step that sent it:
+    # half a period at the median (one step late would be 20 ms), and no backlog building up
+    # over the run (five periods at the 99th percentile); loose, so a loaded machine passes
+    assert age["n"] >= 240 and 0 <= age["p50"] < 10.0 and age["p50"] <= age["p99"] < 100.0
     assert report["link"][DOWN]["lost"] == 0

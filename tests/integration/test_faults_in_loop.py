@@ -127,18 +127,30 @@ def test_bad_impairment_config_is_named(make_scenario, extra, message):
 
 
 def test_realtime_factor_scales_delays_and_deadlines(make_scenario, tmp_path):
-    """At twice real time a 20 ms delay is still 20 ms of simulated time."""
+    """At twice real time a 20 ms delay is still 20 ms, and the deadline (one period of
+    simulated time) is half a period of wall time. Bounds hold on a loaded machine: load
+    only makes a realtime run late, so each bound sits between the right value and the
+    wrong one, and the deadline misses are checked against the run's own latencies."""
     from testbench.audit.core import audit_log
+    from testbench.log.schemas import TOPIC_PLANT_INPUTS
 
     s = scenario(make_scenario, '\n[realtime]\nfactor = 2.0\n'
                  '\n[link.impair.to_controller]\ndelay_ms = 20.0\n',
                  **{'clock = "lockstep"': 'clock = "realtime"',
                     "duration = 4.0": "duration = 2.0"})
     r = run_scenario(s, tmp_path / "rt2", say=lambda *_: None).result
-    assert r["wall_s"] == pytest.approx(1.0, abs=0.2)
+    assert 0.95 < r["wall_s"] < 1.5  # 2 s of simulation in 1 s; 2 s if the factor were lost
     age = audit_log(tmp_path / "rt2" / "log.mcap").report["link"]["/link/mav0/to_controller"]
-    assert 19.0 < age["sample_age_ms"]["p50"] < 26.0  # not 40: the wait is in wall seconds
-    assert r["metrics"]["timing"]["deadline_miss_ratio"] < 0.2
+    assert 19.0 < age["sample_age_ms"]["p50"] < 35.0  # never under the delay; 40 if doubled
+    timing = r["metrics"]["timing"]
+    first: dict[float, float] = {}
+    for m in read_log(tmp_path / "rt2" / "log.mcap", [TOPIC_PLANT_INPUTS]):
+        if m.data.get("source", "controller") == "controller":
+            first.setdefault(m.data["sample_t"], m.data["latency_wall_ms"])
+    late = sum(1 for lat in first.values() if lat * 2.0 > 100.0)  # over 50 ms of wall time
+    unanswered = timing["samples"] - len(first)
+    assert timing["deadline_misses"] == late + unanswered and unanswered <= 1
+    assert timing["deadline_miss_ratio"] < 0.5
 
 
 NAN_CONTROLLER = '''

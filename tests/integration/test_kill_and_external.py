@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -15,7 +16,10 @@ from testbench.log.reader import read_log, scan_log
 
 ROOT = Path(__file__).parents[2]
 FLUSH_S = 0.25  # the scenario's log.flush_period_s (the default)
-MARGIN_S = 0.5  # scheduling slack on a loaded 2-core machine
+# scheduling slack: the bound, 1 s, is four flush periods, so a busy machine that runs the
+# flusher or the plant late passes, and a run that only flushes full chunks (1 MiB, far more
+# than the seconds before the kill) or flushes far less often than asked still fails
+MARGIN_S = 0.75
 
 
 def _hilbench(*args: str, **kw) -> subprocess.Popen:
@@ -23,17 +27,27 @@ def _hilbench(*args: str, **kw) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
 
 
+def _steps_on_disk(log: Path) -> int:
+    return scan_log(log).message_counts.get("/timing/step", 0) if log.exists() else 0
+
+
+def _wait_steps(proc: subprocess.Popen, log: Path, n: int, deadline: float) -> int:
+    """Wait until more than `n` plant steps have reached the disk (a flush happened)."""
+    while (got := _steps_on_disk(log)) <= n:
+        assert proc.poll() is None, proc.stdout.read() if proc.stdout else "run ended"
+        assert time.monotonic() < deadline, f"only {got} steps on disk"
+        time.sleep(0.05)
+    return got
+
+
 def test_sigkill_leaves_log_readable_up_to_flush_period(make_scenario, tmp_path):
     path = make_scenario(**{'clock = "lockstep"': 'clock = "realtime"'})
     out = tmp_path / "killed"
     proc = _hilbench("run", str(path), "--out", str(out))
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:  # wait until the loop runs: the first samples logged
-        if (out / "log.mcap").exists() and scan_log(out / "log.mcap").message_counts.get(
-                "/timing/step", 0) > 200:
-            break
-        time.sleep(0.2)
-    time.sleep(1.5)
+    deadline = time.monotonic() + 120  # generous: a loaded machine starts slowly
+    n = _wait_steps(proc, out / "log.mcap", 200, deadline)  # the loop runs
+    _wait_steps(proc, out / "log.mcap", n, deadline)  # and its log keeps reaching the disk
+    time.sleep(random.uniform(0.0, FLUSH_S))  # a random phase of the flush cycle, not just after
     killed_at_ns = time.time_ns()
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=10)

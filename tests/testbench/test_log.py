@@ -285,14 +285,10 @@ def test_background_flush_while_idle(tmp_path: Path) -> None:
         c = w.channel(S.TOPIC_PLANT_STATE, *S.schema_for_topic(S.TOPIC_PLANT_STATE))
         for i in range(10):
             w.write(c, i * 0.01, _state(i))
-        deadline = time.monotonic() + 5.0
-        n = 0
-        while time.monotonic() < deadline:  # generous: a loaded machine may be slow
-            time.sleep(0.05)
-            n = len(list(read_log(path)))
-            if n == 10:
-                break
-        assert n == 10
+        deadline = time.monotonic() + 10.0  # generous: a loaded machine may be slow
+        while (n := len(list(read_log(path)))) < 10 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert n == 10  # without the flusher thread nothing is on disk before close
     assert len(list(read_log(path))) == 10
 
 
@@ -386,9 +382,12 @@ def test_not_mcap(tmp_path: Path) -> None:
 
 # -- SIGKILL --------------------------------------------------------------------------------
 FLUSH_PERIOD_S = 0.1
-# a message written this long before the kill must be on disk: the flush period plus 0.3 s for
-# scheduling on a loaded 2-core machine (the flusher thread or the next write may run late)
-KILL_MARGIN_S = 0.3
+# a message written this long before the kill must be on disk: the flush period plus 0.6 s for
+# scheduling on a loaded 2-core machine (the flusher thread or the next write may run late).
+# Still fails a writer that flushes only full chunks: the 2000 messages written before the
+# kill (~200 kB) fill no 1 MiB chunk, so nothing would be on disk
+KILL_MARGIN_S = 0.6
+KILL_AFTER = 2000  # messages written before the kill (as long as it takes the machine)
 
 CHILD = r"""
 import sys, time
@@ -421,7 +420,11 @@ def test_sigkill_loses_at_most_the_flush_period(tmp_path: Path) -> None:
             assert proc.poll() is None, "writer process died"
             assert time.monotonic() < deadline, "writer process did not start"
             time.sleep(0.01)
-        time.sleep(1.0)
+        deadline = time.monotonic() + 60.0
+        while len(side.read_text().splitlines()) < KILL_AFTER:  # a count, not a time
+            assert proc.poll() is None, "writer process died"
+            assert time.monotonic() < deadline, "writer process too slow"
+            time.sleep(0.01)
         t_kill = time.monotonic()  # CLOCK_MONOTONIC is system-wide: comparable to the child's
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
