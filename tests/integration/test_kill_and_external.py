@@ -17,8 +17,7 @@ from testbench.log.reader import read_log, scan_log
 ROOT = Path(__file__).parents[2]
 FLUSH_S = 0.25  # the scenario's log.flush_period_s (the default)
 # scheduling slack: the bound, 1 s, is four flush periods, so a busy machine that runs the
-# flusher or the plant late passes, and a run that only flushes full chunks (1 MiB, far more
-# than the seconds before the kill) or flushes far less often than asked still fails
+# flusher or the plant late passes; the flush cadence itself is watched before the kill
 MARGIN_S = 0.75
 
 
@@ -31,13 +30,15 @@ def _steps_on_disk(log: Path) -> int:
     return scan_log(log).message_counts.get("/timing/step", 0) if log.exists() else 0
 
 
-def _wait_steps(proc: subprocess.Popen, log: Path, n: int, deadline: float) -> int:
-    """Wait until more than `n` plant steps have reached the disk (a flush happened)."""
-    while (got := _steps_on_disk(log)) <= n:
-        assert proc.poll() is None, proc.stdout.read() if proc.stdout else "run ended"
-        assert time.monotonic() < deadline, f"only {got} steps on disk"
-        time.sleep(0.05)
-    return got
+def _flushes_seen(proc: subprocess.Popen, log: Path, window_s: float) -> int:
+    """How often the on-disk log grew while watched for `window_s` (the flush cadence)."""
+    n, grew, end = _steps_on_disk(log), 0, time.monotonic() + window_s
+    while time.monotonic() < end:
+        assert proc.poll() is None, "the run ended before the kill"
+        time.sleep(0.02)
+        m = _steps_on_disk(log)
+        grew, n = grew + (m > n), m
+    return grew
 
 
 def test_sigkill_leaves_log_readable_up_to_flush_period(make_scenario, tmp_path):
@@ -45,9 +46,13 @@ def test_sigkill_leaves_log_readable_up_to_flush_period(make_scenario, tmp_path)
     out = tmp_path / "killed"
     proc = _hilbench("run", str(path), "--out", str(out))
     deadline = time.monotonic() + 120  # generous: a loaded machine starts slowly
-    n = _wait_steps(proc, out / "log.mcap", 200, deadline)  # the loop runs
-    _wait_steps(proc, out / "log.mcap", n, deadline)  # and its log keeps reaching the disk
-    time.sleep(random.uniform(0.0, FLUSH_S))  # a random phase of the flush cycle, not just after
+    while _steps_on_disk(out / "log.mcap") <= 200:  # the loop runs
+        assert proc.poll() is None and time.monotonic() < deadline, "the loop did not start"
+        time.sleep(0.05)
+    # 2 s watched: every 0.25 s a flush (8), on a loaded machine still >= 3; a log written
+    # only in full chunks (one every few seconds at this rate) grows at most once
+    assert _flushes_seen(proc, out / "log.mcap", 2.0) >= 3
+    time.sleep(random.uniform(0.0, FLUSH_S))  # kill at any phase of the flush cycle
     killed_at_ns = time.time_ns()
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=10)
