@@ -254,7 +254,8 @@ class Stop:
         first = self.noted == 0
         self.noted = level
         if running == 0:
-            text = "interrupted: no case running; writing the outputs of the finished cases"
+            text = ("interrupted: no case running; " if first else "") + \
+                "writing the outputs of the finished cases"
         elif cancel:
             text = f"interrupted: cancelling the {running} case(s) not yet finished"
         elif level == 1:
