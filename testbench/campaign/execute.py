@@ -297,7 +297,8 @@ def _pool(jobs: Iterable[Job], n: int, fn: Callable[[Job], dict], done: Done,
                     job = queue.popleft()
                     running[pool.submit(fn, job)] = job
                 finished, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
-                if running and stop.acknowledge(len(running)):
+                live = len(running) - len(finished)  # none left: execute() says so
+                if live and stop.acknowledge(live):
                     _terminate(pool)
                 for f in finished:
                     job = running.pop(f)
