@@ -111,6 +111,8 @@ def test_realtime_os_jitter_on_an_unimpaired_link(make_scenario, tmp_path, capsy
               f"{late['p50']:.3f} p99 {late['p99']:.3f} max {late['max']:.3f}")
     # 250 samples (5 s at 20 ms); an unimpaired sample arrives within the step that sent it:
     # half a period at the median (one step late would be 20 ms), and no backlog building up
-    # over the run (five periods at the 99th percentile); loose, so a loaded machine passes
-    assert age["n"] >= 240 and 0 <= age["p50"] < 10.0 and age["p50"] <= age["p99"] < 100.0
+    # over the run (five periods at the 99th percentile), each plus how late the run's own
+    # plant steps ran (a loaded machine delays the plant and the controller alike)
+    assert age["n"] >= 240 and 0 <= age["p50"] < 10.0 + late["p50"]
+    assert age["p50"] <= age["p99"] < 100.0 + late["p99"]
     assert report["link"][DOWN]["lost"] == 0
