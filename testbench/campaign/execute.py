@@ -11,7 +11,8 @@ Why this shape:
 - Ctrl-C stops submitting and lets the running cases finish (a second Ctrl-C terminates them,
   cleanly: the worker stops its controller and closes its log); finished cases are kept and a
   case counts as finished only once its `case.json` (with the content hash) is written, which
-  is what `--resume` checks.
+  is what `--resume` checks. One `Stop` covers the whole campaign (resume scan, every backend,
+  the outputs) and is the one place that hears Ctrl-C and says so, wherever it lands.
 """
 
 from __future__ import annotations
@@ -33,9 +34,10 @@ from pathlib import Path
 from typing import IO, Any
 
 from hil.errors import HilError
-from testbench.campaign.spec import Campaign, Case, hilbench_version
-from testbench.results.criteria import key_metrics
-from testbench.results.verdict import NOT_RUN, VERDICTS
+from testbench.campaign.load import case_load, load_1m
+from testbench.campaign.spec import Campaign, hilbench_version
+from testbench.campaign.summary import summary
+from testbench.results.verdict import VERDICTS
 
 CASE_FILE = "case.json"
 CONNECT_TIMEOUT_S = 5.0
@@ -85,6 +87,7 @@ def run_case(job: Job) -> dict:
     d.mkdir(parents=True)
     (d / "scenario.toml").write_text(job.text)
     t0 = time.monotonic()
+    load_start = load_1m() if job.clock == "realtime" else None
     _running["case"] = True
     try:
         result = run_scenario(load_scenario(d / "scenario.toml"), d, say=_quiet).result
@@ -96,8 +99,9 @@ def run_case(job: Job) -> dict:
         (d / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     finally:
         _running["case"] = False
-    mark_finished(d, job, time.monotonic() - t0)
-    return result
+    load = case_load(load_start, load_1m()) if job.clock == "realtime" else None
+    mark_finished(d, job, time.monotonic() - t0, load)
+    return {**result, "load": load} if load else result
 
 
 def _quiet(*_: Any) -> None:
@@ -110,11 +114,15 @@ def error_result(job: Job, reason: str, verdict: str = "error") -> dict:
             "metrics": {}}
 
 
-def mark_finished(d: Path, job: Job, wall_s: float) -> None:
-    """Written last and atomically: a case folder without it is not finished."""
+def mark_finished(d: Path, job: Job, wall_s: float, load: dict | None = None) -> None:
+    """Written last and atomically: a case folder without it is not finished. `load`: the
+    machine's load around a realtime case (kept here, so a resumed case still has it)."""
+    mark: dict[str, Any] = {"id": job.case_id, "hash": job.hash, "wall_s": wall_s,
+                            "hilbench": hilbench_version()}
+    if load:
+        mark["load"] = load
     tmp = d / (CASE_FILE + ".tmp")
-    tmp.write_text(json.dumps({"id": job.case_id, "hash": job.hash, "wall_s": wall_s,
-                               "hilbench": hilbench_version()}, indent=2) + "\n")
+    tmp.write_text(json.dumps(mark, indent=2) + "\n")
     tmp.replace(d / CASE_FILE)
 
 
@@ -127,7 +135,7 @@ def finished_result(run_dir: Path, case_hash: str) -> dict | None:
         return None
     if mark.get("hash") != case_hash or result.get("verdict") not in ("pass", "fail", "aborted"):
         return None
-    return result
+    return {**result, "load": mark["load"]} if mark.get("load") else result
 
 
 def _worker_init() -> None:
@@ -213,10 +221,14 @@ Done = Callable[[Job, dict], None]
 class Stop:
     """Ctrl-C as a counter, not an exception: the first stops submitting, the second
     terminates the running cases. Polled by the backends, so no KeyboardInterrupt can land
-    half-way through writing a result or the summary."""
+    half-way through writing a result or the summary. `acknowledge` says what happens next,
+    once per Ctrl-C level; `execute` calls it after the backends too, so a Ctrl-C that lands
+    between two cases (no loop left to notice it) is still reported."""
 
-    def __init__(self) -> None:
+    def __init__(self, progress: Progress | None = None) -> None:
         self.count = 0
+        self.noted = 0
+        self.progress = progress
         self._old: Any = None
 
     def __enter__(self) -> Stop:
@@ -232,6 +244,28 @@ class Stop:
 
     def _on_int(self, *_: Any) -> None:
         self.count += 1
+
+    def acknowledge(self, running: int, cancel: bool = False) -> bool:
+        """Note a Ctrl-C not yet noted; True on the first sight of the second one (terminate
+        the running cases now). `cancel`: the backend cancels at once (Dask)."""
+        level = min(self.count, 2)
+        if level <= self.noted:
+            return False
+        first = self.noted == 0
+        self.noted = level
+        if running == 0:
+            text = ("interrupted: no case running; " if first else "") + \
+                "writing the outputs of the finished cases"
+        elif cancel:
+            text = f"interrupted: cancelling the {running} case(s) not yet finished"
+        elif level == 1:
+            text = (f"interrupted: waiting for {running} running case(s); Ctrl-C again "
+                    "terminates them")
+        else:
+            text = f"{'interrupted: ' if first else ''}terminating {running} running case(s)"
+        if self.progress is not None:
+            self.progress.note(text)
+        return level == 2
 
 
 def _local(jobs: list[Job], n: int, fn: Callable[[Job], dict], done: Done,
@@ -252,7 +286,6 @@ def _local(jobs: list[Job], n: int, fn: Callable[[Job], dict], done: Done,
 def _pool(jobs: Iterable[Job], n: int, fn: Callable[[Job], dict], done: Done,
           progress: Progress, suspects: list[Job], stop: Stop) -> None:
     queue = deque(jobs)
-    noted = 0
     while queue and not stop.count:
         ctx = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
@@ -264,14 +297,9 @@ def _pool(jobs: Iterable[Job], n: int, fn: Callable[[Job], dict], done: Done,
                     job = queue.popleft()
                     running[pool.submit(fn, job)] = job
                 finished, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
-                if stop.count and noted < min(stop.count, 2):
-                    noted = min(stop.count, 2)
-                    if noted == 1:
-                        progress.note(f"interrupted: waiting for {len(running)} running "
-                                      "case(s); Ctrl-C again terminates them")
-                    else:
-                        progress.note(f"terminating {len(running)} running case(s)")
-                        _terminate(pool)
+                live = len(running) - len(finished)  # none left: execute() says so
+                if live and stop.acknowledge(live):
+                    _terminate(pool)
                 for f in finished:
                     job = running.pop(f)
                     try:
@@ -300,7 +328,7 @@ def _dask(client, lockstep: list[Job], realtime: list[Job], fn: Callable[[Job], 
         pending = dict(futures)
         while pending:
             if stop.count:
-                progress.note("interrupted: cancelling the cases not yet finished")
+                stop.acknowledge(len(pending), cancel=True)
                 client.cancel(list(pending))
                 return
             for f in [f for f in pending if f.done()]:
@@ -328,15 +356,22 @@ def jobs_of(campaign: Campaign, out_dir: Path) -> list[Job]:
 
 def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, client=None,
             resume: bool = False, progress: Progress | None = None,
-            fn: Callable[[Job], dict] = run_case) -> Execution:
-    """Run every case not already finished (with --resume); Ctrl-C returns what is done."""
+            fn: Callable[[Job], dict] = run_case, stop: Stop | None = None) -> Execution:
+    """Run every case not already finished (with --resume); Ctrl-C returns what is done.
+    `stop`: the caller's, when it covers more than this (run_campaign: the outputs too)."""
+    progress = progress or Progress(len(campaign.cases))
+    if stop is None:
+        with Stop(progress) as own:
+            return execute(campaign, out_dir, jobs=jobs, client=client, resume=resume,
+                           progress=progress, fn=fn, stop=own)
     t0 = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
     n = max(1, jobs or os.cpu_count() or 1)
     ex = Execution(backend="dask" if client is not None else "local", workers=n)
-    progress = progress or Progress(len(campaign.cases))
     todo: list[Job] = []
     for job in jobs_of(campaign, out_dir):
+        if stop.count:
+            break
         kept = finished_result(Path(job.run_dir), job.hash) if resume else None
         if kept is not None:
             ex.results[job.case_id] = kept
@@ -351,15 +386,15 @@ def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, clien
 
     lockstep = [j for j in todo if j.clock != "realtime"]
     realtime = [j for j in todo if j.clock == "realtime"]
-    with Stop() as stop:
-        if client is not None:
-            ex.workers = len(client.scheduler_info().get("workers", {}))
-            _dask(client, lockstep, realtime, fn, done, progress, stop)
-        else:
-            _local(lockstep, n, fn, done, progress, stop)
-            if not stop.count and realtime:
-                _local(realtime, 1, fn, done, progress, stop)
-        ex.interrupted = stop.count > 0
+    if client is not None and not stop.count:
+        ex.workers = len(client.scheduler_info().get("workers", {}))
+        _dask(client, lockstep, realtime, fn, done, progress, stop)
+    elif not stop.count:
+        _local(lockstep, n, fn, done, progress, stop)
+        if not stop.count and realtime:
+            _local(realtime, 1, fn, done, progress, stop)
+    stop.acknowledge(0)  # a Ctrl-C no backend loop was left to notice
+    ex.interrupted = stop.count > 0
     # an interrupted case's result is not kept: it is not run as far as the summary goes
     for cid, r in list(ex.results.items()):
         if r.get("verdict") == "aborted" and r.get("reasons", [""])[0].startswith("interrupted"):
@@ -368,38 +403,7 @@ def execute(campaign: Campaign, out_dir: Path, *, jobs: int | None = None, clien
     return ex
 
 
-# --- summary --------------------------------------------------------------------------------
-
-
-def summary(campaign: Campaign, out_dir: Path, ex: Execution) -> dict:
-    """summary.json: every case with its axis values, verdict, reasons and key metrics."""
-    cases, counts = [], {v: 0 for v in (*VERDICTS, NOT_RUN)}
-    for c in campaign.cases:
-        r = ex.results.get(c.id)
-        verdict = r.get("verdict", "error") if r else NOT_RUN
-        counts[verdict] = counts.get(verdict, 0) + 1
-        cases.append(_case_entry(c, r, verdict, c.id in ex.resumed))
-    return {
-        "campaign": campaign.name, "description": campaign.description,
-        "file": str(campaign.path), "hilbench": hilbench_version(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "axes": [{"name": a.name, "keys": list(a.keys), "labels": list(a.labels),
-                  "values": list(a.values)} for a in campaign.axes],
-        "repeats": campaign.repeats, "backend": ex.backend, "workers": ex.workers,
-        "wall_s": ex.wall_s, "interrupted": ex.interrupted, "counts": counts,
-        "passed": counts["pass"] == len(campaign.cases),
-        "cases": cases,
-    }
-
-
-def _case_entry(c: Case, r: dict | None, verdict: str, resumed: bool) -> dict:
-    return {"id": c.id, "axes": dict(c.axes), "axis_values": dict(c.axis_values),
-            "explicit": c.explicit, "repeat": c.repeat, "base": str(c.base),
-            "verdict": verdict,
-            "reasons": list(r.get("reasons", [])) if r else ["not run (campaign interrupted)"],
-            "seed": c.seed, "clock": c.clock, "duration": c.duration, "hash": c.hash,
-            "run_dir": f"runs/{c.id}", "resumed": resumed,
-            "metrics": key_metrics(r) if r else {}}
+# --- outputs --------------------------------------------------------------------------------
 
 
 def write_outputs(campaign: Campaign, out_dir: Path, ex: Execution,
@@ -430,15 +434,20 @@ def run_campaign(path: str | Path, out_dir: Path | None = None, *, jobs: int | N
     campaign = load_campaign(path)
     client = connect(cluster) if cluster else None
     out = Path(out_dir) if out_dir is not None else Path("runs") / campaign.name
-    try:
-        if client is not None:
-            _check_shared(client, out)
-        ex = execute(campaign, out, jobs=jobs, client=client, resume=resume,
-                     progress=Progress(len(campaign.cases), enabled=progress))
-    finally:
-        if client is not None:
-            client.close()
-    return write_outputs(campaign, out, ex, report=report), out
+    bar = Progress(len(campaign.cases), enabled=progress)
+    with Stop(bar) as stop:  # from the first case to the last output written
+        try:
+            if client is not None:
+                _check_shared(client, out)
+            ex = execute(campaign, out, jobs=jobs, client=client, resume=resume,
+                         progress=bar, fn=run_case, stop=stop)
+        finally:
+            if client is not None:
+                client.close()
+        doc = write_outputs(campaign, out, ex, report=report)
+        if min(stop.count, 2) > stop.noted:
+            bar.note("interrupted while writing the outputs: they are complete")
+    return doc, out
 
 
 def _check_shared(client, out: Path) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -15,7 +16,9 @@ from testbench.log.reader import read_log, scan_log
 
 ROOT = Path(__file__).parents[2]
 FLUSH_S = 0.25  # the scenario's log.flush_period_s (the default)
-MARGIN_S = 0.5  # scheduling slack on a loaded 2-core machine
+# scheduling slack: the bound, 1 s, is four flush periods, so a busy machine that runs the
+# flusher or the plant late passes; the flush cadence itself is watched before the kill
+MARGIN_S = 0.75
 
 
 def _hilbench(*args: str, **kw) -> subprocess.Popen:
@@ -23,17 +26,33 @@ def _hilbench(*args: str, **kw) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
 
 
+def _steps_on_disk(log: Path) -> int:
+    return scan_log(log).message_counts.get("/timing/step", 0) if log.exists() else 0
+
+
+def _flushes_seen(proc: subprocess.Popen, log: Path, window_s: float) -> int:
+    """How often the on-disk log grew while watched for `window_s` (the flush cadence)."""
+    n, grew, end = _steps_on_disk(log), 0, time.monotonic() + window_s
+    while time.monotonic() < end:
+        assert proc.poll() is None, "the run ended before the kill"
+        time.sleep(0.02)
+        m = _steps_on_disk(log)
+        grew, n = grew + (m > n), m
+    return grew
+
+
 def test_sigkill_leaves_log_readable_up_to_flush_period(make_scenario, tmp_path):
     path = make_scenario(**{'clock = "lockstep"': 'clock = "realtime"'})
     out = tmp_path / "killed"
     proc = _hilbench("run", str(path), "--out", str(out))
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:  # wait until the loop runs: the first samples logged
-        if (out / "log.mcap").exists() and scan_log(out / "log.mcap").message_counts.get(
-                "/timing/step", 0) > 200:
-            break
-        time.sleep(0.2)
-    time.sleep(1.5)
+    deadline = time.monotonic() + 120  # generous: a loaded machine starts slowly
+    while _steps_on_disk(out / "log.mcap") <= 200:  # the loop runs
+        assert proc.poll() is None and time.monotonic() < deadline, "the loop did not start"
+        time.sleep(0.05)
+    # 2 s watched: every 0.25 s a flush (8), on a loaded machine still >= 3; a log written
+    # only in full chunks (one every few seconds at this rate) grows at most once
+    assert _flushes_seen(proc, out / "log.mcap", 2.0) >= 3
+    time.sleep(random.uniform(0.0, FLUSH_S))  # kill at any phase of the flush cycle
     killed_at_ns = time.time_ns()
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=10)
