@@ -19,3 +19,15 @@ def split(w: ca.SX, ix: np.ndarray, iu: np.ndarray) -> tuple[list[ca.SX], list[c
     """The stage states and inputs of a symbolic w."""
     return ([w[ix[k].tolist()] for k in range(len(ix))],
             [w[iu[k].tolist()] for k in range(len(iu))])
+
+
+def qp_iteration(qp: ca.Function, w: np.ndarray, **args: object
+                 ) -> tuple[np.ndarray, str, int, float]:
+    """One real-time iteration's QP from the current iterate `w`: the new iterate, the
+    solver's status, its iteration count and the largest change of any decision variable
+    (the SQP has converged when that is negligible)."""
+    sol = qp(x0=w, **args)
+    w_new = np.asarray(sol["x"]).ravel()
+    st = qp.stats()
+    status = "success" if st.get("success") else str(st.get("return_status", "unknown"))
+    return w_new, status, int(st.get("iter_count", 0) or 0), float(np.max(np.abs(w_new - w)))

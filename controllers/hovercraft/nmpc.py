@@ -36,7 +36,7 @@ import numpy as np
 
 from controllers.common.integrators import rk4_step
 from controllers.common.references import TrajectoryReference
-from controllers.common.shooting import split, stage_indices
+from controllers.common.shooting import qp_iteration, split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
 
@@ -322,13 +322,9 @@ class HovercraftNMPC:
         status, iters = "", 0
         for _ in range(self.settings.rti_iters):
             a_mat, b = self._lin(w)
-            sol = self._qp(h=self._H, g=g, a=a_mat, lba=b, uba=b, lbx=lbw, ubx=ubw, x0=w)
-            w_new = np.asarray(sol["x"]).ravel()
-            st = self._qp.stats()
-            status = "success" if st.get("success") else str(st.get("return_status", "unknown"))
-            iters += int(st.get("iter_count", 0) or 0)
-            step = float(np.max(np.abs(w_new - w)))
-            w = w_new
+            w, status, n, step = qp_iteration(self._qp, w, h=self._H, g=g, a=a_mat, lba=b,
+                                              uba=b, lbx=lbw, ubx=ubw)
+            iters += n
             if step < 1e-10:  # SQP converged: further iterations would change nothing
                 break
         return w, status, iters

@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 
 from controllers.common.integrators import rk4_step
-from controllers.common.shooting import split, stage_indices
+from controllers.common.shooting import qp_iteration, split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.common.status import SOLVED
 from controllers.rov.backstepping import backstepping_tau
@@ -354,13 +354,9 @@ class RovNMPC:
             dyn[self._row_lyap] = False
             lo[dyn] = b[dyn]
             hi[dyn] = b[dyn]
-            sol = self._qp(h=self._H, g=gvec, a=a_mat, lba=lo, uba=hi, lbx=lbw, ubx=ubw, x0=w)
-            w_new = np.asarray(sol["x"]).ravel()
-            st = self._qp.stats()
-            status = "success" if st.get("success") else str(st.get("return_status", "?"))
-            iters += int(st.get("iter_count", 0) or 0)
-            step = float(np.max(np.abs(w_new - w)))
-            w = w_new
+            w, status, n, step = qp_iteration(self._qp, w, h=self._H, g=gvec, a=a_mat,
+                                              lba=lo, uba=hi, lbx=lbw, ubx=ubw)
+            iters += n
             if step < 1e-12:
                 break
         return w, status, iters
