@@ -29,14 +29,14 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 from hil.errors import HilError
 from testbench.campaign.load import case_load, load_1m
 from testbench.campaign.spec import Campaign, hilbench_version
-from testbench.campaign.summary import summary
+from testbench.campaign.summary import Execution, summary
 from testbench.results.verdict import VERDICTS
 
 CASE_FILE = "case.json"
@@ -61,16 +61,6 @@ class Job:
     hash: str
     clock: str
     seed: int
-
-
-@dataclass
-class Execution:
-    results: dict[str, dict] = field(default_factory=dict)
-    resumed: set[str] = field(default_factory=set)
-    interrupted: bool = False
-    wall_s: float = 0.0
-    backend: str = "local"
-    workers: int = 1
 
 
 # --- the case function (runs in a worker) ---------------------------------------------------

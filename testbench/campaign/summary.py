@@ -8,16 +8,25 @@ report` and the tests can reason about rows without the pool machinery of `execu
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from testbench.campaign.load import overloaded
 from testbench.campaign.spec import Campaign, Case, hilbench_version
 from testbench.results.criteria import key_metrics
 from testbench.results.verdict import NOT_RUN, VERDICTS
 
-if TYPE_CHECKING:
-    from testbench.campaign.execute import Execution
+
+@dataclass
+class Execution:
+    """What running a campaign did: results by case id, which were resumed, how it ran."""
+
+    results: dict[str, dict] = field(default_factory=dict)
+    resumed: set[str] = field(default_factory=set)
+    interrupted: bool = False
+    wall_s: float = 0.0
+    backend: str = "local"
+    workers: int = 1
 
 
 def summary(campaign: Campaign, out_dir: Path, ex: Execution) -> dict:
