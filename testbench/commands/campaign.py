@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from testbench.campaign.load import overloaded
 from testbench.results.criteria import by_column
 
 EXIT_PASS, EXIT_FAIL = 0, 1
@@ -25,13 +26,18 @@ def summary_text(summary: dict, max_rows: int = 200) -> str:
     rows = [head]
     for c in summary["cases"][:max_rows]:
         m = c.get("metrics") or {}
-        rows.append([c["id"], *(_fmt(c["axes"].get(a)) for a in axes), c["verdict"].upper(),
+        verdict = c["verdict"].upper() + (" (overloaded)" if overloaded(c) else "")
+        rows.append([c["id"], *(_fmt(c["axes"].get(a)) for a in axes), verdict,
                      *(_fmt(m.get(k)) for k, _ in TABLE_METRICS)])
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = ["  " + "  ".join(cell.ljust(w) for cell, w in zip(r, widths, strict=True)).rstrip()
              for r in rows]
     if len(summary["cases"]) > max_rows:
         lines.append(f"  ... {len(summary['cases']) - max_rows} more in summary.json")
+    hit = sum(1 for c in summary["cases"] if overloaded(c))
+    if hit:
+        lines.append(f"  {hit} realtime case(s) ran on an overloaded machine (1-minute load "
+                     "above the CPU count): their timing measured the machine too")
     counts = ", ".join(f"{k} {v}" for k, v in summary["counts"].items() if v)
     lines.append(f"  {len(summary['cases'])} cases: {counts}; wall {summary['wall_s']:.1f} s"
                  + (" (interrupted)" if summary.get("interrupted") else ""))

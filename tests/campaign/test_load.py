@@ -50,3 +50,14 @@ def test_the_report_flags_an_overloaded_realtime_case(tmp_path: Path) -> None:
     assert 'class="overloaded"' in rows["busy"]
     assert 'class="overloaded"' not in rows["calm"] + rows["fast"]
     assert 'class="overloaded"' in (tmp_path / "runs" / "busy" / "report.html").read_text()
+
+
+def test_the_terminal_summary_flags_an_overloaded_realtime_case() -> None:
+    from testbench.commands.campaign import summary_text
+
+    cases = [_case("calm", "realtime", load_1m=0.5, cpus=4),
+             _case("busy", "realtime", load_1m=9.25, cpus=2), _case("fast", "lockstep")]
+    text = summary_text({"axes": [], "cases": cases, "counts": {"pass": 3}, "wall_s": 1.0})
+    rows = {line.split()[0]: line for line in text.splitlines()[1:4]}
+    assert "(overloaded)" in rows["busy"] and "(overloaded)" not in rows["calm"] + rows["fast"]
+    assert "1 realtime case(s) ran on an overloaded machine" in text
