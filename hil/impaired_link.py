@@ -44,6 +44,7 @@ class ImpairedLink:
         self.failure: Exception | None = None
         self._send_lock = threading.Lock()  # one writer at a time on the transport
         self.sim_now = 0.0  # lockstep: the loop's simulated time, set every step
+        self.sample_reaches = True  # the last sample sent has a copy that arrives intact
 
     def time(self) -> float:
         """The link's notion of now: simulated time in lockstep, the wall-paced clock in
@@ -59,6 +60,9 @@ class ImpairedLink:
         now = self.clock() if now is None else now
         wall = time.monotonic()
         copies = self.imp["to_controller"].offer(frame, now, meta, wall)
+        if meta.get("is_sample"):  # will the controller get this sample intact?
+            self.sample_reaches = any(c.deliver_t is not None and c.fate != "corrupted"
+                                      for c in copies)
         with self._lock:
             for c in copies:
                 if c.deliver_t is None:

@@ -334,9 +334,8 @@ class PlantLoop:
 
     def _sample(self, t: float, now: float) -> None:
         """Send a sample; `now` (the clock's own time) starts the stall clock when no
-        earlier sample is waiting for an answer."""
-        if self._awaited_since is None:
-            self._awaited_since, self._unanswered_t = now, t
+        earlier sample is waiting for an answer and the link will deliver this one (a sample
+        lost on the link cannot be answered: that is the link's doing, not a stall)."""
         if t >= self._next_heartbeat - 1e-9:
             self.port.send_heartbeat(t)
             self._next_heartbeat = t + self.s.heartbeat_period
@@ -346,6 +345,8 @@ class PlantLoop:
         self.stats.pending[t] = time.monotonic()
         self.port.send_sample(t, state)
         self.stats.samples += 1
+        if self._awaited_since is None and self.link.sample_reaches:
+            self._awaited_since, self._unanswered_t = now, t
 
     def _handle(self, t: float, item: Command | Telemetry) -> None:
         if isinstance(item, Telemetry):

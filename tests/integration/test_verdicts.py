@@ -150,3 +150,20 @@ def test_a_lockstep_controller_that_hangs_is_a_stall_once(make_scenario, tmp_pat
     assert r["verdict"] == "fail" and r["sim_s"] == pytest.approx(4.0)
     assert r["reasons"] == ["max_controller_stalls: controller.stalls = 1 > 0"]
     assert r["commands"] == 11 and r["wall_s"] < 1.0 + 3.0
+
+
+OUTAGE = ('\n[link.impair.to_controller]\noutages = [[1.0, 7.5]]\n\n[failsafe]\ntimeout = 0.3\n'
+          'action = "zero"\n')
+
+
+def test_a_link_outage_longer_than_the_response_timeout_is_no_controller_stall(
+        make_scenario, tmp_path):
+    """The stall clock starts with a sample the link delivers: samples lost in a 6.5 s outage
+    (response_timeout 5 s) cannot be answered, and that is the link's fault, which the
+    deadline misses and the failsafe show, not the controller's."""
+    s = scenario(make_scenario, OUTAGE, criteria=LOOSE + "\nmax_deadline_miss_ratio = 1.0",
+                 duration=9.0)
+    r = run(s, tmp_path / "outage").result
+    assert r["verdict"] == "pass", r["reasons"]
+    assert r["metrics"]["controller"]["stalls"] == 0
+    assert r["failsafe"]["activations"] >= 1 and r["metrics"]["timing"]["deadline_miss_ratio"] > 0.5
