@@ -30,10 +30,7 @@ def judge(scenario: Scenario, metrics: dict, stats: LoopStats, error: str) -> tu
     """`error`: the run could not be carried out; `aborted`: it stopped early for a reason
     other than its controller; else the scenario's criteria and the built-in ones."""
     controller_failed = bool(stats.controller_deaths or stats.controller_stalls)
-    # testbench.running.run appends the controller's last output lines to the loop's abort
-    # and hands it in as `error`: that is still the controller's failure, not the bench's
-    by_controller = controller_failed and bool(stats.aborted) and (
-        not error or error.startswith(stats.aborted))
+    by_controller = controller_failed and bool(stats.aborted) and not error
     if error and not by_controller:
         return "error", [error]
     if stats.aborted and not by_controller:
@@ -44,7 +41,7 @@ def judge(scenario: Scenario, metrics: dict, stats: LoopStats, error: str) -> tu
                                        "realtime_factor": rtf})
     if by_controller:  # ended early: not a pass even if the scenario allows the death
         return "fail", [*reasons, f"the run stopped at t = {stats.sim_s:.3f} s: "
-                        f"{error or stats.aborted}"]
+                        f"{stats.aborted}"]
     return verdict, reasons
 
 

@@ -225,8 +225,12 @@ def _finish(p: _Parts, log_path: Path, st: _State) -> RunOutcome:
     error, stats, controller = st.error, st.stats, st.controller
     if controller is not None and (error or stats.aborted):
         tail = controller.tail()
-        if tail:
-            error = (error or stats.aborted) + f"\ncontroller output (last lines):\n{tail}"
+        if tail:  # the controller's last words go with what ended the run
+            said = f"\ncontroller output (last lines):\n{tail}"
+            if error:
+                error += said
+            else:
+                stats.aborted += said
     args = (p.scenario, p.binding, log_path, p.reference, stats)
     try:
         result = _result(*args, error, st.pid)

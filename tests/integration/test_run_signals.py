@@ -40,3 +40,36 @@ def test_a_stop_signal_aborts_the_run_cleanly(make_scenario, tmp_path, sig, cloc
         assert "ABORTED" in stdout
     finally:
         kill_leftovers(pids)
+
+
+CHATTY = '''
+import sys
+from hil.transports.mavlink.endpoint import ControllerEndpoint
+args = dict(zip(sys.argv[1::2], sys.argv[2::2]))
+print("chatty controller: up", file=sys.stderr, flush=True)
+ep = ControllerEndpoint(args["--link"], args["--binding"])
+ep.serve(lambda t, signals: ({"tau_u": 0.1, "tau_r": 0.0}, {}))
+'''
+
+
+def test_a_stop_signal_is_aborted_even_when_the_controller_said_something(
+        make_scenario, tmp_path):
+    """The controller's last output goes with the abort, and the verdict stays `aborted`."""
+    script = tmp_path / "chatty.py"
+    script.write_text(CHATTY)
+    scenario = make_scenario(**{
+        'command = ["{python}", "-m", "controllers.hovercraft_nmpc", "--reference", '
+        '"{reference}"]': f'command = ["{{python}}", "{script}"]'})
+    out = tmp_path / "run"
+    proc = hilbench("run", str(scenario), "--out", str(out))
+    wait_for_steps(proc, out / "log.mcap", 200)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    pids = controller_pids(out / "log.mcap")
+    try:
+        result = json.loads((out / "result.json").read_text())
+        assert result["verdict"] == "aborted", result["reasons"]
+        assert "chatty controller: up" in result["reasons"][-1]
+        assert proc.returncode == 1 and "Traceback" not in stderr + stdout
+    finally:
+        kill_leftovers(pids)

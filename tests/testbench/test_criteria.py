@@ -92,14 +92,15 @@ def test_the_worse_of_the_log_and_the_loop_counts(tmp_path) -> None:
 
 def test_a_controller_abort_is_a_fail_and_never_a_pass(tmp_path) -> None:
     """A death that ended the run (no failsafe) fails it, even where deaths are allowed, with
-    the loop's account (and the controller's output run.py appends to it) as the last reason;
+    the loop's account (with the controller's output run.py appends to it) as the last reason;
     any other abort stays `aborted`, and a bench error `error`."""
     s = rov_scenario(tmp_path, {"max_controller_deaths": 1})
     ok = {"timing": {"deadline_miss_ratio": 0.0}, "controller": TOOK_PART}
     died = LoopStats(sim_s=1.2, wall_s=1.0, commands=12, controller_deaths=1,
                      aborted="the controller process ended (exited with code 4)")
     tail = died.aborted + "\ncontroller output (last lines):\nboom"
-    assert judge(s, ok, died, tail) == ("fail", [f"the run stopped at t = 1.200 s: {tail}"])
+    told = LoopStats(sim_s=1.2, wall_s=1.0, commands=12, controller_deaths=1, aborted=tail)
+    assert judge(s, ok, told, "") == ("fail", [f"the run stopped at t = 1.200 s: {tail}"])
     assert judge(s, ok, died, "")[0] == "fail"
     other = LoopStats(sim_s=1.2, wall_s=1.0, commands=12, aborted="interrupted")
     assert judge(s, ok, other, "") == ("aborted", ["interrupted"])
