@@ -35,6 +35,7 @@ from benchmarks import (
     bench_mavlink,
     bench_nmpc,
     bench_rov_nmpc,
+    bench_soak,
 )
 
 NMPC_P99_MS = 2.0
@@ -53,7 +54,10 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "impairment": ({"n_frames": 20000}, {"n_frames": 2000}),
     "rov_nmpc": ({"n_samples": 3000, "n_ipopt": 500}, {"n_samples": 300, "n_ipopt": 50}),
     "campaign": ({"n_cases": 100, "duration": 2.0}, {"n_cases": 10, "duration": 1.0}),
+    "soak": ({"duration": 600.0, "restart_s": 60.0}, {"duration": 60.0, "restart_s": 20.0}),
 }
+# Sections that run only when named in --only: the soak takes ten minutes of wall time.
+OPT_IN = {"soak"}
 
 
 def fmu_step(n_steps: int) -> dict:
@@ -99,6 +103,7 @@ SECTIONS: dict[str, Callable[..., dict]] = {
     "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt, "can_rtt": bench_can.run,
     "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1, "audit": audit,
     "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,
+    "soak": bench_soak.run,
 }
 
 
@@ -145,12 +150,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--skip-realtime", action="store_true",
                     help="leave out realtime_case1 (it takes its duration in wall time)")
     args = ap.parse_args(argv)
-    names = [n.strip() for n in args.only.split(",") if n.strip()] or list(SECTIONS)
+    names = ([n.strip() for n in args.only.split(",") if n.strip()]
+             or [n for n in SECTIONS if n not in OPT_IN])
     unknown = [n for n in names if n not in SECTIONS]
     if unknown:
         ap.error(f"--only: unknown section(s) {unknown}; known: {list(SECTIONS)}")
     if args.skip_realtime:
-        names = [n for n in names if n != "realtime_case1"]
+        names = [n for n in names if n not in ("realtime_case1", "soak")]
     args.sections = [n for n in SECTIONS if n in names]  # always the fixed order
     return args
 

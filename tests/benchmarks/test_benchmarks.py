@@ -116,7 +116,9 @@ def test_parse_args_rejects_unknown_and_skips_realtime():
     with pytest.raises(SystemExit):
         bm.parse_args(["--only", "nope"])
     assert "realtime_case1" not in bm.parse_args(["--skip-realtime"]).sections
-    assert bm.parse_args([]).sections == list(bm.SECTIONS)
+    default = bm.parse_args([]).sections
+    assert "soak" not in default and default == [n for n in bm.SECTIONS if n != "soak"]
+    assert bm.parse_args(["--only", "soak"]).sections == ["soak"]  # opt-in: ten minutes
 
 
 def test_json_safe_makes_strict_json():
