@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from importlib import metadata
 
 from hil.errors import ConfigError, HilError
 from testbench.commands import SUBCOMMANDS
@@ -15,9 +16,18 @@ __all__ = ["build_parser", "main", "summary_table"]
 EXIT_FAIL, EXIT_USAGE = 1, 2
 
 
+def _version() -> str:
+    try:
+        return metadata.version("hilbench")
+    except metadata.PackageNotFoundError:  # a source tree without an install
+        return "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hilbench", description="FMU co-simulation and HIL "
                                  "testbench for vehicle controllers")
+    ap.add_argument("--version", action="version", version=f"hilbench {_version()}",
+                    help="print the version and exit")
     sub = ap.add_subparsers(dest="command", required=True)
     for name in SUBCOMMANDS:
         importlib.import_module(name).register(sub)
