@@ -10,4 +10,5 @@ SUBCOMMANDS = (
     "testbench.commands.inspect",
     "testbench.commands.campaign",
     "testbench.commands.report",
+    "testbench.commands.export",
 )
