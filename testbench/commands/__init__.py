@@ -11,4 +11,6 @@ SUBCOMMANDS = (
     "testbench.commands.campaign",
     "testbench.commands.report",
     "testbench.commands.export",
+    "testbench.commands.results",
+    "testbench.commands.compare",
 )

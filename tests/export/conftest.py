@@ -54,3 +54,40 @@ def can_run(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("can")
     return run(short_scenario(SCEN / "rov" / "rov_docking_bsc.toml", d / "r.toml", 1.0),
                d / "run")
+
+
+CAMPAIGN = """
+name = "gate"
+base = "{scen}/hovercraft_case1.toml"
+[set]
+duration = 1.0
+{extra}
+[matrix]
+"plant.parameters.uncertainty" = [0.0, 0.2]
+[criteria]
+max_rmse_pos_m = 5.0
+max_deadline_miss_ratio = 1.0
+[[cases]]
+id = "edge"
+{edge}
+"""
+
+
+def campaign(d: Path, extra: str = "", edge: str = "") -> Path:
+    """A real 3-case campaign of 1 s lockstep runs, run with `hilbench campaign`."""
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "c.toml").write_text(CAMPAIGN.replace("{scen}", str(SCEN)).replace(
+        "{extra}", extra).replace("{edge}", edge))
+    p = hilbench("campaign", str(d / "c.toml"), "--out", str(d / "out"), "--quiet", "-j", "2")
+    assert p.returncode in (0, 1), p.stderr
+    return d / "out"
+
+
+@pytest.fixture(scope="session")
+def campaigns(tmp_path_factory) -> tuple[Path, Path]:
+    """A baseline and a candidate whose link loses frames and whose `edge` case fails."""
+    d = tmp_path_factory.mktemp("camps")
+    a = campaign(d / "a")
+    b = campaign(d / "b", extra='"link.impair.to_controller.loss" = 0.3',
+                 edge="criteria = { max_rmse_pos_m = 1e-6 }")
+    return a, b

@@ -1,0 +1,2 @@
+"""Results across runs and campaigns: the DuckDB store (`hilbench results`) and the metric
+comparison of two runs or campaigns (`hilbench compare`)."""
