@@ -40,14 +40,18 @@ SIGNAL_TOPICS = (ls.TOPIC_PLANT_STATE, ls.TOPIC_PLANT_INPUTS, ls.TOPIC_PLANT_APP
 TIME_COLUMN = "log_time_s"
 
 
+_SCALARS = (int, float, str, bool, type(None))
+
+
 def flatten(data: dict[str, Any], signals: bool = False) -> dict[str, Any]:
     """One message as a flat row (rules in the module docstring)."""
     row: dict[str, Any] = {}
     lifted = data.get("signals") if signals else None
     for key, value in data.items():
-        if key == "signals" and isinstance(lifted, dict):
-            continue
-        _put(row, key, value)
+        if type(value) in _SCALARS and key != "raw":  # the common case, without a call
+            row[key] = value
+        elif not (key == "signals" and isinstance(lifted, dict)):
+            _put(row, key, value)
     if isinstance(lifted, dict):
         for name, value in lifted.items():
             _put(row, f"signals.{name}" if name in row or name == TIME_COLUMN else name, value)
@@ -70,25 +74,30 @@ def _put(row: dict[str, Any], key: str, value: Any) -> None:
 
 
 class _Columns:
-    """Rows gathered column-wise: a late column is back-filled with nulls."""
+    """Rows gathered column-wise (less memory than rows of dicts); a column is padded with
+    nulls where rows lack it, when it is next written and at the end."""
 
     def __init__(self) -> None:
         self.cols: dict[str, list[Any]] = {TIME_COLUMN: []}
         self.n = 0
 
     def add(self, log_time_s: float, row: dict[str, Any]) -> None:
-        self.cols[TIME_COLUMN].append(log_time_s)
+        n, cols = self.n, self.cols
+        cols[TIME_COLUMN].append(log_time_s)
         for key, value in row.items():
-            col = self.cols.get(key)
+            if key == TIME_COLUMN:  # a producer's own field of that name: ours wins
+                continue
+            col = cols.get(key)
             if col is None:
-                col = self.cols[key] = [None] * self.n
+                col = cols[key] = [None] * n
+            elif len(col) < n:
+                col.extend([None] * (n - len(col)))
             col.append(value)
-        self.n += 1
-        for col in self.cols.values():
-            if len(col) < self.n:
-                col.append(None)
+        self.n = n + 1
 
     def table(self) -> pa.Table:
+        for col in self.cols.values():
+            col.extend([None] * (self.n - len(col)))
         return pa.table({k: _array(v) for k, v in self.cols.items()})
 
 

@@ -83,6 +83,12 @@ def test_dataframe_api(mavlink_run) -> None:
         topic_table(mavlink_run / "log.mcap", "/no/such")
 
 
+def test_dataframe_api_polars(mavlink_run) -> None:
+    pytest.importorskip("polars")  # optional: where polars is installed
+    df = topic_frame(mavlink_run / "log.mcap", "/plant/inputs", "polars")
+    assert type(df).__module__.startswith("polars") and "tau_u" in df.columns
+
+
 def test_tlog_reads_back_in_mavutil_every_frame_with_its_time(mavlink_run, tmp_path) -> None:
     log = mavlink_run / "log.mcap"
     p = hilbench("export", str(log), "--to", "tlog", "--out", str(tmp_path))
