@@ -21,8 +21,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     done = export_log(Path(args.log), args.to, args.topics, Path(args.out) if args.out else None,
                       args.fates)
     for path, rows, what in done.files:
-        unit = "rows" if args.to in ("parquet", "csv") else "frames"
-        print(f"  {path}  {rows} {unit}, {what}")
+        unit = "row" if args.to in ("parquet", "csv") else "frame"
+        print(f"  {path}  {rows} {unit}{'' if rows == 1 else 's'}, {what}")
     if done.left_out:
         left = ", ".join(f"{n} {fate}" for fate, n in sorted(done.left_out.items()))
         print(f"  left out: {left} (--fates picks the copies to keep)")

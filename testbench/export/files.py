@@ -73,7 +73,7 @@ def check_format(fmt: str) -> str:
 
 
 def select_topics(patterns: Sequence[str] | None, available: Sequence[str],
-                  default: Sequence[str]) -> list[str]:
+                  default: Sequence[str], what: str = "topic") -> list[str]:
     """The topics named (exact names or shell patterns such as `/link/*`); every pattern
     must match one of `available`."""
     if not patterns:
@@ -82,9 +82,9 @@ def select_topics(patterns: Sequence[str] | None, available: Sequence[str],
     for p in patterns:
         hit = [t for t in available if fnmatch.fnmatchcase(t, p)]
         if not hit:
-            raise ExportError(f"export --topics {p}: no such topic in this log"
+            raise ExportError(f"export --topics {p}: no such {what} in this log"
                               + closest(p, available)
-                              + f" (topics: {', '.join(available) or 'none'})")
+                              + f" ({what}s: {', '.join(available) or 'none'})")
         chosen += [t for t in hit if t not in chosen]
     return chosen
 
@@ -158,7 +158,7 @@ def _frames(log: Path, fmt: str, scan: ReadSummary, topics: Sequence[str] | None
         raise ExportError(f"export --to {fmt}: this is a {transport} run; its transport "
                           f"writes {offer} (tables: {', '.join(TABLE_FORMATS)})")
     links = sorted(t for t in scan.message_counts if ls.parse_link_topic(t))
-    chosen = select_topics(topics, links, links)
+    chosen = select_topics(topics, links, links, "link topic")
     for f in fates or ():
         if f not in ls.FATES:
             raise ExportError(f"export --fates {f}: expected one of {', '.join(ls.FATES)}"

@@ -169,14 +169,20 @@ def topic_frame(log: Path | str, topic: str, library: str = "pandas", *,
                 pivot: bool = True) -> Any:
     """One topic as a pandas DataFrame (`library="pandas"`, needs pandas installed:
     `pip install hilbench[dataframe]`) or a polars one (`"polars"`)."""
+    if library not in ("pandas", "polars"):
+        raise ValueError(f"library: expected 'pandas' or 'polars', got {library!r}")
+    try:
+        __import__(library)
+    except ImportError as exc:
+        extra = " (pip install 'hilbench[dataframe]')" if library == "pandas" else ""
+        raise ImportError(f"topic_frame(..., {library!r}) needs {library}{extra}; "
+                          "topic_table gives the pyarrow Table without it") from exc
     table = topic_table(log, topic, pivot=pivot)
     if library == "pandas":
         return table.to_pandas()
-    if library == "polars":
-        import polars
+    import polars
 
-        return polars.from_arrow(table)
-    raise ValueError(f"library: expected 'pandas' or 'polars', got {library!r}")
+    return polars.from_arrow(table)
 
 
 def for_csv(table: pa.Table) -> pa.Table:

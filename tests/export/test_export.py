@@ -84,7 +84,14 @@ def test_dataframe_api(mavlink_run) -> None:
 
 
 def test_dataframe_api_polars(mavlink_run) -> None:
-    pytest.importorskip("polars")  # optional: where polars is installed
+    """polars is optional: a DataFrame where it is installed, else an ImportError that says
+    what to do (pyarrow's Table needs neither)."""
+    try:
+        import polars  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="needs polars; topic_table gives"):
+            topic_frame(mavlink_run / "log.mcap", "/plant/inputs", "polars")
+        return
     df = topic_frame(mavlink_run / "log.mcap", "/plant/inputs", "polars")
     assert type(df).__module__.startswith("polars") and "tau_u" in df.columns
 
@@ -171,6 +178,7 @@ def test_a_damaged_chunk_is_skipped_and_said(can_run, tmp_path) -> None:
     (["--to", "csv", "--topics", "/plant/stat"], "did you mean /plant/state"),
     (["--to", "asc"], "this is a mavlink run; its transport writes tlog"),
     (["--to", "tlog", "--fates", "lost"], "expected one of sent, delivered"),
+    (["--to", "tlog", "--topics", "/plant/state"], "no such link topic"),
 ])
 def test_bad_requests_are_one_line_and_exit_2(mavlink_run, tmp_path, args, needle) -> None:
     p = hilbench("export", str(mavlink_run / "log.mcap"), *args, "--out", str(tmp_path))
