@@ -121,23 +121,28 @@ def export_log(log: Path, fmt: str, topics: Sequence[str] | None = None,
         raise ExportError(f"export --out {out}: cannot create the folder ({exc})") from exc
     done = Exported()
     if fmt in TABLE_FORMATS:
-        _tables(log, fmt, select_topics(topics, available, available), out, done)
+        _tables(log, fmt, select_topics(topics, available, available), out, done,
+                scan.metadata.get(ls.METADATA_RUN) or {})
     else:
         _frames(log, fmt, scan, topics, out, done, fates)
     return done
 
 
-def _tables(log: Path, fmt: str, topics: list[str], out: Path, done: Exported) -> None:
+def _tables(log: Path, fmt: str, topics: list[str], out: Path, done: Exported,
+            run: dict[str, str]) -> None:
     from testbench.export.tables import for_csv, iter_topics, read_tables
 
     tables = read_tables(log, topics, summary=done.summary)
     for topic, table in iter_topics(tables):
         path = out / file_name(topic, fmt)
         try:
-            if fmt == "parquet":
+            if fmt == "parquet":  # where the table came from, in the file's own metadata
                 import pyarrow.parquet as pq
 
-                pq.write_table(table, path)
+                meta = {"hilbench.topic": topic, "hilbench.log": str(log.resolve()),
+                        "hilbench.schema": done.summary.channels.get(topic, ""),
+                        **{f"hilbench.run.{k}": str(v) for k, v in run.items()}}
+                pq.write_table(table.replace_schema_metadata(meta), path)
             else:
                 import pyarrow.csv as pcsv
 

@@ -42,6 +42,9 @@ def test_parquet_one_table_per_topic_signals_as_columns(mavlink_run, tmp_path) -
     first = next(iter(read_log(log, ["/link/mav0/to_plant"])))
     assert frames.column("raw")[0].as_py() == base64.b64decode(first.data["raw"])
     assert "fields.type" in frames.column_names  # nested fields flattened with dots
+    meta = state.schema.metadata
+    assert meta[b"hilbench.topic"] == b"/plant/state"
+    assert meta[b"hilbench.run.scenario"] == b"hovercraft-case1"
     events = pq.read_table(tmp_path / "events.parquet")
     assert "details.pid" in events.column_names and "timestamp.sec" in events.column_names
 

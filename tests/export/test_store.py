@@ -81,6 +81,20 @@ def test_store_errors_are_one_line_exit_2(mavlink_run, tmp_path) -> None:
     assert len(p.stderr.strip().splitlines()) == 1
 
 
+def test_add_finds_runs_below_a_folder(mavlink_run, can_run, campaigns, tmp_path) -> None:
+    """`results add runs/` takes every run and campaign below it, a campaign's cases once."""
+    root = tmp_path / "runs"
+    shutil.copytree(mavlink_run, root / "h")
+    shutil.copytree(can_run, root / "nested" / "r")
+    shutil.copytree(campaigns[0], root / "camp")
+    store = tmp_path / "r.duckdb"
+    p = hilbench("results", "add", str(root), "--store", str(store))
+    assert p.returncode == 0, p.stderr
+    assert "added 5 run(s) (1 campaign(s))" in p.stdout
+    rows = _query(store, "SELECT count(*) AS n, count(campaign) AS in_campaign FROM runs")
+    assert rows == [{"n": 5, "in_campaign": 3}]
+
+
 def test_default_store_path_and_env(mavlink_run, tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("HILBENCH_RESULTS", str(tmp_path / "env.duckdb"))
     assert hilbench("results", "add", str(mavlink_run)).returncode == 0
