@@ -195,3 +195,29 @@ def test_missing_or_non_mcap_file_exit_2(tmp_path) -> None:
     (tmp_path / "x.mcap").write_text("not a log")
     p = hilbench("export", str(tmp_path / "x.mcap"), "--to", "csv")
     assert p.returncode == 2 and "not an MCAP log" in p.stderr
+
+
+def test_lossy_run_tlog_keeps_what_arrived_unless_told(tmp_path) -> None:
+    """Dropped copies never reached a receiver: left out (and counted) by default, written
+    at their send time with --fates."""
+    from .conftest import SCEN, run, short_scenario
+
+    r = run(short_scenario(SCEN / "faults" / "hovercraft_loss.toml", tmp_path / "l.toml", 3.0),
+            tmp_path / "run")
+    links = _links(r / "log.mcap")
+    fates = Counter(m.data["fate"] for m in links)
+    assert fates["dropped"] > 0
+    p = hilbench("export", str(r / "log.mcap"), "--to", "tlog", "--out", str(tmp_path / "a"))
+    assert p.returncode == 0 and f"left out: {fates['dropped']} dropped" in p.stdout
+
+    def frames(path: Path) -> int:
+        conn, n = mavutil.mavlink_connection(str(path)), 0
+        while (msg := conn.recv_match()) is not None:
+            n += msg.get_type() != "BAD_DATA"
+        return n
+
+    assert frames(tmp_path / "a" / "log.tlog") == len(links) - fates["dropped"]
+    p = hilbench("export", str(r / "log.mcap"), "--to", "tlog", "--out", str(tmp_path / "b"),
+                 "--fates", *fates)
+    assert p.returncode == 0 and "left out" not in p.stdout
+    assert frames(tmp_path / "b" / "log.tlog") == len(links)
