@@ -135,8 +135,39 @@ def test_can_frames_read_back_in_python_can(can_run, tmp_path, fmt) -> None:
     assert span == pytest.approx(links[-1].log_time_s - links[0].log_time_s, abs=1e-3)
 
 
+def _rechunked(src: Path, dest: Path, chunk_size: int = 32 * 1024) -> None:
+    """`src` rewritten in small chunks: where a run's chunks end depends on the wall clock
+    (the writer flushes every 0.25 s), so a cut at a fixed fraction of the run's own file
+    may land inside its only chunk of state; this one has many."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with src.open("rb") as f_in, dest.open("wb") as f_out:
+        reader, writer = make_reader(f_in), Writer(f_out, chunk_size=chunk_size)
+        header = reader.get_header()
+        writer.start(header.profile, header.library)
+        for m in reader.iter_metadata():  # first, as the run writes them
+            writer.add_metadata(m.name, m.metadata)
+        for a in reader.iter_attachments():
+            writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, msg in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                if schema is not None and schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                                schema.data)
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding,
+                    schemas.get(channel.schema_id, 0), channel.metadata)
+            writer.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time,
+                               msg.sequence)
+        writer.finish()
+
+
 def test_a_truncated_log_exports_what_is_intact(mavlink_run, tmp_path) -> None:
-    data = (mavlink_run / "log.mcap").read_bytes()
+    _rechunked(mavlink_run / "log.mcap", tmp_path / "small_chunks.mcap")
+    data = (tmp_path / "small_chunks.mcap").read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) * 2 // 3])
     p = hilbench("export", str(cut), "--to", "parquet", "--out", str(tmp_path / "x"))
