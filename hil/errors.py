@@ -33,6 +33,10 @@ class ConfigError(HilError):
         self.problems = list(problems)
         super().__init__("\n".join(str(p) for p in self.problems))
 
+    def __reduce__(self) -> tuple:
+        """Pickled with its problems (a supervised run's worker sends it to the parent)."""
+        return (type(self), (self.problems,))
+
 
 class FmuError(HilError):
     """An FMU call failed or the FMU cannot be loaded; names the FMU and the call."""

@@ -68,7 +68,7 @@ class Job:
 
 def run_case(job: Job) -> dict:
     """One case into its folder; never raises for a failing case (error verdict instead)."""
-    from testbench.running.run import run_scenario
+    from testbench.running.supervisor import run_supervised
     from testbench.scenario.schema import load_scenario
 
     d = Path(job.run_dir)
@@ -80,7 +80,8 @@ def run_case(job: Job) -> dict:
     load_start = load_1m() if job.clock == "realtime" else None
     _running["case"] = True
     try:
-        result = run_scenario(load_scenario(d / "scenario.toml"), d, say=_quiet).result
+        # in a plant worker of its own: a case whose FMU crashes is an `error` case
+        result = run_supervised(load_scenario(d / "scenario.toml"), d, say=_quiet).result
     except _Terminated:
         return error_result(job, "interrupted (Ctrl-C) before the case finished", "aborted")
     except Exception as exc:  # a config error only visible at run time, an FMU failure, a bug

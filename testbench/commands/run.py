@@ -68,14 +68,20 @@ def summary_table(result: dict) -> str:
 def cmd_run(args: argparse.Namespace) -> int:
     from testbench.running.out_dir import OutputError, refuse_reuse
     from testbench.running.run import run_scenario
+    from testbench.running.supervisor import run_supervised
     from testbench.scenario.schema import load_scenario
 
     scenario = load_scenario(args.scenario, {"clock": args.clock, "seed": args.seed})
     out = Path(args.out) if args.out else Path("runs") / scenario.name
     try:
         refuse_reuse(out, force=args.force)
-        outcome = run_scenario(scenario, out, external=args.external, handle_signals=True,
-                               clear_previous=args.force)
+        if args.in_process:  # debugging, and the benchmark's side-by-side
+            outcome = run_scenario(scenario, out, external=args.external, handle_signals=True,
+                                   clear_previous=args.force)
+        else:
+            outcome = run_supervised(scenario, out, external=args.external,
+                                     handle_signals=True, clear_previous=args.force,
+                                     memory_limit_mb=args.memory_limit_mb)
     except OutputError as exc:
         print(f"hilbench: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -95,4 +101,21 @@ def register(sub) -> None:
     run.add_argument("--force", action="store_true",
                      help="replace a run already in the output folder (its result.json, "
                           "log.mcap, controller.log, error.txt and can.* are removed first)")
+    run.add_argument("--memory-limit-mb", type=_positive, metavar="MB",
+                     help="address-space limit of the plant worker (RLIMIT_AS): a leaking "
+                          "FMU ends the run as an error instead of taking the machine")
+    run.add_argument("--in-process", action="store_true",
+                     help="run the plant in this process, without a supervising parent "
+                          "(debugging, benchmarks): a crashing FMU then takes the run down")
     run.set_defaults(fn=cmd_run)
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 16 <= value <= 1 << 24:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"expected a number of MB from 16 to {1 << 24}, "
+                                         f"got {text!r}")
+    return value

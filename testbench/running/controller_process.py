@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import resource
 import signal
 import string
 import subprocess
@@ -68,22 +69,44 @@ def expand_command(command: tuple[str, ...], values: dict[str, str]) -> list[str
     return out
 
 
+def _prctl() -> Callable[..., int] | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+def set_pdeathsig(sig: signal.Signals, parent: int) -> None:
+    """This process gets `sig` when its parent dies (Linux PR_SET_PDEATHSIG); it exits now
+    if the parent `parent` is already gone. For a plant worker (testbench.running.supervisor)."""
+    prctl = _prctl()
+    if prctl is not None:
+        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 def _die_with_parent() -> Callable[[], None] | None:
     """A `preexec_fn` that makes the kernel SIGKILL the child when this process dies (Linux
     PR_SET_PDEATHSIG), so even a SIGKILLed testbench leaves no controller behind. SIGKILL,
     not SIGTERM: a controller paused by a fault (SIGSTOP) would never act on a SIGTERM.
-    Everything is looked up before the fork: the child only calls into libc."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        prctl = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True).prctl
-    except (OSError, AttributeError):
+    It also gives the controller back the address space a plant worker's memory limit
+    took (only the soft limit is lowered there). Everything is looked up before the fork:
+    the child only calls into libc."""
+    prctl = _prctl()
+    if prctl is None:
         return None
     parent = os.getpid()
     getppid, kill_self = os.getppid, os._exit
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    setrlimit, rlimit_as = resource.setrlimit, resource.RLIMIT_AS
 
     def preexec() -> None:
         prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        if soft != hard:
+            setrlimit(rlimit_as, (hard, hard))
         if getppid() != parent:  # the parent died before prctl took effect
             kill_self(1)
 

@@ -57,6 +57,9 @@ class StopSignals:
             for sig in self.SIGNALS:
                 self._old[sig] = signal.signal(sig, self._on_signal)
             self._old[signal.SIGALRM] = signal.signal(signal.SIGALRM, self._retry)
+            # a supervisor forks its plant worker with these blocked (none is lost before
+            # the handlers are in); in-process they are not blocked and this changes nothing
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, self.SIGNALS)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,

@@ -33,6 +33,7 @@ from hil.sample_time import same_sample
 from testbench.log import schemas as ls
 from testbench.running.controller_faults import ComputeDelay, Transition
 from testbench.running.failsafe import Failsafe
+from testbench.running.progress import ProgressBlock
 from testbench.running.recorder import Recorder
 
 SPIN_S = 0.0003  # the last part of each wait is a spin: sleep wakes up too late otherwise
@@ -101,6 +102,7 @@ class LoopParts:
     failsafe: Failsafe | None = None
     controller_schedule: list[Transition] = field(default_factory=list)
     compute_delay: ComputeDelay | None = None
+    progress: ProgressBlock | None = None  # shared with a supervisor: how far the loop got
 
 
 class PlantLoop:
@@ -126,12 +128,15 @@ class PlantLoop:
         self._awaited_since: float | None = None  # first sample since the last answer
         self._unanswered_t = 0.0  # its simulated time
         self._stalled = False  # a stall was counted; cleared by the next answer
+        self._progress = parts.progress
 
     def t(self, k: int) -> float:
         return k * self.s.step
 
     def run(self) -> LoopStats:
         wall0 = time.monotonic()
+        if self._progress is not None:
+            self._progress.loop_t0 = wall0
         self.rec.state(0.0, self.plant.read_state())
         try:
             if self.s.clock == "lockstep":
@@ -428,6 +433,9 @@ class PlantLoop:
         t_next = self.t(k + 1)
         self.stats.steps = k + 1
         self.stats.sim_s = t_next
+        if self._progress is not None:  # two stores into shared memory (a supervisor's)
+            self._progress.sim_s = t_next
+            self._progress.steps = k + 1
         self.rec.state(t_next, self.plant.read_state())
 
 

@@ -32,6 +32,7 @@ from testbench.running.interrupt import RunInterrupted, StopSignals
 from testbench.running.loop import LoopParts, LoopSettings, LoopStats, PlantLoop
 from testbench.running.out_dir import OutputError, describe, is_output_error, make_out_dir
 from testbench.running.plant_setup import resolve_fmu, start_values
+from testbench.running.progress import LOG_CLOSED, RESULT_WRITTEN, RUNNING, ProgressBlock
 from testbench.running.recorder import Recorder
 from testbench.running.transport import link_name, open_transport
 from testbench.scenario.faults import check_tunable
@@ -74,13 +75,18 @@ def reference_arg(scenario: Scenario) -> str:
 
 def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
                  say=print, handle_signals: bool = False,
-                 clear_previous: bool = False) -> RunOutcome:
+                 clear_previous: bool = False,
+                 progress: ProgressBlock | None = None) -> RunOutcome:
     """Run one scenario into `out_dir`; config errors raise before anything starts (and
     before `clear_previous`, from --force, removes a previous run's files).
 
     `handle_signals` (the `hilbench run` command): SIGINT and SIGTERM end the run as
     `aborted`, with the log closed and result.json written (testbench.running.interrupt).
-    Library callers (campaign workers, the pytest plugin) keep their own signal handling."""
+    Library callers (campaign workers, the pytest plugin) keep their own signal handling.
+
+    `progress`: set by a plant worker (testbench.running.supervisor), the shared block where
+    the run says how far it got (simulated time, controller pid, phase); nothing else about
+    the run changes."""
     binding = scenario.binding or load_binding(scenario.plant.binding)  # read once, by the loader
     fmu_path = resolve_fmu(binding, scenario.plant.fmi_version)
     reference = load_reference(scenario)
@@ -93,7 +99,8 @@ def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
             if problems:
                 raise ConfigError(problems)
             make_out_dir(out_dir, clear=clear_previous)
-            parts = _Parts(scenario, binding, plant, values, reference, out_dir, external, say)
+            parts = _Parts(scenario, binding, plant, values, reference, out_dir, external, say,
+                           progress)
             return _run(parts, signals)
         finally:
             plant.close()
@@ -111,6 +118,7 @@ class _Parts:
     out_dir: Path
     external: bool
     say: Callable[[str], Any]
+    progress: ProgressBlock | None = None
 
 
 @dataclass
@@ -136,6 +144,7 @@ def _run(p: _Parts, signals: StopSignals | None) -> RunOutcome:
             raise
         raise OutputError(describe(p.out_dir, exc)) from None
     st = _State()
+    _mark(p, RUNNING)
     try:
         if signals is not None:
             signals.arm()
@@ -155,7 +164,7 @@ def _run(p: _Parts, signals: StopSignals | None) -> RunOutcome:
             signals.disarm()
         if st.controller is not None:
             st.controller.stop()  # again, should an interrupt have cut the first one short
-        _close_log(writer, st)
+        _close_log(writer, st, p)
     if signals is not None and signals.received and not st.stats.aborted:
         st.stats.aborted = _interrupted(signals.received, st.stats, p.scenario)
     if st.output_error is not None:
@@ -164,15 +173,22 @@ def _run(p: _Parts, signals: StopSignals | None) -> RunOutcome:
     return _finish(p, log_path, st)
 
 
+def _mark(p: _Parts, phase: int) -> None:
+    """Tell a supervisor how far the run got (nothing in-process)."""
+    if p.progress is not None:
+        p.progress.phase = phase
+
+
 def _interrupted(signame: str, stats: LoopStats, scenario: Scenario) -> str:
     return (f"interrupted by {signame} at {stats.sim_s:.6g} s of {scenario.duration:g} s "
             "simulated")
 
 
-def _close_log(writer: RunLogWriter, st: _State) -> None:
+def _close_log(writer: RunLogWriter, st: _State, p: _Parts) -> None:
     """Close the log (indexed); a full disk here is an output error, not a traceback."""
     try:
         writer.close()
+        _mark(p, LOG_CLOSED)
     except OSError as exc:
         if not is_output_error(exc):
             raise
@@ -201,12 +217,16 @@ def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State,
         else:
             st.controller = _start_controller(scenario, binding, tr.address, p.out_dir)
             st.pid = st.controller.pid
+            if p.progress is not None:  # the supervisor stops it should this process die
+                p.progress.controller_pid = st.pid
             recorder.event(0.0, "controller_started", f"controller pid {st.pid}",
                            level=ls.LOG_INFO, pid=st.pid, argv=st.controller.argv)
         try:
             _handshake(tr.port, scenario, st.controller)
+            parts = _loop_parts(scenario, st.controller, p.plant, p.values)
+            parts.progress = p.progress
             loop = PlantLoop(p.plant, tr.port, tr.link, recorder, _loop_settings(scenario),
-                             _loop_parts(scenario, st.controller, p.plant, p.values))
+                             parts)
             st.stats = loop.stats  # what it got through, should it raise
             loop.run()
             if signals is not None:
@@ -233,11 +253,11 @@ def _finish(p: _Parts, log_path: Path, st: _State) -> RunOutcome:
                 stats.aborted += said
     args = (p.scenario, p.binding, log_path, p.reference, stats)
     try:
-        result = _result(*args, error, st.pid)
+        result = build_result(*args, error, st.pid)
     except Exception as exc:  # metrics must not lose the run either
         _save_traceback(p.out_dir)
-        result = _result(*args, error or f"internal error computing metrics: {exc!r}", st.pid,
-                         with_metrics=False)
+        result = build_result(*args, error or f"internal error computing metrics: {exc!r}",
+                              st.pid, with_metrics=False)
     result["transport"] = {"kind": p.binding.transport, **st.transport_stats}
     result["fmu_log"] = p.plant.log_messages
     result["fmu_log_dropped"] = p.plant.log_dropped  # past LOG_LIMIT: counted, not kept
@@ -249,6 +269,7 @@ def _finish(p: _Parts, log_path: Path, st: _State) -> RunOutcome:
             raise
         raise OutputError(describe(p.out_dir, exc) + f"; the log is kept in {log_path}") \
             from None
+    _mark(p, RESULT_WRITTEN)
     return RunOutcome(result, p.out_dir)
 
 
@@ -318,9 +339,10 @@ def _loop_settings(s: Scenario) -> LoopSettings:
                         realtime_factor=s.realtime_factor)
 
 
-def _result(scenario, binding, log_path, reference, stats: LoopStats, error: str,
-            pid,
-            with_metrics: bool = True) -> dict:
+def build_result(scenario, binding, log_path, reference, stats: LoopStats, error: str,
+                 pid, with_metrics: bool = True) -> dict:
+    """result.json's content (metrics read back from the log, the verdict); also what a
+    supervisor writes for a worker that died (testbench.running.crash)."""
     limits = {s.name: s.limits for s in binding.actuators.values()}
     metrics = {}
     if with_metrics and log_path.exists():
