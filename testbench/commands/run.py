@@ -9,6 +9,7 @@ from pathlib import Path
 from testbench.results.criteria import METRICS, by_column, value
 
 EXIT_PASS, EXIT_FAIL = 0, 1
+GRACE_S = 20.0  # testbench.running.supervisor.GRACE_S (not imported: it loads the run)
 
 
 def _fmt(value, digits: int = 4) -> str:
@@ -81,7 +82,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         else:
             outcome = run_supervised(scenario, out, external=args.external,
                                      handle_signals=True, clear_previous=args.force,
-                                     memory_limit_mb=args.memory_limit_mb)
+                                     memory_limit_mb=args.memory_limit_mb,
+                                     grace_s=args.stop_grace)
     except OutputError as exc:
         print(f"hilbench: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -104,10 +106,23 @@ def register(sub) -> None:
     run.add_argument("--memory-limit-mb", type=_positive, metavar="MB",
                      help="address-space limit of the plant worker (RLIMIT_AS): a leaking "
                           "FMU ends the run as an error instead of taking the machine")
+    run.add_argument("--stop-grace", type=_grace, default=GRACE_S, metavar="S",
+                     help="after SIGINT or SIGTERM, seconds the plant worker has to end the "
+                          f"run itself before it is killed (default {GRACE_S:g})")
     run.add_argument("--in-process", action="store_true",
                      help="run the plant in this process, without a supervising parent "
                           "(debugging, benchmarks): a crashing FMU then takes the run down")
     run.set_defaults(fn=cmd_run)
+
+
+def _grace(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.1 <= value <= 3600:
+        raise argparse.ArgumentTypeError(f"expected seconds from 0.1 to 3600, got {text!r}")
+    return value
 
 
 def _positive(text: str) -> float:
