@@ -35,6 +35,7 @@ from benchmarks import (
     bench_mavlink,
     bench_nmpc,
     bench_rov_nmpc,
+    bench_supervised,
 )
 
 NMPC_P99_MS = 2.0
@@ -48,6 +49,7 @@ SIZES: dict[str, tuple[dict, dict]] = {
                     {"n_round_trips": 200, "n_codec": 2000}),
     "can_rtt": ({"n_round_trips": 2000}, {"n_round_trips": 200}),
     "lockstep_case1": ({"duration": None}, {"duration": None}),
+    "supervised": ({"pairs": 3}, {"pairs": 1}),
     "realtime_case1": ({"duration": 60.0}, {"duration": 5.0}),
     "audit": ({"n_messages": 1_000_000}, {"n_messages": 100_000}),
     "impairment": ({"n_frames": 20000}, {"n_frames": 2000}),
@@ -97,7 +99,8 @@ def rov_nmpc(n_samples: int, n_ipopt: int) -> dict:
 
 SECTIONS: dict[str, Callable[..., dict]] = {
     "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt, "can_rtt": bench_can.run,
-    "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1, "audit": audit,
+    "lockstep_case1": lockstep_case1, "supervised": bench_supervised.run,
+    "realtime_case1": realtime_case1, "audit": audit,
     "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,
 }
 
