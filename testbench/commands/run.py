@@ -102,10 +102,12 @@ def register(sub) -> None:
                      help="do not start the controller: wait for one started by hand")
     run.add_argument("--force", action="store_true",
                      help="replace a run already in the output folder (its result.json, "
-                          "log.mcap, controller.log, error.txt and can.* are removed first)")
+                          "log.mcap, log.mcap.damaged, controller.log, error.txt and can.* are "
+                          "removed first)")
     run.add_argument("--memory-limit-mb", type=_positive, metavar="MB",
-                     help="address-space limit of the plant worker (RLIMIT_AS): a leaking "
-                          "FMU ends the run as an error instead of taking the machine")
+                     help="address-space limit of the plant worker (RLIMIT_AS; overrides the "
+                          "scenario's [run] memory_limit_mb): a leaking FMU ends the run as an "
+                          "error instead of taking the machine")
     run.add_argument("--stop-grace", type=_grace, default=GRACE_S, metavar="S",
                      help="after SIGINT or SIGTERM, seconds the plant worker has to end the "
                           f"run itself before it is killed (default {GRACE_S:g})")
@@ -130,7 +132,7 @@ def _positive(text: str) -> float:
         value = float(text)
     except ValueError:
         value = float("nan")
-    if not 16 <= value <= 1 << 24:  # NaN fails too
-        raise argparse.ArgumentTypeError(f"expected a number of MB from 16 to {1 << 24}, "
+    if not 64 <= value <= 1 << 24:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"expected a number of MB from 64 to {1 << 24}, "
                                          f"got {text!r}")
     return value

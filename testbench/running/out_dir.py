@@ -14,7 +14,7 @@ from pathlib import Path
 from hil.errors import HilError
 
 RUN_MARKERS = ("result.json", "log.mcap")
-RUN_FILES = ("result.json", "log.mcap", "controller.log", "error.txt")
+RUN_FILES = ("result.json", "log.mcap", "log.mcap.damaged", "controller.log", "error.txt")
 RUN_GLOBS = ("can.*",)  # can.log, can.asc, can.blf, can.csv: [log] can_formats
 # what a full or read-only output medium looks like (as opposed to a bug)
 OUTPUT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES,

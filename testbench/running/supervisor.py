@@ -76,11 +76,13 @@ def start_method() -> str:
 def run_supervised(scenario: Scenario, out_dir: Path, external: bool = False,
                    say: Callable[[str], Any] = print, handle_signals: bool = False,
                    clear_previous: bool = False, memory_limit_mb: float | None = None,
-                   grace_s: float = GRACE_S) -> RunOutcome:
+                   grace_s: float = GRACE_S, start: str | None = None) -> RunOutcome:
     """`run_scenario` in a worker process; same arguments, same outcome, same exceptions,
     and a result.json for every way the worker can end. `memory_limit_mb`: the worker's
-    address-space limit (RLIMIT_AS), so a leaking FMU ends as an `error` run."""
-    ctx: Any = multiprocessing.get_context(start_method())
+    address-space limit (RLIMIT_AS; default the scenario's `[run] memory_limit_mb`), so a
+    leaking FMU ends as an `error` run. `start`: the start method (default `start_method()`)."""
+    memory_limit_mb = memory_limit_mb or scenario.memory_limit_mb or None
+    ctx: Any = multiprocessing.get_context(start or start_method())
     block = shared_block(ctx)
     recv, send = ctx.Pipe(duplex=False)
     job = WorkerJob(scenario, out_dir, external, say, handle_signals, clear_previous,

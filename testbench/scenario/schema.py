@@ -37,6 +37,7 @@ MAX_STEPS = 10**9  # plant steps of one run (duration / plant.step)
 MAX_TIMEOUT_S = 3600.0  # controller start-up and response timeouts
 MAX_RATE_HZ = 1000.0  # heartbeat rate
 MAX_REALTIME_FACTOR = 1000.0
+MIN_MEMORY_LIMIT_MB, MAX_MEMORY_LIMIT_MB = 64.0, float(1 << 24)  # [run] memory_limit_mb
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,7 @@ class Scenario:
     realtime_factor: float = 1.0
     log_flush_period_s: float = 0.25
     can_formats: tuple[str, ...] = ("log",)  # frame logs of a CAN run: can.log, can.asc, ...
+    memory_limit_mb: float = 0.0  # [run]: the plant worker's address-space limit; 0: none
     description: str = ""
     binding: Binding | None = None
     impair: dict[str, ImpairmentSpec] = field(default_factory=dict)
@@ -102,7 +104,8 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     c = Problems(file)
     top = {"name", "description", "duration", "clock", "seed", "plant", "controller", "link",
            "reference", "criteria", "realtime", "log", "actuator_faults", "sensor_faults",
-           "events", "controller_faults", "failsafe", "thruster_nodes", "thruster_faults"}
+           "events", "controller_faults", "failsafe", "thruster_nodes", "thruster_faults",
+           "run"}
     c.unknown(doc, top, what="top-level keys")
     seed = doc.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
@@ -123,12 +126,25 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
                                             required=False),
                                     "log.flush_period_s", 0.25, lo=0.01, hi=10.0),
         can_formats=_can_formats(c, doc),
+        memory_limit_mb=_memory_limit(c, doc),
     )
     scenario = _faults(c, doc, scenario)
     _cross_checks(c, scenario)
     if c.problems:
         raise ConfigError(c.problems)
     return scenario
+
+
+def _memory_limit(c: Problems, doc: dict) -> float:
+    """`[run] memory_limit_mb`: the plant worker's address space (RLIMIT_AS), so an FMU that
+    leaks ends as an `error` run; 0 (the default) is no limit."""
+    table = c.table(doc, "run", {"memory_limit_mb"}, required=False)
+    value = c.number(table, "run.memory_limit_mb", 0.0, lo=0.0, hi=MAX_MEMORY_LIMIT_MB)
+    if 0.0 < value < MIN_MEMORY_LIMIT_MB:
+        c.bad("run.memory_limit_mb", value, f"0 (no limit) or at least {MIN_MEMORY_LIMIT_MB} "
+              "MB (a Python process with an FMU needs more)")
+        return 0.0
+    return value
 
 
 def _can_formats(c: Problems, doc: dict) -> tuple[str, ...]:

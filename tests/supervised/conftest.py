@@ -28,8 +28,10 @@ description = "0 none, 1 NULL write, 2 abort, 3 leak, 4 exit(3), 5 spin"
 source = "test fixture"
 '''
 CONTROLLER = '''
+import resource
 import sys
 from hil.transports.mavlink.endpoint import ControllerEndpoint
+print("RLIMIT_AS", *resource.getrlimit(resource.RLIMIT_AS), file=sys.stderr, flush=True)
 args = dict(zip(sys.argv[1::2], sys.argv[2::2]))
 ep = ControllerEndpoint(args["--link"], args["--binding"])
 ep.serve(lambda t, signals: ({"tau_u": 0.2, "tau_r": 0.05}, {}))
@@ -82,7 +84,7 @@ def crash_scenario(crashy_fmu: Path, tmp_path: Path):
     """A scenario file running the crashy plant: `kind` from KINDS, from `crash_at` s."""
 
     def make(kind: str = "segv", crash_at: float = 3.42, clock: str = "lockstep",
-             duration: float = 30.0, flush: float = 0.02) -> Path:
+             duration: float = 30.0, flush: float = 0.02, extra: str = "") -> Path:
         binding = tmp_path / "binding.toml"
         text = (FMUS_DIR / "hovercraft" / "binding.toml").read_text()
         text = text.replace('fmu = "hovercraft"', f'fmu = "{crashy_fmu}"')
@@ -95,7 +97,7 @@ def crash_scenario(crashy_fmu: Path, tmp_path: Path):
         path = tmp_path / f"crashy-{kind}.toml"
         path.write_text(SCENARIO.format(duration=duration, clock=clock, binding=binding,
                                         crash_at=crash_at, kind=KINDS[kind],
-                                        controller=controller, flush=flush))
+                                        controller=controller, flush=flush) + extra)
         return path
 
     return make
