@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.bench_loop import SCENARIOS, target
+from benchmarks.bench_loop import SCENARIOS, scenario_copy, target
 from testbench.running.progress import ProgressBlock
 from testbench.running.run import run_scenario
 from testbench.running.supervisor import run_supervised, start_method
@@ -31,8 +31,8 @@ def _quiet(*_: object) -> None:
     pass
 
 
-def _one(mode: str, out: Path) -> dict:
-    scenario = load_scenario(SCENARIOS["case1"])
+def _one(mode: str, path: Path, out: Path) -> dict:
+    scenario = load_scenario(path)
     run = run_supervised if mode == "supervised" else run_scenario
     t0 = time.monotonic()
     with contextlib.redirect_stdout(sys.stderr):
@@ -63,14 +63,18 @@ def _stats(runs: list[dict], key: str) -> dict:
             "values": values}
 
 
-def run(pairs: int = 3) -> dict:
-    """`pairs` alternations of (supervised, in-process), the order flipped every pair."""
+def run(pairs: int = 3, duration: float | None = None) -> dict:
+    """`pairs` alternations of (supervised, in-process), the order flipped every pair;
+    `duration` None keeps the scenario's 60 s."""
     runs: dict[str, list[dict]] = {"supervised": [], "in_process": []}
     with tempfile.TemporaryDirectory(prefix="hilbench-bench-sup-") as tmp:
+        path = SCENARIOS["case1"]
+        if duration is not None:
+            path = scenario_copy(path, Path(tmp), clock="lockstep", duration=duration)
         for i in range(pairs):
             order = ("supervised", "in_process") if i % 2 == 0 else ("in_process", "supervised")
             for mode in order:
-                runs[mode].append(_one(mode, Path(tmp) / f"{mode}-{i}"))
+                runs[mode].append(_one(mode, path, Path(tmp) / f"{mode}-{i}"))
     sup = _stats(runs["supervised"], "realtime_factor")
     inp = _stats(runs["in_process"], "realtime_factor")
     ratio = sup["median"] / inp["median"] if inp["median"] else 0.0

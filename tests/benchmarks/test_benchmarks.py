@@ -125,3 +125,14 @@ def test_json_safe_makes_strict_json():
     doc = bm.json_safe({"a": float("nan"), "b": [np.float64(1.5), np.bool_(True)], 3: math.inf})
     assert doc == {"a": None, "b": [1.5, True], "3": None}
     json.dumps(doc, allow_nan=False)
+
+
+def test_supervised_side_by_side_short():
+    from benchmarks import bench_supervised
+
+    res = bench_supervised.run(pairs=1, duration=2.0)
+    assert res["supervised"]["verdicts"] == res["in_process"]["verdicts"]
+    assert res["supervised"]["realtime_factor"]["median"] > 0
+    assert res["rtf_ratio_supervised_over_in_process"] > 0
+    assert res["progress_store_ns_per_step"] >= 0
+    assert set(res["targets"]) == {"rtf_ratio"}
