@@ -57,6 +57,10 @@ def _find(path: str | Path, root: Path) -> Path:
     return root / p if (root / p).exists() else p
 
 
+def _quiet(*_: Any) -> None:
+    pass
+
+
 def run_one(scenario: str | Path, out: Path, *, clock: str | None = None,
             seed: int | None = None, duration: float | None = None,
             overrides: dict[str, Any] | None = None) -> AttrDict:
@@ -64,7 +68,7 @@ def run_one(scenario: str | Path, out: Path, *, clock: str | None = None,
     import tomli_w
 
     from testbench.campaign.spec import absolute_paths, check_key, set_key
-    from testbench.running.run import run_scenario
+    from testbench.running.supervisor import run_supervised
     from testbench.scenario.schema import load_scenario
 
     scenario = Path(scenario)
@@ -85,8 +89,8 @@ def run_one(scenario: str | Path, out: Path, *, clock: str | None = None,
         set_key(doc, k, v)
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.toml").write_text(tomli_w.dumps(doc))
-    result = wrap(run_scenario(load_scenario(out / "scenario.toml"), out,
-                               say=lambda *_: None).result)
+    # supervised: an FMU that crashes fails this test (verdict error), not the session
+    result = wrap(run_supervised(load_scenario(out / "scenario.toml"), out, say=_quiet).result)
     result["out_dir"] = out
     result["passed"] = result["verdict"] == "pass"
     return result

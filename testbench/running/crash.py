@@ -18,7 +18,14 @@ from pathlib import Path
 
 from testbench.log.recover import Recovery, recover_log
 from testbench.running.loop import LoopStats
-from testbench.running.progress import LOG_CLOSED, RESULT_WRITTEN, ProgressBlock, phase_name
+from testbench.running.out_dir import OutputError, describe
+from testbench.running.progress import (
+    LOG_CLOSED,
+    RESULT_WRITTEN,
+    STARTING,
+    ProgressBlock,
+    phase_name,
+)
 from testbench.running.run import RunOutcome, build_result, load_reference
 from testbench.scenario.schema import Scenario
 
@@ -30,7 +37,9 @@ def death_cause(exitcode: int | None, block: ProgressBlock,
                 memory_limit_mb: float | None = None) -> str:
     """One sentence: how the worker ended and how far the plant got."""
     at = f"at t = {block.sim_s:.6g} s simulated"
-    if block.phase >= RESULT_WRITTEN:
+    if block.phase == STARTING:
+        at = "before the run started (loading or setting up the FMU)"
+    elif block.phase >= RESULT_WRITTEN:
         at = "after the run ended (its result was written; while freeing the FMU)"
     elif block.phase >= LOG_CLOSED:
         at = f"after the loop ended at t = {block.sim_s:.6g} s (the log was closed)"
@@ -106,7 +115,11 @@ def worker_died(scenario: Scenario, out_dir: Path, block: ProgressBlock,
         "controller_pid": controller_pid or None, "controller_stopped": controller_gone,
         "log_recovery": recovery.as_dict() if recovery else {"error": recovery_error},
     }
-    result_path.write_text(json.dumps(result, indent=2) + "\n")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)  # a worker may die before it made it
+        result_path.write_text(json.dumps(result, indent=2) + "\n")
+    except OSError as exc:
+        raise OutputError(describe(out_dir, exc) + f" ({cause})") from None
     return RunOutcome(result, out_dir)
 
 

@@ -90,8 +90,8 @@ def run_supervised(scenario: Scenario, out_dir: Path, external: bool = False,
     proc = ctx.Process(target=worker_main, args=(job, block, send), name="hilbench-plant")
     forward = _Forward() if handle_signals else None
     try:
-        with _blocked(forward is not None):  # none is lost before both sides handle them
-            proc.start()
+        with _blocked(forward is not None), _may_have_children():
+            proc.start()  # signals blocked: none is lost before both sides handle them
             if forward is not None:
                 forward.install(proc.pid)
         send.close()
@@ -187,6 +187,21 @@ class _Forward:
             os.kill(self.pid, signum)
         except ProcessLookupError:
             pass
+
+
+class _may_have_children:
+    """A daemonic process (a Dask worker under its nanny) may not start multiprocessing
+    children; the rule is there so that none outlives it, which PDEATHSIG sees to here."""
+
+    def __enter__(self) -> None:
+        self.me = multiprocessing.current_process()
+        self.daemon = self.me.daemon
+        if self.daemon:
+            self.me.daemon = False
+
+    def __exit__(self, *_: Any) -> None:
+        if self.daemon:
+            self.me.daemon = True
 
 
 class _blocked:

@@ -105,12 +105,22 @@ duration = 3.0
 '''
 
 
+@pytest.mark.parametrize("backend", ["local", "dask"])
 def test_a_campaign_case_whose_fmu_segfaults_is_an_error_and_the_rest_run(crash_scenario,
-                                                                           tmp_path):
+                                                                           tmp_path, backend):
+    """Local pool workers fork their plant workers; a Dask worker (threads, daemonic) spawns
+    them."""
     base = crash_scenario("none")
     path = tmp_path / "campaign.toml"
     path.write_text(CAMPAIGN.format(base=base))
-    doc, out = run_campaign(path, tmp_path / "out", jobs=2, progress=False, report=False)
+    if backend == "local":
+        doc, out = run_campaign(path, tmp_path / "out", jobs=2, progress=False, report=False)
+    else:
+        distributed = pytest.importorskip("distributed")
+        with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                      dashboard_address=None) as cluster:
+            doc, out = run_campaign(path, tmp_path / "out", cluster=cluster.scheduler_address,
+                                    progress=False, report=False)
     verdicts = sorted(c["verdict"] for c in doc["cases"])
     assert verdicts == ["error", "error", "pass"], doc["cases"]
     reasons = []
