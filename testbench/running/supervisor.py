@@ -90,6 +90,25 @@ def run_supervised(scenario: Scenario, out_dir: Path, external: bool = False,
     proc = ctx.Process(target=worker_main, args=(job, block, send), name="hilbench-plant")
     forward = _Forward() if handle_signals else None
     try:
+        message = _supervise(proc, block, send, recv, forward, grace_s)
+        if message is not None:
+            kind, payload = message
+            if kind == "raise":
+                raise payload
+            return RunOutcome(payload, out_dir)
+        # the handlers stay until the ending is written: a Ctrl-C now is only noted
+        return worker_died(scenario, out_dir, block, proc.exitcode, proc.pid or 0,
+                           interrupted=forward.received if forward and forward.killed else "",
+                           grace_s=grace_s, memory_limit_mb=memory_limit_mb)
+    finally:
+        if forward is not None:
+            forward.restore()
+
+
+def _supervise(proc: Any, block: ProgressBlock, send: Connection, recv: Connection,
+               forward: _Forward | None, grace_s: float) -> tuple[str, Any] | None:
+    """Start the worker, wait for it and reap it; its message, if it sent one."""
+    try:
         with _blocked(forward is not None), _may_have_children():
             proc.start()  # signals blocked: none is lost before both sides handle them
             if forward is not None:
@@ -101,18 +120,12 @@ def run_supervised(scenario: Scenario, out_dir: Path, external: bool = False,
         stop_controller_group(int(block.controller_pid))
         raise
     finally:
-        if forward is not None:
-            forward.restore()
         recv.close()
-    proc.join()
-    if message is not None:
-        kind, payload = message
-        if kind == "raise":
-            raise payload
-        return RunOutcome(payload, out_dir)
-    return worker_died(scenario, out_dir, block, proc.exitcode, proc.pid or 0,
-                       interrupted=forward.received if forward and forward.killed else "",
-                       grace_s=grace_s, memory_limit_mb=memory_limit_mb)
+        if proc.pid is not None:  # it started
+            proc.join()
+        if forward is not None:
+            forward.pid = 0  # reaped: its pid may belong to another process from now on
+    return message
 
 
 def _wait(proc: Any, recv: Connection, forward: _Forward | None,
@@ -183,6 +196,8 @@ class _Forward:
         if not self.received:
             self.received = signal.Signals(signum).name
             self.at = time.monotonic()
+        if not self.pid:
+            return
         try:
             os.kill(self.pid, signum)
         except ProcessLookupError:
