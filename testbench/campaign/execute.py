@@ -5,9 +5,11 @@ Why this shape:
   result) in its own folder, so a case can be rerun, resumed or read on its own.
 - Lockstep cases fill the cores (`-j`, default the cpu count); realtime cases are timing
   measurements, so they run one at a time after the lockstep ones, never beside another run.
-- A case that raises becomes an `error` verdict with its reason, and a worker process that
-  dies takes only its own case with it (the others in flight are rerun one by one), so the
-  campaign always goes on.
+- A case that raises becomes an `error` verdict with its reason; a case's plant runs in a
+  worker process of its own under the pool worker (testbench.running.supervisor), so an FMU
+  that segfaults or aborts is an `error` case with its result.json and recovered log; and a
+  pool worker that dies all the same takes only its own case with it (the others in flight
+  are rerun one by one), so the campaign always goes on.
 - Ctrl-C stops submitting and lets the running cases finish (a second Ctrl-C terminates them,
   cleanly: the worker stops its controller and closes its log); finished cases are kept and a
   case counts as finished only once its `case.json` (with the content hash) is written, which
