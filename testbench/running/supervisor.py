@@ -44,7 +44,7 @@ from typing import Any
 from testbench.running.controller_process import set_pdeathsig
 from testbench.running.crash import stop_controller_group, worker_died
 from testbench.running.interrupt import StopSignals
-from testbench.running.progress import ProgressBlock, shared_block
+from testbench.running.progress import ProgressBlock, SharedProgress
 from testbench.running.run import RunOutcome, run_scenario
 from testbench.scenario.schema import Scenario
 
@@ -82,15 +82,17 @@ def run_supervised(scenario: Scenario, out_dir: Path, external: bool = False,
     address-space limit (RLIMIT_AS; default the scenario's `[run] memory_limit_mb`), so a
     leaking FMU ends as an `error` run. `start`: the start method (default `start_method()`)."""
     memory_limit_mb = memory_limit_mb or scenario.memory_limit_mb or None
-    ctx: Any = multiprocessing.get_context(start or start_method())
-    block = shared_block(ctx)
+    method = start or start_method()
+    ctx: Any = multiprocessing.get_context(method)
+    shared = SharedProgress()
+    block = shared.block
     recv, send = ctx.Pipe(duplex=False)
     job = WorkerJob(scenario, out_dir, external, say, handle_signals, clear_previous,
                     os.getpid(), memory_limit_mb)
-    proc = ctx.Process(target=worker_main, args=(job, block, send), name="hilbench-plant")
+    proc = ctx.Process(target=worker_main, args=(job, shared, send), name="hilbench-plant")
     forward = _Forward() if handle_signals else None
     try:
-        message = _supervise(proc, block, send, recv, forward, grace_s)
+        message = _supervise(proc, method, shared, send, recv, forward, grace_s)
         if message is not None:
             kind, payload = message
             if kind == "raise":
@@ -105,21 +107,25 @@ def run_supervised(scenario: Scenario, out_dir: Path, external: bool = False,
             forward.restore()
 
 
-def _supervise(proc: Any, block: ProgressBlock, send: Connection, recv: Connection,
-               forward: _Forward | None, grace_s: float) -> tuple[str, Any] | None:
+def _supervise(proc: Any, method: str, shared: SharedProgress, send: Connection,
+               recv: Connection, forward: _Forward | None,
+               grace_s: float) -> tuple[str, Any] | None:
     """Start the worker, wait for it and reap it; its message, if it sent one."""
     try:
         with _blocked(forward is not None), _may_have_children():
             proc.start()  # signals blocked: none is lost before both sides handle them
             if forward is not None:
                 forward.install(proc.pid)
+        if method == "fork":  # the mapping is inherited already: no file left behind
+            shared.unlink()
         send.close()
         message = _wait(proc, recv, forward, grace_s)
     except BaseException:  # the caller is being stopped (a campaign's SIGTERM, Ctrl-C)
         _end_worker(proc, grace_s)
-        stop_controller_group(int(block.controller_pid))
+        stop_controller_group(int(shared.block.controller_pid))
         raise
     finally:
+        shared.unlink()
         recv.close()
         if proc.pid is not None:  # it started
             proc.join()
@@ -238,8 +244,9 @@ class _blocked:
 # --- the worker side ------------------------------------------------------------------------
 
 
-def worker_main(job: WorkerJob, block: ProgressBlock, conn: Connection) -> None:
+def worker_main(job: WorkerJob, shared: SharedProgress, conn: Connection) -> None:
     """The plant worker: the run as in-process, its result (or exception) sent back."""
+    block: ProgressBlock = shared.block
     set_pdeathsig(signal.SIGKILL, job.parent_pid)
     if job.handle_signals:  # until the run's own StopSignals takes over (not SIG_IGN: the
         for sig in StopSignals.SIGNALS:  # controller it starts must get the default)

@@ -67,6 +67,27 @@ def test_both_start_methods_survive_a_segfault(crash_scenario, tmp_path, start):
     assert indexed_topics(tmp_path / start / "log.mcap")["/plant/state"] > 0
 
 
+def test_a_caller_with_threads_gets_spawn_and_no_file_is_left(crash_scenario, tmp_path):
+    import glob
+    import threading
+
+    from testbench.running.supervisor import start_method
+
+    before = set(glob.glob("/dev/shm/hilbench-progress-*"))
+    stop = threading.Event()
+    thread = threading.Thread(target=stop.wait, daemon=True)
+    thread.start()
+    try:
+        assert start_method() == "spawn"
+        scenario = load_scenario(crash_scenario("segv", crash_at=0.5))
+        outcome = run_supervised(scenario, tmp_path / "run", say=_quiet)
+    finally:
+        stop.set()
+        thread.join()
+    assert "killed by SIGSEGV at t = 0.495 s" in outcome.result["reasons"][0]
+    assert set(glob.glob("/dev/shm/hilbench-progress-*")) <= before
+
+
 def test_a_config_error_found_in_the_worker_is_raised_as_in_process(crash_scenario,
                                                                     tmp_path):
     from hil.errors import ConfigError
