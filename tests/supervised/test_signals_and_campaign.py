@@ -130,3 +130,34 @@ def test_a_campaign_case_whose_fmu_segfaults_is_an_error_and_the_rest_run(crash_
         assert indexed_topics(out / "runs" / case["id"] / "log.mcap")
     assert sorted(reasons) == [f"plant worker killed by {name} at t = 1.495 s simulated"
                                for name in ("SIGABRT", "SIGSEGV")]
+
+
+def test_ctrl_c_at_a_terminal_reaches_both_and_the_run_is_aborted_once(crash_scenario,
+                                                                        tmp_path):
+    """A terminal's Ctrl-C signals the whole foreground process group: the supervisor and the
+    worker both get SIGINT (the controller, in a session of its own, does not)."""
+    import os
+    import subprocess
+    import sys
+
+    from .test_crash import ROOT
+
+    out = tmp_path / "run"
+    scenario = crash_scenario("none", clock="realtime", duration=60.0, flush=0.25)
+    proc = subprocess.Popen([sys.executable, "-m", "testbench.cli", "run", str(scenario),
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    _wait_for_loop(proc, out / "log.mcap")
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = finished(proc)
+    result = json.loads((out / "result.json").read_text())
+    pid = controller_pid(result)
+    try:
+        assert proc.returncode == 1, (stdout, stderr)
+        assert "Traceback" not in stdout + stderr
+        assert result["verdict"] == "aborted"
+        assert result["reasons"][0].startswith("interrupted by SIGINT at ")
+        assert scan_log(out / "log.mcap").closed
+        assert wait_gone([pid], timeout=1.0) == []
+    finally:
+        kill_all([pid])
