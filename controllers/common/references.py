@@ -20,7 +20,8 @@ from collections.abc import Callable
 import numpy as np
 
 __all__ = [
-    "REFERENCES", "TWO_PI", "Lemniscate", "Sinusoid", "TrajectoryReference", "reference",
+    "REFERENCES", "TWO_PI", "Lemniscate", "Sinusoid", "TrajectoryReference", "parse_reference",
+    "reference",
 ]
 
 TWO_PI = 2.0 * math.pi
@@ -174,3 +175,13 @@ def reference(name: str, **params: float) -> TrajectoryReference:
         known = ", ".join(sorted(REFERENCES))
         raise ValueError(f"unknown reference {name!r}; known: {known}") from None
     return factory(**params)
+
+
+def parse_reference(text: str) -> TrajectoryReference:
+    """`case1` or `case1:A=3,w=0.2` -> a reference object (the controllers' --reference)."""
+    name, _, rest = text.partition(":")
+    params = {}
+    for item in filter(None, rest.split(",")):
+        key, _, value = item.partition("=")
+        params[key] = float(value)
+    return reference(name, **params)

@@ -81,6 +81,10 @@ class NmpcSettings:
     jit: bool = False
     ipopt_max_iter: int = 200
     ipopt_tol: float = 1e-8
+    # Options the paper's text implies (Eqs. 10-11, L56-58, Remark 1 L77); the defaults keep
+    # today's controller, so the shipped scenarios' logs stay identical.
+    du_from_1: bool = False  # True: no |du_0|_Rdu^2 term (Eq. 10 sums du from i = 1)
+    terminal_eps: float | None = None  # hard terminal set ||y_N - y_ref,N||_P <= eps
 
     def __post_init__(self) -> None:
         problems = []
@@ -100,6 +104,8 @@ class NmpcSettings:
                 continue
             if len(val) != NU or any(not (v > 0.0) for v in val):
                 problems.append(f"{name} must be {NU} positive limits, got {val!r}")
+        if self.terminal_eps is not None and not self.terminal_eps > 0.0:
+            problems.append(f"terminal_eps must be > 0, got {self.terminal_eps!r}")
         problems += solver_problems(self, _SOLVERS, _QP_SOLVERS)
         if problems:
             raise ValueError("invalid NmpcSettings: " + "; ".join(problems))
@@ -131,6 +137,7 @@ class HovercraftNMPC:
 
         # --- shooting map on the augmented state ------------------------------------------
         f_disc = rk4_step(nominal_rhs(params), s.h, s.substeps)
+        self._roll = f_disc.mapaccum("roll", n)  # (x0, U[NU x n]) -> X[NX x n], predictions
         z = ca.SX.sym("z", NZ)
         du = ca.SX.sym("du", NU)
         u_k = z[NX:] + du
@@ -154,8 +161,10 @@ class HovercraftNMPC:
             hdiag[rows] += 2.0 * wy
             self._gmap[rows, (k - 1) * NY + np.arange(NY)] = -2.0 * wy
             hdiag[self._iz[k][NX:]] += 2.0 * np.array(s.R)
-        for k in range(n):
+        for k in range(1 if s.du_from_1 else 0, n):
             hdiag[self._idu[k]] += 2.0 * np.array(s.R_du)
+        if s.du_from_1:  # du_0 is still priced through u_1's R term; keep H strictly > 0
+            hdiag[self._idu[0]] += 1e-9
         self._hdiag = hdiag
         self._wy = np.array([q + (p if k == n else 0.0) for k in range(1, n + 1)])
 
@@ -250,8 +259,35 @@ class HovercraftNMPC:
             return None
         return self._w[self._iz][:, :NX].copy()
 
-    def _initial_guess(self, z0: np.ndarray) -> np.ndarray:
-        """Shift the previous solution one interval; cold start = hold state and input."""
+    def plan_inputs(self) -> np.ndarray | None:
+        """The last solution's inputs u_0 .. u_{Np-1}, shape (Np, 2), or None."""
+        if self._w is None:
+            return None
+        return self._w[self._iz[1:]][:, NX:].copy()
+
+    def rollout(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Nominal predicted states x_1 .. x_Np from x under ``inputs`` (Np rows), (Np, 6)."""
+        return np.asarray(self._roll(x, np.asarray(inputs, float).T)).T
+
+    def adopt(self, other: HovercraftNMPC) -> None:
+        """Take over another horizon's warm start (its plan cut or padded to this Np), its
+        last input and its heading branch: how the adaptive horizon switches solvers."""
+        self._u_prev = other._u_prev.copy()
+        self._psi_prev = other._psi_prev
+        if other._w is None:
+            self._w = None
+            return
+        n_old, n = other.settings.Np, self.settings.Np
+        w = np.empty(self._nw)
+        for k in range(n + 1):
+            w[self._iz[k]] = other._w[other._iz[min(k, n_old)]]
+        for k in range(n):
+            w[self._idu[k]] = other._w[other._idu[k]] if k < n_old else 0.0
+        self._w = w
+
+    def _initial_guess(self, z0: np.ndarray, shift: int = 1) -> np.ndarray:
+        """Shift the previous solution ``shift`` intervals (more than one after an event
+        that held the input for several samples); cold start = hold state and input."""
         n = self.settings.Np
         w = np.empty(self._nw)
         if self._w is None:
@@ -259,10 +295,12 @@ class HovercraftNMPC:
             w[self._idu] = 0.0
         else:
             old = self._w
-            w[self._iz[:-1]] = old[self._iz[1:]]
-            w[self._idu[:-1]] = old[self._idu[1:]]
-            w[self._idu[-1]] = 0.0
-            w[self._iz[-1]] = np.asarray(self._G(old[self._iz[n]], 0.0)).ravel()
+            s = min(max(shift, 1), n)
+            w[self._iz[: n + 1 - s]] = old[self._iz[s:]]
+            w[self._idu[: n - s]] = old[self._idu[s:]]
+            w[self._idu[n - s:]] = 0.0
+            for k in range(n + 1 - s, n + 1):
+                w[self._iz[k]] = np.asarray(self._G(w[self._iz[k - 1]], 0.0)).ravel()
         w[self._iz[0]] = z0
         return w
 
@@ -275,12 +313,13 @@ class HovercraftNMPC:
         return rows[1:]
 
     def make_step(
-        self, t: float, x: np.ndarray, u_prev: np.ndarray | None = None
+        self, t: float, x: np.ndarray, u_prev: np.ndarray | None = None, shift: int = 1
     ) -> tuple[np.ndarray, dict]:
         """One controller sample: measured state x at time t -> (u, info).
 
         ``u_prev`` overrides the input the controller believes was applied last (e.g. the
-        actuator's echo); by default it is this controller's previous output.
+        actuator's echo); by default it is this controller's previous output. ``shift`` is
+        how many samples passed since the last solve (the warm start moves that far).
         """
         x = np.asarray(x, dtype=float).copy()
         if x.shape != (NX,):
@@ -293,10 +332,12 @@ class HovercraftNMPC:
         u_last = np.clip(self._u_prev, -self._u_max, self._u_max)
         z0 = np.concatenate((x, u_last))
         yref = self._yref(t, float(x[2]))
-        w0 = self._initial_guess(z0)
+        w0 = self._initial_guess(z0, shift)
         lbw, ubw = self._lbw.copy(), self._ubw.copy()
         lbw[self._iz[0]] = z0
         ubw[self._iz[0]] = z0
+        if self.settings.terminal_eps is not None:
+            self._terminal_box(lbw, ubw, yref[-1])
         g = self._gmap @ yref.ravel()
 
         t0 = time.perf_counter()
@@ -315,6 +356,17 @@ class HovercraftNMPC:
             0.5 * np.dot(self._hdiag, w * w) + np.dot(g, w) + np.sum(self._wy * yref * yref)
         )
         return u, {"solve_ms": solve_ms, "status": status, "iters": iters, "cost": cost}
+
+    def _terminal_box(self, lbw: np.ndarray, ubw: np.ndarray, y_end: np.ndarray) -> None:
+        """P_f = {||y_N - y_ref||_P <= eps} as the box inscribed in it, |e_i| <= eps /
+        sqrt(NY P_i): a simple bound keeps the QP in the banded OCP form (sufficient for
+        the ellipsoid; an axis with P_i = 0 is free)."""
+        p = np.array(self.settings.P)
+        half = np.where(p > 0.0, self.settings.terminal_eps / np.sqrt(NY * np.maximum(p, 1e-300)),
+                        np.inf)
+        rows = self._iz[self.settings.Np][:NY]
+        lbw[rows] = y_end - half
+        ubw[rows] = y_end + half
 
     def _solve_rti(
         self, w: np.ndarray, g: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
