@@ -12,31 +12,27 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
+from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
-from controllers.common.references import TrajectoryReference, reference
+from controllers.common.references import parse_reference
 from controllers.common.status import hovercraft_code
+from controllers.hovercraft.calibrate import load_calibration
+from controllers.hovercraft.event import APPLY, MODES, EventSettings, EventTriggeredNMPC
 from controllers.hovercraft.model import load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
 from hil.errors import HilError
 from hil.transports.mavlink.endpoint import ControllerEndpoint
 
+__all__ = ["STATE", "main", "parse_reference"]
+
 STATE = ("x", "y", "psi", "u", "v", "r")
 
 
-def parse_reference(text: str) -> TrajectoryReference:
-    """`case1` or `case1:A=3,w=0.2` -> a reference object."""
-    name, _, rest = text.partition(":")
-    params = {}
-    for item in filter(None, rest.split(",")):
-        key, _, value = item.partition("=")
-        params[key] = float(value)
-    return reference(name, **params)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Serve the MAVLink link until the plant ends the run; 2 (one line) on a bad argument."""
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="controllers.hovercraft", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--link", required=True, help="plant address, udp:HOST:PORT")
@@ -46,23 +42,87 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon", type=int, default=8, help="prediction horizon Np")
     ap.add_argument("--solver", choices=("rti", "ipopt"), default="rti")
     ap.add_argument("--idle-timeout", type=float, default=30.0)
-    args = ap.parse_args(argv)
+    ev = ap.add_argument_group("event-triggered NMPC (docs/hovercraft_etmpc.md); without "
+                               "--mode: today's DMPC and its telemetry")
+    ev.add_argument("--mode", choices=MODES, help="dmpc | etmpc | eanmpc")
+    ev.add_argument("--calibration", help="mu, L_p, eps: controllers.hovercraft.calibrate's "
+                    "JSON")
+    ev.add_argument("--sigma", type=float, default=EventSettings.sigma)
+    ev.add_argument("--np-min", type=int, help="EANMPC's lower horizon (default ceil(sigma))")
+    ev.add_argument("--np-max", type=int, default=EventSettings.Np_max)
+    ev.add_argument("--t-min", type=float, help="minimum inter-event time, s (default h)")
+    ev.add_argument("--apply", choices=APPLY, default="hold",
+                    help="between events: hold the input, or apply the stored plan")
+    ev.add_argument("--du-from-1", action="store_true",
+                    help="no rate penalty on the first move (Eq. 10 sums du from i = 1)")
+    ev.add_argument("--terminal-eps", action="store_true",
+                    help="hard terminal set ||y_N - y_ref||_P <= eps (eps: calibration)")
+    return ap
+
+
+def _event_controller(args: argparse.Namespace, settings: NmpcSettings,
+                      ref) -> EventTriggeredNMPC:
+    cal = (load_calibration(args.calibration) if args.calibration
+           else {"mu": 0.0, "L_p": 0.0, "eps": 0.0})
+    if args.terminal_eps:
+        if not cal["eps"] > 0.0:
+            raise ValueError("--terminal-eps needs a calibration file with eps > 0")
+        settings = replace(settings, terminal_eps=cal["eps"])
+    ev = EventSettings(mode=args.mode, sigma=args.sigma, mu=cal["mu"], L_p=cal["L_p"],
+                       eps=cal["eps"], t_min=args.t_min, Np_min=args.np_min,
+                       Np_max=args.np_max, apply=args.apply)
+    return EventTriggeredNMPC(settings, ev, load_params(), ref)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Serve the MAVLink link until the plant ends the run; 2 (one line) on a bad argument."""
+    args = _parser().parse_args(argv)
     try:
         ref = parse_reference(args.reference)
-        settings = NmpcSettings(h=args.period, Np=args.horizon, solver=args.solver)
-        nmpc = HovercraftNMPC(settings, load_params(), ref)
+        settings = NmpcSettings(h=args.period, Np=args.horizon, solver=args.solver,
+                                du_from_1=args.du_from_1)
+        if args.mode is None:
+            nmpc = HovercraftNMPC(settings, load_params(), ref)
+            step = _legacy_step(nmpc)
+        else:
+            step = _event_step(_event_controller(args, settings, ref))
         endpoint = ControllerEndpoint(args.link, args.binding, args.idle_timeout)
-    except (ValueError, HilError) as exc:
+    except (ValueError, OSError, HilError) as exc:
         print(f"controllers.hovercraft: {exc}", file=sys.stderr)
         return 2
+    return endpoint.serve(step)
 
+
+Step = Callable[[float, dict[str, float]], tuple[dict[str, float], dict]]
+
+
+def _legacy_step(nmpc: HovercraftNMPC) -> Step:
+    """Today's DMPC and telemetry (solve_ms, status, iters each sample): the shipped
+    scenarios' logs stay as they were."""
     def step(t: float, signals: dict[str, float]) -> tuple[dict[str, float], dict]:
         u, info = nmpc.make_step(t, np.array([signals[k] for k in STATE]))
         code = hovercraft_code(info["status"])  # NAMED_VALUE_FLOAT "status"
         telemetry = {"solve_ms": info["solve_ms"], "status": code, "iters": info["iters"]}
         return {"tau_u": float(u[0]), "tau_r": float(u[1])}, telemetry
+    return step
 
-    return endpoint.serve(step)
+
+def _event_step(ctrl: EventTriggeredNMPC) -> Step:
+    """Per sample: event, horizon, deviation, eta, step_ms (the whole step) and check_us
+    (the trigger check); per event only: solve_ms, status, iters (NAMED_VALUE_FLOAT names,
+    10 characters at most)."""
+    def step(t: float, signals: dict[str, float]) -> tuple[dict[str, float], dict]:
+        t0 = time.perf_counter()
+        u, info = ctrl.make_step(t, np.array([signals[k] for k in STATE]))
+        telemetry = {"event": float(info["event"]), "horizon": float(info["horizon"]),
+                     "deviation": info["deviation"], "eta": info["eta"],
+                     "check_us": info["check_us"]}
+        if info["event"]:
+            telemetry.update(solve_ms=info["solve_ms"], status=hovercraft_code(info["status"]),
+                             iters=info["iters"])
+        telemetry["step_ms"] = 1e3 * (time.perf_counter() - t0)
+        return {"tau_u": float(u[0]), "tau_r": float(u[1])}, telemetry
+    return step
 
 
 if __name__ == "__main__":
