@@ -12,6 +12,11 @@ import numpy as np
 from testbench.log import schemas as ls
 from testbench.log.reader import read_log
 
+# Telemetry the control block reads (the contract, docs/hovercraft_etmpc.md): per sample
+# `event` (0/1), `horizon`, `step_ms` (the controller's whole step); `solve_ms` only when it
+# solved. A controller that sends no `event` solved at every sample it sent `solve_ms` for.
+EVENT_TELEMETRY = ("event", "horizon", "step_ms", "solve_ms")
+
 
 def _pcts(values: list[float]) -> dict[str, float | None]:
     if not values:
@@ -33,6 +38,7 @@ class _Collected:
         self.sent: dict[str, int] = {}
         self.samples: set = set()
         self.events: dict[str, int] = {}  # event kind -> how many
+        self.per_sample: dict[str, dict[float, float]] = {n: {} for n in EVENT_TELEMETRY}
 
     def add(self, m) -> None:
         d = m.data
@@ -44,6 +50,8 @@ class _Collected:
         elif m.topic == ls.TOPIC_CONTROLLER_TELEMETRY:
             if d["name"] == "solve_ms":
                 self.solve_ms.append(d["value"])
+            if d["name"] in self.per_sample and d["value"] is not None:
+                self.per_sample[d["name"]].setdefault(d["sample_t"], d["value"])
             elif d["name"].startswith("ref_") and d["value"] is not None:
                 self.refs.setdefault(d["sample_t"], {})[d["name"][4:]] = d["value"]
         elif m.topic == ls.TOPIC_STEP_TIMING:
@@ -172,7 +180,31 @@ def _control(c: _Collected, limits: dict[str, tuple[float, float]]) -> dict:
                 saturated += 1
                 break
     return {"effort": effort, "saturation_fraction": saturated / len(c.inputs),
-            "commands": len(c.inputs)}
+            "commands": len(c.inputs), **_events(c)}
+
+
+def _stats3(values: list[float], keys: tuple[str, str, str]) -> dict[str, float | None]:
+    if not values:
+        return dict.fromkeys(keys)
+    a = np.asarray(values, dtype=float)
+    first = float(np.mean(a)) if keys[0] == "mean" else float(np.percentile(a, 50))
+    return {keys[0]: first, keys[1]: float(a.min()), keys[2]: float(a.max())}
+
+
+def _events(c: _Collected) -> dict:
+    """How often the controller solved (the event-triggered NMPC's `event` telemetry; every
+    `solve_ms` sample otherwise), what solving and stepping cost in total (the paper's "cost
+    time" is `solve_total_s`), the horizon it used and the time between events."""
+    ps = c.per_sample
+    flags = ps["event"] if ps["event"] else dict.fromkeys(ps["solve_ms"], 1.0)
+    times = sorted(t for t, v in flags.items() if v >= 0.5)
+    gaps = [round(b - a, 9) for a, b in zip(times, times[1:], strict=False)]
+    return {"events": len(times),
+            "event_ratio": len(times) / len(flags) if flags else None,
+            "solve_total_s": sum(ps["solve_ms"].values()) / 1e3 if ps["solve_ms"] else None,
+            "step_total_s": sum(ps["step_ms"].values()) / 1e3 if ps["step_ms"] else None,
+            "horizon": _stats3(list(ps["horizon"].values()), ("mean", "min", "max")),
+            "inter_event_s": _stats3(gaps, ("p50", "min", "max"))}
 
 
 def _timing(c: _Collected, period: float, clock: str, factor: float = 1.0) -> dict:
