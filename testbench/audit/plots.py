@@ -15,7 +15,8 @@ from matplotlib.figure import Figure
 
 from testbench.audit.core import Audit
 
-PLOTS = ("latency_hist.png", "jitter_hist.png", "timeseries.png", "link_loss.png")
+PLOTS = ("latency_hist.png", "jitter_hist.png", "timeseries.png", "link_loss.png",
+         "control_events.png")
 
 
 def _fig(rows: int = 1, height: float = 3.2) -> tuple[Figure, Any]:
@@ -50,12 +51,13 @@ def _empty(ax: Any, what: str) -> None:
 
 
 def write_plots(audit: Audit, out_dir: Path) -> list[Path]:
-    """Write the four PNGs into ``out_dir``; returns their paths."""
+    """Write the five PNGs into ``out_dir``; returns their paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
     s = audit.series
+    log = (audit.report.get("log") or {}).get("path")
     paths = []
-    for name, fn in zip(PLOTS, (_latency_hist, _jitter_hist, _timeseries, _link_loss),
-                        strict=True):
+    for name, fn in zip(PLOTS, (_latency_hist, _jitter_hist, _timeseries, _link_loss,
+                                lambda _: control_events(log)), strict=True):
         fig = fn(s)
         path = out_dir / name
         fig.savefig(path, dpi=100)
@@ -126,4 +128,25 @@ def _link_loss(s: dict[str, Any]) -> Figure:
         _shade(ax, s)
         ax.set(title=f"{topic}: detected from seq and CRC", ylabel="cumulative frames")
     axes[-1].set_xlabel("simulation time, s")
+    return fig
+
+
+def control_events(log: str | Path | None) -> Figure:
+    """Horizon against t and the time between events against t (the hovercraft paper's
+    Figs. 9-10), from the controller's event telemetry (testbench.results.metrics)."""
+    from testbench.results.metrics import event_series
+
+    fig, (a1, a2) = _fig(2, 2.6)
+    ev = event_series(Path(log)) if log else {}
+    if ev and ev["horizon"].size:
+        a1.step(ev["horizon_t"], ev["horizon"], where="post")
+    else:
+        _empty(a1, "horizon telemetry")
+    a1.set(title="prediction horizon and time between solves", ylabel="horizon Np")
+    if ev and ev["inter_event_s"].size:
+        a2.plot(ev["event_t"], ev["inter_event_s"], ".", ms=3)
+        a2.set_ylim(bottom=0.0)
+    else:
+        _empty(a2, "events")
+    a2.set(ylabel="inter-event time, s", xlabel="simulation time, s")
     return fig

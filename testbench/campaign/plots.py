@@ -183,3 +183,24 @@ def _lines(groups: dict[str, list[dict]], name: str, key: str, order: dict[str, 
             xs = sorted(by)
             out[other] = (xs, [float(np.mean(by[x])) for x in xs])
     return out
+
+
+def events_figure(run_dir: Path) -> bytes | None:
+    """Horizon and inter-event time against t (the hovercraft paper's Figs. 9-10); None
+    when the case's controller reported neither (most controllers)."""
+    from testbench.results.metrics import event_series
+
+    log = run_dir / "log.mcap"
+    if not log.exists():
+        return None
+    ev = event_series(log)
+    if not ev["horizon"].size:
+        return None
+    fig, ax = _fig(2, 1, 11, 4.5)
+    ax[0][0].step(ev["horizon_t"], ev["horizon"], where="post")
+    ax[0][0].set(ylabel="horizon Np", title="prediction horizon and time between solves")
+    if ev["inter_event_s"].size:
+        ax[1][0].plot(ev["event_t"], ev["inter_event_s"], ".", ms=3)
+        ax[1][0].set_ylim(bottom=0.0)
+    ax[1][0].set(ylabel="inter-event time, s", xlabel="simulation time, s")
+    return _png(fig)

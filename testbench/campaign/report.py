@@ -226,7 +226,7 @@ def _pivot(cases: list[dict], rows_axis: dict, cols_axis: dict, key: str) -> str
 
 def _case_page(arg: tuple[str, dict]) -> str:
     """One case's self-contained page (runs in a pool worker for large campaigns)."""
-    from testbench.campaign.plots import case_figure
+    from testbench.campaign.plots import case_figure, events_figure
 
     run_dir, case = Path(arg[0]), arg[1]
     try:
@@ -238,6 +238,10 @@ def _case_page(arg: tuple[str, dict]) -> str:
         why = "no log"
     except Exception as exc:  # one damaged case must not stop the report
         png, why = None, f"{type(exc).__name__}: {exc}"
+    try:
+        events_png = events_figure(run_dir)
+    except Exception:  # noqa: BLE001 - the events plot is optional, as the case figure
+        events_png = None
     axes = "".join(f"<tr><td class=l>{_e(k)}</td><td>{_fmt(v)}</td></tr>"
                    for k, v in case.get("axes", {}).items())
     m = case.get("metrics") or {}
@@ -252,7 +256,7 @@ def _case_page(arg: tuple[str, dict]) -> str:
             f"<pre class=reasons>{_e(reasons)}</pre>"
             f"<table><tr><th class=l>axis</th><th>value</th></tr>{axes}</table>"
             f"<table><tr><th class=l>metric</th><th>value</th></tr>{metrics}</table>"
-            + _img(png, why) +
+            + _img(png, why) + (_img(events_png, "events") if events_png else "") +
             f"<h2>Files</h2><p>scenario.toml, result.json, log.mcap, controller.log in "
             f"{_e(run_dir)}</p><details><summary>result.json</summary><pre>"
             f"{_e(json.dumps(result, indent=1)[:20000])}</pre></details>")

@@ -247,3 +247,18 @@ def _timing(c: _Collected, period: float, clock: str, factor: float = 1.0) -> di
         "step_lateness_ms": _pcts(late),
         "frames": {**total, **frames},
     }
+
+
+def event_series(log_path: Path) -> dict[str, np.ndarray]:
+    """The horizon at each sample and the time since the previous event at each event (the
+    hovercraft paper's Figs. 9-10), from the `event`/`horizon` telemetry (every `solve_ms`
+    sample an event without it); empty arrays when the log has neither."""
+    c = _Collected()
+    for m in read_log(log_path, (ls.TOPIC_CONTROLLER_TELEMETRY,)):
+        c.add(m)
+    ps = c.per_sample
+    flags = ps["event"] if ps["event"] else dict.fromkeys(ps["solve_ms"], 1.0)
+    times = np.array(sorted(t for t, v in flags.items() if v >= 0.5))
+    th = sorted(ps["horizon"].items())
+    return {"horizon_t": np.array([t for t, _ in th]), "horizon": np.array([h for _, h in th]),
+            "event_t": times[1:], "inter_event_s": np.diff(times) if times.size else times}
