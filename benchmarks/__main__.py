@@ -29,6 +29,7 @@ from benchmarks import (
     bench_audit,
     bench_campaign,
     bench_can,
+    bench_etmpc,
     bench_fmu,
     bench_impair,
     bench_loop,
@@ -45,6 +46,7 @@ NMPC_MIN_RATIO = 5.0
 SIZES: dict[str, tuple[dict, dict]] = {
     "fmu_step": ({"n_steps": 20000}, {"n_steps": 2000}),
     "nmpc": ({"n_samples": 600, "include_jit": True}, {"n_samples": 60, "include_jit": False}),
+    "etmpc": ({"duration": 100.0}, {"duration": 10.0}),
     "mavlink_rtt": ({"n_round_trips": 2000, "n_codec": 20000},
                     {"n_round_trips": 200, "n_codec": 2000}),
     "can_rtt": ({"n_round_trips": 2000}, {"n_round_trips": 200}),
@@ -100,7 +102,8 @@ def rov_nmpc(n_samples: int, n_ipopt: int) -> dict:
 
 
 SECTIONS: dict[str, Callable[..., dict]] = {
-    "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt, "can_rtt": bench_can.run,
+    "fmu_step": fmu_step, "nmpc": nmpc, "etmpc": bench_etmpc.run, "mavlink_rtt": mavlink_rtt,
+    "can_rtt": bench_can.run,
     "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1, "audit": audit,
     "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,
     "soak": bench_soak.run,
