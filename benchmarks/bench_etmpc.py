@@ -6,8 +6,11 @@ scenarios/etmpc/case1_*.toml) from the same initial state (the paper's X(0), the
 moved by up to +-0.05 m from ``seed``), with the trigger calibration shipped for that plant
 (scenarios/etmpc/calib_case1_ourwave.json). Timed per sample: the controller's whole step
 (CPU time of this process, ``time.process_time``, and wall time), the solve of each event
-(``solve_ms``, linearisation + QP) and the trigger check (``check_us``). The plant's own
-integration is outside every timer. Ratios are to the DMPC of the same invocation.
+(``solve_ms``, linearisation + QP, wall) and the trigger check (``check_us``, wall). The
+plant's own integration is outside every timer. Ratios are to the DMPC of the same
+invocation. The targets judge the wall numbers; on a shared, loaded machine their p99 is
+preemption, which the CPU-time columns (``event_step_cpu_ms_*``, a whole event step:
+solve, rollout and bookkeeping) show apart.
 
 Targets (issue 11): EANMPC's per-event solve p99 <= 1 ms at Np_max = 16; the trigger check
 <= 20 us per sample.
@@ -56,19 +59,22 @@ def run_mode(name: str, duration: float = 100.0, seed: int = 0) -> dict:
     x[:2] += np.random.default_rng(seed).uniform(-0.05, 0.05, size=2)
     n = round(duration / 0.1)
     solve, check, cpu, wall, hold_us, horizons = [], [], 0.0, 0.0, [], []
+    event_cpu_ms, hold_cpu_us = [], []
     xs = [x]
     for k in range(n):
         c0, w0 = time.process_time(), time.perf_counter()
         u, info = ctrl.make_step(0.1 * k, x)
-        dw = time.perf_counter() - w0
-        cpu += time.process_time() - c0
+        dw, dc = time.perf_counter() - w0, time.process_time() - c0
+        cpu += dc
         wall += dw
         check.append(info["check_us"])
         horizons.append(info["horizon"])
         if info["event"]:
             solve.append(info["solve_ms"])
+            event_cpu_ms.append(1e3 * dc)
         else:
             hold_us.append(1e6 * dw)
+            hold_cpu_us.append(1e6 * dc)
         x = np.asarray(plant(x, u, 0.1 * k)).ravel()
         xs.append(x)
     e = np.array(xs)[:, :3] - ref.at(0.1 * np.arange(n + 1))
@@ -78,6 +84,9 @@ def run_mode(name: str, duration: float = 100.0, seed: int = 0) -> dict:
             "solve_total_s": sum(solve) / 1e3, "step_cpu_total_s": cpu,
             "step_wall_total_s": wall, "check_us_p50": _pct(check, 50),
             "check_us_p99": _pct(check, 99), "held_step_us_p99": _pct(hold_us, 99),
+            "event_step_cpu_ms_p50": _pct(event_cpu_ms, 50),
+            "event_step_cpu_ms_p99": _pct(event_cpu_ms, 99),
+            "held_step_cpu_us_p99": _pct(hold_cpu_us, 99),
             "horizon_mean": float(np.mean(horizons)),
             "mse": dict(zip(("x", "y", "psi"), map(float, np.mean(e * e, axis=0)),
                             strict=True))}
