@@ -63,16 +63,15 @@ METRICS: tuple[Metric, ...] = (
     Metric("overrun_ratio", "timing.overrun_ratio", "overrun ratio", "max_overrun_ratio", "max"),
     Metric("saturation_fraction", "control.saturation_fraction", "saturation",
            "max_saturation_fraction", "max"),
-    # how often an event-triggered controller solved, and what solving cost in total (the
-    # hovercraft paper's Tables 3-4: triggers and "cost time"); metrics.py's _events
+    # how often the controller solved, and what solving cost in total (the hovercraft
+    # paper's Tables 3-4: triggers and "cost time"), from any controller's solve_ms;
+    # metrics.py's _events. control.step_total_s, .horizon and .inter_event_s are in
+    # result.json only: not every controller reports them, and every row here is a number
+    # in every run
     Metric("events", "control.events", "events", report=False),
     Metric("event_ratio", "control.event_ratio", "event ratio", "max_event_ratio", "max"),
     Metric("solve_total_s", "control.solve_total_s", "solve total s", "max_solve_total_s",
            "max"),
-    Metric("step_total_s", "control.step_total_s", "step total s", report=False),
-    Metric("horizon_mean", "control.horizon.mean", "mean horizon", report=False),
-    Metric("inter_event_p50_s", "control.inter_event_s.p50", "inter-event p50 s",
-           report=False),
     Metric("frames_dropped", "timing.frames.dropped", "frames dropped", report=False),
     Metric("realtime_factor", "realtime_factor", "realtime factor", "min_realtime_factor",
            "min"),
