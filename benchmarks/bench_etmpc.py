@@ -8,9 +8,10 @@ moved by up to +-0.05 m from ``seed``), with the trigger calibration shipped for
 (CPU time of this process, ``time.process_time``, and wall time), the solve of each event
 (``solve_ms``, linearisation + QP, wall) and the trigger check (``check_us``, wall). The
 plant's own integration is outside every timer. Ratios are to the DMPC of the same
-invocation. The targets judge the wall numbers; on a shared, loaded machine their p99 is
-preemption, which the CPU-time columns (``event_step_cpu_ms_*``, a whole event step:
-solve, rollout and bookkeeping) show apart.
+invocation. Each target is judged twice: on wall time (``solve_ms``, ``check_us``) and on
+this thread's CPU time (``solve_cpu_ms``, ``check_cpu_us``, ``time.thread_time``): on a
+shared, loaded machine a wall p99 is the scheduler's time slice, which the CPU numbers leave
+out. ``event_step_cpu_ms_*`` is a whole event step (solve, rollout, horizon choice).
 
 Targets (issue 11): EANMPC's per-event solve p99 <= 1 ms at Np_max = 16; the trigger check
 <= 20 us per sample.
@@ -59,7 +60,7 @@ def run_mode(name: str, duration: float = 100.0, seed: int = 0) -> dict:
     x[:2] += np.random.default_rng(seed).uniform(-0.05, 0.05, size=2)
     n = round(duration / 0.1)
     solve, check, cpu, wall, hold_us, horizons = [], [], 0.0, 0.0, [], []
-    event_cpu_ms, hold_cpu_us = [], []
+    event_cpu_ms, hold_cpu_us, solve_cpu, check_cpu = [], [], [], []
     xs = [x]
     for k in range(n):
         c0, w0 = time.process_time(), time.perf_counter()
@@ -68,9 +69,11 @@ def run_mode(name: str, duration: float = 100.0, seed: int = 0) -> dict:
         cpu += dc
         wall += dw
         check.append(info["check_us"])
+        check_cpu.append(info["check_cpu_us"])
         horizons.append(info["horizon"])
         if info["event"]:
             solve.append(info["solve_ms"])
+            solve_cpu.append(info["solve_cpu_ms"])
             event_cpu_ms.append(1e3 * dc)
         else:
             hold_us.append(1e6 * dw)
@@ -84,6 +87,8 @@ def run_mode(name: str, duration: float = 100.0, seed: int = 0) -> dict:
             "solve_total_s": sum(solve) / 1e3, "step_cpu_total_s": cpu,
             "step_wall_total_s": wall, "check_us_p50": _pct(check, 50),
             "check_us_p99": _pct(check, 99), "held_step_us_p99": _pct(hold_us, 99),
+            "solve_cpu_ms_p50": _pct(solve_cpu, 50), "solve_cpu_ms_p99": _pct(solve_cpu, 99),
+            "check_cpu_us_p50": _pct(check_cpu, 50), "check_cpu_us_p99": _pct(check_cpu, 99),
             "event_step_cpu_ms_p50": _pct(event_cpu_ms, 50),
             "event_step_cpu_ms_p99": _pct(event_cpu_ms, 99),
             "held_step_cpu_us_p99": _pct(hold_cpu_us, 99),
@@ -103,14 +108,14 @@ def run(duration: float = 100.0, seed: int = 0) -> dict:
         m["solve_total_over_dmpc"] = m["solve_total_s"] / base["solve_total_s"]
         m["cpu_total_over_dmpc"] = m["step_cpu_total_s"] / base["step_cpu_total_s"]
         m["events_over_dmpc"] = m["events"] / base["events"]
-    p99 = out["eanmpc"]["solve_ms_p99"]
-    check = max(out[n]["check_us_p99"] for n in ("etmpc", "eanmpc"))
-    out["targets"] = {
-        "eanmpc_np16_solve_p99_ms": {"value": p99, "target": SOLVE_P99_MS,
-                                     "met": bool(p99 <= SOLVE_P99_MS)},
-        "trigger_check_us_p99": {"value": check, "target": CHECK_US,
-                                 "met": bool(check <= CHECK_US)},
-    }
+    ea, ev = out["eanmpc"], ("etmpc", "eanmpc")
+    values = {"eanmpc_np16_solve_p99_ms": (ea["solve_ms_p99"], SOLVE_P99_MS),
+              "eanmpc_np16_solve_cpu_p99_ms": (ea["solve_cpu_ms_p99"], SOLVE_P99_MS),
+              "trigger_check_us_p99": (max(out[n]["check_us_p99"] for n in ev), CHECK_US),
+              "trigger_check_cpu_us_p99": (max(out[n]["check_cpu_us_p99"] for n in ev),
+                                           CHECK_US)}
+    out["targets"] = {k: {"value": v, "target": goal, "met": bool(v <= goal)}
+                      for k, (v, goal) in values.items()}
     return out
 
 

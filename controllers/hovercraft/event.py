@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -51,11 +52,15 @@ def threshold(sigma: float, mu: float, lipschitz: float, iota: float) -> float:
     return sigma * mu * math.exp(lipschitz * iota * (sigma - 1.0))
 
 
-def output_deviation(y: np.ndarray, y_pred: np.ndarray) -> float:
-    """||y - y_pred|| over (x, y, psi), the heading difference wrapped to (-pi, pi]."""
-    e = np.asarray(y, float)[:NY] - np.asarray(y_pred, float)[:NY]
-    e[2] = wrap_angle(float(e[2]))
-    return float(math.sqrt(float(e @ e)))
+def output_deviation(y: Sequence[float], y_pred: Sequence[float]) -> float:
+    """||y - y_pred|| over (x, y, psi), the heading difference wrapped to (-pi, pi].
+
+    Plain floats, no numpy: this runs every sample, and three numbers do not pay for
+    array temporaries (about 1 us instead of 4)."""
+    dx = float(y[0]) - float(y_pred[0])
+    dy = float(y[1]) - float(y_pred[1])
+    dpsi = wrap_angle(float(y[2]) - float(y_pred[2]))
+    return math.sqrt(dx * dx + dy * dy + dpsi * dpsi)
 
 
 def triggered(deviation: float, eta: float, steps: int, plan_len: int,
@@ -144,7 +149,7 @@ class EventTriggeredNMPC:
                     threshold(ev.sigma, ev.mu, ev.L_p, ev.iota if ev.iota is not None
                               else self.h))
         self._t_min = ev.t_min if ev.t_min is not None else self.h
-        self._pred: np.ndarray | None = None  # predicted states after the last event
+        self._pred: list[list[float]] | None = None  # predicted (x, y, psi), m = 1 .. Np
         self._inputs: np.ndarray | None = None  # the inputs applied after it, one per sample
         self._steps = 0  # samples since the last event
         self._psi: float | None = None
@@ -161,7 +166,7 @@ class EventTriggeredNMPC:
     def make_step(self, t: float, x: np.ndarray) -> tuple[np.ndarray, dict]:
         """One sample: trigger check, then either the stored input or a new solve."""
         x = self._continuous(x)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         if self._pred is None or self._inputs is None:
             deviation, fire = 0.0, True
         else:
@@ -170,7 +175,8 @@ class EventTriggeredNMPC:
             fire = self.ev.mode == "dmpc" or triggered(
                 deviation, self.eta, m, len(self._pred), self.h, self._t_min)
         check_us = 1e6 * (time.perf_counter() - t0)
-        info: dict = {"deviation": deviation, "eta": self.eta, "check_us": check_us}
+        info: dict = {"deviation": deviation, "eta": self.eta, "check_us": check_us,
+                      "check_cpu_us": 1e6 * (time.thread_time() - c0)}
         if not fire:
             assert self._inputs is not None
             self._steps += 1
@@ -179,7 +185,8 @@ class EventTriggeredNMPC:
             return self._inputs[idx].copy(), info
         u, solved = self._solve(t, x)
         info.update(event=True, horizon=solved["horizon"], solve_ms=solved["solve_ms"],
-                    status=solved["status"], iters=solved["iters"], cost=solved["cost"])
+                    status=solved["status"], iters=solved["iters"], cost=solved["cost"],
+                    solve_cpu_ms=solved["solve_cpu_ms"])
         return u, info
 
     def _solve(self, t: float, x: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -196,7 +203,8 @@ class EventTriggeredNMPC:
         plan = nmpc.plan_inputs()
         assert plan is not None
         plan[0] = u  # the clipped first move, as applied
-        self._pred = nmpc.rollout(x, plan)  # p_d(k_j + m | k_j) of Eq. 18: the plan's path
+        # p_d(k_j + m | k_j) of Eq. 18: the plan's path (floats: the check runs every sample)
+        self._pred = nmpc.rollout(x, plan)[:, :NY].tolist()
         self._inputs = plan if self.ev.apply == "sequence" else np.repeat(u[None, :],
                                                                           len(plan), axis=0)
         used, steps = self.horizon, self._steps

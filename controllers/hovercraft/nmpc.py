@@ -340,12 +340,13 @@ class HovercraftNMPC:
             self._terminal_box(lbw, ubw, yref[-1])
         g = self._gmap @ yref.ravel()
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         if self.settings.solver == "rti":
             w, status, iters = self._solve_rti(w0, g, lbw, ubw)
         else:
             w, status, iters = self._solve_ipopt(w0, yref, lbw, ubw)
         solve_ms = 1e3 * (time.perf_counter() - t0)
+        solve_cpu_ms = 1e3 * (time.thread_time() - c0)  # the same, without preemption
 
         self._w = w
         du0 = np.clip(w[self._idu[0]], -self._du_max, self._du_max)
@@ -355,7 +356,8 @@ class HovercraftNMPC:
         cost = float(
             0.5 * np.dot(self._hdiag, w * w) + np.dot(g, w) + np.sum(self._wy * yref * yref)
         )
-        return u, {"solve_ms": solve_ms, "status": status, "iters": iters, "cost": cost}
+        return u, {"solve_ms": solve_ms, "solve_cpu_ms": solve_cpu_ms, "status": status,
+                   "iters": iters, "cost": cost}
 
     def _terminal_box(self, lbw: np.ndarray, ubw: np.ndarray, y_end: np.ndarray) -> None:
         """P_f = {||y_N - y_ref||_P <= eps} as the box inscribed in it, |e_i| <= eps /

@@ -16,5 +16,6 @@ def test_etmpc_section_reports_every_mode_and_the_targets():
         m = res[name]
         assert m["solve_ms_p50"] <= m["solve_ms_p99"]
         assert m["step_wall_total_s"] >= m["solve_total_s"] > 0
-    assert set(res["targets"]) == {"eanmpc_np16_solve_p99_ms", "trigger_check_us_p99"}
+    assert set(res["targets"]) == {"eanmpc_np16_solve_p99_ms", "eanmpc_np16_solve_cpu_p99_ms",
+                                   "trigger_check_us_p99", "trigger_check_cpu_us_p99"}
     assert all(set(t) == {"value", "target", "met"} for t in res["targets"].values())

@@ -114,7 +114,8 @@ def test_info_fields(params: dict[str, float]) -> None:
     ctrl = HovercraftNMPC(NmpcSettings(), params, reference("case2"))
     u, info = ctrl.make_step(0.0, np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]))
     assert u.shape == (2,)
-    assert set(info) == {"solve_ms", "status", "iters", "cost"}
+    assert set(info) == {"solve_ms", "solve_cpu_ms", "status", "iters", "cost"}
+    assert 0.0 <= info["solve_cpu_ms"]
     assert info["status"] == "success" and info["iters"] >= 1 and info["cost"] > 0.0
     assert ctrl.prediction is not None and ctrl.prediction.shape == (9, 6)
     with pytest.raises(ValueError, match="shape"):
