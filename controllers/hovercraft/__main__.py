@@ -6,6 +6,8 @@
 The testbench starts it with --link, --binding and --period; started by hand against a
 waiting testbench (`hilbench run ... --external`) it is the external controller of HIL.
 `python -m controllers.hovercraft_nmpc` is the old name of this entry point and still works.
+`--mode dmpc|etmpc|eanmpc` selects the paper's event-triggered variants
+(docs/hovercraft_etmpc.md); without it the controller and its telemetry are today's DMPC.
 """
 
 from __future__ import annotations
