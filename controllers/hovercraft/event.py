@@ -24,8 +24,9 @@ Line numbers (Lnn) are of the paper's text in shared/seeds/000_7f4acf27ae2d1283.
   [Np_min, Np_max] (L89: sigma <= Np, so Np_min defaults to ceil(sigma)), and kept from
   pulling the terminal time earlier than the last one (Eq. 22's left half, L98:
   k_j + N_j < k_{j+1} + N_{j+1}; the next event's time is not known when the horizon is
-  chosen, so the gap that just passed stands in for it). Eq. 22's right half (the horizon never grows) is not
-  applied: it contradicts L136, and with it the horizon could only shrink to Np_min.
+  chosen, so the gap that just passed stands in for it). Eq. 22's right half (the horizon
+  never grows) is not applied: it contradicts L136, and with it the horizon could only
+  shrink to Np_min.
   Eq. (20) read literally sees only errors already measured (m up to the event), so it
   gives at most the inter-event count and collapses to sigma; it is not used.
 * ``mode="dmpc"`` solves at every sample (every sample an event) and reports the same
