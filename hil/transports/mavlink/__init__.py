@@ -1,11 +1,15 @@
-"""MAVLink 2 over UDP: ODOMETRY out, HIL_ACTUATOR_CONTROLS and NAMED_VALUE_FLOAT in.
+"""MAVLink 2 over UDP: the state messages out, a command message and telemetry in, as the
+binding's `[mavlink]` section says (default: ODOMETRY out, HIL_ACTUATOR_CONTROLS in).
 
 Codec (`codec`), datagram link and addresses (`udp`), plant side (`plant_port`), controller
-side (`endpoint`), the binding's actuator channels (here) and the audit's detector (`audit`).
+side (`endpoint`), message content and the binding section (`messages/`) and the audit's
+detector (`audit`).
 """
 
 from __future__ import annotations
 
+import functools
+import json
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -17,14 +21,14 @@ if TYPE_CHECKING:
     from hil.binding_types import Binding, Signal
     from hil.transports.base import Detector, PlantContext, PlantSide
 
-CHANNELS = 16  # HIL_ACTUATOR_CONTROLS.controls
+MESSAGES_ATTACHMENT = "mavlink_messages.json"
 
 
 class MavlinkTransport:
     name = "mavlink"
     link_name = "mav0"
     address_help = "'udp:HOST:PORT' (port 0 picks a free one)"
-    binding_keys: frozenset[str] = frozenset()
+    binding_keys: frozenset[str] = frozenset({"mavlink"})
 
     def check_address(self, text: str) -> None:
         from hil.transports.mavlink.udp import Address
@@ -32,22 +36,19 @@ class MavlinkTransport:
         Address.parse(text)
 
     def load_binding_section(self, path: Path, doc: dict, actuators: dict[str, Signal],
-                             problems: list[Problem]) -> None:
-        """Every actuator needs its own index into HIL_ACTUATOR_CONTROLS.controls."""
-        file = str(path)
-        seen: dict[int, str] = {}
-        for sig in actuators.values():
-            key = f"signals.actuators.{sig.name}.channel"
-            if not 0 <= sig.channel < CHANNELS:
-                raw = doc.get("signals", {}).get("actuators", {}).get(sig.name, {})
-                problems.append(Problem(file, key, raw.get("channel"), "an integer 0..15 "
-                                        "(index into HIL_ACTUATOR_CONTROLS.controls)"))
-            elif sig.channel in seen:
-                problems.append(Problem(file, key, sig.channel,
-                                        f"a channel not already used by '{seen[sig.channel]}'"))
-            else:
-                seen[sig.channel] = sig.name
-        return None
+                             problems: list[Problem]) -> Any:
+        """The `[mavlink]` table: which messages carry which signal (`messages.section`)."""
+        from hil.transports.mavlink.messages.section import load_section
+
+        state = (doc.get("signals") or {}).get("state") or {}
+        names = [n for n, v in state.items() if isinstance(v, dict)] \
+            if isinstance(state, dict) else []
+        return load_section(path, doc, names, actuators, problems)
+
+    def carriers(self, binding: Binding) -> dict[str, str]:
+        """Where each bound signal travels ("group.signal" -> message and field), for
+        `hilbench inspect BINDING` and the run's result."""
+        return dict(_messages(binding).carried_by)
 
     @contextmanager
     def open_plant(self, ctx: PlantContext) -> Iterator[PlantSide]:
@@ -59,20 +60,36 @@ class MavlinkTransport:
         udp = UdpLink.listen(Address.parse(text))
         link = ctx.make_link(udp, False)
         try:
-            yield PlantSide(link, MavlinkPlantPort(link, ctx.binding), str(udp.local_address))
+            side = PlantSide(link, MavlinkPlantPort(link, ctx.binding), str(udp.local_address))
+            side.stats["messages"] = _messages(ctx.binding).summary()
+            yield side
         finally:
             link.close()
 
     def attachments(self, binding: Binding) -> Iterator[tuple[str, bytes, str]]:
-        return iter(())
+        """The message map, so the audit knows which message marks a sample."""
+        text = json.dumps(_messages(binding).summary(), indent=1).encode()
+        return iter(((MESSAGES_ATTACHMENT, text, "application/json"),))
 
     def detector(self, attachments: dict[str, bytes]) -> Callable[[], Detector]:
         from hil.transports.mavlink.audit import MavlinkDetector
 
-        return MavlinkDetector
+        try:
+            marker = json.loads(attachments[MESSAGES_ATTACHMENT])["sample"]
+        except (KeyError, ValueError, TypeError):
+            marker = "ODOMETRY"  # a log written before the message map was attached
+        return functools.partial(MavlinkDetector, str(marker))
 
     def __repr__(self) -> str:
         return f"<transport {self.name}>"
+
+
+def _messages(binding: Binding):
+    """The binding's message map (the default one for a binding made in code)."""
+    from hil.transports.mavlink.messages.section import MessageMap
+
+    mm = binding.transport_binding
+    return mm if isinstance(mm, MessageMap) else MessageMap()
 
 
 TRANSPORT: Any = MavlinkTransport()

@@ -27,7 +27,8 @@ _UNPROVEN = (mav.MAVLink_bad_data, mav.MAVLink_unknown)
 class MavlinkDetector:
     """What a MAVLink receiver of one link direction can tell from the bytes it got."""
 
-    def __init__(self) -> None:
+    def __init__(self, marker: str = "ODOMETRY") -> None:
+        self.marker = marker  # the message that marks a sample (the binding's message map)
         self.mav = mav.MAVLink(None)
         self.mav.robust_parsing = True
         self.streams: dict[tuple[int, int], SeqStream] = {}
@@ -35,7 +36,8 @@ class MavlinkDetector:
         self.received = self.corrupted = 0
 
     def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
-        """One delivered datagram; returns the sample time of an intact ODOMETRY in it."""
+        """One delivered datagram; returns the sample time of an intact sample marker in it
+        (its own stamp: `time_usec`, or `time_boot_ms`)."""
         self.received += 1
         p = self.mav
         try:
@@ -59,8 +61,9 @@ class MavlinkDetector:
                 st = self.streams[key] = SeqStream()
             st.see(m.get_seq(), t, self.events)
         for m in good:
-            if m.get_type() == "ODOMETRY":
-                return m.time_usec * 1e-6
+            if m.get_type() == self.marker:
+                usec = getattr(m, "time_usec", None)
+                return usec * 1e-6 if usec is not None else m.time_boot_ms * 1e-3
         return None
 
     def report(self) -> dict[str, Any]:

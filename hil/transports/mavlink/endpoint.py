@@ -1,9 +1,11 @@
 """The controller side of the MAVLink link: what a controller process needs and nothing more.
 
 The serve loop is `hil.endpoint.ControllerEndpoint`'s; this class says it in MAVLink: BOOT
-and ACTIVE are HEARTBEATs, a sample is an ODOMETRY (its `time_usec`), the answer is
-NAMED_VALUE_FLOAT telemetry then one HIL_ACTUATOR_CONTROLS carrying the sample's time, and
-the plant ends the run with a HEARTBEAT whose system status is POWEROFF.
+and ACTIVE are HEARTBEATs, a sample is the binding's state messages completed by the one that
+marks it (default ODOMETRY, its `time_usec`), handed to the controller as every bound state
+signal by binding name; the answer is NAMED_VALUE_FLOAT telemetry, the carrier, then the one
+command message carrying the sample's time (default HIL_ACTUATOR_CONTROLS); the plant ends
+the run with a HEARTBEAT whose system status is POWEROFF (`messages.controller`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from hil.endpoint import ControllerEndpoint as _Base
 from hil.endpoint import StepFn
 from hil.link import Frame
 from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.messages.controller import ControllerMessages
+from hil.transports.mavlink.messages.section import MessageMap
 from hil.transports.mavlink.udp import Address, UdpLink
 
 __all__ = ["ControllerEndpoint", "Sample", "StepFn"]
@@ -30,6 +34,10 @@ class Sample:
 class ControllerEndpoint(_Base):
     def __init__(self, link: str, binding: str | Path, idle_timeout: float = 30.0) -> None:
         self.binding = load_binding(binding)
+        mm = self.binding.transport_binding
+        self.messages = ControllerMessages(mm if isinstance(mm, MessageMap) else MessageMap(),
+                                           self.binding.actuators)
+        self._kinds = self.messages.kinds
         self.codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.CONTROLLER_COMPONENT)
         super().__init__(UdpLink.connect(Address.parse(link)), idle_timeout)
 
@@ -37,8 +45,10 @@ class ControllerEndpoint(_Base):
         newest = None
         for msg in self.codec.decode(frame):
             kind = msg.get_type()
-            if kind == "ODOMETRY":
-                newest = Sample(*mc.state_from_odometry(msg))
+            if kind in self._kinds:
+                got = self.messages.on_message(msg)
+                if got is not None:
+                    newest = Sample(*got)
             elif kind == "HEARTBEAT" and msg.system_status == mc.mav.MAV_STATE_POWEROFF:
                 self._plant_poweroff()
         return newest
@@ -52,12 +62,9 @@ class ControllerEndpoint(_Base):
 
     def _send_answer(self, sample: Sample, command: dict[str, float],
                      telemetry: dict[str, float]) -> None:
-        """Telemetry, then the one command for this sample (physical units, by signal name,
-        normalised into the binding's channels)."""
+        """Telemetry, then the carrier and the one command message for this sample (physical
+        units, by signal name, into the binding's fields)."""
         for name, value in telemetry.items():
             self.link.send(self.codec.encode(mc.named_value(sample.t, name, value)))
-        controls = [0.0] * 16
-        for name, value in command.items():
-            sig = self.binding.actuators[name]
-            controls[sig.channel] = sig.to_normalised(value)
-        self.link.send(self.codec.encode(mc.actuator_controls(sample.t, controls)))
+        for msg in self.messages.answer(sample.t, command):
+            self.link.send(self.codec.encode(msg))

@@ -16,16 +16,23 @@ from hil.link import Frame
 from hil.plant_port import Command, Handler, Telemetry
 from hil.sample_time import same_sample
 from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.messages.plant import PlantMessages
+from hil.transports.mavlink.messages.section import MessageMap
+
+_DEFAULT_ROLES = PlantMessages(MessageMap(), {})
 
 
-def describe(msg) -> dict:
-    """What the log records of a message, and what the loop matches answers by."""
+def describe(msg, roles: PlantMessages | None = None) -> dict:
+    """What the log records of a message, and what the loop matches answers by: the binding's
+    message map (`roles`; default ODOMETRY and HIL_ACTUATOR_CONTROLS) says which message
+    marks a sample and which answers one."""
+    roles = roles or _DEFAULT_ROLES
     meta = {"msg_type": msg.get_type(), "msg_id": msg.get_msgId(), "seq": msg.get_seq(),
             "fields": mc.log_fields(msg)}
-    if meta["msg_type"] == "ODOMETRY":
-        meta["sample_t"], meta["is_sample"] = msg.time_usec * 1e-6, True
-    elif meta["msg_type"] == "HIL_ACTUATOR_CONTROLS":
-        meta["answers"] = msg.time_usec * 1e-6
+    if roles.marks_sample(meta["msg_type"]):
+        meta["sample_t"], meta["is_sample"] = roles.exact(msg), True
+    elif roles.is_command(meta["msg_type"]):
+        meta["answers"] = roles.exact(msg)
     return meta
 
 
@@ -35,7 +42,9 @@ class MavlinkPlantPort:
         self.binding = binding
         self.codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
         self._peek = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
-        self._actuators = list(binding.actuators.values())
+        mm = binding.transport_binding
+        self.messages = PlantMessages(mm if isinstance(mm, MessageMap) else MessageMap(),
+                                      binding.actuators)
         self.controller_seen = False
 
     @property
@@ -45,11 +54,13 @@ class MavlinkPlantPort:
 
     def _send(self, msg, t: float) -> None:
         frame = self.codec.encode(msg)
-        self.link.send(frame, describe(msg), t)
+        self.link.send(frame, describe(msg, self.messages), t)
 
     def send_sample(self, t: float, state: dict[str, float]) -> None:
-        """ODOMETRY for the sample at simulation time t."""
-        self._send(mc.odometry(t, state), t)
+        """The binding's state messages for the sample at simulation time t (the one that
+        marks the sample last)."""
+        for msg in self.messages.sample(t, state):
+            self._send(msg, t)
 
     def send_heartbeat(self, t: float) -> None:
         self._send(mc.heartbeat(self.binding.vehicle), t)
@@ -67,7 +78,7 @@ class MavlinkPlantPort:
         msgs = self._peek.decode(frame)
         if not msgs:
             return {"msg_type": "UNKNOWN", "msg_id": -1, "seq": -1, "fields": {}}
-        meta = describe(msgs[0])
+        meta = describe(msgs[0], self.messages)
         if meta["msg_type"] == "HEARTBEAT":
             self.controller_seen = True
             # start-up announcements are paced by the wall clock: control traffic
@@ -75,7 +86,7 @@ class MavlinkPlantPort:
         return meta
 
     def answered(self, metas: list[dict], sample_t: float) -> bool:
-        """One HIL_ACTUATOR_CONTROLS naming the sample is the whole answer."""
+        """One command message naming the sample is the whole answer."""
         return any(same_sample(m.get("answers", -1.0), sample_t) for m in metas)
 
     def accept(self, frames: list[tuple[Frame, float]], send_t: float) -> list[dict]:
@@ -99,13 +110,4 @@ class MavlinkPlantPort:
         return count
 
     def _handle(self, msg) -> Command | Telemetry | None:
-        handler = getattr(self, f"_handle_{msg.get_type().lower()}", None)
-        return handler(msg) if handler else None
-
-    def _handle_hil_actuator_controls(self, msg) -> Command:
-        values = {s: s.to_physical(msg.controls[s.channel]) for s in self._actuators}
-        return Command(msg.time_usec * 1e-6, values)
-
-    def _handle_named_value_float(self, msg) -> Telemetry:
-        name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
-        return Telemetry(msg.time_boot_ms * 1e-3, name.rstrip("\x00"), msg.value)
+        return self.messages.handle(msg)

@@ -1,0 +1,75 @@
+"""The controller's end of the message map: a sample's messages in, the answer out.
+
+Why it holds state: a sample arrives as several messages (each at its own rate), and a
+receiver keeps the last value of each quantity, as a flight stack does, until the message
+that marks the sample completes it; then the controller gets every bound state signal by
+its binding name. The answer is the carrier first and the command message last (the
+command completes the answer and names the sample).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from hil.binding_types import Signal
+from hil.transports.mavlink.messages import carrier
+from hil.transports.mavlink.messages.command_maps import COMMAND_MESSAGES
+from hil.transports.mavlink.messages.section import MessageMap
+from hil.transports.mavlink.messages.state_maps import STATE_MESSAGES
+from hil.transports.mavlink.messages.vehicle import complete
+
+
+class ControllerMessages:
+    def __init__(self, mm: MessageMap, actuators: dict[str, Signal]) -> None:
+        self.mm = mm
+        self.marker = mm.sample
+        # each quantity is read from the first state message that carries it
+        self._takes = {m: {q for q in STATE_MESSAGES[m].quantities() if mm.source(q) == m}
+                       for m in mm.state}
+        self._fast = (mm.state == ("ODOMETRY",) and not mm.state_carried
+                      and all(n == q for n, q in mm.quantity.items()))
+        carried = set().union(*self._takes.values())
+        self._complete = not set(mm.quantity.values()) <= carried
+        self._names = list(mm.quantity.items())
+        self._vals: dict[str, float] = {}
+        self._carried: dict[str, float] = {}
+        self._cmd = COMMAND_MESSAGES[mm.command]
+        self._fields = [(n, f, actuators[n], f in self._cmd.normalised
+                         or self._cmd.name == "HIL_ACTUATOR_CONTROLS")
+                        for n, f in mm.command_field.items()]
+        self.kinds = frozenset({*mm.state, mm.carrier})  # what on_message wants
+
+    def on_message(self, msg) -> tuple[float, dict[str, float]] | None:
+        """A state or carrier message; (sample time, signals by binding name) on the marker."""
+        kind = msg.get_type()
+        mm = self.mm
+        if kind in self._takes:
+            got = STATE_MESSAGES[kind].decode(msg, mm.origin)
+            if self._fast:
+                return msg.time_usec * 1e-6, {n: got[n] for n, _ in self._names}
+            take = self._takes[kind]
+            self._vals.update((q, v) for q, v in got.items() if q in take)
+        elif kind == mm.carrier:
+            self._carried.update(carrier.decode(msg, "state", mm.state_carried))
+        if kind != self.marker:
+            return None
+        vals = complete(dict(self._vals), mm.origin) if self._complete else self._vals
+        signals = {n: vals[q] for n, q in self._names if q in vals}
+        signals.update((n, self._carried[n]) for n in mm.state_carried if n in self._carried)
+        t = msg.time_usec * 1e-6 if hasattr(msg, "time_usec") else msg.time_boot_ms * 1e-3
+        return t, signals
+
+    def answer(self, t: float, command: dict[str, float]) -> list[Any]:
+        """The messages answering the sample at `t`: carrier, then the command message.
+        An actuator the command omits is not commanded: its field is flagged ignored (type
+        mask), 0 in HIL_ACTUATOR_CONTROLS, NaN (hold) in the carrier."""
+        out: list[Any] = []
+        mm = self.mm
+        if mm.actuators_carried:
+            out += carrier.encode(mm.carrier, "actuators", t, mm.actuators_carried,
+                                  [command.get(n, math.nan) for n in mm.actuators_carried])
+        values = {f: sig.to_normalised(command[n]) if norm else command[n]
+                  for n, f, sig, norm in self._fields if n in command}
+        out.append(self._cmd.encode(t, values))
+        return out
