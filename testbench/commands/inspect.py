@@ -9,9 +9,37 @@ from pathlib import Path
 EXIT_OK = 0
 
 
+def inspect_binding(path: str, as_json: bool) -> int:
+    """Where every signal of a binding travels on its link, as its transport says (the
+    check a user runs before a run: the binding is validated the same way)."""
+    from hil import transports
+    from hil.binding import load_binding
+
+    binding = load_binding(path)
+    carriers = getattr(transports.get(binding.transport), "carriers", None)
+    where = carriers(binding) if carriers is not None else {}
+    rows = [(s.group, s.name, s.var, where.get(f"{s.group}.{s.name}")
+             or (f"{s.message}.{s.signal}" if s.message else "-"))
+            for s in binding.all_signals() if s.group != "parameters"]
+    if as_json:
+        print(json.dumps({"binding": str(binding.path), "transport": binding.transport,
+                          "signals": [dict(zip(("group", "signal", "var", "carried_by"), r,
+                                               strict=True)) for r in rows]}, indent=2))
+        return EXIT_OK
+    head = ("group", "signal", "FMU variable", "carried by")
+    widths = [max(len(str(r[i])) for r in [head, *rows]) for i in range(3)]
+    print(f"binding {binding.path} (transport {binding.transport})")
+    for r in [head, *rows]:
+        print("  " + "  ".join(f"{str(c):<{w}}" for c, w in zip(r, widths, strict=False))
+              + f"  {r[3]}")
+    return EXIT_OK
+
+
 def cmd_inspect(args: argparse.Namespace) -> int:
     from hil.fmu.inspect import binding_template, format_table, inspect_fmu
 
+    if args.fmu.endswith(".toml"):
+        return inspect_binding(args.fmu, args.json)
     info = inspect_fmu(args.fmu)
     if args.json:
         print(json.dumps(info, indent=2))
@@ -33,8 +61,9 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("inspect", help="show an FMU's interfaces and variables; write a "
-                       "starter binding")
-    p.add_argument("fmu", help="the .fmu file")
+                       "starter binding; or (a .toml binding) where each signal travels")
+    p.add_argument("fmu", help="the .fmu file, or a binding .toml: which message carries "
+                   "each signal")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--causality", action="append",
                    choices=("input", "output", "parameter", "local", "independent",

@@ -40,7 +40,8 @@ class MavlinkTransport:
         """The `[mavlink]` table: which messages carry which signal (`messages.section`)."""
         from hil.transports.mavlink.messages.section import load_section
 
-        state = (doc.get("signals") or {}).get("state") or {}
+        signals = doc.get("signals")
+        state = signals.get("state") if isinstance(signals, dict) else None
         names = [n for n, v in state.items() if isinstance(v, dict)] \
             if isinstance(state, dict) else []
         return load_section(path, doc, names, actuators, problems)

@@ -267,7 +267,8 @@ def _place_actuators(r: _Reader, mm: MessageMap, actuators: dict, doc: dict,
     command_field: dict[str, str] = {}
     act_carried: list[str] = []
     used: dict[str, str] = {}
-    raw_acts = (doc.get("signals") or {}).get("actuators") or {}
+    signals = doc.get("signals")
+    raw_acts = signals.get("actuators") if isinstance(signals, dict) else None
     for name, sig in actuators.items():
         raw = raw_acts.get(name) if isinstance(raw_acts, dict) else None
         raw = raw if isinstance(raw, dict) else {}
