@@ -177,3 +177,35 @@ def test_bad_sections_exit_2_before_anything_starts(tmp_path, section, needle) -
         assert "Traceback" not in done.stderr
         assert f"{path}: {needle}" in done.stderr, done.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_derived_fields_use_carried_angles_and_sensors_see_motion(tmp_path, codecs) -> None:
+    """psi travels in the carrier (no message of the map has it) yet turns u into NED
+    velocity; the accelerometer sees the change of velocity between samples."""
+    _, plant, ctrl = _ends(_binding(tmp_path, 'state = ["LOCAL_POSITION_NED", "HIL_SENSOR"]\n'
+                                    f'{ORIGIN}', state=("x", "u", "psi")))
+    first = _wire(plant.sample(0.0, {"x": 0.0, "u": 1.0, "psi": math.pi / 2}), *codecs)
+    pos = next(m for m in first if m.get_type() == "LOCAL_POSITION_NED")
+    assert (pos.vx, pos.vy) == pytest.approx((0.0, 1.0), abs=1e-6)  # heading east
+    got = None
+    for m in first:
+        got = ctrl.on_message(m) or got
+    assert got[1] == pytest.approx({"x": 0.0, "u": 1.0, "psi": math.pi / 2})
+    second = _wire(plant.sample(0.1, {"x": 0.0, "u": 2.0, "psi": math.pi / 2}), *codecs)
+    imu = next(m for m in second if m.get_type() == "HIL_SENSOR")
+    assert imu.xacc == pytest.approx(10.0, abs=1e-3)  # 1 m/s more in 0.1 s, forward
+
+
+def test_named_value_carrier_actuator_is_not_telemetry(tmp_path, codecs) -> None:
+    from hil.plant_port import Command, Telemetry
+
+    _, plant, ctrl = _ends(_binding(tmp_path, 'carrier = "NAMED_VALUE_FLOAT"',
+                                    actuators='pump = { var = "pump" }'))
+    msgs = _wire(ctrl.answer(0.1, {"pump": 0.7}), codecs[1], codecs[0])
+    assert [m.get_type() for m in msgs] == ["NAMED_VALUE_FLOAT", "HIL_ACTUATOR_CONTROLS"]
+    assert plant.handle(msgs[0]) is None  # held for its command message
+    cmd = plant.handle(msgs[1])
+    assert isinstance(cmd, Command) and {s.name: v for s, v in cmd.values.items()} == \
+        pytest.approx({"pump": 0.7})
+    tele = plant.handle(mc.mav.MAVLink_named_value_float_message(100, b"solve_ms", 1.0))
+    assert isinstance(tele, Telemetry) and tele.name == "solve_ms"

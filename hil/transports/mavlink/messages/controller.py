@@ -17,7 +17,7 @@ from hil.transports.mavlink.messages import carrier
 from hil.transports.mavlink.messages.command_maps import COMMAND_MESSAGES
 from hil.transports.mavlink.messages.section import MessageMap
 from hil.transports.mavlink.messages.state_maps import STATE_MESSAGES
-from hil.transports.mavlink.messages.vehicle import complete
+from hil.transports.mavlink.messages.vehicle import QUANTITIES, complete
 
 
 class ControllerMessages:
@@ -54,7 +54,10 @@ class ControllerMessages:
             self._carried.update(carrier.decode(msg, "state", mm.state_carried))
         if kind != self.marker:
             return None
-        vals = complete(dict(self._vals), mm.origin) if self._complete else self._vals
+        vals = self._vals
+        if self._complete:  # quantities in the carrier feed the derivations too
+            vals = {**{n: v for n, v in self._carried.items() if n in QUANTITIES}, **vals}
+            vals = complete(vals, mm.origin)
         signals = {n: vals[q] for n, q in self._names if q in vals}
         signals.update((n, self._carried[n]) for n in mm.state_carried if n in self._carried)
         t = msg.time_usec * 1e-6 if hasattr(msg, "time_usec") else msg.time_boot_ms * 1e-3

@@ -21,7 +21,12 @@ from hil.transports.mavlink.messages.command_maps import COMMAND_MESSAGES
 from hil.transports.mavlink.messages.section import MessageMap
 from hil.transports.mavlink.messages.sensors import SensorModel
 from hil.transports.mavlink.messages.state_maps import STATE_MESSAGES, stamp_time
-from hil.transports.mavlink.messages.vehicle import SENSORS, complete
+from hil.transports.mavlink.messages.vehicle import (
+    QUANTITIES,
+    SENSORS,
+    complete,
+    needs_derivation,
+)
 
 _SENSING = ("HIL_SENSOR", "HIL_STATE_QUATERNION")
 _KEEP_MS = 256  # recent samples whose millisecond stamp maps back to their exact time
@@ -33,12 +38,16 @@ class PlantMessages:
         self._marker = STATE_MESSAGES[mm.sample]
         self._others = [STATE_MESSAGES[m] for m in mm.state if m != mm.sample]
         self._every = [mm.every.get(m.name, 1) for m in self._others]
-        self._identity = all(n == q for n, q in mm.quantity.items())
-        given = set(mm.quantity.values())
+        # carried signals named like quantities still feed derivations (psi turns u into vn)
+        self._qmap = {**{n: n for n in mm.state_carried if n in QUANTITIES}, **mm.quantity}
+        self._identity = all(n == q for n, q in self._qmap.items())
+        given = set(self._qmap.values())
         needed = set().union(*(STATE_MESSAGES[m].quantities() for m in mm.state))
-        self._complete = not needed <= given
         self._sensors = (SensorModel(mm.origin) if any(m in mm.state for m in _SENSING)
                          and not set(SENSORS) <= given else None)
+        if self._sensors is not None:  # the accelerometer needs the NED velocity
+            needed |= {"vn", "ve", "vd", "alt"}
+        self._complete = needs_derivation(given, needed)
         self._cmd = COMMAND_MESSAGES[mm.command]
         self._by_field = [(actuators[n], f, f in self._cmd.normalised or self._cmd.name ==
                            "HIL_ACTUATOR_CONTROLS") for n, f in mm.command_field.items()]
@@ -56,7 +65,7 @@ class PlantMessages:
     def sample(self, t: float, state: dict[str, float]) -> list[Any]:
         """The messages of the sample at `t`, in send order (the marker last)."""
         mm = self.mm
-        vals = state if self._identity else {q: state[n] for n, q in mm.quantity.items()
+        vals = state if self._identity else {q: state[n] for n, q in self._qmap.items()
                                              if n in state}
         if self._complete:
             vals = complete(dict(vals), mm.origin)
@@ -100,12 +109,11 @@ class PlantMessages:
         if kind == "DEBUG_FLOAT_ARRAY" and self.mm.carrier == kind:
             return self._carrier(msg)
         if kind == "NAMED_VALUE_FLOAT":
-            if self.mm.carrier == kind and self._carried:
-                got = self._carrier(msg)
-                if got is not None:
-                    return got
             name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
-            return Telemetry(msg.time_boot_ms * 1e-3, name.rstrip("\x00"), msg.value)
+            name = name.rstrip("\x00")
+            if self.mm.carrier == kind and name in self._carried_names:
+                return self._carrier(msg)  # a carried actuator, not telemetry
+            return Telemetry(msg.time_boot_ms * 1e-3, name, msg.value)
         return None
 
     def _command(self, msg) -> Command | None:

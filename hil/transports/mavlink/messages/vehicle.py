@@ -60,7 +60,9 @@ def to_body(angles: tuple[float, float, float], vec: tuple[float, float, float]
 
 Rule = tuple[tuple[str, ...], tuple[str, ...], Callable[[Origin, list[float]], tuple]]
 
-# (what a rule gives, what it needs, how); an angle the plant lacks counts as 0 (level)
+# (what a rule gives, what it needs, how): a rule applies when any of the first three of its
+# needs is there (the vector it converts); a missing component counts as 0 (level angles,
+# z = 0, the origin's lat/lon/alt)
 RULES: tuple[Rule, ...] = (
     (NED_VELOCITY, (*BODY_VELOCITY, *ANGLES),
      lambda o, a: to_ned((a[3], a[4], a[5]), (a[0], a[1], a[2]))),
@@ -69,7 +71,10 @@ RULES: tuple[Rule, ...] = (
     (GEODETIC, ("x", "y", "z"), lambda o, a: to_geodetic(o, a[0], a[1], a[2])),
     (("x", "y", "z"), GEODETIC, lambda o, a: to_local(o, a[0], a[1], a[2])),
 )
-OPTIONAL = frozenset({*ANGLES, "z", "vd", "w", "alt"})  # missing: 0 (or origin.alt) is fine
+
+
+def _applies(needs: tuple[str, ...], have: set[str] | dict[str, float]) -> bool:
+    return any(n in have for n in needs[:3])
 
 
 def derivable(have: set[str]) -> set[str]:
@@ -80,23 +85,25 @@ def derivable(have: set[str]) -> set[str]:
     while changed:
         changed = False
         for gives, needs, _ in RULES:
-            core = [n for n in needs if n not in OPTIONAL]
-            if all(n in out for n in core) and any(n in out for n in needs) and \
-                    not all(g in out for g in gives):
+            if _applies(needs, out) and not all(g in out for g in gives):
                 out.update(gives)
                 changed = True
     return out
 
 
+def needs_derivation(given: set[str], needed: set[str]) -> bool:
+    """Whether a rule applies to `given` and gives something `needed` lacks (the default
+    ODOMETRY path derives nothing, so it costs nothing)."""
+    missing = needed - given
+    return any(_applies(needs, given) and missing & set(gives) for gives, needs, _ in RULES)
+
+
 def complete(values: dict[str, float], origin: Origin) -> dict[str, float]:
     """`values` with every quantity the rules can derive added (given ones are kept)."""
+    default = {"lat": origin.lat, "lon": origin.lon, "alt": origin.alt}
     for gives, needs, fn in RULES:
-        if all(g in values for g in gives):
+        if all(g in values for g in gives) or not _applies(needs, values):
             continue
-        core = [n for n in needs if n not in OPTIONAL]
-        if not all(n in values for n in core) or not any(n in values for n in needs):
-            continue
-        default = {"alt": origin.alt}
         got = fn(origin, [values.get(n, default.get(n, 0.0)) for n in needs])
         for g, v in zip(gives, got, strict=True):
             values.setdefault(g, v)
