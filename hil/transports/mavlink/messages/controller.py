@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 from hil.binding_types import Signal
+from hil.transports.mavlink import codec as mc
 from hil.transports.mavlink.messages import carrier
 from hil.transports.mavlink.messages.command_maps import COMMAND_MESSAGES
 from hil.transports.mavlink.messages.section import MessageMap
@@ -32,22 +33,27 @@ class ControllerMessages:
         carried = set().union(*self._takes.values())
         self._complete = not set(mm.quantity.values()) <= carried
         self._names = list(mm.quantity.items())
+        self._fast_names = tuple(mm.quantity)
         self._vals: dict[str, float] = {}
         self._carried: dict[str, float] = {}
         self._cmd = COMMAND_MESSAGES[mm.command]
         self._fields = [(n, f, actuators[n], f in self._cmd.normalised
                          or self._cmd.name == "HIL_ACTUATOR_CONTROLS")
                         for n, f in mm.command_field.items()]
+        self._channels = ({n: (sig, int(f)) for n, f, sig, _ in self._fields}
+                          if self._cmd.name == "HIL_ACTUATOR_CONTROLS"
+                          and not mm.actuators_carried else None)
         self.kinds = frozenset({*mm.state, mm.carrier})  # what on_message wants
 
     def on_message(self, msg) -> tuple[float, dict[str, float]] | None:
         """A state or carrier message; (sample time, signals by binding name) on the marker."""
+        if self._fast:  # today's contract: one ODOMETRY is the whole sample
+            t, got = mc.state_from_odometry(msg)
+            return t, {n: got[n] for n in self._fast_names}
         kind = msg.get_type()
         mm = self.mm
         if kind in self._takes:
             got = STATE_MESSAGES[kind].decode(msg, mm.origin)
-            if self._fast:
-                return msg.time_usec * 1e-6, {n: got[n] for n, _ in self._names}
             take = self._takes[kind]
             self._vals.update((q, v) for q, v in got.items() if q in take)
         elif kind == mm.carrier:
@@ -67,6 +73,13 @@ class ControllerMessages:
         """The messages answering the sample at `t`: carrier, then the command message.
         An actuator the command omits is not commanded: its field is flagged ignored (type
         mask), 0 in HIL_ACTUATOR_CONTROLS, NaN (hold) in the carrier."""
+        if self._channels is not None:  # HIL_ACTUATOR_CONTROLS alone: kept short
+            controls = [0.0] * 16
+            for name, value in command.items():
+                got = self._channels.get(name)
+                if got is not None:
+                    controls[got[1]] = got[0].to_normalised(value)
+            return [mc.actuator_controls(t, controls)]
         out: list[Any] = []
         mm = self.mm
         if mm.actuators_carried:
