@@ -53,3 +53,23 @@ def test_nmpc_over_local_position_attitude_and_gps(make_scenario, tmp_path, caps
                 assert m.data["msg_type"] == "ATTITUDE"
     assert kinds["ATTITUDE"] == kinds["LOCAL_POSITION_NED"] == 200 and kinds["HIL_GPS"] == 40
     assert "ODOMETRY" not in kinds
+    # the audit finds the sample in ATTITUDE (a millisecond stamp) from the log alone
+    cli_main(["audit", str(tmp_path / "maps" / "log.mcap"), "--json",
+              str(tmp_path / "audit.json")])
+    link = json.loads((tmp_path / "audit.json").read_text())["link"]["/link/mav0/to_controller"]
+    assert link["sample_age_ms"]["n"] == 200 and link["lost"] == 0
+
+
+def test_lost_parts_of_a_sample_leave_held_values(make_scenario, tmp_path, capsys) -> None:
+    """5 % loss both ways: a lost LOCAL_POSITION_NED or HIL_GPS leaves the controller its
+    last values, a lost marker is a sample never answered; the loop goes on as over
+    ODOMETRY."""
+    binding = tmp_path / "binding.toml"
+    binding.write_text((ROOT / "fmus" / "hovercraft" / "binding.toml").read_text() + MAPS)
+    r = _run(make_scenario, tmp_path, "loss", binding,
+             **{"[criteria]": "[link.impair.to_controller]\nloss = 0.05\n"
+                              "[link.impair.to_plant]\nloss = 0.05\n[criteria]"})
+    frames = r["metrics"]["timing"]["frames"]
+    assert frames["to_controller"].get("dropped", 0) > 0
+    assert r["commands"] < r["samples"] == 200
+    assert r["metrics"]["tracking"]["rmse_pos_m"] < 2.0
