@@ -137,6 +137,10 @@ def link_frame_schema() -> dict[str, Any]:
                                        "answers, s"},
             "rx_ok": {"type": "boolean",
                       "description": "to_plant: the plant's decoder accepted the copy"},
+            "ignored": {"type": "string",
+                        "description": "to_plant: the receiving node took the copy but "
+                                       "ignored it, and why (CAN set-points: stale, "
+                                       "out_of_order, unmatched)"},
             "wall_s": _WALL_S,
         },
         ["link", "direction", "msg_type", "msg_id", "seq", "fate", "send_t", "send_wall_s"],

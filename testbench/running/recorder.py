@@ -58,6 +58,8 @@ class Recorder:
                "raw": base64.b64encode(c.frame.data).decode(), "fields": m.get("fields", {})}
         if "rx_ok" in m:
             msg["rx_ok"] = m["rx_ok"]
+        if "ignored" in m:  # the receiver's verdict on a delivered copy (the audit reads it)
+            msg["ignored"] = m["ignored"]
         if m.get("is_sample"):  # what the port knows, so readers need no message names
             msg["sample_t"] = m["sample_t"]
         if "answers" in m:

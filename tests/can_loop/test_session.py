@@ -54,7 +54,7 @@ def test_plant_rejects_bad_frames_with_a_reason(make_bench) -> None:
     (meta,) = port.accept([(stray, time.monotonic())], 0.0)
     assert "answers" not in meta and "77" in meta["reason"]
     port.deliver(0.0, items.append)
-    assert items == [] and port.unmatched["THR1_CMD"] == 1
+    assert items == [] and port.setpoints["unmatched"] == 1 and not port.unmatched
 
 
 def test_endpoint_counts_bad_frames_and_keeps_answering(make_bench) -> None:
@@ -105,3 +105,39 @@ def test_controller_entry_points_answer_and_exit_on_poweroff(make_bench,
     assert tel[(0.0, "ref_z")] == pytest.approx(2.0, abs=1e-4)
     assert tel[(0.0, "ref_psi")] == pytest.approx(1.0, abs=1e-5)
     assert bench.port.controller_state == 1  # ACTIVE after the first SYNC
+
+
+def test_a_set_point_counts_only_for_the_current_sync(make_bench) -> None:
+    """Applied only if it echoes the newest SYNC sent; else stale (an older recent SYNC),
+    out_of_order (a newer one's set-point came first) or unmatched (no recent SYNC had the
+    counter: never sent, or ahead of the newest, which mod 256 looks the same as >= 128
+    periods late). Each is logged with the node's verdict and counted; none is applied."""
+    bench = make_bench()
+    port = bench.port
+    items: list = []
+    state = bench.plant.read_state()
+
+    def offer(counter: int, value: float = 100.0) -> list[str | None]:
+        frames = port.proto.command_frames(counter, {f"thrust_{i}": value for i in range(1, 7)})
+        port.accept([(f, time.monotonic()) for f in frames], 0.0)
+        before = len(bench.rec.copies)
+        port.deliver(0.0, items.append)
+        return [c.meta.get("ignored") for _, c in bench.rec.copies[before:]]
+
+    for k in range(3):
+        port.send_sample(0.01 * k, state)  # SYNC counters 0, 1, 2: the current one is 2
+    assert offer(2) == [None] * 6 and [c.sample_t for c in items] == [0.02]
+    assert offer(1) == ["out_of_order"] * 6  # the set-points for 2 came first
+    port.send_sample(0.03, state)
+    assert offer(2) == ["stale"] * 6  # late, but nothing newer came before it
+    assert offer(9) == ["unmatched"] * 6  # no SYNC had counter 9 yet
+    for k in range(4, 300):
+        port.send_sample(0.01 * k, state)  # the newest has counter 299 % 256 = 43
+    assert offer(44) == ["unmatched"] * 6  # ahead of the newest (or 255 periods late)
+    assert offer((43 - 127) % 256) == ["stale"] * 6
+    assert offer((43 - 128) % 256) == ["unmatched"] * 6
+    assert offer(43) == [None] * 6
+    assert [round(c.sample_t, 3) for c in items] == [0.02, 2.99]  # nothing else applied
+    assert port.stats()["setpoints"] == {"applied": 12, "stale": 12, "out_of_order": 6,
+                                         "unmatched": 18}
+    assert not port.unmatched

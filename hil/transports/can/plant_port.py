@@ -45,6 +45,12 @@ from hil.transports.can.thruster_nodes import (
 )
 
 REJECTED = "REJECTED"
+# what the thruster nodes do with a set-point (a command frame delivered intact): applied
+# only if it echoes the newest SYNC sent; else ignored, for one of these reasons
+APPLIED, STALE, OUT_OF_ORDER, UNMATCHED = "applied", "stale", "out_of_order", "unmatched"
+SETPOINT_VERDICTS = (APPLIED, STALE, OUT_OF_ORDER, UNMATCHED)
+STALE_WINDOW = 128  # an echo of one of the last 127 SYNCs is late; from further back (or
+# ahead of the newest: mod 256 the two look alike) it is unmatched
 
 
 class CanPlantPort:
@@ -83,12 +89,16 @@ class CanPlantPort:
         self._applied_vars = [self.session.applied.get(s.name) for s in self._actuators]
         self.sync = SyncCounter()
         self._times: dict[int, float] = {}  # SYNC counter -> sample time (newest per counter)
+        self._index: dict[int, int] = {}  # SYNC counter -> its SYNC's number (0, 1, ...)
+        self._newest_taken: dict[str, int] = {}  # command message -> newest SYNC number heard
         self._hb_counter = 0
         self._handed = {s.name: 0.0 for s in self._actuators}  # what the FMU was last given
         self.controller_seen = False
         self.controller_state: int | None = None
-        self.unmatched: Counter[str] = Counter()  # echoes of counters no recent SYNC had
+        self.unmatched: Counter[str] = Counter()  # telemetry echoing no recent SYNC
+        self.setpoints: Counter[str] = Counter({v: 0 for v in SETPOINT_VERDICTS})
         self.status_sent = 0
+        self.syncs_sent = 0
 
     # -- the sample ----------------------------------------------------------------------
 
@@ -108,6 +118,8 @@ class CanPlantPort:
         self.bank.transitions(t)
         counter = self.sync.next()
         self._times[counter] = t
+        self._index[counter] = self.syncs_sent
+        self.syncs_sent += 1
         for frame in self.proto.state_frames(state):
             self._send(frame, t)
         self._send(self.proto.sync_frame(counter, t), t, is_sample=True, sample_t=t)
@@ -189,26 +201,49 @@ class CanPlantPort:
         for copy in self.link.due_to_plant(now):
             count += 1
             d = self._receive(copy)
+            if d is not None and d.message in self.proto.command_msgs:
+                verdict = self.judge(d)
+                self.setpoints[verdict] += 1
+                if verdict != APPLIED:
+                    copy.meta["ignored"] = verdict  # the node's verdict, for the audit
+            self.link.observer("to_plant", copy)
             if d is None:
                 continue
-            if d.message in self.proto.command_msgs:
+            if d.message not in self.proto.command_msgs:
+                self._telemetry(d, handle)
+            elif copy.meta.get("ignored") is None:
                 name = self._command(now, d, applied())
                 if name is not None:
                     commands.setdefault(name[1], set()).add(name[0])
-            else:
-                self._telemetry(d, handle)
         self._periodic_status(now, applied)
         for sample_t in sorted(commands):
             handle(Command(sample_t, self._values(now, commands[sample_t])))
         return count
 
     def _receive(self, copy) -> Decoded | None:
-        """Decode one delivered copy as the plant's nodes would and log it."""
+        """Decode one delivered copy as the plant's nodes would (the caller logs it)."""
         copy.meta["deliver_wall"] = time.monotonic()
         d = self._rx.decode(copy.frame)
         copy.meta["rx_ok"] = d is not None
-        self.link.observer("to_plant", copy)
         return d
+
+    def judge(self, d: Decoded) -> str:
+        """What the nodes make of a set-point frame: APPLIED if it echoes the newest SYNC the
+        plant has sent (the current sample); STALE if it echoes an older recent one;
+        OUT_OF_ORDER if a set-point for a newer SYNC came first to the same thruster;
+        UNMATCHED if no recent SYNC had its counter (never sent, or ahead of the newest)."""
+        counter = self.proto.counter_of(d)
+        index = None if counter is None else self._index.get(counter)
+        if index is None or counter is None:
+            return UNMATCHED
+        age = SyncCounter.age(counter, self.sync.value)
+        if age >= STALE_WINDOW:
+            return UNMATCHED
+        newest = self._newest_taken.get(d.message, -1)
+        self._newest_taken[d.message] = max(newest, index)
+        if age == 0:
+            return APPLIED
+        return OUT_OF_ORDER if index < newest else STALE
 
     def _telemetry(self, d: Decoded, handle: Handler) -> None:
         """Hand a telemetry frame's values at its sample time; or note a heartbeat."""
@@ -237,8 +272,7 @@ class CanPlantPort:
         node = self.bank.by_command[d.message]
         counter = self.proto.counter_of(d)
         sample_t = self.sample_time(counter)
-        if sample_t is None:
-            self.unmatched[d.message] += 1
+        if sample_t is None:  # judged APPLIED: the newest SYNC had it
             return None
         sig = b.actuators[node.name]
         enable = True if b.command_enable is None else d.signals[b.command_enable] >= 0.5
@@ -274,9 +308,11 @@ class CanPlantPort:
 
     def stats(self) -> dict:
         """Counts for the run's result: rejections at the sender's and the receiver's view,
-        unmatched echoes, status frames sent, clipped encodes."""
+        set-point frames by verdict, telemetry echoing no recent SYNC, status frames sent,
+        clipped encodes."""
         return {"rejected": dict(self.proto.codec.rejections.counts),
                 "receive_errors": dict(self._rx.rejections.counts),
+                "setpoints": dict(self.setpoints),
                 "unmatched": dict(self.unmatched), "status_sent": self.status_sent,
                 "clipped": dict(self.proto.codec.clipped),
                 "controller_state": self.controller_state}
