@@ -48,7 +48,8 @@ def _p(block: dict[str, Any] | None) -> str:
 
 
 def _refused(by_reason: dict[str, int]) -> str:
-    """Frames the receiving bus refused, by reason (foreign sender, malformed)."""
+    """Frames by reason: refused by the receiving bus (foreign sender, impersonated,
+    malformed) or ignored by the receiving node (a stale set-point)."""
     return ", ".join(f"{n} {reason}" for reason, n in by_reason.items()) or "0"
 
 
@@ -82,10 +83,11 @@ def format_table(r: dict[str, Any]) -> str:
                      for mt, v in lk["msg_types"].items()])
     out += _table("link quality (from delivered bytes: sequence counters and CRC)",
                   ("direction", "received", "corrupted", "lost", "dup", "reordered",
-                   "loss ratio", "not delivered", "refused"),
+                   "loss ratio", "not delivered", "refused", "ignored"),
                   [(k, _f(v["received"]), _f(v["corrupted"]), _f(v["lost"]),
                     _f(v["duplicated"]), _f(v["reordered"]), _f(v["loss_ratio"]),
-                    _f(v["records_without_delivery"]), _refused(v.get("refused", {})))
+                    _f(v["records_without_delivery"]), _refused(v.get("refused", {})),
+                    _refused(v.get("ignored", {})))
                    for k, v in r["link"].items()])
     lat, dl, co, rt = r["latency"], r["deadline"], r["controller"], r["realtime"]
     rows = [("latency sim ms", _p(lat["sim_ms"]) + f"  ({lat['commands']} commands)"),

@@ -32,7 +32,10 @@ class CanDetector:
     (a corrupted frame never reaches software; the record says `rx_ok` false) and the 8-bit
     `Counter` of every message that sends one per period (SYNC, the commands, telemetry,
     reference, heartbeats), decoded from the delivered bytes with the run's DBC. Status
-    frames echo the last command's counter, so they carry no sequence and are not counted."""
+    frames echo the last command's counter, so they carry no sequence and are not counted.
+    A frame the receiving node took but ignored says why in the record (`ignored`: a
+    set-point that was stale, out of order or echoed no SYNC the plant had sent); those are
+    counted by reason, and still count as delivered for the sequence streams."""
 
     def __init__(self, dbc: Database | None) -> None:
         self.db = dbc  # None: a log without its DBC; every intact frame is undecodable
@@ -40,6 +43,7 @@ class CanDetector:
         self.names: dict[int, str] = {}
         self.events = LinkEvents()
         self.received = self.corrupted = self.undecodable = 0
+        self.ignored: dict[str, int] = {}
 
     def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
         """One delivered frame; returns the sample time of an intact SYNC."""
@@ -49,6 +53,10 @@ class CanDetector:
             self.corrupted += 1
             self.events.add("corrupted", t, 1)
             return None
+        why = record.get("ignored")
+        if why:
+            self.ignored[str(why)] = self.ignored.get(str(why), 0) + 1
+            self.events.add("ignored", t, 1)
         if self.db is None:
             self.undecodable += 1
             return None
@@ -86,7 +94,8 @@ class CanDetector:
         return {"received": self.received, "corrupted": self.corrupted, **tot,
                 "dropped_est": tot["lost"],
                 "loss_ratio": tot["lost"] / denom if denom > 0 else None,
-                "receiver_errors": self.corrupted + self.undecodable, "streams": streams}
+                "receiver_errors": self.corrupted + self.undecodable,
+                "ignored": dict(sorted(self.ignored.items())), "streams": streams}
 
     def report_against(self, samples: Any) -> dict[str, Any]:
         """The report of the answering direction (to_plant), judged against the detector of
