@@ -17,6 +17,7 @@ from can.interfaces.udp_multicast.utils import pack_message
 from hil.transports.can.codec import CanProtocol
 from hil.transports.can.endpoint import CanControllerEndpoint
 from hil.transports.can.link import CanAddress, CanLink
+from hil.transports.can.local_bus import HostLocalMulticastBus
 from testbench.audit.core import audit_log
 from testbench.running.run import run_scenario
 from testbench.scenario.schema import load_scenario
@@ -72,6 +73,29 @@ def test_a_link_refuses_frames_from_anyone_but_its_peer(protocol: CanProtocol) -
         got = _first(plant)
         assert got is not None and protocol.decode(got).signals["Counter"] == 3
         assert plant.rejections.counts["foreign"] == 1 and refused == [(0x080, "foreign")]
+
+
+def test_a_frame_with_a_links_tag_that_it_never_sent_is_impersonation(
+        protocol: CanProtocol) -> None:
+    """The tag is no secret: a process on the group can copy the plant's. Its own frames loop
+    back to the plant and are dropped quietly; one it never sent is refused as impersonated."""
+    address = CanAddress.fresh()
+    refused: list[tuple[int | None, str]] = []
+    with CanLink(address, on_reject=lambda f, reason, _: refused.append((f.can_id, reason))) \
+            as plant, CanLink(address) as controller, \
+            HostLocalMulticastBus(address.channel, address.port) as stranger:
+        forged = protocol.sync_frame(2, 1000.0)
+        plant.send(protocol.sync_frame(1, 0.01))
+        stranger.send(can.Message(arbitration_id=0x080, data=forged.data, is_extended_id=False,
+                                  channel=plant.tag))
+        plant.send(protocol.sync_frame(3, 0.03))
+        got = [_first(controller), _first(controller), _first(controller)]
+        assert [protocol.decode(f).signals["Counter"] for f in got if f] == [1, 2, 3]
+        deadline = time.monotonic() + 10.0
+        while plant.rejections.total < 1 and time.monotonic() < deadline:
+            plant.recv(0.05)
+        assert plant.recv(0.2) is None  # both looped-back frames of its own: dropped quietly
+        assert refused == [(0x080, "impersonated")] and plant.rejections.total == 1
 
 
 def test_the_controller_ignores_a_sync_that_jumps_in_time(protocol: CanProtocol) -> None:

@@ -8,7 +8,8 @@
   every joined group's datagrams on that port (IP(V6)_MULTICAST_ALL), so a run is isolated by
   its *port*, not only its group: `fresh()` also picks a port the kernel reports free.
   Multicast loops back to the sender, so each link tags what it sends (the packed `channel`
-  field) and drops its own frames.
+  field) and drops its own frames; a frame with its tag that it never sent is another
+  process impersonating it, refused as `impersonated`.
 - `socketcan`: a real or virtual (`vcan0`) SocketCAN interface where the kernel has one.
 - `virtual`: python-can's in-process bus, for tests.
 
@@ -25,6 +26,7 @@ import logging
 import os
 import secrets
 import socket
+import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Mapping, Sequence
@@ -45,6 +47,7 @@ DEFAULT_BITRATE = 1_000_000
 CLASSIC_MAX_DLC = 8
 STANDARD_ID_MAX = 0x7FF
 EXTENDED_ID_MAX = 0x1FFFFFFF
+ECHO_WINDOW = 4096  # own frames sent and not yet looped back (more: the kernel lost some)
 
 
 # ---------------------------------------------------------------- addresses
@@ -255,7 +258,9 @@ class CanLink(Link):
     On udp_multicast a link with `one_peer` (the default) talks to one other node: the first
     node it hears becomes its peer, and frames from any other sender are refused as
     `foreign` (a spoofer on the group cannot reach the plant's actuators or stop the
-    controller). `on_reject` hears every refused frame.
+    controller). Its own tag on a frame it did not send (none of its frames still to loop
+    back) is `impersonated`: the tag is no secret on the group. `on_reject` hears every
+    refused frame.
     """
 
     def __init__(self, address: CanAddress | str, *, expected: Mapping[int, int] | None = None,
@@ -276,6 +281,8 @@ class CanLink(Link):
         self._tag = f"n{os.getpid()}x{secrets.token_hex(4)}"
         self.one_peer = one_peer and self.address.interface == "udp_multicast"
         self.peer: str | None = None  # the other node's tag, once heard
+        self._echoes: deque[tuple[int, bytes]] = deque(maxlen=ECHO_WINDOW)
+        self._echo_lock = threading.Lock()  # realtime: a forwarder thread sends too
         self.on_reject = on_reject
         self.log_channel = log_channel or (
             self.address.channel if self.address.interface == "socketcan" else "can0")
@@ -318,6 +325,9 @@ class CanLink(Link):
                           is_extended_id=frame.can_id > STANDARD_ID_MAX, is_fd=False,
                           channel=self._tag if self.address.interface == "udp_multicast"
                           else None)
+        if self.address.interface == "udp_multicast":
+            with self._echo_lock:
+                self._echoes.append((frame.can_id, bytes(frame.data)))
         try:
             self._bus.send(msg)
         except can.CanError as exc:
@@ -351,9 +361,12 @@ class CanLink(Link):
                 return None
 
     def _accept(self, msg: can.Message) -> Frame | None:
-        if self.address.interface == "udp_multicast" and msg.channel == self._tag:
-            return None  # our own frame, looped back by multicast
         key = f"0x{msg.arbitration_id:03X}"
+        if self.address.interface == "udp_multicast" and msg.channel == self._tag:
+            if not self._own_echo(msg.arbitration_id, bytes(msg.data)):
+                self._reject(msg, "impersonated", key, "carries this node's tag, but this "
+                             "node never sent it")
+            return None  # our own frame, looped back by multicast
         if self.one_peer:
             sender = str(msg.channel)
             if self.peer is None:
@@ -376,6 +389,18 @@ class CanLink(Link):
                 return None
         return Frame(bytes(msg.data), msg.arbitration_id)
 
+    def _own_echo(self, can_id: int, data: bytes) -> bool:
+        """True for the loopback of a frame this link sent (FIFO; earlier ones still waiting
+        were lost to the kernel and are forgotten)."""
+        with self._echo_lock:
+            try:
+                i = self._echoes.index((can_id, data))
+            except ValueError:
+                return False
+            for _ in range(i + 1):
+                self._echoes.popleft()
+            return True
+
     def _reject(self, msg: can.Message | None, reason: str, key: str, detail: str) -> None:
         self.rejections.reject(reason, key, detail)
         if self.on_reject is not None:
@@ -396,6 +421,12 @@ class CanLink(Link):
                 self._frames.append(msg)
             if self._frame_log is not None:
                 self._frame_log.write(msg)
+
+    @property
+    def tag(self) -> str:
+        """What this node writes in the packed `channel` field on udp_multicast (the sender
+        its peers know it by; anyone on the group can read it)."""
+        return self._tag
 
     @property
     def frames(self) -> list[can.Message]:
