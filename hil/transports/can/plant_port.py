@@ -96,6 +96,7 @@ class CanPlantPort:
         self.controller_seen = False
         self.controller_state: int | None = None
         self.unmatched: Counter[str] = Counter()  # telemetry echoing no recent SYNC
+        self.unexpected: Counter[str] = Counter()  # plant-side messages from the controller
         self.setpoints: Counter[str] = Counter({v: 0 for v in SETPOINT_VERDICTS})
         self.status_sent = 0
         self.syncs_sent = 0
@@ -258,6 +259,8 @@ class CanPlantPort:
         elif self.proto.heartbeat_state(d, "controller") is not None:
             self.controller_seen = True
             self.controller_state = self.proto.heartbeat_state(d, "controller")
+        else:  # a frame only the plant's side sends (SYNC, NAV, status): nothing to act on
+            self.unexpected[d.message] += 1
 
     def _periodic_status(self, now: float, applied: _Once) -> None:
         """Status frames of the live nodes whose period is due."""
@@ -308,12 +311,13 @@ class CanPlantPort:
 
     def stats(self) -> dict:
         """Counts for the run's result: rejections at the sender's and the receiver's view,
-        set-point frames by verdict, telemetry echoing no recent SYNC, status frames sent,
-        clipped encodes."""
+        set-point frames by verdict, telemetry echoing no recent SYNC, frames of messages
+        only the plant sends, status frames sent, clipped encodes."""
         return {"rejected": dict(self.proto.codec.rejections.counts),
                 "receive_errors": dict(self._rx.rejections.counts),
                 "setpoints": dict(self.setpoints),
-                "unmatched": dict(self.unmatched), "status_sent": self.status_sent,
+                "unmatched": dict(self.unmatched), "unexpected": dict(self.unexpected),
+                "status_sent": self.status_sent,
                 "clipped": dict(self.proto.codec.clipped),
                 "controller_state": self.controller_state}
 
