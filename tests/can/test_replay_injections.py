@@ -67,14 +67,14 @@ def test_replayed_injections_reach_no_actuator_and_are_all_counted(tmp_path: Pat
     tr = r["transport"]
     assert tr["bus"]["rejected"] == {"foreign": sent["foreign"], "impersonated": sent["as_plant"]}
     setpoints = tr["port"]["setpoints"]
-    assert setpoints["applied"] == 6 * 800  # every genuine set-point
+    assert setpoints["current"] == 6 * 800  # every genuine set-point
     assert setpoints["unmatched"] == sent["ahead"]
     assert setpoints["out_of_order"] >= sent["older"]  # "late" ones lose a race, or win it
     assert setpoints["stale"] + setpoints["out_of_order"] == sent["older"] + sent["late"]
     # and by the audit, from the log alone
     link = audit_log(log).report["link"]["/link/can0/to_plant"]
     assert link["refused"] == tr["bus"]["rejected"]
-    assert link["ignored"] == {k: n for k, n in setpoints.items() if k != "applied" and n}
+    assert link["ignored"] == {k: n for k, n in setpoints.items() if k != "current" and n}
     ignored = [m.data for m in read_log(log, ["/link/can0/to_plant"]) if "ignored" in m.data]
     assert len(ignored) == sum(link["ignored"].values())
     assert all(m["fields"]["Setpoint"] == pytest.approx(FORGED) for m in ignored)

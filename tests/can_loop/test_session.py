@@ -138,6 +138,6 @@ def test_a_set_point_counts_only_for_the_current_sync(make_bench) -> None:
     assert offer((43 - 128) % 256) == ["unmatched"] * 6
     assert offer(43) == [None] * 6
     assert [round(c.sample_t, 3) for c in items] == [0.02, 2.99]  # nothing else applied
-    assert port.stats()["setpoints"] == {"applied": 12, "stale": 12, "out_of_order": 6,
+    assert port.stats()["setpoints"] == {"current": 12, "stale": 12, "out_of_order": 6,
                                          "unmatched": 18}
     assert not port.unmatched

@@ -125,7 +125,7 @@ def test_set_points_apply_only_for_the_current_sync(new_port, prelude: int, ops:
         (verdict,) = counted  # one verdict, counted once
         event(verdict)  # pytest --hypothesis-show-statistics: how often each was drawn
         assert counted[verdict] == 1
-        assert (verdict == "applied") == (age == 0)
+        assert (verdict == "current") == (age == 0)
         assert (verdict == "unmatched") == (age is None or age >= STALE_WINDOW)
         if age == 0:
             assert [round(c.sample_t, 6) for c in commands] == [round(0.01 * (syncs - 1), 6)]

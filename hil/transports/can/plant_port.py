@@ -45,10 +45,10 @@ from hil.transports.can.thruster_nodes import (
 )
 
 REJECTED = "REJECTED"
-# what the thruster nodes do with a set-point (a command frame delivered intact): applied
-# only if it echoes the newest SYNC sent; else ignored, for one of these reasons
-APPLIED, STALE, OUT_OF_ORDER, UNMATCHED = "applied", "stale", "out_of_order", "unmatched"
-SETPOINT_VERDICTS = (APPLIED, STALE, OUT_OF_ORDER, UNMATCHED)
+# what the thruster nodes make of a set-point (a command frame delivered intact): CURRENT,
+# it echoes the newest SYNC sent and goes to its node; else ignored, for one of the others
+CURRENT, STALE, OUT_OF_ORDER, UNMATCHED = "current", "stale", "out_of_order", "unmatched"
+SETPOINT_VERDICTS = (CURRENT, STALE, OUT_OF_ORDER, UNMATCHED)
 STALE_WINDOW = 128  # an echo of one of the last 127 SYNCs is late; from further back (or
 # ahead of the newest: mod 256 the two look alike) it is unmatched
 
@@ -205,7 +205,7 @@ class CanPlantPort:
             if d is not None and d.message in self.proto.command_msgs:
                 verdict = self.judge(d)
                 self.setpoints[verdict] += 1
-                if verdict != APPLIED:
+                if verdict != CURRENT:
                     copy.meta["ignored"] = verdict  # the node's verdict, for the audit
             self.link.observer("to_plant", copy)
             if d is None:
@@ -229,10 +229,11 @@ class CanPlantPort:
         return d
 
     def judge(self, d: Decoded) -> str:
-        """What the nodes make of a set-point frame: APPLIED if it echoes the newest SYNC the
-        plant has sent (the current sample); STALE if it echoes an older recent one;
-        OUT_OF_ORDER if a set-point for a newer SYNC came first to the same thruster;
-        UNMATCHED if no recent SYNC had its counter (never sent, or ahead of the newest)."""
+        """What the nodes make of a set-point frame: CURRENT if it echoes the newest SYNC the
+        plant has sent (the current sample: it goes to its node); STALE if it echoes an older
+        recent one; OUT_OF_ORDER if a set-point for a newer SYNC came first to the same
+        thruster; UNMATCHED if no recent SYNC had its counter (never sent, or ahead of the
+        newest)."""
         counter = self.proto.counter_of(d)
         index = None if counter is None else self._index.get(counter)
         if index is None or counter is None:
@@ -243,7 +244,7 @@ class CanPlantPort:
         newest = self._newest_taken.get(d.message, -1)
         self._newest_taken[d.message] = max(newest, index)
         if age == 0:
-            return APPLIED
+            return CURRENT
         return OUT_OF_ORDER if index < newest else STALE
 
     def _telemetry(self, d: Decoded, handle: Handler) -> None:
@@ -275,7 +276,7 @@ class CanPlantPort:
         node = self.bank.by_command[d.message]
         counter = self.proto.counter_of(d)
         sample_t = self.sample_time(counter)
-        if sample_t is None:  # judged APPLIED: the newest SYNC had it
+        if sample_t is None:  # judged CURRENT: the newest SYNC had it
             return None
         sig = b.actuators[node.name]
         enable = True if b.command_enable is None else d.signals[b.command_enable] >= 0.5
