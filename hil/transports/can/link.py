@@ -390,7 +390,7 @@ class CanLink(Link):
         return Frame(bytes(msg.data), msg.arbitration_id)
 
     def _own_echo(self, can_id: int, data: bytes) -> bool:
-        """True for the loopback of a frame this link sent (FIFO; earlier ones still waiting
+        """True for a frame this link sent, come back by multicast loop (FIFO; earlier ones waiting
         were lost to the kernel and are forgotten)."""
         with self._echo_lock:
             try:
