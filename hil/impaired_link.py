@@ -45,6 +45,9 @@ class ImpairedLink:
         self._send_lock = threading.Lock()  # one writer at a time on the transport
         self.sim_now = 0.0  # lockstep: the loop's simulated time, set every step
         self.sample_reaches = True  # the last sample sent has a copy that arrives intact
+        # frames the plant side refuses on arrival (not its peer's): never offered to the
+        # impairment, so they take no draw; the screen logs and counts them itself
+        self.screen: Callable[[Frame], bool] | None = None
 
     def time(self) -> float:
         """The link's notion of now: simulated time in lockstep, the wall-paced clock in
@@ -117,9 +120,11 @@ class ImpairedLink:
     def intake(self, timeout: float) -> list[tuple[Frame, float]]:
         """Frames the controller has sent, with their wall arrival times."""
         out = []
+        screen = self.screen
         frame = self.inner.recv(timeout)
         while frame is not None:
-            out.append((frame, time.monotonic()))
+            if screen is None or screen(frame):
+                out.append((frame, time.monotonic()))
             frame = self.inner.recv(0.0)
         return out
 

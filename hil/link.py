@@ -10,13 +10,18 @@ from __future__ import annotations
 import time
 import warnings
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass(frozen=True)
 class Frame:
+    """`source`: where a received frame came from, in the transport's own words (a peer
+    address such as `udp:127.0.0.1:50123`), so a receiver can tell its peers apart; not part
+    of the frame's identity."""
+
     data: bytes
     can_id: int | None = None
+    source: str | None = field(default=None, compare=False)
 
 
 class Link(ABC):

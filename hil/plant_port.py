@@ -35,7 +35,11 @@ class PlantPort(Protocol):
     """
 
     link: ImpairedLink
-    controller_seen: bool
+
+    @property
+    def controller_seen(self) -> bool:
+        """The controller has announced itself (the run may start)."""
+        ...
 
     def send_sample(self, t: float, state: dict[str, float]) -> None: ...
     def send_heartbeat(self, t: float) -> None: ...

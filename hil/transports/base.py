@@ -39,6 +39,22 @@ class PlantContext:
 
 
 @dataclass
+class LinkSpec:
+    """What a scenario says about its link beyond the address, for the transport to check
+    (`Transport.check_link`, optional): the controller's end of the link
+    (`controller.link`), a signing key file (`link.signing_key`), identities
+    (`[link.identity]`), and what sizes the traffic (period, heartbeat rate)."""
+
+    file: str
+    address: str
+    controller_link: str = ""
+    signing_key: Path | None = None
+    identity: dict[str, Any] = field(default_factory=dict)
+    period: float = 0.1
+    heartbeat_hz: float = 1.0
+
+
+@dataclass
 class PlantSide:
     """An open plant side: the link the loop drives, its port, the address the controller
     is given, and what the transport counted (filled when it closes)."""
@@ -63,6 +79,10 @@ class Detector(Protocol):
 
 
 class Transport(Protocol):
+    """Optional, looked up by name: `check_link(spec: LinkSpec) -> (problems, options)`, the
+    scenario's link options checked before anything starts; the options reach `open_plant`
+    as `PlantContext.options["link"]`. A transport without it takes no link options."""
+
     name: str
     link_name: str  # the link's name in the log (`/link/<link_name>/<direction>`)
     address_help: str  # what an address looks like, for error messages

@@ -46,6 +46,6 @@ def open_transport(scenario: Scenario, binding: Binding, plant: FmuPlant,
         read_outputs=plant.get_values, event=recorder.event, out_dir=out_dir,
         options={"node_settings": scenario.thrusters.settings,
                  "thruster_faults": scenario.thrusters.faults,
-                 "can_formats": scenario.can_formats})
+                 "can_formats": scenario.can_formats, "link": scenario.link.options})
     with transport.open_plant(ctx) as side:
         yield side

@@ -16,6 +16,7 @@ from hil.errors import ConfigError
 from hil.faults import FaultSet
 from hil.impair import ImpairmentSpec
 from hil.toml_file import path_problem, read_toml
+from hil.transports.base import LinkSpec
 from testbench.results.criteria import CRITERIA  # re-exported: the keys a scenario takes
 from testbench.running.controller_faults import ComputeDelay, ControllerFault
 from testbench.running.controller_process import MAX_ARGS, command_problem
@@ -54,6 +55,7 @@ class ControllerConfig:
     startup_timeout: float = 60.0
     response_timeout: float = 5.0
     requires: tuple[str, ...] = ()  # signals the controller's message contract needs
+    link: str = ""  # the controller's end of the link, if not the plant's address
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,9 @@ class LinkConfig:
     transport: str = ""  # empty: the binding's
     address: str = "auto"
     heartbeat_hz: float = 1.0
+    signing_key: Path | None = None
+    identity: dict = field(default_factory=dict)  # [link.identity], checked by the transport
+    options: dict = field(default_factory=dict)  # what the transport made of them
 
 
 @dataclass(frozen=True)
@@ -114,7 +119,8 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
         description=str(doc.get("description", "")),
         duration=c.number(doc, "duration", hi=MAX_DURATION_S, positive=True),
         clock=c.choice(doc, "clock", CLOCKS, "lockstep"), seed=seed,
-        plant=_plant(c, doc, path), controller=_controller(c, doc, path), link=_link(c, doc),
+        plant=_plant(c, doc, path), controller=_controller(c, doc, path),
+        link=_link(c, doc, path),
         reference=_reference(c, doc), criteria=_criteria(c, doc),
         realtime_factor=c.number(c.table(doc, "realtime", {"factor"}, required=False),
                                  "realtime.factor", 1.0, hi=MAX_REALTIME_FACTOR,
@@ -171,6 +177,8 @@ def _faults(c: Problems, doc: dict, s: Scenario) -> Scenario:
     if binding is not None:
         s = replace(s, link=replace(s.link, transport=binding.transport))
     _check_address(c, s.link.address, binding.transport if binding is not None else None)
+    if binding is not None:
+        s = _link_options(c, s, binding.transport)
     thrusters = ThrusterConfig()
     if binding is not None and binding.transport == "can":
         thrusters, problems = parse_thruster_config(
@@ -231,7 +239,7 @@ def _plant(c: Problems, doc: dict, path: Path) -> PlantConfig:
 
 def _controller(c: Problems, doc: dict, path: Path) -> ControllerConfig:
     t = c.table(doc, "controller", {"command", "period", "startup_timeout", "response_timeout",
-                                    "requires"})
+                                    "requires", "link"})
     requires = t.get("requires", [])
     if not isinstance(requires, list) or not all(isinstance(r, str) for r in requires):
         c.bad("controller.requires", requires, "a list of signal names")
@@ -243,7 +251,16 @@ def _controller(c: Problems, doc: dict, path: Path) -> ControllerConfig:
                                  positive=True),
         response_timeout=c.number(t, "controller.response_timeout", 5.0, hi=MAX_TIMEOUT_S,
                                   positive=True),
-        requires=tuple(requires))
+        requires=tuple(requires), link=_short_string(c, t, "controller.link"))
+
+
+def _short_string(c: Problems, t: dict, key: str) -> str:
+    value = t.get(key.rpartition(".")[2], "")
+    if not isinstance(value, str) or "\0" in value or len(value) > 256:
+        c.bad(key, value if not isinstance(value, str) else value[:200],
+              "a string of at most 256 characters")
+        return ""
+    return value
 
 
 def _command(c: Problems, command: object, path: Path) -> tuple[str, ...]:
@@ -279,11 +296,13 @@ def resolve_command(command: list[str], folder: Path) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _link(c: Problems, doc: dict) -> LinkConfig:
+def _link(c: Problems, doc: dict, path: Path) -> LinkConfig:
     """`address`: one the binding's transport accepts (checked once the binding is read), or
-    "auto" (the transport picks a fresh one per run). The transport is the binding's."""
-    t = c.table(doc, "link", {"transport", "address", "heartbeat_hz", "impair"},
-                required=False)
+    "auto" (the transport picks a fresh one per run). The transport is the binding's.
+    `signing_key` (a file, relative to the scenario) and `[link.identity]` are the
+    transport's to check (`_link_options`)."""
+    t = c.table(doc, "link", {"transport", "address", "heartbeat_hz", "impair", "signing_key",
+                              "identity"}, required=False)
     transport = t.get("transport")
     if transport is not None:
         transport = c.one_of("link.transport", transport, transports.names())
@@ -292,9 +311,42 @@ def _link(c: Problems, doc: dict) -> LinkConfig:
         c.bad("link.address", address if not isinstance(address, str) else address[:200],
               "an address string (at most 256 characters) or 'auto'")
         address = "auto"
+    key = None
+    if "signing_key" in t:
+        raw = _short_string(c, t, "link.signing_key")
+        bad = path_problem(raw) if raw else "an empty path"
+        if bad is not None:
+            c.bad("link.signing_key", raw[:200], f"the path of a key file: {bad}")
+        else:
+            key = _resolve(path, raw)
+    identity = t.get("identity", {})
+    if not isinstance(identity, dict):
+        c.bad("link.identity", identity, "a table with controller = {...} and plant = {...}")
+        identity = {}
     return LinkConfig(transport=transport or "", address=address,
                       heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, hi=MAX_RATE_HZ,
-                                            positive=True))
+                                            positive=True), signing_key=key, identity=identity)
+
+
+def _link_options(c: Problems, s: Scenario, transport: str) -> Scenario:
+    """The link options only a transport understands (identities, signing, the
+    controller's end), checked by it (`check_link`); a transport without link options
+    refuses them."""
+    given = {k: v for k, v in (("link.signing_key", s.link.signing_key),
+                               ("link.identity", s.link.identity or None),
+                               ("controller.link", s.controller.link or None)) if v}
+    check = getattr(transports.get(transport), "check_link", None)
+    if check is None:
+        for key, value in given.items():
+            c.bad(key, str(value), f"a transport with link options (the binding's transport "
+                  f"'{transport}' has none)")
+        return s
+    spec = LinkSpec(file=c.file, address=s.link.address, controller_link=s.controller.link,
+                    signing_key=s.link.signing_key, identity=s.link.identity,
+                    period=s.controller.period, heartbeat_hz=s.link.heartbeat_hz)
+    problems, options = check(spec)
+    c.problems += problems
+    return replace(s, link=replace(s.link, options=options))
 
 
 def _check_address(c: Problems, address: str, transport: str | None) -> None:

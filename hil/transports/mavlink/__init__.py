@@ -1,7 +1,10 @@
-"""MAVLink 2 over UDP: ODOMETRY out, HIL_ACTUATOR_CONTROLS and NAMED_VALUE_FLOAT in.
+"""MAVLink 2 over UDP, TCP or serial: ODOMETRY out, HIL_ACTUATOR_CONTROLS and
+NAMED_VALUE_FLOAT in.
 
-Codec (`codec`), datagram link and addresses (`udp`), plant side (`plant_port`), controller
-side (`endpoint`), the binding's actuator channels (here) and the audit's detector (`audit`).
+Codec (`codec`), links and addresses (`links`: udp, tcp, serial), who is on the link
+(`peers`), signing (`signing`), plant side (`plant_port`), controller side (`endpoint`), the
+binding's actuator channels and the scenario's link options (`options`), and the audit's
+detector (`audit`).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from hil.errors import Problem
 
 if TYPE_CHECKING:
     from hil.binding_types import Binding, Signal
-    from hil.transports.base import Detector, PlantContext, PlantSide
+    from hil.transports.base import Detector, LinkSpec, PlantContext, PlantSide
 
 CHANNELS = 16  # HIL_ACTUATOR_CONTROLS.controls
 
@@ -23,13 +26,20 @@ CHANNELS = 16  # HIL_ACTUATOR_CONTROLS.controls
 class MavlinkTransport:
     name = "mavlink"
     link_name = "mav0"
-    address_help = "'udp:HOST:PORT' (port 0 picks a free one)"
+    address_help = ("'udp:HOST:PORT' (port 0 picks a free one), 'tcp:HOST:PORT' or "
+                    "'serial:DEVICE:BAUD'")
     binding_keys: frozenset[str] = frozenset()
 
     def check_address(self, text: str) -> None:
-        from hil.transports.mavlink.udp import Address
+        from hil.transports.mavlink.links import Address
 
         Address.parse(text)
+
+    def check_link(self, spec: LinkSpec) -> tuple[list[Problem], dict]:
+        """Identities, signing key, the controller's end, what fits a serial line."""
+        from hil.transports.mavlink.options import check_link
+
+        return check_link(spec)
 
     def load_binding_section(self, path: Path, doc: dict, actuators: dict[str, Signal],
                              problems: list[Problem]) -> None:
@@ -51,17 +61,32 @@ class MavlinkTransport:
 
     @contextmanager
     def open_plant(self, ctx: PlantContext) -> Iterator[PlantSide]:
+        """The plant's end of the link, its peer table and port. The address handed to the
+        controller is the controller's end (`controller.link`) or the plant's own, with the
+        options the controller must share (key file, identities) as a query."""
         from hil.transports.base import PlantSide
+        from hil.transports.mavlink import links
+        from hil.transports.mavlink.options import LinkOptions
+        from hil.transports.mavlink.peers import PlantPeers
         from hil.transports.mavlink.plant_port import MavlinkPlantPort
-        from hil.transports.mavlink.udp import Address, UdpLink
 
+        opts = LinkOptions.from_dict(ctx.options.get("link") or {})
         text = "udp:127.0.0.1:0" if ctx.address == "auto" else ctx.address
-        udp = UdpLink.listen(Address.parse(text))
-        link = ctx.make_link(udp, False)
+        inner = links.listen(links.Address.parse(text).bare())
+        link = ctx.make_link(inner, False)
         try:
-            yield PlantSide(link, MavlinkPlantPort(link, ctx.binding), str(udp.local_address))
+            mine = str(inner.local_address)
+            peers = PlantPeers(opts.controller, link, inner, opts.verifier(), ctx.event)
+            port = MavlinkPlantPort(link, ctx.binding, peers, opts.plant, opts.key())
+            side = PlantSide(link, port, opts.controller_address(inner.local_address))
+        except Exception:
+            link.close()
+            raise
+        try:
+            yield side
         finally:
             link.close()
+            side.stats = {"peers": peers.stats(), "link": {**inner.stats(), "address": mine}}
 
     def attachments(self, binding: Binding) -> Iterator[tuple[str, bytes, str]]:
         return iter(())

@@ -36,9 +36,20 @@ _UNKNOWN_COV = [math.nan] + [0.0] * 20  # first element NaN: covariance unknown 
 class MavlinkCodec:
     """Encode messages to frames and parse frames to messages for one MAVLink identity."""
 
-    def __init__(self, system: int, component: int) -> None:
+    def __init__(self, system: int, component: int, signing_key: bytes | None = None) -> None:
+        """`signing_key`: sign every frame encoded (MAVLink 2 signing). Decoding never checks
+        signatures here: receivers check them once, as frames arrive (`signing.Verifier`),
+        before the impairment layer may duplicate or reorder a copy."""
         self._mav = mav.MAVLink(None, srcSystem=system, srcComponent=component)
         self._mav.robust_parsing = True
+        self._rx = self._mav
+        self._signed = signing_key is not None
+        if signing_key is not None:
+            from hil.transports.mavlink import signing
+
+            signing.sign_outgoing(self._mav, signing_key)
+            self._rx = mav.MAVLink(None, srcSystem=system, srcComponent=component)
+            self._rx.robust_parsing = True
 
     @property
     def mav(self) -> mav.MAVLink:
@@ -47,10 +58,14 @@ class MavlinkCodec:
     @property
     def receive_errors(self) -> int:
         """Packets the parser rejected (bad CRC, bad length): the corruption counter."""
-        return self._mav.total_receive_errors
+        return self._rx.total_receive_errors
 
     def encode(self, msg) -> Frame:
         """Pack with this sender's sequence number, then advance it (pack alone does not)."""
+        if self._signed:
+            from hil.transports.mavlink.signing import stamp
+
+            stamp(self._mav)
         frame = Frame(msg.pack(self._mav))
         self._mav.seq = (self._mav.seq + 1) % 256
         return frame
@@ -59,7 +74,7 @@ class MavlinkCodec:
         """The messages of one datagram. A datagram is parsed on its own: bytes left over
         from a damaged packet are counted as an error and dropped, never carried into the
         next datagram."""
-        m = self._mav
+        m = self._rx
         try:
             msgs = m.parse_buffer(frame.data)
         except mav.MAVError:

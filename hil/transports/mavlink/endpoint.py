@@ -16,7 +16,9 @@ from hil.endpoint import ControllerEndpoint as _Base
 from hil.endpoint import StepFn
 from hil.link import Frame
 from hil.transports.mavlink import codec as mc
-from hil.transports.mavlink.udp import Address, UdpLink
+from hil.transports.mavlink import links
+from hil.transports.mavlink.options import LinkOptions
+from hil.transports.mavlink.peers import ControllerScreen
 
 __all__ = ["ControllerEndpoint", "Sample", "StepFn"]
 
@@ -29,13 +31,20 @@ class Sample:
 
 class ControllerEndpoint(_Base):
     def __init__(self, link: str, binding: str | Path, idle_timeout: float = 30.0) -> None:
+        """`link`: the plant's address (udp, tcp) or the controller's serial device, with
+        the options the testbench adds (signing key file, identities) as a query."""
         self.binding = load_binding(binding)
-        self.codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.CONTROLLER_COMPONENT)
-        super().__init__(UdpLink.connect(Address.parse(link)), idle_timeout)
+        address = links.Address.parse(link)
+        self.options = opts = LinkOptions.from_address(address)
+        me = opts.controller
+        self.codec = mc.MavlinkCodec(me.system, me.component, opts.key())
+        inner = links.connect(address.bare())
+        self.screen = ControllerScreen(opts.plant, inner, opts.verifier())
+        super().__init__(inner, idle_timeout)
 
     def _on_frame(self, frame: Frame) -> Sample | None:
         newest = None
-        for msg in self.codec.decode(frame):
+        for msg in self.screen.messages(frame, self.codec.decode):  # the plant's only
             kind = msg.get_type()
             if kind == "ODOMETRY":
                 newest = Sample(*mc.state_from_odometry(msg))
@@ -44,11 +53,17 @@ class ControllerEndpoint(_Base):
         return newest
 
     def _announce(self) -> None:
-        self.link.send(self.codec.encode(mc.heartbeat("", onboard_computer=True,
-                                                      booting=True)))
+        msg = mc.heartbeat("", onboard_computer=True, booting=True)
+        msg.type = self.options.controller.mav_type  # the identity the plant expects
+        self.link.send(self.codec.encode(msg))
 
     def _heartbeat(self, t: float) -> None:
-        self.link.send(self.codec.encode(mc.heartbeat("", onboard_computer=True)))
+        msg = mc.heartbeat("", onboard_computer=True)
+        msg.type = self.options.controller.mav_type
+        self.link.send(self.codec.encode(msg))
+
+    def _goodbye(self) -> None:
+        self.screen.report()  # what was refused, in the controller's log
 
     def _send_answer(self, sample: Sample, command: dict[str, float],
                      telemetry: dict[str, float]) -> None:

@@ -16,6 +16,7 @@ from hil.link import Frame
 from hil.plant_port import Command, Handler, Telemetry
 from hil.sample_time import same_sample
 from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.peers import Identity, PlantPeers
 
 
 def describe(msg) -> dict:
@@ -30,13 +31,25 @@ def describe(msg) -> dict:
 
 
 class MavlinkPlantPort:
-    def __init__(self, link: ImpairedLink, binding: Binding) -> None:
+    def __init__(self, link: ImpairedLink, binding: Binding, peers: PlantPeers | None = None,
+                 plant: Identity | None = None, signing_key: bytes | None = None) -> None:
+        """`peers`: who may talk to the plant (screened as frames arrive, `link.screen`);
+        `plant`: the plant's own identity; `signing_key`: sign every frame sent."""
         self.link = link
         self.binding = binding
-        self.codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
-        self._peek = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
+        me = plant or Identity(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
+        self.codec = mc.MavlinkCodec(me.system, me.component, signing_key)
+        self._peek = mc.MavlinkCodec(me.system, me.component)
         self._actuators = list(binding.actuators.values())
-        self.controller_seen = False
+        self.peers = peers or PlantPeers(
+            Identity(mc.PLANT_SYSTEM, mc.CONTROLLER_COMPONENT,
+                     mc.mav.MAV_TYPE_ONBOARD_CONTROLLER), link, link.inner)
+        link.screen = self.peers.screen
+
+    @property
+    def controller_seen(self) -> bool:
+        """The controller has announced itself (its HEARTBEAT, with its identity)."""
+        return self.peers.controller_seen
 
     @property
     def receive_errors(self) -> int:
@@ -46,6 +59,7 @@ class MavlinkPlantPort:
     def _send(self, msg, t: float) -> None:
         frame = self.codec.encode(msg)
         self.link.send(frame, describe(msg), t)
+        self.peers.tee(frame)  # watchers get the plant's frames as sent, unimpaired
 
     def send_sample(self, t: float, state: dict[str, float]) -> None:
         """ODOMETRY for the sample at simulation time t."""
@@ -61,6 +75,7 @@ class MavlinkPlantPort:
         msg.system_status = mc.mav.MAV_STATE_POWEROFF
         frame = self.codec.encode(msg)
         self.link.send_direct(frame, describe(msg), t)
+        self.peers.tee(frame)
 
     def peek(self, frame: Frame) -> dict:
         """Describe a frame as the controller sent it (the sender's view, for the log)."""
@@ -69,7 +84,6 @@ class MavlinkPlantPort:
             return {"msg_type": "UNKNOWN", "msg_id": -1, "seq": -1, "fields": {}}
         meta = describe(msgs[0])
         if meta["msg_type"] == "HEARTBEAT":
-            self.controller_seen = True
             # start-up announcements are paced by the wall clock: control traffic
             meta["control"] = msgs[0].system_status == mc.mav.MAV_STATE_BOOT
         return meta
