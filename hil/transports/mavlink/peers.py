@@ -11,10 +11,11 @@ and whatever else it sends is ignored and counted. Every refused frame is logged
 `rejected` (reason `foreign`, `unsigned`, `bad_signature`, `replayed`) and never offered to
 the impairment, so a spoofer shifts no impairment draw of the controller's frames.
 
-A controller that restarts (same identity, new address) is learned again once its old
-address has been silent for RELEARN_QUIET_S of wall time; without signing, identity is only
-what a frame says, so a process that copies the controller's identity could take over a
-controller that has gone quiet: signing (`link.signing_key`) is what closes that.
+A controller that restarts (same identity, new address) is learned again once the new address
+has announced BOOT (as a controller does until its first sample) for RELEARN_QUIET_S of wall
+time and nothing came from the old address meanwhile. Without signing, identity is only what
+a frame says, so a process that copies the controller's identity and its BOOT could take over
+a controller that has gone quiet: signing (`link.signing_key`) is what closes that.
 
 The controller's side (`ControllerScreen`) accepts frames only from the plant's address
 with the plant's identity (system 1, component 1 by default), so a forged ODOMETRY or
@@ -91,6 +92,7 @@ class PlantPeers:
         self.foreign = self.ignored_commands = 0
         self.senders: dict[str, int] = {}
         self._last_heard = 0.0
+        self._candidate: tuple[str, float] | None = None  # (address, first BOOT) of a restart
         self._logged = 0
         self._parser = mav.MAVLink(None)
         self._parser.robust_parsing = True
@@ -117,7 +119,7 @@ class PlantPeers:
         if hdr is not None and hdr[2] == HEARTBEAT_ID:
             beat = self._heartbeat(frame)
             if beat is not None and is_controller and beat.type == self.controller.mav_type:
-                return self._controller_heartbeat(frame, src, now)
+                return self._controller_heartbeat(frame, beat, src, now)
             if beat is not None:
                 self._watch(src, Identity(hdr[0], hdr[1], beat.type), now)
                 return False
@@ -146,25 +148,37 @@ class PlantPeers:
         p.expected_length = mav.HEADER_LEN_V1 + 2
         return next((m for m in msgs if m.get_type() == "HEARTBEAT"), None)
 
-    def _controller_heartbeat(self, frame: Frame, src: str, now: float) -> bool:
-        """The controller's identity: learn it, or learn it again at a new address once the
-        old one has gone quiet."""
-        if self.address is None or now - self._last_heard >= RELEARN_QUIET_S:
-            old, self.address = self.address, src
-            self._last_heard = now
-            self.inner.set_peer(src)
-            self.watchers.pop(src, None)
-            if old is not None:
-                self.relearned += 1
-                if self.event is not None:
-                    self.event(self.link.time(), "controller_relearned",
-                               f"controller {self.controller} now at {src} (was {old})",
-                               address=src, previous=old)
+    def _controller_heartbeat(self, frame: Frame, beat, src: str, now: float) -> bool:
+        """The controller's identity: learn it; or learn it again at a new address that has
+        announced BOOT (a restarted controller does, until its first sample) for
+        RELEARN_QUIET_S, while nothing came from the old address in that time."""
+        if self.address is None:
+            self._learn(src, now)
+            return True
+        booting = beat.system_status == mav.MAV_STATE_BOOT
+        cand = self._candidate
+        if not booting:
+            self._candidate = None
+        elif cand is None or cand[0] != src or self._last_heard > cand[1]:
+            self._candidate = (src, now)
+        elif now - cand[1] >= RELEARN_QUIET_S and now - self._last_heard >= RELEARN_QUIET_S:
+            old = self.address
+            self._learn(src, now)
+            self.relearned += 1
+            if self.event is not None:
+                self.event(self.link.time(), "controller_relearned",
+                           f"controller {self.controller} now at {src} (was {old})",
+                           address=src, previous=old)
             return True
         self._reject(frame, header(frame.data), "foreign",
                      f"from {src}: the controller's identity ({self.controller}) while the "
-                     f"controller at {self.address} is active")
+                     f"controller at {self.address} has not gone quiet")
         return False
+
+    def _learn(self, src: str, now: float) -> None:
+        self.address, self._last_heard, self._candidate = src, now, None
+        self.inner.set_peer(src)
+        self.watchers.pop(src, None)
 
     def _watch(self, src: str, ident: Identity, now: float) -> None:
         w = self.watchers.get(src)

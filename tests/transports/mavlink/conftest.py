@@ -1,0 +1,120 @@
+"""Real processes around one MAVLink run: hilbench, the controller, ground stations and
+spoofers (`actors.py`), each its own OS process on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[3]
+BINDING = ROOT / "fmus" / "hovercraft" / "binding.toml"
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Bench:
+    """`hilbench run` in its own process; its output collected by a thread."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "testbench.cli", "run", *args],
+                                     cwd=ROOT, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def wait_for(self, text: str, timeout: float = 120.0) -> str:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for line in self.lines:
+                if text in line:
+                    return line
+            assert self.proc.poll() is None or any(text in x for x in self.lines), \
+                "".join(self.lines)
+            time.sleep(0.05)
+        raise AssertionError(f"{text!r} not printed: {''.join(self.lines)}")
+
+    def finish(self, timeout: float = 180.0) -> str:
+        self.proc.wait(timeout=timeout)
+        self._t.join(timeout=5)
+        return "".join(self.lines)
+
+
+def actor(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "tests.transports.mavlink.actors", *args],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def actor_result(proc: subprocess.Popen, timeout: float = 120.0) -> dict:
+    out, err = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def controller(link: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "controllers.hovercraft", "--link", link,
+                             "--binding", str(BINDING), "--reference", "case1", *extra],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def udp_port_of(pid: int, timeout: float = 60.0) -> int:
+    """The local port of the UDP socket process `pid` holds (from /proc)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        inodes = set()
+        try:
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                try:
+                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                except OSError:
+                    continue
+                if target.startswith("socket:["):
+                    inodes.add(target[8:-1])
+        except OSError:
+            pass
+        for table in ("/proc/net/udp", "/proc/net/udp6"):
+            try:
+                rows = Path(table).read_text().splitlines()[1:]
+            except OSError:
+                continue
+            for row in rows:
+                cols = row.split()
+                if cols[9] in inodes:
+                    return int(cols[1].rpartition(":")[2], 16)
+        time.sleep(0.1)
+    raise AssertionError(f"no UDP socket in process {pid}")
+
+
+@pytest.fixture
+def scenario(tmp_path):
+    """A copy of scenarios/hovercraft_case1.toml with lines replaced and text appended."""
+
+    def make(replace: dict[str, str] | None = None, append: str = "") -> Path:
+        text = (ROOT / "scenarios" / "hovercraft_case1.toml").read_text()
+        text = text.replace('"../fmus', f'"{ROOT}/fmus')
+        for old, new in (replace or {}).items():
+            assert old in text, old
+            text = text.replace(old, new)
+        path = tmp_path / f"s{len(list(tmp_path.glob('*.toml')))}.toml"
+        path.write_text(text + append)
+        return path
+
+    return make
