@@ -73,10 +73,14 @@ def gcs(target: str, seconds: float) -> dict:
     return seen
 
 
-def spoof_plant(target: str, count: int, blind: bool, seconds: float) -> dict:
+def spoof_plant(target: str, count: int, blind: bool, seconds: float, key: str = "") -> dict:
     s, to = _sock(target)
     me = mav.MAVLink(None, srcSystem=255, srcComponent=190)
     fake = mav.MAVLink(None, srcSystem=1, srcComponent=191)  # the controller's identity
+    if key:  # signed, with a key of its own
+        fake.signing.secret_key = open(key, "rb").read()
+        fake.signing.sign_outgoing = True
+        fake.signing.timestamp = int((time.time() - 1420070400) * 100_000)
     parser = mav.MAVLink(None)
     done = {"commands": 0, "takeover_heartbeats": 0, "announcements": 0}
     controls = [SPOOF] * 16
@@ -135,11 +139,12 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--count", type=int, default=100)
     ap.add_argument("--blind", action="store_true")
+    ap.add_argument("--key", default="", help="sign with this key file")
     a = ap.parse_args()
     if a.mode == "gcs":
         out = gcs(a.target, a.seconds)
     elif a.mode == "spoof-plant":
-        out = spoof_plant(a.target, a.count, a.blind, a.seconds)
+        out = spoof_plant(a.target, a.count, a.blind, a.seconds, a.key)
     else:
         out = spoof_controller(a.target, a.count, a.seconds)
     print(json.dumps(out), flush=True)
