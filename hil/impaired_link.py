@@ -48,6 +48,10 @@ class ImpairedLink:
         # frames the plant side refuses on arrival (not its peer's): never offered to the
         # impairment, so they take no draw; the screen logs and counts them itself
         self.screen: Callable[[Frame], bool] | None = None
+        # a serial line: each frame's bytes take time on the wire, queued behind the last
+        self.wire_s_per_byte = float(getattr(inner, "wire_s_per_byte", 0.0) or 0.0)
+        self.wire_is_physical = bool(getattr(inner, "wire_is_physical", False))
+        self._wire_free = {"to_controller": 0.0, "to_plant": 0.0}
 
     def time(self) -> float:
         """The link's notion of now: simulated time in lockstep, the wall-paced clock in
@@ -63,6 +67,8 @@ class ImpairedLink:
         now = self.clock() if now is None else now
         wall = time.monotonic()
         copies = self.imp["to_controller"].offer(frame, now, meta, wall)
+        if self.wire_s_per_byte:
+            self._on_wire("to_controller", copies)
         if meta.get("is_sample"):  # will the controller get this sample intact?
             self.sample_reaches = any(c.deliver_t is not None and c.fate != "corrupted"
                                       for c in copies)
@@ -75,6 +81,17 @@ class ImpairedLink:
             self._lock.notify()
         if self._thread is not None and self.imp["to_controller"].spec.is_null:
             self.pump_to_controller(now)  # realtime, unimpaired: no thread hop
+
+    def _on_wire(self, direction: str, copies: list[Copy]) -> None:
+        """Add each copy's time on the wire (bytes x time per byte), after the one before it
+        has left, to its delivery time. A real UART in realtime delays the bytes itself."""
+        if self.realtime and self.wire_is_physical:
+            return
+        for c in copies:
+            if c.deliver_t is not None:
+                start = max(c.deliver_t, self._wire_free[direction])
+                c.deliver_t = start + len(c.frame.data) * self.wire_s_per_byte
+                self._wire_free[direction] = c.deliver_t
 
     def send_direct(self, frame: Frame, meta: dict, now: float) -> None:
         """Write a frame at once, past the impairment (control traffic such as POWEROFF)."""
@@ -137,7 +154,10 @@ class ImpairedLink:
                                               fate="delivered", frame_id=-1, reason="control",
                                               send_wall=send_wall, meta=meta))
             return
-        for c in self.imp["to_plant"].offer(frame, send_t, meta, send_wall):
+        copies = self.imp["to_plant"].offer(frame, send_t, meta, send_wall)
+        if self.wire_s_per_byte:
+            self._on_wire("to_plant", copies)
+        for c in copies:
             if c.deliver_t is None:
                 self.observer("to_plant", c)
             else:
