@@ -5,8 +5,9 @@ the log work on whole frames, so a stream link cuts its bytes into frames before
 else sees them. A frame starts at a MAVLink 1 (0xFE) or 2 (0xFD) marker; its length comes
 from the header (13 more bytes when signed); its CRC (with the message's CRC_EXTRA) must
 hold, else the marker was noise and the search goes on one byte later (how a receiver
-finds its way again after a damaged frame). An unknown message id cannot be CRC-checked and
-is taken by its length.
+finds its way again after a damaged frame). A frame with an incompatibility flag other than
+signing, or with a message id this dialect does not know (no CRC_EXTRA to prove it), is not
+taken: a stray marker byte must not swallow the frames behind it.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ MAX_BUFFER = 1 << 16  # bytes kept waiting for the rest of a frame
 def _crc_ok(frame: bytes, msg_id: int, body_end: int) -> bool:
     cls = mav.mavlink_map.get(msg_id)
     if cls is None:
-        return True  # unknown id: no CRC_EXTRA to check it with; the decoder decides
+        return False  # unknown id: nothing proves these bytes are a frame
     crc = x25crc(frame[1:body_end])
     crc.accumulate(bytes([cls.crc_extra]))
     return crc.crc == int.from_bytes(frame[body_end:body_end + 2], "little")
@@ -47,6 +48,10 @@ class Framer:
             if buf[0] == 0xFD:
                 if len(buf) < 10:
                     break
+                if buf[2] & ~0x01:  # an incompatibility flag no MAVLink 2 peer sets
+                    self.skipped += 1
+                    del buf[:1]
+                    continue
                 body_end = 10 + buf[1]
                 total = body_end + 2 + (13 if buf[2] & 0x01 else 0)
                 msg_id = int.from_bytes(buf[7:10], "little")

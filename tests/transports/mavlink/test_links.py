@@ -1,0 +1,112 @@
+"""MAVLink over TCP and over a serial line (two pseudo-terminals joined as a null modem), with
+the real controller process on the other end, started by the testbench or by hand; and the
+bad link input refused before anything starts."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from hil.transports.mavlink.links import Address
+from hil.transports.mavlink.links.stream import Framer
+from hil.transports.mavlink.links.tcp import TcpClientLink
+from tests.transports.mavlink.conftest import ROOT, Bench, controller
+from tests.transports.mavlink.null_modem import NullModem
+
+
+def _run(path, out) -> tuple[subprocess.CompletedProcess, dict]:
+    done = subprocess.run([sys.executable, "-m", "testbench.cli", "run", str(path), "--out",
+                           str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    result = out / "result.json"
+    return done, json.loads(result.read_text()) if result.exists() else {}
+
+
+def _scenario(scenario, address: str, clock: str = "lockstep", duration: float = 10.0,
+              controller_link: str = "", period: float = 0.1):
+    ctl = f'\nlink = "{controller_link}"' if controller_link else ""
+    return scenario({'clock = "lockstep"': f'clock = "{clock}"',
+                     "duration = 60.0": f"duration = {duration}",
+                     "period = 0.1\n": f"period = {period}{ctl}\n",
+                     'address = "udp:127.0.0.1:0"': f'address = "{address}"'})
+
+
+def test_tcp_lockstep_with_the_controller_started_by_the_testbench(scenario, tmp_path):
+    done, r = _run(_scenario(scenario, "tcp:127.0.0.1:0"), tmp_path / "run")
+    assert done.returncode == 0 and r["verdict"] == "pass", (r.get("reasons"), done.stderr)
+    assert r["commands"] == r["samples"] == 100
+    assert r["transport"]["peers"]["controller"]["address"].startswith("tcp:127.0.0.1:")
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_serial_with_the_controller_started_by_the_testbench(scenario, tmp_path, clock):
+    with NullModem() as nm:
+        path = _scenario(scenario, f"serial:{nm.a}:921600", clock,
+                         controller_link=f"serial:{nm.b}:921600")
+        done, r = _run(path, tmp_path / "run")
+    assert done.returncode == 0 and r["verdict"] == "pass", (r.get("reasons"), done.stdout)
+    assert r["commands"] >= r["samples"] - 2 and r["samples"] == 100
+    link = r["transport"]["link"]
+    assert link["baud"] == 921600 and link["pseudo_terminal"]
+    if clock == "lockstep":  # 245 bytes at 921600 baud: 2.66 ms, so the next 5 ms step
+        assert r["metrics"]["timing"]["latency_ms"]["p50"] == pytest.approx(5.0)
+    assert "Traceback" not in (tmp_path / "run" / "controller.log").read_text()
+
+
+def test_serial_with_a_controller_started_by_hand(scenario, tmp_path):
+    with NullModem() as nm:
+        path = _scenario(scenario, f"serial:{nm.a}:921600", "realtime", duration=6.0)
+        bench = Bench(str(path), "--out", str(tmp_path / "run"), "--external")
+        bench.wait_for(f"waiting for an external controller at serial:{nm.a}:921600")
+        ctrl = controller(f"serial:{nm.b}:921600")
+        out = bench.finish()
+        _, err = ctrl.communicate(timeout=60)
+    assert ctrl.returncode == 0, err
+    r = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert r["verdict"] == "pass", (r["reasons"], out)
+    assert r["controller"]["pid"] is None and r["commands"] >= r["samples"] - 2
+
+
+def test_bad_link_input_is_refused_before_anything_starts(scenario, tmp_path):
+    with NullModem() as nm:
+        holder = subprocess.Popen(
+            [sys.executable, "-c", "import serial, sys; p = serial.Serial(sys.argv[1], 9600, "
+             "exclusive=True); print('held', flush=True); sys.stdin.read()", nm.b],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        cases = {
+            "serial:/dev/nonexistent-tty:57600": "an existing serial device",
+            f"serial:{nm.b}:57600": "busy",
+            "udp:127.0.0.1": "expected 'udp:HOST:PORT'",
+            f"serial:{nm.a}:9600": "a baud rate the messages fit",
+        }
+        for address, expected in cases.items():
+            done, _ = _run(_scenario(scenario, address), tmp_path / "never")
+            assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+            assert "link.address" in done.stderr and address in done.stderr, done.stderr
+            assert expected in done.stderr, done.stderr
+            assert not (tmp_path / "never").exists()
+        holder.stdin.close()
+        holder.wait(timeout=10)
+    done, _ = _run(_scenario(scenario, f"serial:{tmp_path}:57600"), tmp_path / "never")
+    assert done.returncode == 2 and "a serial device (a character device" in done.stderr
+
+
+def test_the_framer_finds_frames_in_a_stream_and_recovers_from_damage():
+    from hil.transports.mavlink import codec as mc
+
+    codec = mc.MavlinkCodec(1, 1)
+    frames = [codec.encode(mc.odometry(k * 0.1, {"x": k})).data for k in range(4)]
+    damaged = bytearray(frames[1])
+    damaged[1] = 17  # a wrong length: the CRC fails, the search goes on
+    stream = b"\x00noise\xfd" + frames[0] + bytes(damaged) + frames[2] + frames[3]
+    f = Framer()
+    got = [x for i in range(0, len(stream), 7) for x in f.feed(stream[i:i + 7])]
+    assert got == [frames[0], frames[2], frames[3]] and f.skipped > 0
+
+
+def test_a_tcp_controller_that_finds_no_plant_says_so():
+    with pytest.raises(Exception, match="cannot connect to TCP"):
+        TcpClientLink(Address.parse("tcp:127.0.0.1:1"), timeout=0.3)
