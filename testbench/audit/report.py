@@ -94,6 +94,9 @@ def format_table(r: dict[str, Any]) -> str:
                + f"  (mean {_f(lk['sample_age_ms']['mean'])}, std "
                  f"{_f(lk['sample_age_ms']['std'])})")
               for lk in r["link"].values() if lk.get("sample_age_ms")],
+            *[(f"line use {lk['direction']}", f"{_f(lk['wire']['utilisation'])} of "
+               f"{lk['wire']['baud']} baud ({_f(lk['wire']['bytes'])} bytes, 10 bits each)")
+              for lk in r["link"].values() if lk.get("wire")],
             ("solve ms", _p(co["solve_ms"]) + f"  (status != 0: {co['status_nonzero']})"),
             ("deadline misses", f"{dl['misses']} of {dl['samples']} samples "
                                 f"(ratio {_f(dl['ratio'])}; late {dl['late']}, never "

@@ -92,9 +92,10 @@ class MavlinkTransport:
         return iter(())
 
     def detector(self, attachments: dict[str, bytes]) -> Callable[[], Detector]:
-        from hil.transports.mavlink.audit import MavlinkDetector
+        from hil.transports.mavlink.audit import MavlinkDetector, baud_of
 
-        return MavlinkDetector
+        baud = baud_of(attachments)
+        return (lambda: MavlinkDetector(baud)) if baud else MavlinkDetector
 
     def __repr__(self) -> str:
         return f"<transport {self.name}>"

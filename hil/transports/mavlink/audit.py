@@ -15,28 +15,41 @@ corrupted those that never arrived at all. loss_ratio = lost / (valid - duplicat
 
 from __future__ import annotations
 
+import tomllib
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
 from hil.seq_audit import LinkEvents, SeqStream
+from hil.transports.mavlink.links.base import BITS_PER_BYTE
 
 _UNPROVEN = (mav.MAVLink_bad_data, mav.MAVLink_unknown)
 
 
 class MavlinkDetector:
-    """What a MAVLink receiver of one link direction can tell from the bytes it got."""
+    """What a MAVLink receiver of one link direction can tell from the bytes it got.
 
-    def __init__(self) -> None:
+    `baud`: the run's serial line (from the scenario the log carries); then the report says
+    how much of the line's time the delivered frames took (10 bits per byte) over the span
+    between the first and the last delivery, in the log's time (simulated in lockstep)."""
+
+    def __init__(self, baud: int = 0) -> None:
         self.mav = mav.MAVLink(None)
         self.mav.robust_parsing = True
         self.streams: dict[tuple[int, int], SeqStream] = {}
         self.events = LinkEvents()
-        self.received = self.corrupted = 0
+        self.received = self.corrupted = self.signed = 0
+        self.baud = baud
+        self._bytes = 0
+        self._span: list[float] = []
 
     def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
         """One delivered datagram; returns the sample time of an intact ODOMETRY in it."""
         self.received += 1
+        self._bytes += len(raw)
+        self._span = [self._span[0] if self._span else t, t]  # first and last delivery
+        if len(raw) > 2 and raw[0] == 0xFD and raw[2] & 0x01:
+            self.signed += 1
         p = self.mav
         try:
             msgs = p.parse_buffer(raw) or []
@@ -67,11 +80,19 @@ class MavlinkDetector:
         tot = {k: sum(s.report()[k] for s in self.streams.values())
                for k in ("valid", "lost", "duplicated", "reordered")}
         denom = tot["valid"] - tot["duplicated"] + tot["lost"]
-        return {"received": self.received, "corrupted": self.corrupted, **tot,
-                "dropped_est": max(0, tot["lost"] - self.corrupted),
-                "loss_ratio": tot["lost"] / denom if denom > 0 else None,
-                "receiver_errors": self.mav.total_receive_errors,
-                "streams": {f"{a}/{b}": s.report() for (a, b), s in self.streams.items()}}
+        out = {"received": self.received, "corrupted": self.corrupted, **tot,
+               "dropped_est": max(0, tot["lost"] - self.corrupted),
+               "loss_ratio": tot["lost"] / denom if denom > 0 else None,
+               "receiver_errors": self.mav.total_receive_errors,
+               "streams": {f"{a}/{b}": s.report() for (a, b), s in self.streams.items()}}
+        if self.signed:
+            out["signed"] = self.signed
+        if self.baud:
+            busy = self._bytes * BITS_PER_BYTE / self.baud
+            span = self._span[1] - self._span[0] if self._span else 0.0
+            out["wire"] = {"baud": self.baud, "bytes": self._bytes, "busy_s": busy,
+                           "span_s": span, "utilisation": busy / span if span > 0 else None}
+        return out
 
     @staticmethod
     def legacy_sample_t(record: dict) -> float | None:
@@ -81,3 +102,20 @@ class MavlinkDetector:
         if record.get("msg_type") == "ODOMETRY" and isinstance(usec, int):
             return usec * 1e-6
         return None
+
+
+SCENARIO_ATTACHMENT = "scenario.toml"  # the name the run's log gives the scenario it ran
+
+
+def baud_of(attachments: dict[str, bytes]) -> int:
+    """The baud rate of the run's serial line, from the scenario in the log (0: not serial,
+    or not known)."""
+    try:
+        doc = tomllib.loads(attachments.get(SCENARIO_ATTACHMENT, b"").decode())
+        text = doc.get("link", {}).get("address", "")
+        from hil.transports.mavlink.links.base import Address
+
+        address = Address.parse(text)
+    except (ValueError, AttributeError, UnicodeDecodeError):
+        return 0
+    return address.baud if address.scheme == "serial" else 0
