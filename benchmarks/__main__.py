@@ -47,6 +47,8 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "nmpc": ({"n_samples": 600, "include_jit": True}, {"n_samples": 60, "include_jit": False}),
     "mavlink_rtt": ({"n_round_trips": 2000, "n_codec": 20000},
                     {"n_round_trips": 200, "n_codec": 2000}),
+    "mavlink_serial_rtt": ({"n_round_trips": 2000}, {"n_round_trips": 200}),
+    "mavlink_signing": ({"n_frames": 20000}, {"n_frames": 2000}),
     "can_rtt": ({"n_round_trips": 2000}, {"n_round_trips": 200}),
     "lockstep_case1": ({"duration": None}, {"duration": None}),
     "realtime_case1": ({"duration": 60.0}, {"duration": 5.0}),
@@ -100,7 +102,9 @@ def rov_nmpc(n_samples: int, n_ipopt: int) -> dict:
 
 
 SECTIONS: dict[str, Callable[..., dict]] = {
-    "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt, "can_rtt": bench_can.run,
+    "fmu_step": fmu_step, "nmpc": nmpc, "mavlink_rtt": mavlink_rtt,
+    "mavlink_serial_rtt": bench_mavlink.run_serial, "mavlink_signing": bench_mavlink.run_signing,
+    "can_rtt": bench_can.run,
     "lockstep_case1": lockstep_case1, "realtime_case1": realtime_case1, "audit": audit,
     "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,
     "soak": bench_soak.run,
