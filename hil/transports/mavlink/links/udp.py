@@ -39,7 +39,14 @@ class UdpLink(PeerLink):
 
     @classmethod
     def connect(cls, address: Address) -> UdpLink:
-        return cls((address.host, 0), peer=(address.host, address.port))
+        """The peer's name resolved once (`localhost` -> 127.0.0.1), so the plant's datagrams,
+        which name it by number, are recognised as the plant's."""
+        try:
+            info = socket.getaddrinfo(address.host, address.port, type=socket.SOCK_DGRAM)
+        except OSError as exc:
+            raise LinkError(f"cannot resolve {address.host}: {exc.strerror}") from exc
+        peer = info[0][4][:2]
+        return cls((str(peer[0]), 0), peer=(str(peer[0]), int(peer[1])))
 
     @property
     def local_address(self) -> Address:
