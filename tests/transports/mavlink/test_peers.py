@@ -4,8 +4,11 @@ does not move the controller, and a controller restarted by hand is learned agai
 
 from __future__ import annotations
 
+import base64
 import json
 import signal
+import subprocess
+import sys
 import time
 
 from hil.binding import load_binding
@@ -13,6 +16,7 @@ from testbench.log.reader import read_log
 from tests.transports.mavlink.actors import SPOOF
 from tests.transports.mavlink.conftest import (
     BINDING,
+    ROOT,
     Bench,
     actor,
     actor_result,
@@ -135,3 +139,48 @@ def test_a_controller_restarted_by_hand_is_learned_again(scenario, tmp_path):
     assert any(d["t"] > t_relearn + 1.0 for d in inputs)  # the loop went on with the new one
     assert r["failsafe"]["activations"] >= 1  # the gap
     assert r["metrics"]["timing"]["deadline_misses"] >= 3
+
+
+def _run(path, out):
+    return subprocess.run([sys.executable, "-m", "testbench.cli", "run", str(path), "--out",
+                           str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+IDENTITY = '''
+[link.identity]
+controller = { system = 7, component = 42, type = "onboard_controller" }
+plant = { system = 3, component = 1 }
+'''
+
+
+def test_identities_from_the_scenario_reach_both_ends(scenario, tmp_path):
+    path = scenario({"duration = 60.0": "duration = 5.0"}, IDENTITY)
+    done = _run(path, tmp_path / "run")
+    r = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert done.returncode == 0 and r["verdict"] == "pass", (r["reasons"], done.stdout)
+    c = r["transport"]["peers"]["controller"]
+    assert (c["system"], c["component"], c["type"]) == (7, 42, 18)
+    log = tmp_path / "run" / "log.mcap"
+    started = [m.data for m in read_log(log, ["/events"]) if m.data["kind"] ==
+               "controller_started"][0]
+    link = started["details"]["argv"][started["details"]["argv"].index("--link") + 1]
+    assert link.endswith("?system=7&component=42&plant_system=3")
+    plant = [base64.b64decode(m.data["raw"]) for m in read_log(log, ["/link/mav0/to_controller"])]
+    ctl = [base64.b64decode(m.data["raw"]) for m in read_log(log, ["/link/mav0/to_plant"])]
+    assert {(b[5], b[6]) for b in plant} == {(3, 1)} and {(b[5], b[6]) for b in ctl} == {(7, 42)}
+
+
+def test_bad_identities_are_refused_before_anything_starts(scenario, tmp_path):
+    bad = '''
+[link.identity]
+controller = { system = 300, component = 191, type = "submarine_boat" }
+plant = { system = 1, componnt = 1 }
+other = 1
+'''
+    done = _run(scenario({}, bad), tmp_path / "never")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    for text in ("link.identity.controller.system = 300", "an integer 1..255",
+                 "link.identity.controller.type = 'submarine_boat'", "a MAV_TYPE by name",
+                 "link.identity.plant.componnt", "link.identity.other"):
+        assert text in done.stderr, done.stderr
+    assert not (tmp_path / "never").exists()

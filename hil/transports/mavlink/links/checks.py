@@ -92,9 +92,10 @@ def check_addresses(spec: LinkSpec, opts: dict[str, Any]) -> list[Problem]:
         bad = fit_problem(address, spec, signed)
         if bad is not None:
             problems.append(Problem(spec.file, key, text, bad))
-    if opts.get("controller_link") and spec.address != "auto":
+    if opts.get("controller_link"):
+        plant_end = "udp:127.0.0.1:0" if spec.address == "auto" else spec.address
         try:
-            mine, far = Address.parse(spec.address), Address.parse(opts["controller_link"])
+            mine, far = Address.parse(plant_end), Address.parse(opts["controller_link"])
         except ValueError:
             return problems
         if mine.scheme != far.scheme or (mine.scheme == "serial" and mine.baud != far.baud):
