@@ -181,6 +181,8 @@ class PlantPeers:
         self.watchers.pop(src, None)
 
     def _watch(self, src: str, ident: Identity, now: float) -> None:
+        if src == self.address:
+            return  # another identity behind the controller's address: it already gets all
         w = self.watchers.get(src)
         if w is None:
             if len(self.watchers) >= MAX_SENDERS:
