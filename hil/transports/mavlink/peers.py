@@ -247,11 +247,13 @@ class ControllerScreen:
         self.link = link
         self.verifier = verifier
         self.counts = {"foreign": 0, "unsigned": 0, "bad_signature": 0, "replayed": 0}
+        self._peer = getattr(link, "peer_source", None)  # a controller's end never changes it
+        self._plant = (plant.system, plant.component)
 
     def messages(self, frame: Frame, decode: Callable[[Frame], list]) -> list:
         """The plant's messages in `frame`; nothing from anyone else."""
-        peer = getattr(self.link, "peer_source", None)
-        if peer is not None and frame.source is not None and frame.source != peer:
+        peer = self._peer
+        if peer is not None and frame.source != peer and frame.source is not None:
             self.counts["foreign"] += 1
             return []
         if self.verifier is not None:
@@ -260,8 +262,10 @@ class ControllerScreen:
                 self.counts[why] += 1
                 return []
         msgs = decode(frame)
-        mine = [m for m in msgs if (m.get_srcSystem(), m.get_srcComponent())
-                == (self.plant.system, self.plant.component)]
+        plant = self._plant
+        if all((m.get_srcSystem(), m.get_srcComponent()) == plant for m in msgs):
+            return msgs
+        mine = [m for m in msgs if (m.get_srcSystem(), m.get_srcComponent()) == plant]
         self.counts["foreign"] += len(msgs) - len(mine)
         return mine
 
