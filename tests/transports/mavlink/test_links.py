@@ -110,3 +110,33 @@ def test_the_framer_finds_frames_in_a_stream_and_recovers_from_damage():
 def test_a_tcp_controller_that_finds_no_plant_says_so():
     with pytest.raises(Exception, match="cannot connect to TCP"):
         TcpClientLink(Address.parse("tcp:127.0.0.1:1"), timeout=0.3)
+
+
+def test_a_serial_line_delays_each_frame_by_its_bytes_and_the_queue_before_it():
+    """At 57600 baud a 245-byte ODOMETRY takes 245 x 10 / 57600 = 42.5 ms on the wire; a
+    second one sent at the same time leaves when the first has, 85 ms after both."""
+    from hil.impair import Impairment, ImpairmentSpec, link_rng
+    from hil.impaired_link import ImpairedLink
+    from hil.transports.mavlink import codec as mc
+    from hil.transports.mavlink.links import connect, listen
+
+    with NullModem() as nm:
+        plant = listen(Address.parse(f"serial:{nm.a}:57600"))
+        far = connect(Address.parse(f"serial:{nm.b}:57600"))
+        seen: list = []
+        link = ImpairedLink(plant, *(Impairment(ImpairmentSpec(), link_rng(0, "mav0", d))
+                                     for d in ("to_controller", "to_plant")),
+                            observer=lambda d, c: seen.append(c), clock=lambda: 0.0)
+        try:
+            codec = mc.MavlinkCodec(1, 1)
+            for k in range(2):
+                link.send(codec.encode(mc.odometry(k * 0.1, {"x": 1.0})), {}, 0.0)
+            assert link.next_to_controller(0.042) is None
+            first = link.next_to_controller(0.0426)
+            assert first is not None and first.deliver_t == pytest.approx(245 * 10 / 57600)
+            assert link.next_to_controller(0.08) is None
+            second = link.next_to_controller(0.09)
+            assert second is not None and second.deliver_t == pytest.approx(2 * 0.0425347, 1e-4)
+        finally:
+            link.close()
+            far.close()
