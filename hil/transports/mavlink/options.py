@@ -134,12 +134,13 @@ def check_link(spec: LinkSpec) -> tuple[list[Problem], dict]:
         problems.append(Problem(spec.file, "link.identity", f"{c['system']}/{c['component']}",
                                 "a controller identity other than the plant's"))
     if spec.signing_key is not None:
-        try:
-            signing.read_key(spec.signing_key)
+        bad = signing.key_problem(spec.signing_key)
+        if bad is None:
             out["signing_key"] = str(Path(spec.signing_key).resolve())
-        except ValueError as exc:
-            problems.append(Problem(spec.file, "link.signing_key", str(spec.signing_key),
-                                    str(exc).removeprefix(f"{spec.signing_key}: ")))
+        else:
+            problems.append(Problem(spec.file, "link.signing_key", f"{spec.signing_key} "
+                                    f"({bad})", f"a file of exactly {signing.KEY_BYTES} bytes "
+                                    "(the MAVLink 2 secret key)"))
     if spec.controller_link:
         try:
             far = Address.parse(spec.controller_link)

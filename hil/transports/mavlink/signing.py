@@ -30,6 +30,25 @@ def now_stamp() -> int:
     return int((time.time() - EPOCH_2015) * 100_000)
 
 
+def key_problem(path: str | Path) -> str | None:
+    """What is wrong with a key file, in a few words (its size, never its content)."""
+    p = Path(path)
+    try:
+        if not p.is_file():
+            return "no such file" if not p.exists() else "not a regular file"
+        size = p.stat().st_size
+    except OSError as exc:
+        return f"unreadable: {exc.strerror}"
+    if size != KEY_BYTES:
+        return f"{size} bytes"
+    try:
+        with p.open("rb"):
+            pass
+    except OSError as exc:
+        return f"unreadable: {exc.strerror}"
+    return None
+
+
 def read_key(path: str | Path) -> bytes:
     """The 32-byte secret in `path`; ValueError naming the file, its size and what was
     expected (never its content)."""

@@ -89,7 +89,7 @@ def check_addresses(spec: LinkSpec, opts: dict[str, Any]) -> list[Problem]:
         bad = device_problem(address.device)
         if bad is not None:
             problems.append(Problem(spec.file, key, text, bad))
-        bad = fit_problem(address, spec, signed)
+        bad = fit_problem(address, spec, signed) if key == "link.address" else None
         if bad is not None:
             problems.append(Problem(spec.file, key, text, bad))
     if opts.get("controller_link"):
