@@ -24,7 +24,13 @@ SPOOF = 0.777
 
 
 def _sock(target: str) -> tuple[socket.socket, tuple[str, int]]:
-    host, _, port = target.removeprefix("udp:").rpartition(":")
+    """A UDP socket for `udp:HOST:PORT`, or a TCP connection for `tcp:HOST:PORT`."""
+    kind, _, rest = target.partition(":")
+    host, _, port = rest.rpartition(":")
+    if kind == "tcp":
+        s = socket.create_connection((host, int(port)), timeout=10.0)
+        s.setblocking(False)
+        return s, (host, int(port))
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     s.setblocking(False)
@@ -38,6 +44,8 @@ def _recv(s: socket.socket, parser: mav.MAVLink) -> list:
             data, _ = s.recvfrom(65536)
         except (BlockingIOError, ConnectionRefusedError):
             return out
+        if not data and s.type == socket.SOCK_STREAM:
+            return out
         try:
             out += parser.parse_buffer(data) or []
         except mav.MAVError:
@@ -46,7 +54,10 @@ def _recv(s: socket.socket, parser: mav.MAVLink) -> list:
 
 def _send(s: socket.socket, to: tuple[str, int], data: bytes) -> None:
     try:
-        s.sendto(data, to)
+        if s.type == socket.SOCK_STREAM:
+            s.sendall(data)
+        else:
+            s.sendto(data, to)
     except OSError:
         pass
 
@@ -135,7 +146,7 @@ def spoof_controller(target: str, count: int, seconds: float) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("mode", choices=("gcs", "spoof-plant", "spoof-controller"))
-    ap.add_argument("--target", required=True, help="udp:HOST:PORT")
+    ap.add_argument("--target", required=True, help="udp:HOST:PORT or tcp:HOST:PORT")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--count", type=int, default=100)
     ap.add_argument("--blind", action="store_true")

@@ -5,6 +5,7 @@ bad link input refused before anything starts."""
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 
@@ -140,3 +141,23 @@ def test_a_serial_line_delays_each_frame_by_its_bytes_and_the_queue_before_it():
         finally:
             link.close()
             far.close()
+
+
+def test_a_ground_station_watches_over_tcp_beside_the_controller(scenario, tmp_path):
+    from tests.transports.mavlink.conftest import actor, actor_result, free_port
+
+    port = free_port(socket.SOCK_STREAM)
+    path = _scenario(scenario, f"tcp:127.0.0.1:{port}", "realtime", duration=6.0)
+    bench = Bench(str(path), "--out", str(tmp_path / "run"), "--external")
+    bench.wait_for(f"waiting for an external controller at tcp:127.0.0.1:{port}")
+    gcs = actor("gcs", "--target", f"tcp:127.0.0.1:{port}", "--seconds", "150")
+    ctrl = controller(f"tcp:127.0.0.1:{port}")
+    out = bench.finish()
+    _, err = ctrl.communicate(timeout=60)
+    seen = actor_result(gcs)
+    assert ctrl.returncode == 0, err
+    r = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert r["verdict"] == "pass", (r["reasons"], out)
+    assert seen["odometry"] >= 0.5 * r["samples"] and seen["poweroff"]
+    (w,) = r["transport"]["peers"]["watchers"].values()
+    assert w["type"] == 6 and w["frames_sent"] >= seen["odometry"]
