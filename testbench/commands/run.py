@@ -9,6 +9,7 @@ from pathlib import Path
 from testbench.results.criteria import METRICS, by_column, value
 
 EXIT_PASS, EXIT_FAIL = 0, 1
+GRACE_S = 20.0  # testbench.running.supervisor.GRACE_S (not imported: it loads the run)
 
 
 def _fmt(value, digits: int = 4) -> str:
@@ -68,14 +69,21 @@ def summary_table(result: dict) -> str:
 def cmd_run(args: argparse.Namespace) -> int:
     from testbench.running.out_dir import OutputError, refuse_reuse
     from testbench.running.run import run_scenario
+    from testbench.running.supervisor import run_supervised
     from testbench.scenario.schema import load_scenario
 
     scenario = load_scenario(args.scenario, {"clock": args.clock, "seed": args.seed})
     out = Path(args.out) if args.out else Path("runs") / scenario.name
     try:
         refuse_reuse(out, force=args.force)
-        outcome = run_scenario(scenario, out, external=args.external, handle_signals=True,
-                               clear_previous=args.force)
+        if args.in_process:  # debugging, and the benchmark's side-by-side
+            outcome = run_scenario(scenario, out, external=args.external, handle_signals=True,
+                                   clear_previous=args.force)
+        else:
+            outcome = run_supervised(scenario, out, external=args.external,
+                                     handle_signals=True, clear_previous=args.force,
+                                     memory_limit_mb=args.memory_limit_mb,
+                                     grace_s=args.stop_grace)
     except OutputError as exc:
         print(f"hilbench: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -94,5 +102,37 @@ def register(sub) -> None:
                      help="do not start the controller: wait for one started by hand")
     run.add_argument("--force", action="store_true",
                      help="replace a run already in the output folder (its result.json, "
-                          "log.mcap, controller.log, error.txt and can.* are removed first)")
+                          "log.mcap, log.mcap.damaged, controller.log, error.txt and can.* are "
+                          "removed first)")
+    run.add_argument("--memory-limit-mb", type=_positive, metavar="MB",
+                     help="address-space limit of the plant worker (RLIMIT_AS; overrides the "
+                          "scenario's [run] memory_limit_mb): a leaking FMU ends the run as an "
+                          "error instead of taking the machine")
+    run.add_argument("--stop-grace", type=_grace, default=GRACE_S, metavar="S",
+                     help="after SIGINT or SIGTERM, seconds the plant worker has to end the "
+                          f"run itself before it is killed (default {GRACE_S:g})")
+    run.add_argument("--in-process", action="store_true",
+                     help="run the plant in this process, without a supervising parent "
+                          "(debugging, benchmarks): a crashing FMU then takes the run down")
     run.set_defaults(fn=cmd_run)
+
+
+def _grace(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.1 <= value <= 3600:
+        raise argparse.ArgumentTypeError(f"expected seconds from 0.1 to 3600, got {text!r}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 64 <= value <= 1 << 24:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"expected a number of MB from 64 to {1 << 24}, "
+                                         f"got {text!r}")
+    return value
