@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from urllib.parse import parse_qsl, urlencode
 
@@ -90,7 +89,6 @@ class PeerLink(Link):
     def __init__(self) -> None:
         super().__init__()
         self.frames_in = self.bytes_in = self.frames_out = self.bytes_out = 0
-        self._opened = time.monotonic()
 
     @property
     def local_address(self) -> Address:
@@ -108,13 +106,12 @@ class PeerLink(Link):
         """Write a frame to one source (a ground station watching)."""
 
     def stats(self) -> dict:
-        """Frames and bytes each way; on a serial line, the share of its time in use."""
+        """Frames and bytes each way; on a serial line, the seconds its bytes took."""
         out: dict[str, object] = {
                "frames_in": self.frames_in, "bytes_in": self.bytes_in,
                "frames_out": self.frames_out, "bytes_out": self.bytes_out}
-        if self.wire_s_per_byte:
-            span = max(time.monotonic() - self._opened, 1e-9)
+        if self.wire_s_per_byte:  # the line's share per direction: the audit (log time)
             out["wire_ms_per_byte"] = self.wire_s_per_byte * 1e3
-            out["utilisation_in"] = self.bytes_in * self.wire_s_per_byte / span
-            out["utilisation_out"] = self.bytes_out * self.wire_s_per_byte / span
+            out["wire_busy_s_in"] = self.bytes_in * self.wire_s_per_byte
+            out["wire_busy_s_out"] = self.bytes_out * self.wire_s_per_byte
         return out
