@@ -50,6 +50,8 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "etmpc": ({"duration": 100.0}, {"duration": 10.0}),
     "mavlink_rtt": ({"n_round_trips": 2000, "n_codec": 20000},
                     {"n_round_trips": 200, "n_codec": 2000}),
+    "mavlink_serial_rtt": ({"n_round_trips": 2000}, {"n_round_trips": 200}),
+    "mavlink_signing": ({"n_frames": 20000}, {"n_frames": 2000}),
     "can_rtt": ({"n_round_trips": 2000}, {"n_round_trips": 200}),
     "lockstep_case1": ({"duration": None}, {"duration": None}),
     "supervised": ({"pairs": 3}, {"pairs": 1}),
@@ -105,6 +107,7 @@ def rov_nmpc(n_samples: int, n_ipopt: int) -> dict:
 
 SECTIONS: dict[str, Callable[..., dict]] = {
     "fmu_step": fmu_step, "nmpc": nmpc, "etmpc": bench_etmpc.run, "mavlink_rtt": mavlink_rtt,
+    "mavlink_serial_rtt": bench_mavlink.run_serial, "mavlink_signing": bench_mavlink.run_signing,
     "can_rtt": bench_can.run, "lockstep_case1": lockstep_case1,
     "supervised": bench_supervised.run, "realtime_case1": realtime_case1, "audit": audit,
     "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,

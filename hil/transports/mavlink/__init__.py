@@ -1,8 +1,11 @@
-"""MAVLink 2 over UDP: the state messages out, a command message and telemetry in, as the
-binding's `[mavlink]` section says (default: ODOMETRY out, HIL_ACTUATOR_CONTROLS in).
+"""MAVLink 2 over UDP, TCP or serial: the state messages out, a command message and telemetry
+in, as the binding's `[mavlink]` section says (default: ODOMETRY out, HIL_ACTUATOR_CONTROLS
+in).
 
-Codec (`codec`), datagram link and addresses (`udp`), plant side (`plant_port`), controller
-side (`endpoint`), message content and the binding section (`messages/`) and the audit's
+Codec (`codec`), links and addresses (`links`: udp, tcp, serial), who is on the link
+(`peers`), signing (`signing`), plant side (`plant_port`), controller side (`endpoint`),
+message content and the binding section (`messages/`), the scenario's link options
+(`options`), and the audit's
 detector (`audit`).
 """
 
@@ -19,7 +22,7 @@ from hil.errors import Problem
 
 if TYPE_CHECKING:
     from hil.binding_types import Binding, Signal
-    from hil.transports.base import Detector, PlantContext, PlantSide
+    from hil.transports.base import Detector, LinkSpec, PlantContext, PlantSide
 
 MESSAGES_ATTACHMENT = "mavlink_messages.json"
 
@@ -27,13 +30,20 @@ MESSAGES_ATTACHMENT = "mavlink_messages.json"
 class MavlinkTransport:
     name = "mavlink"
     link_name = "mav0"
-    address_help = "'udp:HOST:PORT' (port 0 picks a free one)"
+    address_help = ("'udp:HOST:PORT' (port 0 picks a free one), 'tcp:HOST:PORT' or "
+                    "'serial:DEVICE:BAUD'")
     binding_keys: frozenset[str] = frozenset({"mavlink"})
 
     def check_address(self, text: str) -> None:
-        from hil.transports.mavlink.udp import Address
+        from hil.transports.mavlink.links import Address
 
         Address.parse(text)
+
+    def check_link(self, spec: LinkSpec) -> tuple[list[Problem], dict]:
+        """Identities, signing key, the controller's end, what fits a serial line."""
+        from hil.transports.mavlink.options import check_link
+
+        return check_link(spec)
 
     def load_binding_section(self, path: Path, doc: dict, actuators: dict[str, Signal],
                              problems: list[Problem]) -> Any:
@@ -53,19 +63,33 @@ class MavlinkTransport:
 
     @contextmanager
     def open_plant(self, ctx: PlantContext) -> Iterator[PlantSide]:
+        """The plant's end of the link, its peer table and port. The address handed to the
+        controller is the controller's end (`controller.link`) or the plant's own, with the
+        options the controller must share (key file, identities) as a query."""
         from hil.transports.base import PlantSide
+        from hil.transports.mavlink import links
+        from hil.transports.mavlink.options import LinkOptions
+        from hil.transports.mavlink.peers import PlantPeers
         from hil.transports.mavlink.plant_port import MavlinkPlantPort
-        from hil.transports.mavlink.udp import Address, UdpLink
 
+        opts = LinkOptions.from_dict(ctx.options.get("link") or {})
         text = "udp:127.0.0.1:0" if ctx.address == "auto" else ctx.address
-        udp = UdpLink.listen(Address.parse(text))
-        link = ctx.make_link(udp, False)
+        inner = links.listen(links.Address.parse(text).bare())
+        link = ctx.make_link(inner, False)
         try:
-            side = PlantSide(link, MavlinkPlantPort(link, ctx.binding), str(udp.local_address))
-            side.stats["messages"] = _messages(ctx.binding).summary()
+            mine = str(inner.local_address)
+            peers = PlantPeers(opts.controller, link, inner, opts.verifier(), ctx.event)
+            port = MavlinkPlantPort(link, ctx.binding, peers, opts.plant, opts.key())
+            side = PlantSide(link, port, opts.controller_address(inner.local_address))
+        except Exception:
+            link.close()
+            raise
+        try:
             yield side
         finally:
             link.close()
+            side.stats = {"peers": peers.stats(), "link": {**inner.stats(), "address": mine},
+                          "messages": _messages(ctx.binding).summary()}
 
     def attachments(self, binding: Binding) -> Iterator[tuple[str, bytes, str]]:
         """The message map, so the audit knows which message marks a sample."""
@@ -73,13 +97,13 @@ class MavlinkTransport:
         return iter(((MESSAGES_ATTACHMENT, text, "application/json"),))
 
     def detector(self, attachments: dict[str, bytes]) -> Callable[[], Detector]:
-        from hil.transports.mavlink.audit import MavlinkDetector
+        from hil.transports.mavlink.audit import MavlinkDetector, baud_of
 
         try:
             marker = json.loads(attachments[MESSAGES_ATTACHMENT])["sample"]
         except (KeyError, ValueError, TypeError):
             marker = "ODOMETRY"  # a log written before the message map was attached
-        return functools.partial(MavlinkDetector, str(marker))
+        return functools.partial(MavlinkDetector, baud_of(attachments), str(marker))
 
     def __repr__(self) -> str:
         return f"<transport {self.name}>"
