@@ -30,6 +30,8 @@ REPO = Path(__file__).resolve().parent.parent
 BINDING = REPO / "fmus" / "hovercraft" / "binding.toml"
 PERIOD = 0.1
 SAMPLE_EVERY_S = 5.0
+FLUSH_PERIOD_S = 0.25  # the log writer's default (`[log] flush_period_s`)
+CHUNK_INDEX_KB = 1.45  # a ChunkIndex with 14 channels' offsets, measured with tracemalloc
 
 SCENARIO = """\
 name = "hovercraft-soak"
@@ -225,7 +227,10 @@ def _report(result: dict, samples: list[dict], restarts: int, exits: list, garba
     link = result.get("transport") or {}
     crashes = [c for c in exits if c not in (0, -signal.SIGTERM, None)]
     settled = min(60.0, duration / 2)  # imports and the first solves are done by then
-    rss = [s["rss_kb"] for s in samples if s["t"] >= settled] or [0]
+    # after `duration` the worker reads its log back for the metrics: not the loop's memory
+    during = [s for s in samples if settled <= s["t"] <= duration + 0.5]
+    rss = [s["rss_kb"] for s in during] or [0]
+    after = [s["rss_kb"] for s in samples if s["t"] > duration + 0.5]
     rep = {
         "duration_s": duration, "wall_s": round(wall, 1), "exit_code": exit_code,
         "verdict": result.get("verdict"), "reasons": result.get("reasons"),
@@ -233,9 +238,14 @@ def _report(result: dict, samples: list[dict], restarts: int, exits: list, garba
         "garbage_datagrams": garbage_sent, "link": link,
         "realtime_factor": rtf,
         "rss_kb": {"settled": rss[0], "end": rss[-1], "max": max(rss),
-                   "growth_kb_per_min": _per_minute(samples, "rss_kb", settled, duration)},
-        "fds": {"start": samples[1]["fds"] if len(samples) > 1 else None,
-                "end": samples[-1]["fds"] if samples else None},
+                   "growth_kb_per_min": _per_minute(during or samples, "rss_kb", settled,
+                                                    duration),
+                   "after_run_max": max(after, default=None)},
+        # the MCAP writer keeps one chunk index (about 1.4 kB here) per flush until the
+        # summary is written: growth the indexed log needs, set by log.flush_period_s
+        "chunk_indexes_kb_per_min": round(60.0 / FLUSH_PERIOD_S * CHUNK_INDEX_KB, 1),
+        "fds": {"start": during[0]["fds"] if during else None,
+                "end": during[-1]["fds"] if during else None},
         "log_bytes_per_min": {"first_minute": _per_minute(samples, "log_bytes", *first),
                               "last_minute": _per_minute(samples, "log_bytes", *last)},
         "samples": samples,
