@@ -1,0 +1,90 @@
+"""The helicopter controller's per-sample logic, transport-free (one ``make_step`` per sample).
+
+Why apart from ``__main__``: the offline tests and the benchmark drive exactly what the
+MAVLink process runs. State kept here: the prefilter, the collective's two integrators (the
+dynamic extension of Sec. 3.1), the unwrapped heading (ODOMETRY's yaw wraps at +-pi), the
+error integrals of integral action and the observer's z.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from controllers.helicopter.enmpc import EnmpcSettings, build_step
+from controllers.helicopter.model import MEASURED, load_params
+from controllers.helicopter.references import Command, Prefilter
+
+__all__ = ["MODES", "HeliController"]
+
+MODES = ("enmpc", "integral", "dobc")
+
+
+class HeliController:
+    """ENMPC, ENMPC with integral action, or ENMPC + DOBC (observer on from ``dob_on``)."""
+
+    def __init__(self, mode: str, cmd: Command, h: float = 0.01, dob_on: float = 0.0,
+                 wn: float = 1.0, zeta: float = 1.0) -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
+        self.P = load_params()
+        self.settings = EnmpcSettings(h=h, integral=(mode == "integral"))
+        self.fn = build_step(self.settings, self.P)
+        self.mode, self.cmd, self.h, self.dob_on = mode, cmd, h, dob_on
+        self.pre = Prefilter(wn, zeta)
+        self.col = self.cold = 0.0
+        self.xi = np.zeros(4)
+        self.z = np.zeros(6)
+        self.observing = False
+        self.psi_prev: float | None = None
+
+    def _unwrap(self, psi: float) -> float:
+        if self.psi_prev is not None:
+            psi += 2.0 * math.pi * round((self.psi_prev - psi) / (2.0 * math.pi))
+        self.psi_prev = psi
+        return psi
+
+    def _state(self, s: dict[str, float]) -> np.ndarray:
+        x = np.array([s[k] for k in MEASURED], dtype=float)
+        x[8] = self._unwrap(x[8])
+        return np.concatenate((x, [self.col, self.cold]))
+
+    def make_step(self, t: float, signals: dict[str, float]) -> tuple[dict[str, float], dict]:
+        """Commands (d_lat, d_lon, d_col, d_ped) and telemetry for the sample at t."""
+        X = self._state(signals)
+        c, cd = self.cmd(t)
+        if self.pre.w is None:  # start the filter at the command: no initial transient
+            self.pre.w = c.copy()
+        D = self.pre.derivatives(c, cd)
+        W = np.concatenate((D[:, 0], D[:, 1], D[:, 2], D[0:3, 3]))
+        if self.mode == "dobc" and not self.observing and t >= self.dob_on - 1e-9:
+            self.observing = True  # z so that d-hat = z + l x starts at 0 (no jump)
+            self.z = self._z_for_zero(X)
+        t0 = time.perf_counter()
+        out = self.fn(X, W, self.xi, self.z, 1.0 if self.observing else 0.0)
+        eval_us = 1e6 * (time.perf_counter() - t0)
+        u = np.asarray(out[1]).ravel()
+        self.xi = np.asarray(out[2]).ravel()
+        self.z = np.asarray(out[3]).ravel()
+        dhat = np.asarray(out[4]).ravel()
+        col_max = self.P["col_max"]
+        self.cold += self.h * float(u[2])
+        self.col = float(np.clip(self.col + self.h * self.cold, -col_max, col_max))
+        if abs(self.col) >= col_max:
+            self.cold = 0.0
+        cmds = {"d_lat": float(u[0]), "d_lon": float(u[1]), "d_col": self.col,
+                "d_ped": float(u[3])}
+        # the reference reported is the prefiltered w(t): what the ENMPC is asked to track
+        tel = {"ref_x": float(D[0, 0]), "ref_y": float(D[0, 1]), "ref_z": float(D[0, 2]),
+               "ref_psi": float(D[0, 3]), "eval_us": eval_us, "dhat_x": float(dhat[0]),
+               "dhat_y": float(dhat[1]), "dhat_z": float(dhat[2]),
+               "dob_on": 1.0 if self.observing else 0.0}
+        self.pre.advance(c, self.h)
+        return cmds, tel
+
+    def _z_for_zero(self, X: np.ndarray) -> np.ndarray:
+        """The z for which d-hat = 0 at X: one evaluation with on = 1 and z = 0 gives l x."""
+        out = self.fn(X, np.zeros(18), self.xi, np.zeros(6), 1.0)
+        return -np.asarray(out[4]).ravel()
