@@ -31,6 +31,7 @@ from benchmarks import (
     bench_can,
     bench_etmpc,
     bench_fmu,
+    bench_helicopter,
     bench_impair,
     bench_loop,
     bench_mavlink,
@@ -58,6 +59,7 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "impairment": ({"n_frames": 20000}, {"n_frames": 2000}),
     "rov_nmpc": ({"n_samples": 3000, "n_ipopt": 500}, {"n_samples": 300, "n_ipopt": 50}),
     "campaign": ({"n_cases": 100, "duration": 2.0}, {"n_cases": 10, "duration": 1.0}),
+    "helicopter": ({"duration": 10.0, "lockstep_s": 60.0}, {"duration": 2.0, "lockstep_s": 10.0}),
     "soak": ({"duration": 600.0, "restart_s": 60.0}, {"duration": 60.0, "restart_s": 20.0}),
 }
 # Sections that run only when named in --only: the soak takes ten minutes of wall time.
@@ -108,7 +110,7 @@ SECTIONS: dict[str, Callable[..., dict]] = {
     "can_rtt": bench_can.run, "lockstep_case1": lockstep_case1,
     "supervised": bench_supervised.run, "realtime_case1": realtime_case1, "audit": audit,
     "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,
-    "soak": bench_soak.run,
+    "soak": bench_soak.run, "helicopter": bench_helicopter.run,
 }
 
 

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
-import casadi as ca
 
 from controllers.helicopter.enmpc import RHO, EnmpcSettings, build_step, lie_terms, taylor_gains
 from controllers.helicopter.model import load_params
