@@ -3,23 +3,23 @@
 Per sample the controller is one CasADi Function (controllers.helicopter.enmpc.build_step:
 closed-form ENMPC, observer, integrals). Timed two ways over states of a recorded closed loop:
 ``casadi_call`` is the Python call the controller process makes (argument conversion
-included); ``codegen_c`` is the same Function generated as C (``Function.generate``), built
-with gcc -O2 and called through ctypes with preallocated buffers, which is what "a function
-evaluation per sample" costs without the interpreter's conversion. The lockstep number is
+included); ``codegen_c`` is the same Function generated as C, built with gcc -O2 and called
+through ctypes with preallocated buffers (controllers.helicopter.compiled: what the
+controller process calls), including the copy of the arguments in and the outputs out.
+The lockstep number is
 scenarios/helicopter/hover_gust_dobc.toml cut to 60 s (100 Hz control) through `hilbench run`'s
 code path. Target: ENMPC + DOBC evaluation p99 <= 50 us.
 """
 
 from __future__ import annotations
 
-import ctypes
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from controllers.helicopter.compiled import compile_function
 from controllers.helicopter.references import command
 from controllers.helicopter.runtime import HeliController
 from controllers.helicopter.simulate import simulate
@@ -37,30 +37,9 @@ def _pcts(us: list[float]) -> dict[str, float]:
             "max_us": float(a.max()), "n": int(a.size)}
 
 
-def _compiled(ctrl: HeliController, folder: Path):  # noqa: ANN202 - a ctypes callable
-    fn = ctrl.fn
-    src = fn.generate("enmpc_step.c", {"with_header": False})
-    Path(src).replace(folder / "enmpc_step.c")
-    so = folder / "enmpc_step.so"
-    subprocess.run(["gcc", "-O2", "-shared", "-fPIC", str(folder / "enmpc_step.c"), "-o",
-                    str(so), "-lm"], check=True)
-    lib = ctypes.CDLL(str(so))
-    f = lib.enmpc_step
-    dbl_p = ctypes.POINTER(ctypes.c_double)
-    f.argtypes = [ctypes.POINTER(dbl_p), ctypes.POINTER(dbl_p), ctypes.c_void_p,
-                  ctypes.c_void_p, ctypes.c_int]
-    ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-    outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-    arg = (dbl_p * max(fn.sz_arg(), len(ins)))(*[a.ctypes.data_as(dbl_p) for a in ins])
-    res = (dbl_p * max(fn.sz_res(), len(outs)))(*[o.ctypes.data_as(dbl_p) for o in outs])
-    iw = (ctypes.c_longlong * max(fn.sz_iw(), 1))()
-    w = (ctypes.c_double * max(fn.sz_w(), 1))()
-    return f, ins, outs, arg, res, iw, w
-
-
 def evaluation(duration: float = 10.0) -> dict:
     """Both timings over the inputs of a recorded square-in-wind DOBC loop."""
-    ctrl = HeliController("dobc", command("square"))
+    ctrl = HeliController("dobc", command("square"), compiled=False)
     recorded: list[tuple] = []
     fn = ctrl.fn
 
@@ -76,17 +55,15 @@ def evaluation(duration: float = 10.0) -> dict:
         t0 = time.perf_counter()
         fn(*a)
         py_us.append(1e6 * (time.perf_counter() - t0))
-    with tempfile.TemporaryDirectory() as d:
-        f, ins, outs, arg, res, iw, w = _compiled(ctrl, Path(d))
-        c_us, max_diff = [], 0.0
-        for a in recorded:
-            for buf, val in zip(ins, a, strict=True):
-                buf[:] = val
-            t0 = time.perf_counter()
-            f(arg, res, ctypes.cast(iw, ctypes.c_void_p), ctypes.cast(w, ctypes.c_void_p), 0)
-            c_us.append(1e6 * (time.perf_counter() - t0))
-        ref = np.asarray(fn(*recorded[-1])[1]).ravel()
-        max_diff = float(np.abs(outs[1] - ref).max())
+    cf = compile_function(fn)
+    if cf is None:
+        raise RuntimeError("gcc not found: no generated code to time")
+    c_us, max_diff = [], 0.0
+    for a in recorded:
+        t0 = time.perf_counter()
+        out = cf(*a)
+        c_us.append(1e6 * (time.perf_counter() - t0))
+        max_diff = max(max_diff, float(np.abs(out[1] - np.asarray(fn(*a)[1]).ravel()).max()))
     c = _pcts(c_us)
     return {"casadi_call": _pcts(py_us), "codegen_c": c, "codegen_vs_casadi_max_diff": max_diff,
             "targets": {"dobc_eval_p99_us": {"value": c["p99_us"], "target": EVAL_P99_US,

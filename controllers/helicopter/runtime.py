@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from controllers.helicopter.compiled import compile_function
 from controllers.helicopter.enmpc import EnmpcSettings, build_step
 from controllers.helicopter.model import MEASURED, load_params
 from controllers.helicopter.references import Command, Prefilter
@@ -26,12 +27,15 @@ class HeliController:
     """ENMPC, ENMPC with integral action, or ENMPC + DOBC (observer on from ``dob_on``)."""
 
     def __init__(self, mode: str, cmd: Command, h: float = 0.01, dob_on: float = 0.0,
-                 wn: float = 1.0, zeta: float = 1.0) -> None:
+                 wn: float = 1.0, zeta: float = 1.0, compiled: bool = True) -> None:
         if mode not in MODES:
             raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
         self.P = load_params()
         self.settings = EnmpcSettings(h=h, integral=(mode == "integral"))
-        self.fn = build_step(self.settings, self.P)
+        self.casadi_fn = build_step(self.settings, self.P)
+        c_fn = compile_function(self.casadi_fn) if compiled else None
+        self.fn = c_fn if c_fn is not None else self.casadi_fn  # generated C when gcc exists
+        self.compiled = c_fn is not None
         self.mode, self.cmd, self.h, self.dob_on = mode, cmd, h, dob_on
         self.pre = Prefilter(wn, zeta)
         self.col = self.cold = 0.0

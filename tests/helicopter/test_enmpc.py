@@ -69,3 +69,18 @@ def test_control_law_puts_the_optimum_in_the_top_derivatives() -> None:
 def test_a_is_invertible_at_hover() -> None:
     _, _, A = lie_terms(load_params())(np.r_[np.zeros(12), 0.0, 0.0], np.zeros(3))  # noqa: N806
     assert abs(np.linalg.det(np.asarray(A))) > 1e-3
+
+
+def test_generated_code_equals_the_casadi_function() -> None:
+    """The process calls the generated C; it must give the Function's numbers."""
+    from controllers.helicopter.compiled import compile_function
+    fn = build_step(EnmpcSettings(), load_params())
+    cf = compile_function(fn)
+    if cf is None:
+        pytest.skip("no gcc")
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        args = (rng.normal(scale=0.1, size=14), rng.normal(scale=0.1, size=18),
+                rng.normal(size=4), rng.normal(size=6), 1.0)
+        for got, want in zip(cf(*args), fn(*args), strict=True):
+            assert np.allclose(got, np.asarray(want).ravel(), rtol=1e-12, atol=1e-12)
