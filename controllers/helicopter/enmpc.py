@@ -19,7 +19,10 @@ import numpy as np
 
 from controllers.helicopter.model import NX, drift_parts, nominal_rhs, torque_gain
 
-__all__ = ["RHO", "EnmpcSettings", "build_step", "lie_terms", "taylor_gains", "taylor_matrices"]
+__all__ = [
+    "RHO", "EnmpcSettings", "build_observer", "build_step", "lie_terms", "taylor_gains",
+    "taylor_matrices",
+]
 
 RHO = (4, 4, 4, 2)  # relative degrees of x, y, z, psi (Sec. 3.1)
 
@@ -127,3 +130,12 @@ def build_step(s: EnmpcSettings, P: dict[str, float]) -> ca.Function:  # noqa: N
     z_next = z + s.h * on * dz
     return ca.Function("enmpc_step", [X, W, xi, z, on], [ut, u, xi_next, z_next, dhat],
                        ["X", "W", "xi", "z", "on"], ["ut", "u", "xi_next", "z_next", "dhat"])
+
+
+def build_observer(s: EnmpcSettings, P: dict[str, float]) -> ca.Function:  # noqa: N803
+    """``obs(X, z, u, on) -> (dhat, z+)``: the same observer on its own, for a controller
+    that is not the closed form (the online NMPC of the rate/delay comparison)."""
+    X, z, u, on = ca.SX.sym("X", NX), ca.SX.sym("z", 6), ca.SX.sym("u", 4), ca.SX.sym("on")
+    dhat, dz = _observer(X, z, u, s, P)
+    return ca.Function("observer", [X, z, u, on], [on * dhat, z + s.h * on * dz],
+                       ["X", "z", "u", "on"], ["dhat", "z_next"])

@@ -10,17 +10,20 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from controllers.helicopter.compiled import compile_function
-from controllers.helicopter.enmpc import EnmpcSettings, build_step
+from controllers.helicopter.enmpc import EnmpcSettings, build_observer, build_step
 from controllers.helicopter.model import MEASURED, load_params
+from controllers.helicopter.nmpc import OnlineNmpc
 from controllers.helicopter.references import Command, Prefilter
 
 __all__ = ["MODES", "HeliController"]
 
-MODES = ("enmpc", "integral", "dobc")
+NMPC_L2 = (5.0, 5.0, 5.0)
+MODES = ("enmpc", "integral", "dobc", "nmpc")  # nmpc: online RTI + the same observer
 
 
 class HeliController:
@@ -36,6 +39,11 @@ class HeliController:
         c_fn = compile_function(self.casadi_fn) if compiled else None
         self.fn = c_fn if c_fn is not None else self.casadi_fn  # generated C when gcc exists
         self.compiled = c_fn is not None
+        self.nmpc = OnlineNmpc(self.P) if mode == "nmpc" else None
+        # the NMPC's observer: Table 1's L1, but L2 = 5 (with 20 the RTI loop diverges within
+        # 1 s in the square under wind: docs/helicopter.md)
+        self.obs = (build_observer(replace(self.settings, L2=NMPC_L2), self.P)
+                    if mode == "nmpc" else None)
         self.mode, self.cmd, self.h, self.dob_on = mode, cmd, h, dob_on
         self.pre = Prefilter(wn, zeta)
         self.col = self.cold = 0.0
@@ -63,9 +71,11 @@ class HeliController:
             self.pre.w = c.copy()
         D = self.pre.derivatives(c, cd)
         W = np.concatenate((D[:, 0], D[:, 1], D[:, 2], D[0:3, 3]))
-        if self.mode == "dobc" and not self.observing and t >= self.dob_on - 1e-9:
+        if self.mode in ("dobc", "nmpc") and not self.observing and t >= self.dob_on - 1e-9:
             self.observing = True  # z so that d-hat = z + l x starts at 0 (no jump)
             self.z = self._z_for_zero(X)
+        if self.nmpc is not None:
+            return self._nmpc_step(X, D, c, cd)
         t0 = time.perf_counter()
         out = self.fn(X, W, self.xi, self.z, 1.0 if self.observing else 0.0)
         eval_us = 1e6 * (time.perf_counter() - t0)
@@ -86,6 +96,25 @@ class HeliController:
                "dhat_y": float(dhat[1]), "dhat_z": float(dhat[2]),
                "dob_on": 1.0 if self.observing else 0.0}
         self.pre.advance(c, self.h)
+        return cmds, tel
+
+    def _nmpc_step(self, X: np.ndarray, D: np.ndarray, c: np.ndarray, cd: np.ndarray
+                   ) -> tuple[dict[str, float], dict]:
+        """The online NMPC's sample: estimate, one RTI, observer update with the sent u."""
+        assert self.nmpc is not None and self.obs is not None  # noqa: S101 - mode invariant
+        on = 1.0 if self.observing else 0.0
+        dhat = np.asarray(self.obs(X, self.z, np.zeros(4), on)[0]).ravel()
+        W = self.nmpc.horizon_reference(D[0], D[1], c, cd, self.pre.wn, self.pre.zeta)  # noqa: N806
+        sticks, solve_ms = self.nmpc.solve(X[:12], W, dhat)
+        u = sticks - np.array([dhat[3], dhat[4], 0.0, dhat[5]])
+        self.z = np.asarray(self.obs(X, self.z, u, on)[1]).ravel()
+        self.col = float(u[2])
+        self.pre.advance(c, self.h)
+        cmds = {"d_lat": float(u[0]), "d_lon": float(u[1]), "d_col": float(u[2]),
+                "d_ped": float(u[3])}
+        tel = {"ref_x": float(D[0, 0]), "ref_y": float(D[0, 1]), "ref_z": float(D[0, 2]),
+               "ref_psi": float(D[0, 3]), "solve_ms": solve_ms, "dhat_x": float(dhat[0]),
+               "dhat_y": float(dhat[1]), "dhat_z": float(dhat[2]), "dob_on": on}
         return cmds, tel
 
     def _z_for_zero(self, X: np.ndarray) -> np.ndarray:
