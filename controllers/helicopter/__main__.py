@@ -32,6 +32,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--dob-on", type=float, default=0.0, help="observer switched on at, s")
     ap.add_argument("--wn", type=float, default=1.0, help="prefilter natural frequency, rad/s")
     ap.add_argument("--zeta", type=float, default=1.0, help="prefilter damping")
+    ap.add_argument("--l2", type=float, help="torque observer rate, 1/s (default: Table 1's 20;"
+                    " 5 for --mode nmpc)")
     ap.add_argument("--idle-timeout", type=float, default=30.0)
     return ap
 
@@ -41,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         ctrl = HeliController(args.mode, command(args.case), h=args.period,
-                              dob_on=args.dob_on, wn=args.wn, zeta=args.zeta)
+                              dob_on=args.dob_on, wn=args.wn, zeta=args.zeta, l2=args.l2)
         endpoint = ControllerEndpoint(args.link, args.binding, args.idle_timeout)
     except (ValueError, OSError, HilError) as exc:
         print(f"controllers.helicopter: {exc}", file=sys.stderr)

@@ -30,11 +30,14 @@ class HeliController:
     """ENMPC, ENMPC with integral action, or ENMPC + DOBC (observer on from ``dob_on``)."""
 
     def __init__(self, mode: str, cmd: Command, h: float = 0.01, dob_on: float = 0.0,
-                 wn: float = 1.0, zeta: float = 1.0, compiled: bool = True) -> None:
+                 wn: float = 1.0, zeta: float = 1.0, compiled: bool = True,
+                 l2: float | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
         self.P = load_params()
         self.settings = EnmpcSettings(h=h, integral=(mode == "integral"))
+        if l2 is not None:  # the torque observer's rates (Table 1: 20), for the comparison
+            self.settings = replace(self.settings, L2=(l2, l2, l2))
         self.casadi_fn = build_step(self.settings, self.P)
         c_fn = compile_function(self.casadi_fn) if compiled else None
         self.fn = c_fn if c_fn is not None else self.casadi_fn  # generated C when gcc exists
@@ -42,7 +45,8 @@ class HeliController:
         self.nmpc = OnlineNmpc(self.P) if mode == "nmpc" else None
         # the NMPC's observer: Table 1's L1, but L2 = 5 (with 20 the RTI loop diverges within
         # 1 s in the square under wind: docs/helicopter.md)
-        self.obs = (build_observer(replace(self.settings, L2=NMPC_L2), self.P)
+        nmpc_l2 = NMPC_L2 if l2 is None else self.settings.L2
+        self.obs = (build_observer(replace(self.settings, L2=nmpc_l2), self.P)
                     if mode == "nmpc" else None)
         self.mode, self.cmd, self.h, self.dob_on = mode, cmd, h, dob_on
         self.pre = Prefilter(wn, zeta)
