@@ -1,14 +1,13 @@
 """Helicopter ENMPC + DOBC (issue 13): per-sample evaluation time and a lockstep 60 s run.
 
 Per sample the controller is one CasADi Function (controllers.helicopter.enmpc.build_step:
-closed-form ENMPC, observer, integrals). Timed two ways over states of a recorded closed loop:
-``casadi_call`` is the Python call the controller process makes (argument conversion
-included); ``codegen_c`` is the same Function generated as C, built with gcc -O2 and called
-through ctypes with preallocated buffers (controllers.helicopter.compiled: what the
-controller process calls), including the copy of the arguments in and the outputs out.
-The lockstep number is
-scenarios/helicopter/hover_gust_dobc.toml cut to 60 s (100 Hz control) through `hilbench run`'s
-code path. Target: ENMPC + DOBC evaluation p99 <= 50 us.
+closed-form ENMPC, observer, integrals). Timed two ways over the inputs of a recorded closed
+loop: ``casadi_call`` is the Function's own call from Python (the fallback without gcc;
+argument conversion included); ``codegen_c`` is the same Function generated as C, built with
+gcc -O2 and called through ctypes with preallocated buffers (controllers.helicopter.compiled:
+what the controller process calls), the copies of the arguments in and the outputs out
+included. The lockstep number is scenarios/helicopter/hover_gust_dobc.toml cut to 60 s
+(100 Hz control) through `hilbench run`'s code path. Target: evaluation p99 <= 50 us.
 """
 
 from __future__ import annotations

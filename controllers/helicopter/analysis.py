@@ -4,7 +4,7 @@ the square under wind for the three controllers (offline loop, the scenarios' se
 Why offline: overshoot per corner needs the leg timing, which the testbench's generic
 metrics do not know; the loop is the same FMU and the same ``make_step``.
 
-    python -m controllers.helicopter.analysis [--duration 45]
+    python -m controllers.helicopter.analysis [--case square|hover]
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from controllers.helicopter.runtime import MODES, HeliController
 from controllers.helicopter.simulate import simulate
 from fmus.build import ensure_fmu
 
-__all__ = ["square_metrics", "square_run"]
+__all__ = ["hover_metrics", "square_metrics", "square_run"]
 
 LEG, T0, BAND = 10.0, 5.0, 0.05  # s, s, m (settling band)
 
@@ -62,12 +62,34 @@ def square_metrics(r: dict[str, np.ndarray]) -> dict[str, float]:
             "max_cyclic": float(np.max(np.abs(np.r_[r["d_lat"], r["d_lon"]])))}
 
 
+def hover_metrics(duration: float = 100.0) -> dict[str, dict[str, float]]:
+    """Figs. 7-10 offline (hover_gust_dobc.toml's settings): per phase (ENMPC alone, observer
+    on, gust) the mean position error, the mean |d-hat - d| of the force estimate and the
+    largest roll/pitch."""
+    ctrl = HeliController("dobc", command("hover:alt=0.5"), dob_on=25.0)
+    r = simulate(ctrl, ensure_fmu("helicopter", 2), duration,
+                 {"uncertainty": 0.2, "trim_lat": 0.01, "trim_lon": -0.01, "gust_speed": 3.0,
+                  "gust_t_on": 60.0}, {"z": -0.5})
+    out = {}
+    for name, a, b in (("enmpc_15_25s", 15.0, 25.0), ("dobc_40_60s", 40.0, 60.0),
+                       ("gust_70_100s", 70.0, duration)):
+        m = (r["t"] >= a) & (r["t"] < b)
+        pos = np.sqrt(r["x"][m] ** 2 + r["y"][m] ** 2 + (r["z"][m] + 0.5) ** 2)
+        est = np.hypot(r["dhat_x"][m] - r["dist_x"][m], r["dhat_y"][m] - r["dist_y"][m])
+        out[name] = {"mean_pos_err_m": float(pos.mean()), "mean_est_err": float(est.mean()),
+                     "mean_dist_x": float(r["dist_x"][m].mean()),
+                     "max_tilt_rad": float(max(np.abs(r["phi"][m]).max(),
+                                               np.abs(r["theta"][m]).max()))}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print the three controllers' metrics as JSON."""
     ap = argparse.ArgumentParser(prog="controllers.helicopter.analysis", description=__doc__)
-    ap.add_argument("--duration", type=float, default=45.0)
+    ap.add_argument("--case", choices=("square", "hover"), default="square")
     args = ap.parse_args(argv)
-    out = {m: square_metrics(square_run(m, args.duration)) for m in MODES}
+    out: dict = (hover_metrics() if args.case == "hover" else
+                 {m: square_metrics(square_run(m)) for m in MODES if m != "nmpc"})
     json.dump(out, sys.stdout, indent=1)
     print()
     return 0
