@@ -49,3 +49,12 @@ def test_short_run_passes_over_mavlink(tmp_path: Path) -> None:
     assert r["verdict"] == "pass", r["reasons"]
     assert r["commands"] == r["samples"] == 200
     assert set(r["metrics"]["tracking"]["mse"]) >= {"x", "y", "z"}
+
+
+def test_square_dobc_tracks_better_than_enmpc() -> None:
+    """Fig. 5's ordering on the first leg and a half (15 s): ENMPC + DOBC's position RMSE is
+    below plain ENMPC's, whose offset stays downwind."""
+    from controllers.helicopter.analysis import square_metrics, square_run
+    m = {mode: square_metrics(square_run(mode, 15.0)) for mode in ("enmpc", "dobc")}
+    assert m["dobc"]["rmse_pos_m"] < 0.6 * m["enmpc"]["rmse_pos_m"]
+    assert m["enmpc"]["end_offset_m"] > 0.1 > 10 * m["dobc"]["end_offset_m"]
