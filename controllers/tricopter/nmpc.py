@@ -1,0 +1,121 @@
+"""High-level position NMPC of the tricopter (paper 001 Sec. 4.1 and 5.1).
+
+State [x, y, z, u, v, w], input [phi, theta, psi, F_z] (an attitude set-point and thrust
+for the autopilot), parameters [m, F_xDist, F_yDist] (the NMHE's estimates, or the nominal
+mass and no force) and the measured body rates p, q, r held over the horizon (Sec. 5.1).
+Direct multiple shooting on 0.01 s intervals with 2 RK4 steps each, N = 30, one RTI per
+sample. Weights, constraints and references as the paper's Eqs. 13-15.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.common.shooting import stage_indices
+from controllers.tricopter.model import rk4, translational_rhs, trim_roll
+from controllers.tricopter.rti import ShootingOCP
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class NmpcSettings:
+    """Paper 001 Eqs. 14-15: W_x, W_u, W_N, 0.5 m g <= F_z <= 1.7 m g with m = 1.9 kg (the
+    maximum take-off mass), |phi|, |theta| <= 20 deg, N = 30 at dt = 0.01 s, 2 RK4 steps."""
+
+    N: int = 30
+    dt: float = 0.01
+    substeps: int = 2
+    Wx: tuple[float, ...] = (22.0, 25.0, 20.0, 1.3, 1.3, 2.0)
+    Wu: tuple[float, ...] = (23.0, 24.0, 80.0, 0.012)
+    WN: tuple[float, ...] = (40.0, 40.0, 40.0, 2.0, 2.0, 2.0)
+    m_max: float = 1.9
+    tilt_max: float = 20.0 * DEG
+    fz_lo: float = 0.5
+    fz_hi: float = 1.7
+    solver: str = "rti"
+
+    def __post_init__(self) -> None:
+        problems = []
+        if not (isinstance(self.N, int) and self.N >= 1):
+            problems.append(f"N must be an integer >= 1, got {self.N!r}")
+        if not self.dt > 0.0:
+            problems.append(f"dt must be > 0, got {self.dt!r}")
+        if self.solver not in ("rti", "ipopt"):
+            problems.append(f"solver must be rti or ipopt, got {self.solver!r}")
+        if len(self.Wx) != 6 or len(self.WN) != 6 or len(self.Wu) != 4:
+            problems.append("Wx and WN need 6 weights, Wu 4")
+        if problems:
+            raise ValueError("invalid NmpcSettings: " + "; ".join(problems))
+
+
+Reference = Callable[[np.ndarray], np.ndarray]  # times -> (len, 3) positions, paper frame
+
+
+class TricopterNMPC:
+    """``make_step(t, x, rates, params) -> (u, info)`` with u = [phi, theta, psi, F_z]."""
+
+    def __init__(self, settings: NmpcSettings, params: dict[str, float],
+                 reference: Reference) -> None:
+        s = self.settings = settings
+        self.reference = reference
+        self.g = params["g"]
+        self.phi_trim = trim_roll(params)
+        G = rk4(translational_rhs(params), s.dt, s.substeps)
+        n = s.N
+        nw, i_s, i_c = stage_indices(n, 6, 4)
+        hdiag = np.zeros(nw)
+        for k in range(1, n + 1):
+            hdiag[i_s[k]] = 2.0 * np.array(s.WN if k == n else s.Wx)
+        for k in range(n):
+            hdiag[i_c[k]] = 2.0 * np.array(s.Wu)
+        self.ocp = ocp = ShootingOCP(G, n, 6, hdiag, ipopt=s.solver == "ipopt")
+        lbw = np.full(ocp.nw, -np.inf)
+        ubw = np.full(ocp.nw, np.inf)
+        mg = s.m_max * self.g
+        for k in range(n):
+            lbw[ocp.i_c[k]] = (-s.tilt_max, -s.tilt_max, -math.pi, s.fz_lo * mg)
+            ubw[ocp.i_c[k]] = (s.tilt_max, s.tilt_max, math.pi, s.fz_hi * mg)
+        self._lbw, self._ubw = lbw, ubw
+        self._w: np.ndarray | None = None
+
+    def refs(self, t: float) -> np.ndarray:
+        """Position references at t, t + dt, ..., t + N dt (paper frame), shape (N + 1, 3)."""
+        return self.reference(t + self.settings.dt * np.arange(self.settings.N + 1))
+
+    def make_step(self, t: float, x: np.ndarray, rates: np.ndarray, est: np.ndarray
+                  ) -> tuple[np.ndarray, dict]:
+        """One sample: state x (paper frame), rates [p, q, r], est = [m, F_xDist, F_yDist]."""
+        s, ocp = self.settings, self.ocp
+        x = np.asarray(x, float)
+        m = float(est[0])
+        u_ref = np.array([self.phi_trim, 0.0, 0.0, m * self.g])
+        par = np.tile(np.concatenate((est, rates)).reshape(6, 1), (1, s.N))
+        pos = self.refs(t)
+        g = np.zeros(ocp.nw)
+        for k in range(1, s.N + 1):
+            xr = np.concatenate((pos[k], np.zeros(3)))
+            g[ocp.i_s[k]] = -ocp.hdiag[ocp.i_s[k]] * xr
+        for k in range(s.N):
+            g[ocp.i_c[k]] = -ocp.hdiag[ocp.i_c[k]] * u_ref
+        if self._w is None:
+            w0 = np.zeros(ocp.nw)
+            w0[ocp.i_s] = x
+            w0[ocp.i_c] = u_ref
+        else:
+            w0 = ocp.shift(self._w)
+        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        lbw[ocp.i_s[0]] = ubw[ocp.i_s[0]] = x
+        w0[ocp.i_s[0]] = x
+        t0 = time.perf_counter()
+        solve = ocp.rti if s.solver == "rti" else ocp.solve_ipopt
+        w, status, iters = solve(w0, par, g, lbw, ubw)
+        solve_ms = 1e3 * (time.perf_counter() - t0)
+        self._w = w
+        u = np.clip(w[ocp.i_c[0]], self._lbw[ocp.i_c[0]], self._ubw[ocp.i_c[0]])
+        return u, {"solve_ms": solve_ms, "status": status, "iters": iters, "ref": pos[0]}
