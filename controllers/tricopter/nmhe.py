@@ -7,7 +7,8 @@ and its "inputs" are the process noise. Cost (all linear least squares):
 
     |xi_0 - xi_L|^2_AL + sum_{k=0..M} |y_k - [u, v, w]_k|^2_V + sum_{k<M} |w_k|^2_W
 
-with the paper's weight matrices (Eq. 17) read as printed, diag(sigma^2)^(-1/2), and
+with the paper's weight matrices (Eq. 17, diag(sigma^2)^(-1/2), used as |P r|^2 so the
+quadratic weights are 1/sigma^2: "weights = inverse covariances", Eq. 11), and
 bounds 1.35 <= m <= 2.0 kg, |F| <= 4 N (Eq. 19). The attitude, rates and thrust enter as
 known inputs: attitude and rates measured at each node, the thrust the NMPC commanded (the
 paper also weights them as measurements; with motion capture the attitude error is ~0.3
@@ -39,7 +40,11 @@ class NmheSettings:
     substeps: int = 1
     sigma_arrival: tuple[float, ...] = (0.1, 0.1, 0.1, 0.0316, 0.1, 0.1)
     sigma_meas: tuple[float, ...] = (1 / 22.36, 1 / 22.36, 1 / 22.36)
-    sigma_proc: tuple[float, ...] = (0.632, 0.632, 0.632, 0.316, 0.316, 0.316)
+    # Eq. 17c prints W = diag(0.632.., 0.316..)^(-1/2), garbled. Read as a per-step standard
+    # deviation, 0.632 m/s per 10 ms lets the velocity noise absorb any force (measured: the
+    # force estimate crawls at ~0.02 N/s); 0.01 per step is 1 m/s^2 of unmodelled
+    # acceleration on the states and a 0.1-per-second random walk on the parameters.
+    sigma_proc: tuple[float, ...] = (0.01, 0.01, 0.01, 0.01, 0.01, 0.01)
     m_bounds: tuple[float, float] = (1.35, 2.0)
     f_max: float = 4.0
     prior: tuple[float, ...] = (0.0, 0.0, 0.0, 1.85, 0.0, 0.0)
@@ -55,8 +60,8 @@ class NmheSettings:
 
 
 def _weight(sigmas: tuple[float, ...]) -> np.ndarray:
-    """diag(sigma^2)^(-1/2), the paper's weights (Eq. 17)."""
-    return 1.0 / np.asarray(sigmas, float)
+    """The quadratic weight of |P r|^2 with P = diag(sigma^2)^(-1/2) (Eq. 17): 1/sigma^2."""
+    return 1.0 / np.asarray(sigmas, float) ** 2
 
 
 def estimator_map(params: dict[str, float], dt: float, substeps: int) -> ca.Function:

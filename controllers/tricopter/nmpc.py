@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.common.shooting import stage_indices
-from controllers.tricopter.model import rk4, translational_rhs, trim_roll
+from controllers.tricopter.model import rk4, side_force_ratio, translational_rhs
 from controllers.tricopter.rti import ShootingOCP
 
 DEG = math.pi / 180.0
@@ -65,7 +65,7 @@ class TricopterNMPC:
         s = self.settings = settings
         self.reference = reference
         self.g = params["g"]
-        self.phi_trim = trim_roll(params)
+        self.c_side = side_force_ratio(params)
         G = rk4(translational_rhs(params), s.dt, s.substeps)
         n = s.N
         nw, i_s, i_c = stage_indices(n, 6, 4)
@@ -84,6 +84,17 @@ class TricopterNMPC:
         self._lbw, self._ubw = lbw, ubw
         self._w: np.ndarray | None = None
 
+    def input_reference(self, est: np.ndarray) -> np.ndarray:
+        """u_ref: the hover input of the model with parameters est = [m, F_x, F_y]. With no
+        force it is the paper's [phi_trim, 0, 0, m g] (Eq. 13b, m the estimate when learning);
+        a learned force also moves the attitude reference to the tilt that balances it, else
+        the input weight W_u (as large as W_x) holds a steady offset over the 0.3 s horizon."""
+        m, fx, fy = (float(v) for v in est)
+        mg = m * self.g
+        theta = math.asin(np.clip(-fx / mg, -0.3, 0.3))
+        phi = math.asin(np.clip((fy - self.c_side * mg) / (mg * math.cos(theta)), -0.3, 0.3))
+        return np.array([phi, theta, 0.0, mg])
+
     def refs(self, t: float) -> np.ndarray:
         """Position references at t, t + dt, ..., t + N dt (paper frame), shape (N + 1, 3)."""
         return self.reference(t + self.settings.dt * np.arange(self.settings.N + 1))
@@ -93,8 +104,7 @@ class TricopterNMPC:
         """One sample: state x (paper frame), rates [p, q, r], est = [m, F_xDist, F_yDist]."""
         s, ocp = self.settings, self.ocp
         x = np.asarray(x, float)
-        m = float(est[0])
-        u_ref = np.array([self.phi_trim, 0.0, 0.0, m * self.g])
+        u_ref = self.input_reference(est)
         par = np.tile(np.concatenate((est, rates)).reshape(6, 1), (1, s.N))
         pos = self.refs(t)
         g = np.zeros(ocp.nw)
