@@ -38,6 +38,7 @@ from benchmarks import (
     bench_rov_nmpc,
     bench_soak,
     bench_supervised,
+    bench_tricopter,
 )
 
 NMPC_P99_MS = 2.0
@@ -58,6 +59,7 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "impairment": ({"n_frames": 20000}, {"n_frames": 2000}),
     "rov_nmpc": ({"n_samples": 3000, "n_ipopt": 500}, {"n_samples": 300, "n_ipopt": 50}),
     "campaign": ({"n_cases": 100, "duration": 2.0}, {"n_cases": 10, "duration": 1.0}),
+    "tricopter": ({"n_samples": 3600, "n_ipopt": 600, "duration": 60.0}, {"n_samples": 400, "n_ipopt": 60, "duration": 5.0}),
     "soak": ({"duration": 600.0, "restart_s": 60.0}, {"duration": 60.0, "restart_s": 20.0}),
 }
 # Sections that run only when named in --only: the soak takes ten minutes of wall time.
@@ -108,6 +110,7 @@ SECTIONS: dict[str, Callable[..., dict]] = {
     "can_rtt": bench_can.run, "lockstep_case1": lockstep_case1,
     "supervised": bench_supervised.run, "realtime_case1": realtime_case1, "audit": audit,
     "impairment": impairment, "rov_nmpc": rov_nmpc, "campaign": bench_campaign.run,
+    "tricopter": bench_tricopter.run,
     "soak": bench_soak.run,
 }
 
