@@ -59,7 +59,8 @@ SIZES: dict[str, tuple[dict, dict]] = {
     "impairment": ({"n_frames": 20000}, {"n_frames": 2000}),
     "rov_nmpc": ({"n_samples": 3000, "n_ipopt": 500}, {"n_samples": 300, "n_ipopt": 50}),
     "campaign": ({"n_cases": 100, "duration": 2.0}, {"n_cases": 10, "duration": 1.0}),
-    "tricopter": ({"n_samples": 3600, "n_ipopt": 600, "duration": 60.0}, {"n_samples": 400, "n_ipopt": 60, "duration": 5.0}),
+    "tricopter": ({"n_samples": 3600, "n_ipopt": 600, "duration": 60.0},
+                  {"n_samples": 400, "n_ipopt": 60, "duration": 5.0}),
     "soak": ({"duration": 600.0, "restart_s": 60.0}, {"duration": 60.0, "restart_s": 20.0}),
 }
 # Sections that run only when named in --only: the soak takes ten minutes of wall time.

@@ -7,12 +7,15 @@ input (measurement, attitude, previous thrust) is recorded. IPOPT then solves th
 NMPC problems (warm started from its own shifted solution) and an IPOPT NMHE is fed the
 same measurement stream. Only the solves are timed; the cold first samples are left out.
 Targets: NMPC RTI p99 <= 2 ms, NMHE RTI p99 <= 3 ms (paper, Raspberry Pi 3 with ACADO:
-4.4 ms and 6-7 ms on average); lockstep real-time factor >= 1.
+4.4 ms and 6-7 ms on average), judged on the wall-clock solve time; the thread CPU time
+beside it leaves out preemption by other processes (the machine is shared: the load
+average is recorded). Lockstep real-time factor >= 1.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import tempfile
 from pathlib import Path
 
@@ -63,7 +66,8 @@ def fly(n_samples: int, h: float = 0.01) -> dict:
 def _loop(plant: FMU2Slave, vr: dict, params: dict, n_samples: int, h: float) -> dict:
     nmpc = TricopterNMPC(NmpcSettings(dt=h), params, reference("payload_drop"))
     nmhe = TricopterNMHE(NmheSettings(dt=h, estimate_forces=False), params)
-    rec: dict = {"nmpc": [], "nmhe": [], "nmpc_ms": [], "nmhe_ms": [], "status": []}
+    rec: dict = {"nmpc": [], "nmhe": [], "nmpc_ms": [], "nmhe_ms": [], "status": [],
+                 "nmpc_cpu_ms": [], "nmhe_cpu_ms": []}
     thrust_prev = None
     for k in range(n_samples):
         t = k * h
@@ -82,7 +86,9 @@ def _loop(plant: FMU2Slave, vr: dict, params: dict, n_samples: int, h: float) ->
         thrust_prev = float(u[3])
         if ie["status"] != "filling":
             rec["nmhe_ms"].append(ie["solve_ms"])
+            rec["nmhe_cpu_ms"].append(ie["solve_cpu_ms"])
         rec["nmpc_ms"].append(info["solve_ms"])
+        rec["nmpc_cpu_ms"].append(info["solve_cpu_ms"])
         rec["status"].append(info["status"])
         plant.setReal([vr["phi_sp"], vr["theta_sp"], vr["psi_sp"], vr["thrust_sp"]],
                       [u[0], -u[1], -u[2], u[3] / params["thrust_max"]])
@@ -122,6 +128,9 @@ def run(n_samples: int = 3600, n_ipopt: int = 600, duration: float = 60.0) -> di
     rec = fly(n_samples)
     out: dict = {"N": 30, "M": 40, "period_s": 0.01, "n_samples": n_samples,
                  "nmpc_rti": _stats(rec["nmpc_ms"][1:]), "nmhe_rti": _stats(rec["nmhe_ms"][1:]),
+                 "nmpc_rti_cpu": _stats(rec["nmpc_cpu_ms"][1:]),
+                 "nmhe_rti_cpu": _stats(rec["nmhe_cpu_ms"][1:]),
+                 "load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count(),
                  "rti_failures": int(sum(s != "success" for s in rec["status"])),
                  "m_hat_end_kg": rec["m_hat_end"], "m_true_end_kg": load_params()["m_empty"],
                  "paper_raspberry_pi3_mean_ms": {"nmpc": 4.4, "nmhe": "6-7"}}

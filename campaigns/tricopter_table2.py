@@ -33,7 +33,9 @@ def _case_dirs(out: Path) -> dict[str, Path]:
 
 
 def _load(run: Path) -> dict:
-    state, refs, m_hat = {}, {}, {}
+    state: dict[float, tuple] = {}
+    refs: dict[float, dict[str, float]] = {}
+    m_hat: dict[float, float] = {}
     for m in read_log(run / "log.mcap", topics=["/plant/state", "/controller/telemetry"]):
         d = m.data
         if m.topic == "/plant/state":
@@ -49,7 +51,7 @@ def _load(run: Path) -> dict:
     return {"t": np.array(ts), "pos": pos, "ref": ref, "m_hat": m_hat}
 
 
-def _truth(run: Path) -> tuple[float, list[tuple[float, float]]]:
+def _truth(run: Path) -> tuple[float, list[tuple[float, float]], float]:
     result = json.loads((run / "result.json").read_text())
     scen = tomllib.loads(Path(result["scenario_path"]).read_text())
     par = scen["plant"].get("parameters", {})
@@ -72,7 +74,7 @@ def closest_point(pos: np.ndarray, ref: np.ndarray) -> np.ndarray:
 def case_row(run: Path) -> dict:
     d = _load(run)
     err = d["pos"] - d["ref"]
-    row = {"mean_euclid_cm": 100 * float(np.mean(np.linalg.norm(err, axis=1))),
+    row: dict = {"mean_euclid_cm": 100 * float(np.mean(np.linalg.norm(err, axis=1))),
            "mean_closest_cm": 100 * float(np.mean(closest_point(d["pos"], d["ref"]))),
            "mean_abs_z_cm": 100 * float(np.mean(np.abs(err[:, 2])))}
     if d["m_hat"]:

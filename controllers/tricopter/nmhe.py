@@ -139,7 +139,8 @@ class TricopterNMHE:
         else:
             self._y.append(y)
         if len(self._par) < self.settings.M:
-            return self.estimate, {"solve_ms": 0.0, "status": "filling", "iters": 0}
+            return self.estimate, {"solve_ms": 0.0, "solve_cpu_ms": 0.0, "status": "filling",
+                                   "iters": 0}
         return self._solve()
 
     def _solve(self) -> tuple[np.ndarray, dict]:
@@ -158,10 +159,12 @@ class TricopterNMHE:
             w0 = ocp.shift(self._w)
             w0[ocp.i_c[-1]] = 0.0
             w0[ocp.i_s[-1][:3]] = self._y[-1]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         solve = ocp.rti if self.settings.solver == "rti" else ocp.solve_ipopt
         w, status, iters = solve(w0, par, g, self._lbw, self._ubw)
         solve_ms = 1e3 * (time.perf_counter() - t0)
+        cpu_ms = 1e3 * (time.thread_time() - c0)  # the same without preemption
         self._w = w
         self._prior = np.clip(w[ocp.i_s[1]], self._lbw[ocp.i_s[1]], self._ubw[ocp.i_s[1]])
-        return self.estimate, {"solve_ms": solve_ms, "status": status, "iters": iters}
+        return self.estimate, {"solve_ms": solve_ms, "solve_cpu_ms": cpu_ms, "status": status,
+                               "iters": iters}

@@ -122,10 +122,12 @@ class TricopterNMPC:
         lbw, ubw = self._lbw.copy(), self._ubw.copy()
         lbw[ocp.i_s[0]] = ubw[ocp.i_s[0]] = x
         w0[ocp.i_s[0]] = x
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         solve = ocp.rti if s.solver == "rti" else ocp.solve_ipopt
         w, status, iters = solve(w0, par, g, lbw, ubw)
         solve_ms = 1e3 * (time.perf_counter() - t0)
+        cpu_ms = 1e3 * (time.thread_time() - c0)  # the same without preemption
         self._w = w
         u = np.clip(w[ocp.i_c[0]], self._lbw[ocp.i_c[0]], self._ubw[ocp.i_c[0]])
-        return u, {"solve_ms": solve_ms, "status": status, "iters": iters, "ref": pos[0]}
+        return u, {"solve_ms": solve_ms, "solve_cpu_ms": cpu_ms, "status": status, "iters": iters,
+                   "ref": pos[0]}

@@ -33,7 +33,7 @@ class ShootingOCP:
         self._lin = ca.Function("lin", [w, par], [jac, ca.mtimes(jac, w) - gaps])
         self.hdiag = np.asarray(hdiag, dtype=float)
         self._H = ca.DM(ca.Sparsity.diag(self.nw), self.hdiag)
-        opts = {"error_on_fail": False, "N": n, "nx": [ns] * (n + 1), "nu": [nc] * n + [0],
+        opts: dict = {"error_on_fail": False, "N": n, "nx": [ns] * (n + 1), "nu": [nc] * n + [0],
                 "ng": [0] * (n + 1),
                 "hpipm": {"iter_max": 50, "mode": "speed_abs", "warm_start": 0}}
         self._qp = ca.conic("qp", "hpipm", {"h": ca.Sparsity.diag(self.nw),

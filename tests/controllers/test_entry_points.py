@@ -16,6 +16,7 @@ ROOT = Path(controllers.__file__).resolve().parent.parent
     ("controllers.hovercraft_nmpc", "controllers.hovercraft"),  # the old name, a shim
     ("controllers.rov", "controllers.rov"),
     ("controllers.rov_docking", "controllers.rov"),  # the old name, a shim
+    ("controllers.tricopter", "controllers.tricopter"),
 ])
 def test_help(module: str, prog: str) -> None:
     out = subprocess.run([sys.executable, "-m", module, "--help"], cwd=ROOT,
