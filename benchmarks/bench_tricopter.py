@@ -142,9 +142,12 @@ def run(n_samples: int = 3600, n_ipopt: int = 600, duration: float = 60.0) -> di
         "nmhe": ip["nmhe"]["p99_ms"] / out["nmhe_rti"]["p99_ms"]}
     ls = out["lockstep_60s"] = lockstep(duration)
     p_mpc, p_mhe = out["nmpc_rti"]["p99_ms"], out["nmhe_rti"]["p99_ms"]
+    c_mpc, c_mhe = out["nmpc_rti_cpu"]["p99_ms"], out["nmhe_rti_cpu"]["p99_ms"]
     out["targets"] = {
         "nmpc_rti_p99_ms": target(p_mpc, NMPC_P99_MS, p_mpc <= NMPC_P99_MS),
         "nmhe_rti_p99_ms": target(p_mhe, NMHE_P99_MS, p_mhe <= NMHE_P99_MS),
+        "nmpc_rti_cpu_p99_ms": target(c_mpc, NMPC_P99_MS, c_mpc <= NMPC_P99_MS),
+        "nmhe_rti_cpu_p99_ms": target(c_mhe, NMHE_P99_MS, c_mhe <= NMHE_P99_MS),
         "lockstep_realtime_factor": target(ls["realtime_factor"], MIN_RTF,
                                            ls["realtime_factor"] >= MIN_RTF),
     }
