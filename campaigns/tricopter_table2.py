@@ -92,10 +92,12 @@ def table(rows: dict[str, dict]) -> str:
     lines = ["| case | Euclid. NMPC | Euclid. NMHE | closest NMPC | closest NMHE | paper Euclid. "
              "NMPC -> NMHE | abs z NMPC | abs z NMHE | paper z | mass est. / true (kg) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for case, paper in PAPER.items():
+    cases = sorted({k.rsplit("-", 1)[0] for k in rows})
+    for case in cases:
         a, b = rows.get(f"{case}-nmpc"), rows.get(f"{case}-nmhe")
         if a is None or b is None:
             continue
+        paper = PAPER.get(case, ("n.a.", "n.a.", None, None))
         pz = f"{paper[2]} -> {paper[3]}" if paper[2] is not None else "n.a."
         mass = " ".join(f"{m['est_kg']:.3f}/{m['true_kg']:.3f}" for m in b.get("mass", []))
         lines.append(f"| {case} | {a['mean_euclid_cm']:.2f} | {b['mean_euclid_cm']:.2f} | "
@@ -116,9 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rows = {}
     for name, run in dirs.items():
-        key = next((c for c in (f"{k}-{e}" for k in PAPER for e in ("nmpc", "nmhe"))
-                    if name.endswith(c)), name)
-        rows[key] = case_row(run)
+        rows[name] = case_row(run)
     print(table(rows))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
