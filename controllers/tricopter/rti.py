@@ -48,10 +48,12 @@ class ShootingOCP:
                 "print_time": False, "error_on_fail": False})
 
     def rti(self, w: np.ndarray, par: np.ndarray, g: np.ndarray, lbw: np.ndarray,
-            ubw: np.ndarray) -> tuple[np.ndarray, str, int]:
-        """One Gauss-Newton SQP step from w: (new w, QP status, QP iterations)."""
+            ubw: np.ndarray, hdiag: np.ndarray | None = None) -> tuple[np.ndarray, str, int]:
+        """One Gauss-Newton SQP step from w: (new w, QP status, QP iterations); ``hdiag``
+        replaces the constant Hessian diagonal for this step (a weight that moves)."""
         a_mat, b = self._lin(w, par)
-        w_new, status, iters, _ = qp_iteration(self._qp, w, h=self._H, g=g, a=a_mat, lba=b,
+        h = self._H if hdiag is None else ca.DM(ca.Sparsity.diag(self.nw), hdiag)
+        w_new, status, iters, _ = qp_iteration(self._qp, w, h=h, g=g, a=a_mat, lba=b,
                                                uba=b, lbx=lbw, ubx=ubw)
         return w_new, status, iters
 

@@ -17,6 +17,7 @@ ROOT = Path(controllers.__file__).resolve().parent.parent
     ("controllers.rov", "controllers.rov"),
     ("controllers.rov_docking", "controllers.rov"),  # the old name, a shim
     ("controllers.tricopter", "controllers.tricopter"),
+    ("controllers.field_robot", "controllers.field_robot"),
 ])
 def test_help(module: str, prog: str) -> None:
     out = subprocess.run([sys.executable, "-m", module, "--help"], cwd=ROOT,
