@@ -90,7 +90,7 @@ class _Reader:
             return (DEFAULT_STATE,)
         out: list[str] = []
         for i, name in enumerate(raw):
-            if name not in STATE_MESSAGES:
+            if not isinstance(name, str) or name not in STATE_MESSAGES:
                 self.bad(f"state[{i}]", name, f"one of {names}{_closest(name, names)}")
             elif name in out:
                 self.bad(f"state[{i}]", name, "a message not already listed")
