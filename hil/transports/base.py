@@ -36,6 +36,9 @@ class PlantContext:
     event: Callable[..., None]  # (t, kind, message, **details) -> a /events record
     out_dir: Path
     options: dict[str, Any] = field(default_factory=dict)  # transport-specific scenario parts
+    # FMU variables by name, set between two plant steps (a ground station's PARAM_SET)
+    write_parameters: Callable[[dict[str, float]], None] | None = None
+    tunable: frozenset[str] = frozenset()  # FMU variables that may change during a run
 
 
 @dataclass
@@ -52,6 +55,8 @@ class LinkSpec:
     identity: dict[str, Any] = field(default_factory=dict)
     period: float = 0.1
     heartbeat_hz: float = 1.0
+    ground: dict[str, Any] = field(default_factory=dict)  # [link.ground]
+    parameters: tuple[str, ...] = ()  # the binding's parameter names
 
 
 @dataclass

@@ -35,7 +35,7 @@ from testbench.running.plant_setup import resolve_fmu, start_values
 from testbench.running.progress import LOG_CLOSED, RESULT_WRITTEN, RUNNING, ProgressBlock
 from testbench.running.recorder import Recorder
 from testbench.running.transport import link_name, open_transport
-from testbench.scenario.faults import check_tunable
+from testbench.scenario.faults import check_tunable, tunable_vars
 from testbench.scenario.schema import Scenario
 
 
@@ -96,6 +96,10 @@ def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
             values = start_values(scenario, binding, plant)
             problems = check_tunable(scenario.faults.events, binding, plant.md,
                                      str(scenario.path))
+            check_plant = getattr(transports.get(binding.transport), "check_plant", None)
+            if check_plant is not None:  # e.g. parameters a ground station may set
+                problems += check_plant(scenario.link.options, binding,
+                                        tunable_vars(plant.md), str(scenario.path))
             if problems:
                 raise ConfigError(problems)
             make_out_dir(out_dir, clear=clear_previous)

@@ -19,6 +19,7 @@ from hil.impaired_link import ImpairedLink
 from hil.link import Link
 from hil.transports.base import PlantContext, PlantSide
 from testbench.running.recorder import Recorder
+from testbench.scenario.faults import tunable_vars
 from testbench.scenario.schema import Scenario
 
 
@@ -44,6 +45,7 @@ def open_transport(scenario: Scenario, binding: Binding, plant: FmuPlant,
         make_link=lambda inner, bus_crc: impaired(scenario, inner, recorder,
                                                   transport.link_name, bus_crc),
         read_outputs=plant.get_values, event=recorder.event, out_dir=out_dir,
+        write_parameters=plant.set_values, tunable=tunable_vars(plant.md),
         options={"node_settings": scenario.thrusters.settings,
                  "thruster_faults": scenario.thrusters.faults,
                  "can_formats": scenario.can_formats, "link": scenario.link.options})

@@ -85,6 +85,11 @@ def check_tunable(events: Iterable[Event], binding: Binding, model_description,
     return problems
 
 
+def tunable_vars(model_description) -> frozenset[str]:
+    """The FMU's variables that may change during a run (tunable parameters, inputs)."""
+    return frozenset(v.name for v in model_description.modelVariables if _tunable(v))
+
+
 def _tunable(var) -> bool:
     return var is not None and (var.causality == "input" or (
         var.causality == "parameter" and var.variability == "tunable"))

@@ -66,6 +66,7 @@ class LinkConfig:
     heartbeat_hz: float = 1.0
     signing_key: Path | None = None
     identity: dict = field(default_factory=dict)  # [link.identity], checked by the transport
+    ground: dict = field(default_factory=dict)  # [link.ground], checked by the transport
     options: dict = field(default_factory=dict)  # what the transport made of them
 
 
@@ -194,7 +195,7 @@ def _faults(c: Problems, doc: dict, s: Scenario) -> Scenario:
         s = replace(s, link=replace(s.link, transport=binding.transport))
     _check_address(c, s.link.address, binding.transport if binding is not None else None)
     if binding is not None:
-        s = _link_options(c, s, binding.transport)
+        s = _link_options(c, s, binding.transport, tuple(binding.parameters))
     thrusters = ThrusterConfig()
     if binding is not None and binding.transport == "can":
         thrusters, problems = parse_thruster_config(
@@ -318,7 +319,7 @@ def _link(c: Problems, doc: dict, path: Path) -> LinkConfig:
     `signing_key` (a file, relative to the scenario) and `[link.identity]` are the
     transport's to check (`_link_options`)."""
     t = c.table(doc, "link", {"transport", "address", "heartbeat_hz", "impair", "signing_key",
-                              "identity"}, required=False)
+                              "identity", "ground"}, required=False)
     transport = t.get("transport")
     if transport is not None:
         transport = c.one_of("link.transport", transport, transports.names())
@@ -339,17 +340,24 @@ def _link(c: Problems, doc: dict, path: Path) -> LinkConfig:
     if not isinstance(identity, dict):
         c.bad("link.identity", identity, "a table with controller = {...} and plant = {...}")
         identity = {}
+    ground = t.get("ground", {})
+    if not isinstance(ground, dict):
+        c.bad("link.ground", ground, "a table such as { require_armed = true }")
+        ground = {}
     return LinkConfig(transport=transport or "", address=address,
                       heartbeat_hz=c.number(t, "link.heartbeat_hz", 1.0, hi=MAX_RATE_HZ,
-                                            positive=True), signing_key=key, identity=identity)
+                                            positive=True), signing_key=key, identity=identity,
+                      ground=ground)
 
 
-def _link_options(c: Problems, s: Scenario, transport: str) -> Scenario:
+def _link_options(c: Problems, s: Scenario, transport: str,
+                  parameters: tuple[str, ...] = ()) -> Scenario:
     """The link options only a transport understands (identities, signing, the
     controller's end), checked by it (`check_link`); a transport without link options
     refuses them."""
     given = {k: v for k, v in (("link.signing_key", s.link.signing_key),
                                ("link.identity", s.link.identity or None),
+                               ("link.ground", s.link.ground or None),
                                ("controller.link", s.controller.link or None)) if v}
     check = getattr(transports.get(transport), "check_link", None)
     if check is None:
@@ -359,7 +367,8 @@ def _link_options(c: Problems, s: Scenario, transport: str) -> Scenario:
         return s
     spec = LinkSpec(file=c.file, address=s.link.address, controller_link=s.controller.link,
                     signing_key=s.link.signing_key, identity=s.link.identity,
-                    period=s.controller.period, heartbeat_hz=s.link.heartbeat_hz)
+                    period=s.controller.period, heartbeat_hz=s.link.heartbeat_hz,
+                    ground=s.link.ground, parameters=tuple(parameters))
     problems, options = check(spec)
     c.problems += problems
     return replace(s, link=replace(s.link, options=options))

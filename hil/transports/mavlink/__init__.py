@@ -45,6 +45,13 @@ class MavlinkTransport:
 
         return check_link(spec)
 
+    def check_plant(self, options: dict, binding: Binding, tunable: frozenset[str],
+                    file: str) -> list[Problem]:
+        """Once the FMU is known: the parameters `[link.ground]` serves must be tunable."""
+        from hil.transports.mavlink.ground import tunable_problems
+
+        return tunable_problems(options, binding, tunable, file)
+
     def load_binding_section(self, path: Path, doc: dict, actuators: dict[str, Signal],
                              problems: list[Problem]) -> Any:
         """The `[mavlink]` table: which messages carry which signal (`messages.section`)."""
@@ -68,6 +75,7 @@ class MavlinkTransport:
         options the controller must share (key file, identities) as a query."""
         from hil.transports.base import PlantSide
         from hil.transports.mavlink import links
+        from hil.transports.mavlink.ground import Ground
         from hil.transports.mavlink.options import LinkOptions
         from hil.transports.mavlink.peers import PlantPeers
         from hil.transports.mavlink.plant_port import MavlinkPlantPort
@@ -79,7 +87,10 @@ class MavlinkTransport:
         try:
             mine = str(inner.local_address)
             peers = PlantPeers(opts.controller, link, inner, opts.verifier(), ctx.event)
-            port = MavlinkPlantPort(link, ctx.binding, peers, opts.plant, opts.key())
+            key = opts.key()
+            port = MavlinkPlantPort(link, ctx.binding, peers, opts.plant, key, lambda mm: Ground(
+                opts.ground, ctx.binding, mm, opts.plant, key, ctx.read_outputs,
+                ctx.write_parameters, ctx.tunable, ctx.event, link.time))
             side = PlantSide(link, port, opts.controller_address(inner.local_address))
         except Exception:
             link.close()

@@ -8,6 +8,8 @@ Scenario keys (read by the testbench's schema, checked here):
     [link.identity]
     controller = { system = 1, component = 191, type = "onboard_controller" }
     plant = { system = 1, component = 1 }
+    [link.ground]                                       # ground stations (ground.py)
+    require_armed = true
 
 `type` is a MAV_TYPE, by name (lower case, without MAV_TYPE_) or number.
 """
@@ -24,6 +26,7 @@ from hil.errors import Problem
 from hil.transports.base import LinkSpec
 from hil.transports.mavlink import codec as mc
 from hil.transports.mavlink import signing
+from hil.transports.mavlink.ground import GroundOptions, check_ground
 from hil.transports.mavlink.links.base import Address
 from hil.transports.mavlink.peers import Identity
 
@@ -40,6 +43,7 @@ class LinkOptions:
     plant: Identity = DEFAULT_PLANT
     signing_key: str = ""  # a file's absolute path; the secret itself is read when opened
     controller_link: str = ""
+    ground: GroundOptions = GroundOptions()
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> LinkOptions:
@@ -47,7 +51,8 @@ class LinkOptions:
         return cls(Identity(c.get("system", 1), c.get("component", 191),
                             c.get("type", mav.MAV_TYPE_ONBOARD_CONTROLLER)),
                    Identity(p.get("system", 1), p.get("component", 1)),
-                   d.get("signing_key", ""), d.get("controller_link", ""))
+                   d.get("signing_key", ""), d.get("controller_link", ""),
+                   GroundOptions.from_dict(d.get("ground") or {}))
 
     @classmethod
     def from_address(cls, address: Address) -> LinkOptions:
@@ -133,6 +138,7 @@ def check_link(spec: LinkSpec) -> tuple[list[Problem], dict]:
     if (c["system"], c["component"]) == (p["system"], p["component"]):
         problems.append(Problem(spec.file, "link.identity", f"{c['system']}/{c['component']}",
                                 "a controller identity other than the plant's"))
+    out.update(check_ground(spec, problems))
     if spec.signing_key is not None:
         bad = signing.key_problem(spec.signing_key)
         if bad is None:

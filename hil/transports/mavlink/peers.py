@@ -86,6 +86,7 @@ class PlantPeers:
         self.link, self.inner = link, inner  # the ImpairedLink and the transport under it
         self.verifier = verifier
         self.event = event
+        self.ground: Any = None  # ground.Ground: answers a watcher's requests (set by the port)
         self.address: str | None = None  # the controller's, once learned
         self.relearned = 0
         self.watchers: dict[str, Watcher] = {}
@@ -124,6 +125,9 @@ class PlantPeers:
                 self._watch(src, Identity(hdr[0], hdr[1], beat.type), now)
                 return False
         watcher = self.watchers.get(src)
+        if watcher is not None and self.ground is not None \
+                and self.ground.from_watcher(frame, src, self.send_to):
+            return False  # a ground station's request, answered: not the experiment's
         if watcher is not None:
             watcher.ignored += 1
             self.ignored_commands += 1
@@ -195,15 +199,25 @@ class PlantPeers:
         """Send one of the plant's frames to every watcher still heard from."""
         if not self.watchers:
             return
+        for src in self.active():
+            self.send_to(frame, src)
+
+    def active(self) -> list[str]:
+        """The watchers still heard from (a HEARTBEAT within WATCHER_TIMEOUT_S)."""
+        if not self.watchers:
+            return []
         now = time.monotonic()
-        for src, w in self.watchers.items():
-            if now - w.last_heard > WATCHER_TIMEOUT_S:
-                continue
-            try:
-                self.inner.send_to(frame, src)
-                w.frames_out += 1
-            except Exception:  # noqa: BLE001 - a watcher gone away is not the run's problem
-                pass
+        return [s for s, w in self.watchers.items() if now - w.last_heard <= WATCHER_TIMEOUT_S]
+
+    def send_to(self, frame: Frame, src: str) -> None:
+        """One frame to one watcher (a ground station gone away is not the run's problem)."""
+        try:
+            self.inner.send_to(frame, src)
+        except Exception:  # noqa: BLE001
+            return
+        w = self.watchers.get(src)
+        if w is not None:
+            w.frames_out += 1
 
     def _reject(self, frame: Frame, hdr, kind: str, detail: str) -> None:
         if kind == "foreign":
@@ -233,6 +247,8 @@ class PlantPeers:
                          for src, w in self.watchers.items()},
             "foreign": self.foreign, "ignored_commands": self.ignored_commands,
             "refused_by_sender": dict(self.senders)}
+        if self.ground is not None and (self.ground.counts or self.ground.opts.require_armed):
+            out["ground"] = self.ground.stats()
         if self.verifier is not None:
             out["signing"] = {"enabled": True, **self.verifier.counts}
         return out

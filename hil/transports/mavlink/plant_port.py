@@ -9,6 +9,7 @@ corrupted copy fails the receiver's CRC exactly as it would on a wire.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 from hil.binding_types import Binding
 from hil.impaired_link import ImpairedLink
@@ -16,6 +17,7 @@ from hil.link import Frame
 from hil.plant_port import Command, Handler, Telemetry
 from hil.sample_time import same_sample
 from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.ground import REQUESTS, Ground
 from hil.transports.mavlink.messages.plant import PlantMessages
 from hil.transports.mavlink.messages.section import MessageMap
 from hil.transports.mavlink.peers import Identity, PlantPeers
@@ -39,9 +41,11 @@ def describe(msg, roles: PlantMessages | None = None) -> dict:
 
 class MavlinkPlantPort:
     def __init__(self, link: ImpairedLink, binding: Binding, peers: PlantPeers | None = None,
-                 plant: Identity | None = None, signing_key: bytes | None = None) -> None:
+                 plant: Identity | None = None, signing_key: bytes | None = None,
+                 ground: Callable[[PlantMessages], Ground] | None = None) -> None:
         """`peers`: who may talk to the plant (screened as frames arrive, `link.screen`);
-        `plant`: the plant's own identity; `signing_key`: sign every frame sent."""
+        `plant`: the plant's own identity; `signing_key`: sign every frame sent; `ground`:
+        makes the ground-station side (`ground.py`) from the message map."""
         self.link = link
         self.binding = binding
         me = plant or Identity(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
@@ -54,6 +58,8 @@ class MavlinkPlantPort:
             Identity(mc.PLANT_SYSTEM, mc.CONTROLLER_COMPONENT,
                      mc.mav.MAV_TYPE_ONBOARD_CONTROLLER), link, link.inner)
         link.screen = self.peers.screen
+        self.ground = ground(self.messages) if ground is not None else None
+        self.peers.ground = self.ground
 
     @property
     def controller_seen(self) -> bool:
@@ -75,9 +81,12 @@ class MavlinkPlantPort:
         marks the sample last)."""
         for msg in self.messages.sample(t, state):
             self._send(msg, t)
+        if self.ground is not None:  # ground stations' own streams, to them only
+            self.ground.sample(t, self.messages.last, self.peers.active(), self.peers.send_to)
 
     def send_heartbeat(self, t: float) -> None:
-        self._send(mc.heartbeat(self.binding.vehicle), t)
+        msg = mc.heartbeat(self.binding.vehicle)
+        self._send(msg if self.ground is None else self.ground.heartbeat(msg), t)
 
     def send_poweroff(self, t: float) -> None:
         """End of run: a HEARTBEAT with POWEROFF, past the impairment (it is not part of the
@@ -124,4 +133,11 @@ class MavlinkPlantPort:
         return count
 
     def _handle(self, msg) -> Command | Telemetry | None:
-        return self.messages.handle(msg)
+        g = self.ground
+        if g is None:
+            return self.messages.handle(msg)
+        if msg.get_type() in REQUESTS:  # the controller asks as a ground station would
+            g.request(msg, lambda m: self._send(m, self.link.time()), "the controller", True)
+            return None
+        item = self.messages.handle(msg)
+        return g.gate(item) if isinstance(item, Command) else item

@@ -59,6 +59,7 @@ class PlantMessages:
         self._ms: dict[int, float] = {}
         self._parts: tuple[float, dict[Signal, float]] | None = None
         self._last_command_t = -1.0
+        self.last: dict[str, float] = {}  # the last sample's quantities (ground stations')
 
     # -- out --------------------------------------------------------------------------
 
@@ -71,6 +72,7 @@ class PlantMessages:
             vals = complete(dict(vals), mm.origin)
         if self._sensors is not None:
             vals = self._sensors.fill(t, vals)
+        self.last = vals
         ms = int(round(t * 1e3))
         self._ms[ms] = t
         if len(self._ms) > _KEEP_MS:
