@@ -20,6 +20,7 @@ Scenario keys (`[link.ground]`, checked in `check_ground` when the scenario load
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -40,7 +41,7 @@ from hil.transports.mavlink.params import NAME_BYTES, Params, param_name
 from hil.transports.mavlink.peers import Identity
 
 REQUESTS = frozenset({"COMMAND_LONG", "COMMAND_INT", "PARAM_REQUEST_LIST",
-                      "PARAM_REQUEST_READ", "PARAM_SET"})
+                      "PARAM_REQUEST_READ", "PARAM_SET", "PING", "TIMESYNC"})
 SYS_STATUS_S = 1.0  # like the heartbeat: 1 Hz of sample time
 DEFAULT_STREAMS = {"ATTITUDE": 0.1, "LOCAL_POSITION_NED": 0.1, "GLOBAL_POSITION_INT": 0.1}
 ARMED = mav.MAV_MODE_FLAG_SAFETY_ARMED
@@ -187,10 +188,13 @@ class Ground:
 
     def request(self, msg, reply: Callable[[Any], None], who: str, may_write: bool) -> None:
         """Answer one request addressed to the plant (system and component, or 0)."""
+        kind = msg.get_type()
+        if kind in ("PING", "TIMESYNC"):
+            self._echo(msg, reply)
+            return
         if getattr(msg, "target_system", 0) not in (0, self.plant.system) or getattr(
                 msg, "target_component", 0) not in (0, self.plant.component):
             return
-        kind = msg.get_type()
         self.counts[kind] = self.counts.get(kind, 0) + 1
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg, reply, who, may_write)
@@ -203,6 +207,18 @@ class Ground:
                 reply(self.params.message(at))
         else:
             self._param_set(msg, reply, who, may_write)
+
+    def _echo(self, msg, reply: Callable[[Any], None]) -> None:
+        """PING (a request names no target) and TIMESYNC (a request has tc1 = 0) are answered
+        with the wall clock, as the ping and time-sync protocols ask; answers are ignored."""
+        kind = msg.get_type()
+        if kind == "PING" and msg.target_system == 0:
+            self.counts[kind] = self.counts.get(kind, 0) + 1
+            reply(mav.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                           msg.get_srcComponent()))
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            self.counts[kind] = self.counts.get(kind, 0) + 1
+            reply(mav.MAVLink_timesync_message(time.time_ns(), msg.ts1))
 
     def _param_set(self, msg, reply: Callable[[Any], None], who: str, may_write: bool) -> None:
         name, value = param_name(msg.param_id), float(msg.param_value)

@@ -83,6 +83,10 @@ def test_a_ground_station_is_answered_beside_the_controller(scenario, tmp_path):
         assert beat.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and beat.custom_mode == 4
         assert sorted(_params(gcs)) == sorted(TUNABLE)
         n = len(gcs.got)
+        gcs.send(mav.MAVLink_ping_message(123, 7, 0, 0))
+        pong = gcs.wait(_is("PING"), after=n)
+        assert (pong.time_usec, pong.seq, pong.target_system) == (123, 7, 255)
+        n = len(gcs.got)
         gcs.send(mav.MAVLink_param_request_read_message(1, 1, b"wave_gain", -1))
         assert gcs.wait(_is("PARAM_VALUE"), after=n).param_value == 1.0
         n = len(gcs.got)
