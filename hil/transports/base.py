@@ -86,7 +86,10 @@ class Detector(Protocol):
 class Transport(Protocol):
     """Optional, looked up by name: `check_link(spec: LinkSpec) -> (problems, options)`, the
     scenario's link options checked before anything starts; the options reach `open_plant`
-    as `PlantContext.options["link"]`. A transport without it takes no link options."""
+    as `PlantContext.options["link"]`. A transport without it takes no link options.
+    `check_plant(options, binding, tunable, file) -> problems`, also optional: what can only
+    be checked once the FMU is known (`tunable`: its variables that may change mid-run), run
+    before anything starts (MAVLink: the parameters a ground station may set)."""
 
     name: str
     link_name: str  # the link's name in the log (`/link/<link_name>/<direction>`)
