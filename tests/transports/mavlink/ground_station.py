@@ -11,13 +11,19 @@ from pymavlink.dialects.v20 import common as mav
 
 
 class GroundStation:
-    def __init__(self, port: int, system: int = 255, component: int = 190) -> None:
+    def __init__(self, port: int, system: int = 255, component: int = 190,
+                 key: bytes | None = None) -> None:
+        """`key`: sign what it sends and take only validly signed frames (MAVLink 2)."""
         self.to = ("127.0.0.1", port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.me = mav.MAVLink(None, srcSystem=system, srcComponent=component)
         self.parser = mav.MAVLink(None)
+        if key is not None:
+            self.me.signing.secret_key, self.me.signing.sign_outgoing = key, True
+            self.me.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+            self.parser.signing.secret_key = key
         self.got: list = []
         self._beat = 0.0
 

@@ -15,6 +15,7 @@ from testbench.log.reader import read_log
 from tests.transports.mavlink.conftest import ROOT, Bench, free_port
 from tests.transports.mavlink.ground_station import GroundStation
 
+KEY = bytes(range(32))
 TUNABLE = ["wind_on", "wind_gain", "wave_on", "wave_gain"]  # hovercraft's tunable parameters
 
 
@@ -162,3 +163,34 @@ def test_bad_ground_keys_exit_2_before_anything_starts(scenario, tmp_path):
     assert "link.ground.parameters[0] = 'uncertainty': expected a tunable parameter" in \
         done.stderr + done.stdout
     assert not (tmp_path / "never").exists()
+
+
+def test_a_signed_ground_station_without_control_may_read_but_not_write(scenario, tmp_path):
+    """With signing the ground station signs with the run's key, and the plant's answers are
+    signed (link id 1, a stream of their own); `control = false` refuses arming and sets."""
+    port = free_port()
+    (tmp_path / "mavlink.key").write_bytes(KEY)
+    path = scenario({"duration = 60.0": "duration = 30.0",
+                     'address = "udp:127.0.0.1:0"': f'address = "udp:127.0.0.1:{port}"\n'
+                                                    'signing_key = "mavlink.key"'},
+                    "\n[link.ground]\ncontrol = false\nparameters = [\"wave_gain\"]\n")
+    bench = Bench(str(path), "--out", str(tmp_path / "run"))
+    gcs = GroundStation(port, key=KEY)
+    try:
+        gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
+        assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_DENIED
+        assert gcs.command(mav.MAV_CMD_DO_SET_MODE, 1, 4).result == mav.MAV_RESULT_DENIED
+        assert _params(gcs) == {"wave_gain": 1.0}
+        n = len(gcs.got)
+        gcs.send(mav.MAVLink_param_set_message(1, 1, b"wave_gain", 0.25,
+                                               mav.MAV_PARAM_TYPE_REAL32))
+        assert gcs.wait(_is("PARAM_VALUE"), after=n).param_value == 1.0  # not written
+    finally:
+        gcs.close()
+    out = bench.finish()
+    r = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert r["verdict"] == "pass", (r["reasons"], out)
+    ground = r["transport"]["peers"]["ground"]
+    assert not ground["armed"] and ground["parameter_sets"] == 0 and not ground["control"]
+    sig = r["transport"]["peers"]["signing"]
+    assert sig["unsigned"] == sig["bad_signature"] == sig["replayed"] == 0
