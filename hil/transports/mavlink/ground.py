@@ -315,7 +315,8 @@ class Ground:
             return self.heartbeat(mc.heartbeat(self.binding.vehicle))
         if name in STATE_MESSAGES and self._vals is not None and self._allowed(name):
             t, vals = self._vals
-            return STATE_MESSAGES[name].encode(t, vals, self.messages.mm.origin)
+            origin = self.messages.mm.origin
+            return STATE_MESSAGES[name].encode(t, complete(dict(vals), origin), origin)
         return None
 
     def _allowed(self, name: str) -> bool:
@@ -330,7 +331,8 @@ class Ground:
 
     def _interval(self, who: str, msg_id: int, interval_us: float) -> int:
         """SET_MESSAGE_INTERVAL for this requester: a state message (on the sample grid, at
-        most one per sample), or SYS_STATUS; -1 stops it, 0 restores the default."""
+        most one per sample); -1 stops it, 0 restores the default. The binding's own
+        messages and SYS_STATUS keep their rates (DENIED)."""
         name = _name(msg_id)
         if name in self.messages.mm.state or not self._allowed(name):
             return mav.MAV_RESULT_DENIED if name else mav.MAV_RESULT_UNSUPPORTED
@@ -362,7 +364,7 @@ class Ground:
         """After a sample: SYS_STATUS at 1 Hz of sample time and each watcher's streams."""
         if self._vals is not None and t > self._vals[0]:
             self.period = t - self._vals[0]
-        self._vals = (t, complete(dict(vals), self.messages.mm.origin))
+        self._vals = (t, vals)  # completed only when a ground station asks (`_one`)
         if not watchers:
             return
         status = t >= self._next_status - 1e-9
