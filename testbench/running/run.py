@@ -167,7 +167,7 @@ def _run(p: _Parts, signals: StopSignals | None) -> RunOutcome:
         if signals is not None:
             signals.disarm()
         if st.controller is not None:
-            st.controller.stop()  # again, should an interrupt have cut the first one short
+            _stop_controller(p, st)  # again, should an interrupt have cut the first one short
         _close_log(writer, st, p)
     if signals is not None and signals.received and not st.stats.aborted:
         st.stats.aborted = _interrupted(signals.received, st.stats, p.scenario)
@@ -240,8 +240,17 @@ def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State,
             recorder.event(0.0, "abort", str(exc), level=ls.LOG_ERROR)
         finally:
             if st.controller is not None:
-                st.controller.stop()
+                _stop_controller(p, st)
     st.transport_stats = tr.stats
+
+
+def _stop_controller(p: _Parts, st: _State) -> None:
+    """Stop and reap the controller; once it is gone the supervisor must not signal its
+    process group any more (the id may be another process's by then)."""
+    assert st.controller is not None
+    st.controller.stop()
+    if p.progress is not None and not st.controller.alive():
+        p.progress.controller_pid = 0
 
 
 def _finish(p: _Parts, log_path: Path, st: _State) -> RunOutcome:

@@ -20,6 +20,8 @@ Scenario keys (`[link.ground]`, checked in `check_ground` when the scenario load
 
 from __future__ import annotations
 
+import math
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -50,6 +52,14 @@ CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mav.MAV_PROTOCOL_CAPAB
                 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
 GROUND_LINK_ID = 1  # signing link id of the ground codec (the controller's stream uses 0)
 KEYS = ("require_armed", "control", "parameters")
+_MESSAGE_ID_COMMANDS = (mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        mav.MAV_CMD_GET_MESSAGE_INTERVAL)
+
+
+def _whole(value: float, lo: int, hi: int) -> bool:
+    """A command parameter that is a whole number in [lo, hi] (a float on the wire: it may be
+    NaN, infinite, a fraction or out of the field's range)."""
+    return math.isfinite(value) and value == int(value) and lo <= value <= hi
 
 
 @dataclass(frozen=True)
@@ -187,7 +197,15 @@ class Ground:
         return bool(mine)
 
     def request(self, msg, reply: Callable[[Any], None], who: str, may_write: bool) -> None:
-        """Answer one request addressed to the plant (system and component, or 0)."""
+        """Answer one request addressed to the plant (system and component, or 0). A request
+        whose values no reply can carry is counted (`bad_requests`), never raised: it comes
+        from outside the experiment and must not end the run."""
+        try:
+            self._request(msg, reply, who, may_write)
+        except (ValueError, OverflowError, TypeError, struct.error):
+            self.counts["bad_requests"] = self.counts.get("bad_requests", 0) + 1
+
+    def _request(self, msg, reply: Callable[[Any], None], who: str, may_write: bool) -> None:
         kind = msg.get_type()
         if kind in ("PING", "TIMESYNC"):
             self._echo(msg, reply)
@@ -251,12 +269,19 @@ class Ground:
 
     def _do(self, cmd: int, p: list[float], who: str, may_write: bool) -> tuple[int, list]:
         ok, denied = mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_DENIED
+        if cmd in _MESSAGE_ID_COMMANDS and not _whole(p[0], 0, 0xFFFF):
+            return denied, []  # NaN, a fraction or no message id: nothing to request
+        if cmd == mav.MAV_CMD_DO_SET_MODE and not (_whole(p[0], 0, 0xFF)
+                                                  and _whole(p[1], 0, 0xFFFFFFFF)):
+            return denied, []  # HEARTBEAT carries them as uint8 and uint32
         if cmd == mav.MAV_CMD_REQUEST_MESSAGE:
             m = self.one_shot(int(p[0]))
             return (ok, [m]) if m is not None else (mav.MAV_RESULT_UNSUPPORTED, [])
         if cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return ok, [self.autopilot_version()]
         if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if not _whole(p[1], -1, 0x7FFFFFFF):  # MESSAGE_INTERVAL carries it as int32
+                return denied, []
             return self._interval(who, int(p[0]), p[1]), []
         if cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             return ok, [mav.MAVLink_message_interval_message(int(p[0]),
@@ -373,7 +398,7 @@ class Ground:
         for src in watchers:
             if status:
                 send(self.codec.encode(self.sys_status()), src)
-            for name, due in self._streams(f"at {src}").items():
+            for name, due in self._streams(f" at {src}").items():
                 if t >= due[1] - 1e-9:
                     due[1] = t + due[0]
                     m = self._one(name)

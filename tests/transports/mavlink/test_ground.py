@@ -75,6 +75,22 @@ def test_a_ground_station_is_answered_beside_the_controller(scenario, tmp_path):
         assert ack.result == mav.MAV_RESULT_ACCEPTED
         ack = gcs.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ODOMETRY, 1e6)
         assert ack.result == mav.MAV_RESULT_DENIED  # the run's own stream keeps its rate
+        time.sleep(0.3)  # an ATTITUDE already on its way may still come
+        n = len(gcs.got)
+        end = time.monotonic() + 1.2  # the default stream is 10 Hz of sample time
+        while time.monotonic() < end:
+            gcs.pump()
+            time.sleep(0.02)
+        assert not [m for m in gcs.got[n:] if m.get_type() == "ATTITUDE"]  # stopped
+        # values no reply can carry are refused, and the run goes on (it used to end it)
+        nan = float("nan")
+        for cmd, params in ((mav.MAV_CMD_REQUEST_MESSAGE, (nan,)),
+                            (mav.MAV_CMD_GET_MESSAGE_INTERVAL, (70000,)),
+                            (mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                             (mav.MAVLINK_MSG_ID_ATTITUDE, 1e12)),
+                            (mav.MAV_CMD_DO_SET_MODE, (1, -1)),
+                            (mav.MAV_CMD_DO_SET_MODE, (1, 5e9))):
+            assert gcs.command(cmd, *params).result == mav.MAV_RESULT_DENIED, (cmd, params)
         assert gcs.command(mav.MAV_CMD_DO_SET_MODE, 1, 4).result == mav.MAV_RESULT_ACCEPTED
         assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == \
             mav.MAV_RESULT_ACCEPTED

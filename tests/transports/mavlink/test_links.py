@@ -161,3 +161,53 @@ def test_a_ground_station_watches_over_tcp_beside_the_controller(scenario, tmp_p
     assert seen["odometry"] >= 0.5 * r["samples"] and seen["poweroff"]
     (w,) = r["transport"]["peers"]["watchers"].values()
     assert w["type"] == 6 and w["frames_sent"] >= seen["odometry"]
+
+
+def test_a_plant_on_every_interface_is_named_by_loopback_on_the_controller_side():
+    """A plant listening on 0.0.0.0 hands the controller `udp:0.0.0.0:PORT`; its datagrams
+    come from 127.0.0.1, so the controller's end must name the plant so (else its screen
+    would refuse every sample as foreign)."""
+    from hil.link import Frame
+    from hil.transports.mavlink.links.udp import UdpLink
+
+    plant = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    plant.bind(("127.0.0.1", 0))  # where a 0.0.0.0 plant answers from
+    plant.settimeout(10.0)
+    port = plant.getsockname()[1]
+    ctrl = UdpLink.connect(Address.parse(f"udp:0.0.0.0:{port}"))
+    try:
+        assert ctrl.peer_source == f"udp:127.0.0.1:{port}"
+        ctrl.send(Frame(b"hello"))
+        data, addr = plant.recvfrom(100)
+        assert data == b"hello"
+        plant.sendto(b"sample", addr)
+        got = ctrl.recv(10.0)
+        assert got is not None and got.data == b"sample"
+        assert got.source == ctrl.peer_source
+    finally:
+        ctrl.close()
+        plant.close()
+
+
+def test_idle_tcp_connections_cannot_lock_the_controller_out(scenario, tmp_path):
+    """Sixteen connections that never send a frame fill the plant's slots; the controller's
+    connection makes room by closing the oldest idle one, and the run passes."""
+    from hil.transports.mavlink.links.tcp import MAX_CONNECTIONS
+    from tests.transports.mavlink.conftest import free_port
+
+    port = free_port(socket.SOCK_STREAM)
+    path = _scenario(scenario, f"tcp:127.0.0.1:{port}", duration=3.0)
+    bench = Bench(str(path), "--out", str(tmp_path / "run"), "--external")
+    bench.wait_for("waiting for an external controller")
+    idle = [socket.create_connection(("127.0.0.1", port), timeout=10.0)
+            for _ in range(MAX_CONNECTIONS)]
+    try:
+        ctrl = controller(f"tcp:127.0.0.1:{port}")
+        out = bench.finish()
+        _, err = ctrl.communicate(timeout=60)
+    finally:
+        for s in idle:
+            s.close()
+    r = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert r["verdict"] == "pass", (r["reasons"], out, err)
+    assert r["commands"] == r["samples"] == 30

@@ -28,6 +28,7 @@ def _name(addr: tuple) -> str:
 class _Conn:
     def __init__(self, sock: socket.socket, source: str) -> None:
         self.sock, self.source, self.framer = sock, source, Framer()
+        self.heard = False  # it has sent a whole frame
         sock.settimeout(SEND_TIMEOUT_S)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
@@ -60,9 +61,17 @@ class _StreamLink(PeerLink):
             self.dropped_writes += 1  # gone (a controller restarting): as a datagram would be
             return
         try:
-            conn.sock.sendall(frame.data)
+            if source == self.peer:
+                conn.sock.sendall(frame.data)
+            elif conn.sock.send(frame.data, socket.MSG_DONTWAIT) < len(frame.data):
+                # a watcher that does not read must not stall the loop: the rest of the
+                # frame is lost and its parser resynchronises on the next one
+                self.dropped_writes += 1
+                return
             self.frames_out += 1
             self.bytes_out += len(frame.data)
+        except BlockingIOError:
+            self.dropped_writes += 1  # a watcher's buffer is full: this frame is skipped
         except OSError:
             self._drop(conn)
             self.dropped_writes += 1
@@ -83,6 +92,7 @@ class _StreamLink(PeerLink):
             return
         self.bytes_in += len(data)
         for raw in conn.framer.feed(data):
+            conn.heard = True
             self.frames_in += 1
             self._ready.append(Frame(raw, source=conn.source))
 
@@ -150,8 +160,13 @@ class TcpServerLink(_StreamLink):
         except OSError:
             return
         if len(self._conns) >= MAX_CONNECTIONS:
-            conn.close()
-            return
+            # full: make room by closing the oldest connection that never sent a frame
+            # (idle sockets must not lock the controller out), else refuse the new one
+            idle = [c for c in self._conns.values() if not c.heard and c.source != self.peer]
+            if not idle:
+                conn.close()
+                return
+            self._drop(idle[0])
         c = _Conn(conn, _name(addr))
         self._conns[c.source] = c
 

@@ -11,6 +11,8 @@ from hil.transports.mavlink.links.base import Address, PeerLink
 
 __all__ = ["Address", "UdpLink"]
 
+_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1"}
+
 
 class UdpLink(PeerLink):
     """Datagrams on one socket. `connect` has a fixed peer (the plant); `listen` has none
@@ -39,14 +41,18 @@ class UdpLink(PeerLink):
 
     @classmethod
     def connect(cls, address: Address) -> UdpLink:
-        """The peer's name resolved once (`localhost` -> 127.0.0.1), so the plant's datagrams,
-        which name it by number, are recognised as the plant's."""
+        """The peer's name resolved once (`localhost` -> 127.0.0.1, the unspecified 0.0.0.0 ->
+        127.0.0.1), so the plant's datagrams, which name it by number, are recognised as the
+        plant's."""
         try:
             info = socket.getaddrinfo(address.host, address.port, type=socket.SOCK_DGRAM)
         except OSError as exc:
             raise LinkError(f"cannot resolve {address.host}: {exc.strerror}") from exc
-        peer = info[0][4][:2]
-        return cls((str(peer[0]), 0), peer=(str(peer[0]), int(peer[1])))
+        host, port = str(info[0][4][0]), int(info[0][4][1])
+        # a plant listening on every interface answers from loopback: name it so, or its
+        # datagrams would not be recognised as the plant's
+        host = _LOOPBACK.get(host, host)
+        return cls((host, 0), peer=(host, port))
 
     @property
     def local_address(self) -> Address:
