@@ -236,3 +236,20 @@ def test_cli_on_bad_files_exits_2_without_a_traceback(tmp_path: Path) -> None:
     campaign.write_text(tomli_w.dumps({"base": "/dev/zero", "matrix": {"seed": [1, 2]}}))
     out = _cli("campaign", str(campaign), "--out", str(tmp_path / "cruns"), cwd=tmp_path)
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize("signals", ["", [], {"actuators": ""}, {"actuators": {"T1": 3}}])
+def test_a_can_binding_whose_signals_are_not_tables_is_a_config_error(tmp_path, signals):
+    """Found by the fuzz above once new bindings changed its draws: the CAN session keys
+    read `signals.actuators.*.applied` before the shape of `signals` was known."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[2]
+    doc = tomllib.loads((root / "fmus" / "rov" / "binding.toml").read_text())
+    doc["can"]["dbc"] = str(root / "fmus" / "rov" / doc["can"]["dbc"])
+    doc["fmu"] = "rov"
+    doc["signals"] = signals
+    path = tmp_path / "binding.toml"
+    path.write_text(tomli_w.dumps(doc))
+    with pytest.raises(ConfigError):
+        load_binding(path)

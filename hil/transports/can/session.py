@@ -81,9 +81,11 @@ def load_session_binding(path: str | Path, doc: dict | None = None) -> SessionBi
         if ref is not None:
             refs.append(ref)
     applied = {}
-    actuators = doc.get("signals", {}).get("actuators", {})
+    signals = doc.get("signals")  # its shape is the binding loader's to report
+    actuators = signals.get("actuators") if isinstance(signals, dict) else None
     for sig_name in can.actuators:
-        var = actuators.get(sig_name, {}).get("applied")
+        spec = actuators.get(sig_name) if isinstance(actuators, dict) else None
+        var = spec.get("applied") if isinstance(spec, dict) else None
         if var is None:
             continue
         if not isinstance(var, str) or not var:
