@@ -49,7 +49,7 @@ class UdpLink(PeerLink):
         except OSError as exc:
             raise LinkError(f"cannot resolve {address.host}: {exc.strerror}") from exc
         host, port = str(info[0][4][0]), int(info[0][4][1])
-        # a plant listening on every interface answers from loopback: name it so, or its
+        # a plant listening on every interface answers from 127.0.0.1: name it so, or its
         # datagrams would not be recognised as the plant's
         host = _LOOPBACK.get(host, host)
         return cls((host, 0), peer=(host, port))
