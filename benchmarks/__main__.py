@@ -43,6 +43,7 @@ from benchmarks import (
     bench_soak,
     bench_supervised,
     bench_tricopter,
+    speed,
 )
 
 NMPC_P99_MS = 2.0
@@ -145,7 +146,7 @@ def machine() -> dict:
     return {"cpu_count": os.cpu_count(), "python": platform.python_version(),
             "platform": platform.platform(), "machine": platform.machine(),
             "processor": platform.processor(), "loadavg_at_start": list(os.getloadavg()),
-            "packages": versions}
+            "packages": versions, "speed_at_start": speed.probe()}
 
 
 def collect_targets(doc: dict) -> dict[str, bool]:
@@ -198,11 +199,13 @@ def run_all(args: argparse.Namespace, argv: list[str]) -> dict:
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "command": shlex.join(["python", "-m", "benchmarks", *argv]),
         "quick": args.quick, "machine": machine(), "sizes": {}, "section_s": {},
+        "section_speed": {},
     }
     for i, name in enumerate(args.sections, 1):
         size = SIZES[name][1 if args.quick else 0]
         doc["sizes"][name] = size
         print(f"[{i}/{len(args.sections)}] {name} {size} ...", file=sys.stderr, flush=True)
+        before = speed.probe()
         t0 = time.monotonic()
         try:
             with contextlib.redirect_stdout(sys.stderr):
@@ -212,6 +215,9 @@ def run_all(args: argparse.Namespace, argv: list[str]) -> dict:
                          "traceback": traceback.format_exc()}
             print(doc[name]["traceback"], file=sys.stderr)
         doc["section_s"][name] = time.monotonic() - t0
+        after = speed.probe()
+        doc["section_speed"][name] = {"before": before, "after": after,
+                                      "drift": speed.drift(before, after)}
         print(f"    {name}: {doc['section_s'][name]:.1f} s", file=sys.stderr, flush=True)
     doc["targets_met"] = collect_targets(doc)
     doc["all_targets_met"] = all(doc["targets_met"].values())

@@ -153,6 +153,20 @@ def test_main_only_writes_one_json_document(tmp_path, capsys):
     assert "nmpc" not in doc and doc["errors"] == []
     assert doc["machine"]["cpu_count"] >= 1 and doc["machine"]["python"]
     assert doc["command"].startswith("python -m benchmarks") and positive(doc["total_s"])
+    # the host's speed before and after each section, and at the start
+    assert set(doc["section_speed"]) == {"fmu_step", "mavlink_rtt"}
+    for part in ("python_us", "numpy_us", "c_us"):
+        assert doc["machine"]["speed_at_start"][part] > 0
+        assert doc["section_speed"]["fmu_step"]["after"][part] > 0
+    assert doc["section_speed"]["fmu_step"]["drift"] > 0
+
+
+def test_speed_drift_is_the_largest_slow_down():
+    from benchmarks import speed
+
+    before = {"python_us": 10.0, "numpy_us": 20.0, "c_us": 5.0}
+    assert speed.drift(before, before) == 1.0
+    assert speed.drift(before, {"python_us": 10.0, "numpy_us": 50.0, "c_us": 4.0}) == 2.5
 
 
 def test_parse_args_rejects_unknown_and_skips_realtime():
