@@ -4,10 +4,11 @@ Per sample the controller is one CasADi Function (controllers.helicopter.enmpc.b
 closed-form ENMPC, observer, integrals). Timed two ways over the inputs of a recorded closed
 loop: ``casadi_call`` is the Function's own call from Python (the fallback without gcc;
 argument conversion included); ``codegen_c`` is the same Function generated as C, built with
-gcc -O2 and called through ctypes with preallocated buffers (controllers.helicopter.compiled:
-what the controller process calls), the copies of the arguments in and the outputs out
-included. The lockstep number is scenarios/helicopter/hover_gust_dobc.toml cut to 60 s
-(100 Hz control) through `hilbench run`'s code path. Target: evaluation p99 <= 50 us.
+gcc -O2 and called through ctypes with preallocated buffers
+(controllers.helicopter.runtime.compile_step: what the controller process calls), the copies
+of the arguments in and the outputs out included. The lockstep number is
+scenarios/helicopter/hover_gust_dobc.toml cut to 60 s (100 Hz control) through `hilbench
+run`'s code path. Target: evaluation p99 <= 50 us.
 """
 
 from __future__ import annotations
@@ -18,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.helicopter.compiled import compile_function
 from controllers.helicopter.references import command
-from controllers.helicopter.runtime import HeliController
+from controllers.helicopter.runtime import HeliController, compile_step
 from controllers.helicopter.simulate import simulate
 from fmus.build import ensure_fmu
 
@@ -54,7 +54,7 @@ def evaluation(duration: float = 10.0) -> dict:
         t0 = time.perf_counter()
         fn(*a)
         py_us.append(1e6 * (time.perf_counter() - t0))
-    cf = compile_function(fn)
+    cf = compile_step(fn)
     if cf is None:
         raise RuntimeError("gcc not found: no generated code to time")
     c_us, max_diff = [], 0.0

@@ -1,11 +1,12 @@
 """A CasADi Function as generated C, built with gcc and called through ctypes.
 
 Why: CasADi's own call from Python interprets the expression graph and converts every
-argument (the field robot's KKT step: ~0.2 ms a call on this machine); the generated C of
-the same Function is ~0.02-0.06 ms. Built once per content hash into
-``controllers/common/build/`` (git-ignored), atomically, so concurrent processes share it.
-Without gcc the caller keeps the CasADi Function (the numbers are the same: tested).
-The helicopter's ``controllers/helicopter/compiled.py`` is the same idea for its closed form.
+argument (the field robot's KKT step: ~0.2 ms a call on this machine, the helicopter's
+closed form ~65 us); the generated C of the same Function is ~3-60 us. Built once per
+content hash into ``controllers/common/build/`` (git-ignored), atomically, so concurrent
+processes share it. Without gcc the caller keeps the CasADi Function (the numbers are the
+same: tested). Small Functions build in place (`compile_function`: the helicopter), large
+ones in a process of their own (`LazyCompiled`: the RTI's KKT step).
 """
 
 from __future__ import annotations
@@ -30,9 +31,11 @@ _DBL_P = ctypes.POINTER(ctypes.c_double)
 
 class CompiledFunction:
     """Call ``fn``'s generated C with preallocated buffers; returns views of the outputs
-    (valid until the next call)."""
+    (valid until the next call), or copies with ``copy_outputs`` (a caller that keeps them
+    across calls, as the helicopter keeps its observer state)."""
 
-    def __init__(self, fn: ca.Function, so: Path) -> None:
+    def __init__(self, fn: ca.Function, so: Path, copy_outputs: bool = False) -> None:
+        self._copy = copy_outputs
         self._lib = ctypes.CDLL(str(so))
         self._f = getattr(self._lib, fn.name())
         self._f.argtypes = [ctypes.POINTER(_DBL_P), ctypes.POINTER(_DBL_P), ctypes.c_void_p,
@@ -55,7 +58,7 @@ class CompiledFunction:
             buf[:] = np.asarray(val, dtype=float).ravel(order="F")
         if self._f(self._arg, self._res, self._iw_p, self._w_p, 0) != 0:
             raise RuntimeError(f"{self._f.__name__}: generated code returned an error")
-        return self.outs
+        return [o.copy() for o in self.outs] if self._copy else self.outs
 
 
 def _source(fn: ca.Function, folder: Path) -> Path:
@@ -71,32 +74,36 @@ def _source(fn: ca.Function, folder: Path) -> Path:
 GCC_FLAGS = ("-O2", "-ffp-contract=off", "-shared", "-fPIC")
 
 
-def _so_path(c_file: Path, build_dir: Path, name: str) -> Path:
+def _so_path(c_file: Path, build_dir: Path, name: str,
+             flags: tuple[str, ...] = GCC_FLAGS) -> Path:
     """The library's cache name: a hash of the C source and the flags."""
-    h = hashlib.sha256(c_file.read_bytes() + " ".join(GCC_FLAGS).encode()).hexdigest()[:16]
+    h = hashlib.sha256(c_file.read_bytes() + " ".join(flags).encode()).hexdigest()[:16]
     return build_dir / f"{name}_{h}.so"
 
 
-def _gcc(c_file: Path, so: Path) -> None:
+def _gcc(c_file: Path, so: Path, flags: tuple[str, ...] = GCC_FLAGS) -> None:
     """Compile to ``so`` atomically (concurrent processes may build the same one)."""
     part = c_file.with_suffix(".so")
-    subprocess.run(["gcc", *GCC_FLAGS, str(c_file), "-o", str(part), "-lm"], check=True,
+    subprocess.run(["gcc", *flags, str(c_file), "-o", str(part), "-lm"], check=True,
                    capture_output=True)
     os.replace(part, so)
 
 
-def compile_function(fn: ca.Function, build_dir: Path = BUILD_DIR) -> CompiledFunction | None:
-    """The compiled ``fn``, or None when gcc is not there (the caller keeps the Function)."""
+def compile_function(fn: ca.Function, build_dir: Path = BUILD_DIR,
+                     flags: tuple[str, ...] = GCC_FLAGS,
+                     copy_outputs: bool = False) -> CompiledFunction | None:
+    """The compiled ``fn``, built now, or None when gcc is not there (the caller keeps the
+    Function). ``flags``: gcc's, so a caller keeps the rounding its numbers were made with."""
     if shutil.which("gcc") is None or os.environ.get("HILBENCH_NO_CODEGEN"):
         return None
     try:
         build_dir.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=build_dir) as tmp:
             c_file = _source(fn, Path(tmp))
-            so = _so_path(c_file, build_dir, fn.name())
+            so = _so_path(c_file, build_dir, fn.name(), flags)
             if not so.exists():
-                _gcc(c_file, so)
-        return CompiledFunction(fn, so)
+                _gcc(c_file, so, flags)
+        return CompiledFunction(fn, so, copy_outputs)
     except (OSError, RuntimeError, subprocess.CalledProcessError):
         return None  # not writable, gcc failed, or the library does not load: CasADi
 

@@ -12,15 +12,26 @@ import math
 import time
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 
-from controllers.helicopter.compiled import compile_function
+from controllers.common.compiled import CompiledFunction, compile_function
 from controllers.helicopter.enmpc import EnmpcSettings, build_observer, build_step
 from controllers.helicopter.model import MEASURED, load_params
 from controllers.helicopter.nmpc import OnlineNmpc
 from controllers.helicopter.references import Command, Prefilter
 
-__all__ = ["MODES", "HeliController"]
+__all__ = ["MODES", "HeliController", "compile_step"]
+
+# gcc's flags for the closed form: the ones its numbers were made with (without the RTI's
+# -ffp-contract=off; on x86-64 gcc emits the same code either way, checked with objdump)
+GCC_FLAGS = ("-O2", "-shared", "-fPIC")
+
+
+def compile_step(fn: ca.Function) -> CompiledFunction | None:
+    """The sample Function as generated C, built now (~1 s of gcc), or None without gcc.
+    Outputs are copies: the controller keeps xi and z from one sample to the next."""
+    return compile_function(fn, flags=GCC_FLAGS, copy_outputs=True)
 
 NMPC_L2 = (5.0, 5.0, 5.0)
 MODES = ("enmpc", "integral", "dobc", "nmpc")  # nmpc: online RTI + the same observer
@@ -39,7 +50,7 @@ class HeliController:
         if l2 is not None:  # the torque observer's rates (Table 1: 20), for the comparison
             self.settings = replace(self.settings, L2=(l2, l2, l2))
         self.casadi_fn = build_step(self.settings, self.P)
-        c_fn = compile_function(self.casadi_fn) if compiled else None
+        c_fn = compile_step(self.casadi_fn) if compiled else None
         self.fn = c_fn if c_fn is not None else self.casadi_fn  # generated C when gcc exists
         self.compiled = c_fn is not None
         self.nmpc = OnlineNmpc(self.P) if mode == "nmpc" else None

@@ -73,9 +73,9 @@ def test_a_is_invertible_at_hover() -> None:
 
 def test_generated_code_equals_the_casadi_function() -> None:
     """The process calls the generated C; it must give the Function's numbers."""
-    from controllers.helicopter.compiled import compile_function
+    from controllers.helicopter.runtime import compile_step
     fn = build_step(EnmpcSettings(), load_params())
-    cf = compile_function(fn)
+    cf = compile_step(fn)
     if cf is None:
         pytest.skip("no gcc")
     rng = np.random.default_rng(3)
@@ -84,3 +84,21 @@ def test_generated_code_equals_the_casadi_function() -> None:
                 rng.normal(size=4), rng.normal(size=6), 1.0)
         for got, want in zip(cf(*args), fn(*args), strict=True):
             assert np.allclose(got, np.asarray(want).ravel(), rtol=1e-12, atol=1e-12)
+
+
+def test_generated_outputs_outlive_the_next_call() -> None:
+    """The controller keeps xi and z from one sample to the next: the next call must not
+    write over them (the common helper returns views unless asked for copies)."""
+    from controllers.helicopter.runtime import compile_step
+    fn = build_step(EnmpcSettings(), load_params())
+    cf = compile_step(fn)
+    if cf is None:
+        pytest.skip("no gcc")
+    rng = np.random.default_rng(4)
+    first = cf(rng.normal(scale=0.1, size=14), rng.normal(scale=0.1, size=18), np.zeros(4),
+               np.zeros(6), 1.0)
+    kept = [o.copy() for o in first]
+    cf(rng.normal(scale=0.1, size=14), rng.normal(scale=0.1, size=18), np.ones(4),
+       np.ones(6), 1.0)
+    for was, now in zip(kept, first, strict=True):
+        assert np.array_equal(was, now)
