@@ -14,12 +14,12 @@ on its bound (0 or 1): a diverging estimator ends there.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+from table_cli import table_main
 
 from controllers.field_robot.model import load_params
 from testbench.log.reader import read_log
@@ -106,20 +106,15 @@ def table(r: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def _missing(out: Path) -> str | None:
+    if (out / "summary.json").is_file():
+        return None
+    return (f"field_robot_faults: {out / 'summary.json'}: no campaign summary there "
+            "(expected the --out folder of `hilbench campaign`)")
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("out", type=Path, help="the campaign's --out folder")
-    ap.add_argument("--json", type=Path, help="also write the rows as JSON")
-    args = ap.parse_args(argv)
-    if not (args.out / "summary.json").is_file():
-        print(f"field_robot_faults: {args.out / 'summary.json'}: no campaign summary there "
-              "(expected the --out folder of `hilbench campaign`)", file=sys.stderr)
-        return 2
-    r = rows(args.out)
-    if args.json:
-        args.json.write_text(json.dumps(r, indent=2))
-    print(table(r))
-    return 0
+    return table_main(__doc__, rows, table, _missing, argv)
 
 
 if __name__ == "__main__":

@@ -11,13 +11,13 @@ is the scenario's m_empty + payload and its payload events.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tomllib
 from pathlib import Path
 
 import numpy as np
+from table_cli import case_dirs, table_main
 
 from testbench.log.reader import read_log
 
@@ -26,10 +26,6 @@ PAPER = {  # cm: Euclidean NMPC, NMPC-NMHE; z NMPC, NMPC-NMHE (paper 001 Table 2
     "case3a": (20.78, 15.15, None, None), "case3b": (17.70, 10.47, None, None),
     "delivery": (20.64, 16.18, None, None),
 }
-
-
-def _case_dirs(out: Path) -> dict[str, Path]:
-    return {p.parent.name: p.parent for p in sorted(out.glob("**/result.json"))}
 
 
 def _load(run: Path) -> dict:
@@ -107,22 +103,16 @@ def table(rows: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def rows(out: Path) -> dict[str, dict]:
+    return {name: case_row(run) for name, run in case_dirs(out).items()}
+
+
+def _missing(out: Path) -> str | None:
+    return None if case_dirs(out) else f"{out}: no runs (no */result.json)"
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("out", type=Path, help="the campaign's --out folder")
-    ap.add_argument("--json", type=Path, help="also write the rows as JSON here")
-    args = ap.parse_args(argv)
-    dirs = _case_dirs(args.out)
-    if not dirs:
-        print(f"{args.out}: no runs (no */result.json)", file=sys.stderr)
-        return 2
-    rows = {}
-    for name, run in dirs.items():
-        rows[name] = case_row(run)
-    print(table(rows))
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=1))
-    return 0
+    return table_main(__doc__, rows, table, _missing, argv, json_indent=1)
 
 
 if __name__ == "__main__":
