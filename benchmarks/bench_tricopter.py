@@ -180,9 +180,21 @@ FR_SKIP = 25  # the NMHE's window fills for M + 1 samples; then the first solves
 
 
 def _fr_stats(ms: list[float]) -> dict[str, float]:
-    a = np.asarray(ms[FR_SKIP:], float)
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(np.max(a)), "n": int(len(a))}
+    return _stats(ms[FR_SKIP:])
+
+
+def _timed_pair(nmhe: FieldNMHE, nmpc: FieldNMPC, z: np.ndarray, r: float,
+                est: np.ndarray | None = None) -> tuple[np.ndarray, dict, float, dict,
+                                                        float, float]:
+    """One sample of the pair, timed as one: the NMHE on (z, r), then the NMPC on ``est`` (a
+    recorded estimate, for a replay) or on the NMHE's own. Returns xi, the NMHE's info, the
+    command, the NMPC's info, wall ms and thread-CPU ms (the CPU leaves out preemption)."""
+    t0, c0 = time.perf_counter(), time.thread_time()
+    xi, ie = nmhe.make_step(z, r)
+    e = xi if est is None else est
+    r_new, info = nmpc.make_step(e[:3], e[3:])
+    wall, cpu = 1e3 * (time.perf_counter() - t0), 1e3 * (time.thread_time() - c0)
+    return xi, ie, r_new, info, wall, cpu
 
 
 def fly_field_robot(n_samples: int) -> dict:
@@ -212,11 +224,9 @@ def _field_loop(plant: FMU2Slave, vr: dict, n_samples: int) -> dict:
     r, t = 0.0, 0.0
     for k in range(n_samples):
         z = np.array(plant.getReal([vr["x_m"], vr["y_m"], vr["v_m"], vr["r_m"]]))
-        t0, c0 = time.perf_counter(), time.thread_time()
-        xi, ie = nmhe.make_step(z, r)
-        r_new, info = nmpc.make_step(xi[:3], xi[3:])
-        rec["wall"].append(1e3 * (time.perf_counter() - t0))
-        rec["cpu"].append(1e3 * (time.thread_time() - c0))
+        xi, ie, r_new, info, wall, cpu = _timed_pair(nmhe, nmpc, z, r)
+        rec["wall"].append(wall)
+        rec["cpu"].append(cpu)
         rec["mhe_in"].append((z, r))
         rec["mpc_in"].append(xi.copy())
         rec["status"] += [info["status"], ie["status"]]
@@ -238,11 +248,9 @@ def replay_field_robot(rec: dict, n: int, solver: str, qp: str) -> dict:
     wall, cpu, bad = [], [], 0
     for k in range(min(n, len(rec["mhe_in"]))):
         z, r = rec["mhe_in"][k]
-        t0, c0 = time.perf_counter(), time.thread_time()
-        _, ie = nmhe.make_step(z, r)
-        _, info = nmpc.make_step(rec["mpc_in"][k][:3], rec["mpc_in"][k][3:])
-        wall.append(1e3 * (time.perf_counter() - t0))
-        cpu.append(1e3 * (time.thread_time() - c0))
+        _, _, _, info, w, c = _timed_pair(nmhe, nmpc, z, r, rec["mpc_in"][k])
+        wall.append(w)
+        cpu.append(c)
         bad += info["status"] not in ("success", "Solve_Succeeded")
     return {"wall": _fr_stats(wall), "cpu": _fr_stats(cpu), "failures": bad}
 
