@@ -34,7 +34,7 @@ def table_main(doc: str, rows: Callable[[Path], Rows], table: Callable[[Rows], s
     else None; ``doc``'s first line is the --help description."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("out", type=Path, help="the campaign's --out folder")
-    ap.add_argument("--json", type=Path, help="also write the rows as JSON here")
+    ap.add_argument("--json", type=Path, help="also write the rows as JSON")
     args = ap.parse_args(argv)
     problem = missing(args.out)
     if problem is not None:
