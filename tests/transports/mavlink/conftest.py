@@ -3,13 +3,16 @@ spoofers (`actors.py`), each its own OS process on loopback."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -52,6 +55,18 @@ class Bench:
         self.proc.wait(timeout=timeout)
         self._t.join(timeout=5)
         return "".join(self.lines)
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """End the run if it still goes (SIGTERM: hilbench stops its controller and logs the
+        run as aborted; SIGKILL if it does not end in ``timeout`` s)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._t.join(timeout=5)
 
 
 def actor(*args: str) -> subprocess.Popen:
@@ -115,3 +130,44 @@ def scenario(tmp_path):
         return path
 
     return make
+
+
+MavsdkBody = Callable[[Any, Any], Awaitable[dict]]  # (mavsdk.asyncio.Mavsdk, System) -> dict
+
+
+async def _with_mavsdk(port: int, component: str, body: MavsdkBody) -> dict:
+    """A MAVSDK instance (its C++ core runs in this process: libcmavsdk, no mavsdk_server)
+    on the run's port, the autopilot discovered, ``body`` awaited; destroyed however it ends."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+    cfg = Configuration.create_with_component_type(getattr(ComponentType, component))
+    async with Mavsdk(cfg) as m:
+        await m.add_any_connection(f"udpout://127.0.0.1:{port}")
+        system = await m.first_autopilot(timeout_s=30.0)
+        assert system is not None, "MAVSDK discovered no autopilot"
+        return await body(m, system)
+
+
+MavsdkRun = Callable[[list[str], int, str, MavsdkBody, float], tuple[dict, str]]
+
+
+@pytest.fixture
+def mavsdk_run() -> Iterator[MavsdkRun]:
+    """``run(bench_args, port, component, body, timeout)``: `hilbench run` (the plant, and the
+    controller unless --external) in its own process and MAVSDK as ``component`` (a
+    ComponentType name) talking to it; returns ``body``'s dict and the run's output. Both end
+    however the test ends: MAVSDK when ``body`` returns, raises or times out, the run at
+    teardown if it still goes (a failed test leaves no process behind)."""
+    pytest.importorskip("mavsdk", reason="MAVSDK-Python (the test extras) not installed")
+    benches: list[Bench] = []
+
+    def run(bench_args: list[str], port: int, component: str, body: MavsdkBody,
+            timeout: float) -> tuple[dict, str]:
+        bench = Bench(*bench_args)
+        benches.append(bench)
+        seen = asyncio.run(asyncio.wait_for(_with_mavsdk(port, component, body), timeout))
+        return seen, bench.finish()
+
+    yield run
+    for bench in benches:
+        bench.stop()

@@ -13,10 +13,9 @@ import time
 import pytest
 
 from testbench.log.reader import read_log
-from tests.transports.mavlink.conftest import Bench, free_port
+from tests.transports.mavlink.conftest import free_port
 
 mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python (the test extras) not installed")
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
@@ -36,39 +35,34 @@ async def _until(read, ok, timeout: float = 30.0):
     raise AssertionError(f"still {value} after {timeout} s")
 
 
-async def _ground_station(port: int) -> dict:
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as m:
-        await m.add_any_connection(f"udpout://127.0.0.1:{port}")
-        system = await m.first_autopilot(timeout_s=30.0)
-        assert system is not None, "MAVSDK discovered no autopilot"
-        tel, param, action = TelemetryAsync(system), ParamAsync(system), ActionAsync(system)
-        odo = await _until(tel.odometry, lambda o: o.time_usec > 0
-                           and math.isfinite(o.q.w) and o.position_body.x_m != 0.0)
-        att = await _until(tel.attitude_euler, lambda a: math.isfinite(a.yaw_deg))
-        ned = await _until(tel.position_velocity_ned,
-                           lambda p: math.isfinite(p.position.north_m))
-        armed_before = await tel.armed()
-        await action.arm()
-        armed_after = await _until(tel.armed, bool)
-        before = await param.get_param_float("wave_gain")
-        await param.set_param_float("wave_gain", 0.5)
-        after = await param.get_param_float("wave_gain")
-        names = sorted(p.name for p in (await param.get_all_params()).float_params)
-        return {"odometry_x": odo.position_body.x_m, "yaw_deg": att.yaw_deg,
-                "north_m": ned.position.north_m, "armed_before": armed_before,
-                "armed_after": armed_after, "wave_gain": [before, after], "params": names,
-                "version": await m.version()}
+async def _ground_station(m, system) -> dict:  # noqa: ANN001 - MAVSDK's Mavsdk, System
+    tel, param, action = TelemetryAsync(system), ParamAsync(system), ActionAsync(system)
+    odo = await _until(tel.odometry, lambda o: o.time_usec > 0
+                       and math.isfinite(o.q.w) and o.position_body.x_m != 0.0)
+    att = await _until(tel.attitude_euler, lambda a: math.isfinite(a.yaw_deg))
+    ned = await _until(tel.position_velocity_ned,
+                       lambda p: math.isfinite(p.position.north_m))
+    armed_before = await tel.armed()
+    await action.arm()
+    armed_after = await _until(tel.armed, bool)
+    before = await param.get_param_float("wave_gain")
+    await param.set_param_float("wave_gain", 0.5)
+    after = await param.get_param_float("wave_gain")
+    names = sorted(p.name for p in (await param.get_all_params()).float_params)
+    return {"odometry_x": odo.position_body.x_m, "yaw_deg": att.yaw_deg,
+            "north_m": ned.position.north_m, "armed_before": armed_before,
+            "armed_after": armed_after, "wave_gain": [before, after], "params": names,
+            "version": await m.version()}
 
 
-def test_mavsdk_watches_arms_and_sets_a_parameter_beside_the_controller(scenario, tmp_path):
+def test_mavsdk_watches_arms_and_sets_a_parameter_beside_the_controller(scenario, tmp_path,
+                                                                         mavsdk_run):
     port = free_port()
     path = scenario({'clock = "lockstep"': 'clock = "realtime"',
                      "duration = 60.0": f"duration = {SECONDS}",
                      'address = "udp:127.0.0.1:0"': f'address = "udp:127.0.0.1:{port}"'})
-    bench = Bench(str(path), "--out", str(tmp_path / "run"))
-    seen = asyncio.run(asyncio.wait_for(_ground_station(port), timeout=SECONDS - 5))
-    out = bench.finish()
+    seen, out = mavsdk_run([str(path), "--out", str(tmp_path / "run")], port,
+                           "GROUND_STATION", _ground_station, SECONDS - 5)
     assert seen["armed_before"] is False and seen["armed_after"] is True, seen
     assert seen["wave_gain"] == [1.0, 0.5], seen
     assert seen["params"] == ["wave_gain", "wave_on", "wind_gain", "wind_on"], seen

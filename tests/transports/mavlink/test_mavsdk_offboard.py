@@ -19,10 +19,9 @@ import numpy as np
 import pytest
 
 from testbench.log.reader import read_log
-from tests.transports.mavlink.conftest import Bench, free_port
+from tests.transports.mavlink.conftest import MavsdkRun, free_port
 
 mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python (the test extras) not installed")
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
@@ -70,23 +69,18 @@ max_deadline_miss_ratio = 1.0   # MAVSDK streams at its own rate, not one answer
 """
 
 
-async def _fly(port: int) -> dict:
-    cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
-    async with Mavsdk(cfg) as m:
-        await m.add_any_connection(f"udpout://127.0.0.1:{port}")
-        system = await m.first_autopilot(timeout_s=30.0)
-        assert system is not None, "MAVSDK discovered no autopilot"
-        tel, action, off = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
-        await action.arm()
-        await off.set_attitude(Attitude(0.0, 0.0, 0.0, 0.3))  # a set-point before start
-        await off.start()
-        active = await off.is_active()
-        for roll, pitch, thrust, seconds in SEQUENCE:
-            await off.set_attitude(Attitude(roll, pitch, 0.0, thrust))
-            await asyncio.sleep(seconds)
-        mode = FlightMode(int(await tel.flight_mode())).name  # from the plant's HEARTBEAT
-        await off.stop()
-        return {"active": active, "mode": mode}
+async def _fly(_m, system) -> dict:  # noqa: ANN001 - MAVSDK's Mavsdk, System
+    tel, action, off = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+    await action.arm()
+    await off.set_attitude(Attitude(0.0, 0.0, 0.0, 0.3))  # a set-point before start
+    await off.start()
+    active = await off.is_active()
+    for roll, pitch, thrust, seconds in SEQUENCE:
+        await off.set_attitude(Attitude(roll, pitch, 0.0, thrust))
+        await asyncio.sleep(seconds)
+    mode = FlightMode(int(await tel.flight_mode())).name  # from the plant's HEARTBEAT
+    await off.stop()
+    return {"active": active, "mode": mode}
 
 
 def _segments(inputs: list[dict]) -> list[tuple[float, float, float, float]]:
@@ -103,13 +97,13 @@ def _segments(inputs: list[dict]) -> list[tuple[float, float, float, float]]:
     return [tuple(x) for x in out]  # type: ignore[misc]
 
 
-def test_mavsdk_arms_and_flies_the_tricopter_in_offboard_attitude(tmp_path: Path) -> None:
+def test_mavsdk_arms_and_flies_the_tricopter_in_offboard_attitude(
+        tmp_path: Path, mavsdk_run: MavsdkRun) -> None:
     port = free_port()
     path = tmp_path / "offboard.toml"
     path.write_text(SCENARIO.replace("{port}", str(port)))
-    bench = Bench(str(path), "--external", "--out", str(tmp_path / "run"))
-    seen = asyncio.run(asyncio.wait_for(_fly(port), timeout=SECONDS - 5))
-    out = bench.finish()
+    seen, out = mavsdk_run([str(path), "--external", "--out", str(tmp_path / "run")], port,
+                           "COMPANION_COMPUTER", _fly, SECONDS - 5)
     assert seen["active"], seen
     assert seen["mode"] == "OFFBOARD", seen
     r = json.loads((tmp_path / "run" / "result.json").read_text())
