@@ -194,6 +194,60 @@ def pythonfmu_build(source: str, name: str, out_dir: Path) -> Path:
     return Path(FmuBuilder.build_FMU(script, dest=out_dir))
 
 
+# A third-party plant with no vehicle names (test_any_signal.py, test_tracking_any_signal.py):
+# level h, temperature and a lag x1, driven by heater and q_in
+TANK = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class Tank(Fmi2Slave):
+    description = "A heated tank: level h, temperature, a lag x1; no vehicle names"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.h, self.temperature, self.x1 = 0.2, 20.0, 0.0
+        self.heater = self.q_in = 0.0
+        for name in ("h", "temperature", "x1"):
+            self.register_variable(Real(name, causality=Fmi2Causality.output))
+        for name in ("heater", "q_in"):
+            self.register_variable(Real(name, causality=Fmi2Causality.input))
+
+    def do_step(self, current_time, step_size):
+        n = max(1, round(step_size / 0.001))
+        dt = step_size / n
+        for _ in range(n):
+            q = min(max(self.q_in, 0.0), 2.0)
+            p = min(max(self.heater, 0.0), 500.0)
+            self.h += dt * (q - 0.5 * self.h)
+            self.temperature += dt * (p - 2.0 * (self.temperature - 20.0)) / 10.0
+            self.x1 += dt * (-self.x1 + self.h)
+        return True
+'''
+
+TANK_SIGNALS = """
+[signals.state]
+h = { var = "h", unit = "m" }
+temperature = { var = "temperature" }
+x1 = { var = "x1" }
+[signals.actuators]
+heater = { var = "heater", scale = 500.0, limits = [0.0, 500.0] }
+q_in = { var = "q_in", limits = [0.0, 2.0] }
+"""
+
+
+@pytest.fixture(scope="session")
+def tank(tmp_path_factory) -> Path:
+    """The PythonFMU tank, built once per session."""
+    pytest.importorskip("pythonfmu")
+    return pythonfmu_build(TANK, "Tank", tmp_path_factory.mktemp("tank"))
+
+
+def tank_binding(path: Path, tank: Path, extra: str = "") -> Path:
+    """The tank's binding file (its signals, then ``extra`` TOML, e.g. a [mavlink] map)."""
+    path.write_text(f'fmu = "{tank}"\n{TANK_SIGNALS}{extra}')
+    return path
+
+
 @pytest.fixture(scope="session")
 def byo_fmus(tmp_path_factory) -> dict[str, Path]:
     """Every second-toolchain FMU of these tests, built once."""

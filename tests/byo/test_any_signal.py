@@ -12,47 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.byo.conftest import pythonfmu_build
+from tests.byo.conftest import tank_binding
 
 ROOT = Path(__file__).parents[2]
-
-TANK = '''
-from pythonfmu import Fmi2Causality, Fmi2Slave, Real
-
-
-class Tank(Fmi2Slave):
-    description = "A heated tank: level h, temperature, a lag x1; no vehicle names"
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.h, self.temperature, self.x1 = 0.2, 20.0, 0.0
-        self.heater = self.q_in = 0.0
-        for name in ("h", "temperature", "x1"):
-            self.register_variable(Real(name, causality=Fmi2Causality.output))
-        for name in ("heater", "q_in"):
-            self.register_variable(Real(name, causality=Fmi2Causality.input))
-
-    def do_step(self, current_time, step_size):
-        n = max(1, round(step_size / 0.001))
-        dt = step_size / n
-        for _ in range(n):
-            q = min(max(self.q_in, 0.0), 2.0)
-            p = min(max(self.heater, 0.0), 500.0)
-            self.h += dt * (q - 0.5 * self.h)
-            self.temperature += dt * (p - 2.0 * (self.temperature - 20.0)) / 10.0
-            self.x1 += dt * (-self.x1 + self.h)
-        return True
-'''
-
-SIGNALS = """
-[signals.state]
-h = { var = "h", unit = "m" }
-temperature = { var = "temperature" }
-x1 = { var = "x1" }
-[signals.actuators]
-heater = { var = "heater", scale = 500.0, limits = [0.0, 500.0] }
-q_in = { var = "q_in", limits = [0.0, 2.0] }
-"""
 
 MAPS = {
     "carrier": "",
@@ -89,14 +51,8 @@ period = 0.1
 """
 
 
-@pytest.fixture(scope="module")
-def tank(tmp_path_factory) -> Path:
-    pytest.importorskip("pythonfmu")
-    return pythonfmu_build(TANK, "Tank", tmp_path_factory.mktemp("tank"))
-
-
 def _setup(tmp_path: Path, tank: Path, kind: str, clock: str = "lockstep") -> Path:
-    (tmp_path / "binding.toml").write_text(f'fmu = "{tank}"\n{SIGNALS}{MAPS[kind]}')
+    tank_binding(tmp_path / "binding.toml", tank, MAPS[kind])
     path = tmp_path / "scenario.toml"
     path.write_text(SCENARIO.format(kind=kind, clock=clock))
     return path

@@ -1,4 +1,4 @@
-"""Generic tracking on a third-party plant: the PythonFMU tank of test_any_signal.py, whose
+"""Generic tracking on a third-party plant: the PythonFMU tank of conftest.py, whose
 signals (`h`, `temperature`, `x1`) no built-in metric knows, judged through `hilbench run`
 by `[reference.signals]` (a CSV step, a Parquet series, a telemetry value) and per-signal
 criteria; every number is recomputed here from the log alone."""
@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.byo.conftest import pythonfmu_build
-from tests.byo.test_any_signal import SIGNALS, TANK
+from tests.byo.conftest import tank_binding
 
 ROOT = Path(__file__).parents[2]
 BAND = 0.5  # K, the temperature's settling band
@@ -41,12 +40,6 @@ max_overshoot.temperature = 100.0
 """
 
 
-@pytest.fixture(scope="module")
-def tank(tmp_path_factory) -> Path:
-    pytest.importorskip("pythonfmu")
-    return pythonfmu_build(TANK, "Tank", tmp_path_factory.mktemp("tank"))
-
-
 def _states(log: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     from testbench.log.reader import read_log
 
@@ -61,7 +54,7 @@ def test_third_party_signals_tracked_and_judged(tmp_path, tank) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    (tmp_path / "binding.toml").write_text(f'fmu = "{tank}"\n{SIGNALS}')
+    tank_binding(tmp_path / "binding.toml", tank)
     # a set-point step from 20 to 40 K at 3 s (the controller aims at 40 from the start)
     (tmp_path / "temperature.csv").write_text("t,set\n0,20\n3,20\n3.001,40\n12,40\n")
     pq.write_table(pa.table({"time": [0.0, 6.0, 12.0], "h_ref": [0.2, 1.0, 1.0]}),
