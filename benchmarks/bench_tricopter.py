@@ -19,6 +19,8 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -47,13 +49,14 @@ def _stats(ms: list[float]) -> dict[str, float]:
             "max_ms": float(np.max(a)), "n": int(len(a))}
 
 
-def fly(n_samples: int, h: float = 0.01) -> dict:
-    """The RTI NMPC + NMHE against the FMU; the recorded problems and the RTI times."""
-    params = load_params()
-    fmu = ensure_fmu("tricopter", 2)
+@contextmanager
+def _plant(name: str) -> Iterator[tuple[FMU2Slave, dict[str, int]]]:
+    """The plant's FMU (FMI 2.0) instantiated and initialised in-process, with its value
+    references by name; terminated and freed however the flight ends."""
+    fmu = ensure_fmu(name, 2)
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    with tempfile.TemporaryDirectory(prefix="hilbench-tri-") as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"hilbench-{name}-") as tmp:
         plant = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu), tmp),
                           modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")
         plant.instantiate()
@@ -61,10 +64,17 @@ def fly(n_samples: int, h: float = 0.01) -> dict:
         plant.enterInitializationMode()
         plant.exitInitializationMode()
         try:
-            return _loop(plant, vr, params, n_samples, h)
+            yield plant, vr
         finally:
             plant.terminate()
             plant.freeInstance()
+
+
+def fly(n_samples: int, h: float = 0.01) -> dict:
+    """The RTI NMPC + NMHE against the FMU; the recorded problems and the RTI times."""
+    params = load_params()
+    with _plant("tricopter") as (plant, vr):
+        return _loop(plant, vr, params, n_samples, h)
 
 
 def _loop(plant: FMU2Slave, vr: dict, params: dict, n_samples: int, h: float) -> dict:
@@ -199,21 +209,8 @@ def _timed_pair(nmhe: FieldNMHE, nmpc: FieldNMPC, z: np.ndarray, r: float,
 
 def fly_field_robot(n_samples: int) -> dict:
     """The default RTI pair against the FMU: the recorded problems and the times."""
-    fmu = ensure_fmu("field_robot", 2)
-    md = read_model_description(str(fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    with tempfile.TemporaryDirectory(prefix="hilbench-fr-") as tmp:
-        plant = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu), tmp),
-                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")
-        plant.instantiate()
-        plant.setupExperiment(startTime=0.0)
-        plant.enterInitializationMode()
-        plant.exitInitializationMode()
-        try:
-            return _field_loop(plant, vr, n_samples)
-        finally:
-            plant.terminate()
-            plant.freeInstance()
+    with _plant("field_robot") as (plant, vr):
+        return _field_loop(plant, vr, n_samples)
 
 
 def _field_loop(plant: FMU2Slave, vr: dict, n_samples: int) -> dict:
