@@ -13,7 +13,10 @@ the point breaks and release those whose multipliers have the wrong sign; when t
 the point meets the QP's optimality conditions exactly, and when ten do not (or the
 factorisation fails) the same QP goes to HPIPM (the Riccati interior-point solver for this
 block-banded structure), which ``qp="hpipm"`` uses every time. ``solve_ipopt`` solves the
-same NLP to convergence, for the benchmark's comparison.
+same NLP to convergence, for the benchmark's comparison. The hovercraft NMPC's ``qp_solver="kkt"``
+is this OCP too (its augmented state [x; u_prev] and move du as s_k and c_k, no parameters:
+``G(s, c)``); it builds its own warm start, so it names the bounds to hold with
+``hold_bounds_at`` instead of ``shift``.
 """
 
 from __future__ import annotations
@@ -26,12 +29,14 @@ from controllers.common.shooting import qp_iteration, split, stage_indices
 
 
 class ShootingOCP:
-    """min 1/2 w'Hw + g'w  s.t. s_{k+1} = G(s_k, c_k, par_k), lbw <= w <= ubw."""
+    """min 1/2 w'Hw + g'w  s.t. s_{k+1} = G(s_k, c_k, par_k), lbw <= w <= ubw; a G of two
+    inputs, G(s_k, c_k), when n_par is 0."""
 
     ACTIVE_SET_STEPS = 10  # KKT solves per RTI before the QP goes to HPIPM
+    HOLD_TOL = 1e-7  # hold_bounds_at: a plan this near a bound (HPIPM's answer) sits on it
 
     def __init__(self, G: ca.Function, n: int, n_par: int, hdiag: np.ndarray,
-                 ipopt: bool = False, qp: str = "kkt") -> None:
+                 ipopt: bool = False, qp: str = "kkt", chained_bounds: bool = False) -> None:
         if qp not in ("kkt", "hpipm"):
             raise ValueError(f"qp must be kkt or hpipm, got {qp!r}")
         self.qp_mode = qp
@@ -42,15 +47,23 @@ class ShootingOCP:
         w = ca.SX.sym("w", self.nw)
         par = ca.SX.sym("par", n_par, n)
         ss, cs = split(w, self.i_s, self.i_c)
-        gaps = ca.vertcat(*[G(ss[k], cs[k], par[:, k]) - ss[k + 1] for k in range(n)])
+        if G.n_in() == 2 and n_par != 0:
+            raise ValueError(f"G(s, c) takes no parameters, got n_par = {n_par}")
+        args = [(ss[k], cs[k]) if G.n_in() == 2 else (ss[k], cs[k], par[:, k]) for k in range(n)]
+        gaps = ca.vertcat(*[G(*a) - ss[k + 1] for k, a in enumerate(args)])
         jac = ca.jacobian(gaps, w)
         self._lin = ca.Function("lin", [w, par], [jac, ca.mtimes(jac, w) - gaps])
         self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
         self._kkt_fun: LazyCompiled | None = None
         self.hdiag = np.asarray(hdiag, dtype=float)
         self._H = ca.DM(ca.Sparsity.diag(self.nw), self.hdiag)
+        # chained_bounds: bounded states that integrate bounded inputs (the hovercraft's u);
+        # the KKT step then holds no set of bounds the dynamics make dependent (_independent)
+        self._rows: np.ndarray | None = None  # gap rows x w, 1 where a gap depends on w_i
         if qp == "kkt":
             self._kkt_fun = LazyCompiled(self._kkt_function())
+            if chained_bounds:
+                self._rows = np.asarray(ca.DM(jac.sparsity(), 1.0), dtype=float)
         opts: dict = {"error_on_fail": False, "N": n, "nx": [ns] * (n + 1), "nu": [nc] * n + [0],
                 "ng": [0] * (n + 1),
                 "hpipm": {"iter_max": 50, "mode": "speed_abs", "warm_start": 0}}
@@ -97,10 +110,15 @@ class ShootingOCP:
         equal = lbw == ubw
         at_lo = self._active_lo & ~equal & np.isfinite(lbw)
         at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
+        if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
+            at_lo, at_hi = self._independent(equal, at_lo, at_hi, np.zeros(self.nw))
         for _ in range(self.ACTIVE_SET_STEPS):
             held = equal | at_lo | at_hi
             target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
-            out = self._kkt_fun(w, par, h, g, held.astype(float), target)
+            try:
+                out = self._kkt_fun(w, par, h, g, held.astype(float), target)
+            except RuntimeError:  # CasADi's own evaluation of a singular system
+                return None
             x, mu = out[:self.nw], out[self.nw:]
             if not np.all(np.isfinite(x)):
                 return None
@@ -111,10 +129,56 @@ class ShootingOCP:
                 self._active_lo, self._active_hi = at_lo, at_hi
                 x[held] = target[held]
                 return np.clip(x, lbw, ubw)
-            at_lo = (at_lo & ~wrong_lo) | below
-            at_hi = (at_hi & ~wrong_hi) | above
+            at_lo, at_hi = at_lo & ~wrong_lo, at_hi & ~wrong_hi
+            if self._rows is not None:
+                below, above = self._independent(equal | at_lo | at_hi, below, above,
+                                                 np.where(below, lbw - x, x - ubw))
+            at_lo, at_hi = at_lo | below, at_hi | above
         self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
         return None
+
+    def _independent(self, held: np.ndarray, below: np.ndarray, above: np.ndarray,
+                     broken: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds to add: all of them, or, when together with ``held`` they would leave
+        a dynamics row without a free variable of its own, those kept one by one (most
+        broken first) that do not. Why: bounds broken together can follow from each other
+        through the dynamics (the hovercraft's u_k+1 = u_k + du_k: u_k, du_k and u_k+1 at
+        their limits, or u_k, du_k, du_k+1 and u_k+2), which is infeasible, and holding
+        them all makes the KKT matrix singular."""
+        new = below | above
+        if self._unmatched(~(held | new)) is None:
+            return below, above
+        keep = held.copy()
+        for i in np.argsort(-np.where(new, broken, -np.inf), kind="stable")[:np.count_nonzero(new)]:
+            keep[i] = True
+            if self._unmatched(~keep) is not None:
+                keep[i] = False
+        return below & keep, above & keep
+
+    def _unmatched(self, free: np.ndarray) -> np.ndarray | None:
+        """Rows that get no free variable of their own when each row with a single free
+        one takes it, in turn (None: all do, as far as that tells); enough for gaps that
+        chain a few variables, like an input integrated into the state."""
+        assert self._rows is not None
+        f = free.astype(float)
+        alive = np.ones(self._rows.shape[0], dtype=bool)
+        while True:
+            count = self._rows @ f
+            dead = alive & (count == 0.0)
+            if dead.any():
+                return dead
+            one = np.flatnonzero(alive & (count == 1.0))
+            if one.size == 0:
+                return None
+            took = (self._rows[one] * f).argmax(axis=1)
+            first = np.unique(took, return_index=True)[1]
+            if first.size < took.size:  # two rows with the same single variable
+                shared = np.isin(took, took[np.delete(np.arange(took.size), first)])
+                out = np.zeros_like(alive)
+                out[one[shared]] = True
+                return out
+            f[took] = 0.0
+            alive[one] = False
 
     def _kkt_function(self) -> ca.Function:
         """(w, par, h, g, held, target) -> [x; mu]: the QP step with the variables
@@ -167,6 +231,16 @@ class ShootingOCP:
         self._active_lo = self._shifted(self._active_lo)
         self._active_hi = self._shifted(self._active_hi)
         return self._shifted(w)
+
+    def hold_bounds_at(self, w: np.ndarray, lbw: np.ndarray, ubw: np.ndarray) -> None:
+        """Start the next KKT step holding the bounds ``w`` sits on exactly: a caller that
+        shifts its own warm start (any number of intervals, another horizon's plan) names
+        the active set by it. A KKT step leaves its held variables at their bounds to the
+        bit, so the shifted plan carries last sample's active set."""
+        tol = self.HOLD_TOL * (1.0 + np.abs(w))
+        with np.errstate(invalid="ignore"):  # inf - inf: no bound on that side
+            self._active_lo = np.asarray(np.abs(w - lbw) <= tol)
+            self._active_hi = np.asarray(np.abs(w - ubw) <= tol) & ~self._active_lo
 
     def _shifted(self, w: np.ndarray) -> np.ndarray:
         out = w.copy()

@@ -1,7 +1,8 @@
 """Process entry point: the hovercraft NMPC as its own OS process speaking MAVLink.
 
     python -m controllers.hovercraft --link udp:127.0.0.1:14560 \\
-        --binding fmus/hovercraft/binding.toml --reference case1 [--solver rti|ipopt]
+        --binding fmus/hovercraft/binding.toml --reference case1 [--solver rti|ipopt] \\
+        [--qp hpipm|kkt]
 
 The testbench starts it with --link, --binding and --period; started by hand against a
 waiting testbench (`hilbench run ... --external`) it is the external controller of HIL.
@@ -42,6 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--period", type=float, default=0.1, help="sample period h, s")
     ap.add_argument("--horizon", type=int, default=8, help="prediction horizon Np")
     ap.add_argument("--solver", choices=("rti", "ipopt"), default="rti")
+    ap.add_argument("--qp", choices=("hpipm", "kkt"), default="hpipm",
+                    help="the RTI's QP: HPIPM, or the compiled KKT active-set step (HPIPM "
+                    "when it does not settle)")
     ap.add_argument("--idle-timeout", type=float, default=30.0)
     ev = ap.add_argument_group("event-triggered NMPC (docs/hovercraft_etmpc.md); without "
                                "--mode: today's DMPC and its telemetry")
@@ -87,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ref = parse_reference(args.reference)
         settings = NmpcSettings(h=args.period, Np=args.horizon, solver=args.solver,
-                                du_from_1=args.du_from_1)
+                                qp_solver=args.qp, du_from_1=args.du_from_1)
         if args.mode is None:
             nmpc = HovercraftNMPC(settings, load_params(), ref)
             step = _legacy_step(nmpc)

@@ -21,7 +21,11 @@ Hessian is constant (built once) and only the dynamics are linearised each sampl
 default ``solver="rti"`` is a real-time iteration: one (or ``rti_iters``) Gauss-Newton SQP
 step per sample from the shifted previous solution, the QP solved by casadi's ``conic``
 interface (HPIPM by default, a Riccati-based interior point method for exactly this OCP
-structure). ``solver="ipopt"`` solves the same NLP to convergence, for comparison.
+structure). ``qp_solver="kkt"`` solves the same QP as the tricopter's RTI does
+(``controllers/common/rti.py``): the KKT system of the dynamics plus the bounds held active,
+linearisation and sparse QR in one Function run as generated C, a few active-set steps, and
+HPIPM when they do not settle. ``solver="ipopt"`` solves the same NLP to convergence, for
+comparison.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ import numpy as np
 
 from controllers.common.integrators import rk4_step
 from controllers.common.references import TrajectoryReference
+from controllers.common.rti import ShootingOCP
 from controllers.common.shooting import qp_iteration, split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
@@ -44,7 +49,7 @@ TWO_PI = 2.0 * math.pi
 NZ = NX + NU  # augmented state [x; u_prev]
 NY = 3  # tracked outputs (x, y, psi)
 _SOLVERS = ("rti", "ipopt")
-_QP_SOLVERS = ("hpipm", "qrqp", "osqp", "qpoases")
+_QP_SOLVERS = ("hpipm", "kkt", "qrqp", "osqp", "qpoases")
 
 
 def wrap_angle(a: float) -> float:
@@ -64,6 +69,8 @@ class NmpcSettings:
     from the parameter file (tau_u_max, tau_r_max). ``jit`` compiles the RTI linearisation
     with the system C compiler (about 3 s at construction, ~50 us less per step); if that
     fails the interpreted Function is kept, so it is opt-in and never fatal.
+    ``qp_solver="kkt"`` is the compiled KKT active-set step with HPIPM as its fallback
+    (``jit`` does not apply: that step's linearisation is already in its generated C).
     """
 
     h: float = 0.1
@@ -191,12 +198,20 @@ class HovercraftNMPC:
 
     # ------------------------------------------------------------------------------------
     def _build_rti(self, w: ca.SX, gaps: ca.SX) -> None:
-        """Linearisation Function (A, b of A w = b) and the conic QP solver, built once."""
+        """Linearisation Function (A, b of A w = b) and the conic QP solver, built once;
+        for ``qp_solver="kkt"`` the shared shooting OCP (its gaps are these: same G, same
+        stage layout) with its compiled KKT step, gcc building it in a process of its own."""
         s = self.settings
+        self.jit_active = False
+        self._ocp: ShootingOCP | None = None
+        self._hp_steps = 0
+        if s.qp_solver == "kkt":
+            self._ocp = ShootingOCP(self._G, s.Np, 0, self._hdiag, qp="kkt", chained_bounds=True)
+            self._no_par = np.zeros((0, s.Np))
+            return
         jac = ca.jacobian(gaps, w)
         outs = [jac, ca.mtimes(jac, w) - gaps]
         self._lin = ca.Function("lin", [w], outs, ["w"], ["A", "b"])
-        self.jit_active = False
         if s.jit:
             jit_opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}}
             try:
@@ -232,6 +247,8 @@ class HovercraftNMPC:
     def _build_ipopt(self, w: ca.SX, gaps: ca.SX) -> None:
         """The same NLP for IPOPT: parameters z0 and the flattened reference."""
         s = self.settings
+        self._ocp = None
+        self._hp_steps = 0
         yref = ca.SX.sym("yref", s.Np * NY)
         cost = 0.5 * ca.dot(w, ca.DM(self._hdiag) * w) + ca.dot(ca.DM(self._gmap) @ yref, w)
         nlp = {"x": w, "p": yref, "f": cost, "g": gaps}
@@ -376,16 +393,49 @@ class HovercraftNMPC:
         lbw[rows] = y_end - half
         ubw[rows] = y_end + half
 
+    @property
+    def qp_steps(self) -> dict[str, int]:
+        """How the RTI QPs were solved so far: {"kkt": n, "hpipm": m} (with ``kkt``, m counts
+        the fallbacks; with another QP solver, its solves)."""
+        if self._ocp is not None:
+            return dict(self._ocp.steps)
+        return {"kkt": 0, "hpipm": self._hp_steps}
+
+    def wait_compiled(self, timeout: float | None = None) -> bool:
+        """Block until the KKT step's generated C is built (a benchmark times the C); False
+        without ``qp_solver="kkt"`` or without gcc."""
+        return self._ocp is not None and self._ocp.wait_compiled(timeout)
+
     def _solve_rti(
         self, w: np.ndarray, g: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
     ) -> tuple[np.ndarray, str, int]:
         status, iters = "", 0
+        if self._ocp is not None:
+            return self._solve_kkt(w, g, lbw, ubw)
         for _ in range(self.settings.rti_iters):
+            self._hp_steps += 1
             a_mat, b = self._lin(w)
             w, status, n, step = qp_iteration(self._qp, w, h=self._H, g=g, a=a_mat, lba=b,
                                               uba=b, lbx=lbw, ubx=ubw)
             iters += n
             if step < 1e-10:  # SQP converged: further iterations would change nothing
+                break
+        return w, status, iters
+
+    def _solve_kkt(
+        self, w: np.ndarray, g: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
+    ) -> tuple[np.ndarray, str, int]:
+        """The same RTI by the shared KKT step; the warm start's bounds (the shifted plan
+        sits on last sample's active ones) are where its active set starts."""
+        assert self._ocp is not None
+        status, iters = "", 0
+        self._ocp.hold_bounds_at(w, lbw, ubw)
+        for _ in range(self.settings.rti_iters):
+            w_new, status, n = self._ocp.rti(w, self._no_par, g, lbw, ubw)
+            iters += n
+            step = float(np.max(np.abs(w_new - w)))
+            w = w_new
+            if step < 1e-10:
                 break
         return w, status, iters
 
