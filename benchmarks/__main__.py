@@ -87,13 +87,16 @@ def fmu_step(n_steps: int) -> dict:
 
 
 def nmpc(n_samples: int, include_jit: bool, seed: int = 0) -> dict:
-    """bench_nmpc plus its targets: RTI p99 <= 2 ms, IPOPT/RTI (p99) >= 5."""
+    """bench_nmpc plus its targets: RTI p99 <= 2 ms, IPOPT/RTI (p99) >= 5; at Np = 20 the
+    KKT RTI's p99 <= 0.5 ms (wall and CPU) and IPOPT/RTI (p99) >= 20."""
     res = bench_nmpc.run(n_samples, seed, include_jit=include_jit)
     p99, ratio = res["nmpc_rti"]["p99_ms"], res["ipopt_over_rti_p99"]
     res["targets"] = {
         "rti_p99_ms": bench_loop.target(p99, NMPC_P99_MS, p99 <= NMPC_P99_MS),
         "ipopt_over_rti_p99": bench_loop.target(ratio, NMPC_MIN_RATIO, ratio >= NMPC_MIN_RATIO),
     }
+    if "np20" in res:  # issue 15 target 8: Np = 20, KKT RTI
+        res["targets"].update(bench_nmpc.np20_targets(res, bench_loop.target))
     return res
 
 
