@@ -36,7 +36,8 @@ class ShootingOCP:
     HOLD_TOL = 1e-7  # hold_bounds_at: a plan this near a bound (HPIPM's answer) sits on it
 
     def __init__(self, G: ca.Function, n: int, n_par: int, hdiag: np.ndarray,
-                 ipopt: bool = False, qp: str = "kkt", chained_bounds: bool = False) -> None:
+                 ipopt: bool = False, qp: str = "kkt", chained_bounds: bool = False,
+                 compact: bool = False) -> None:
         if qp not in ("kkt", "hpipm"):
             raise ValueError(f"qp must be kkt or hpipm, got {qp!r}")
         self.qp_mode = qp
@@ -60,6 +61,10 @@ class ShootingOCP:
         # chained_bounds: bounded states that integrate bounded inputs (the hovercraft's u);
         # the KKT step then holds no set of bounds the dynamics make dependent (_independent)
         self._rows: np.ndarray | None = None  # gap rows x w, 1 where a gap depends on w_i
+        # compact: the KKT step's C linearises one stage in a loop over the horizon instead
+        # of the whole horizon unrolled (the hovercraft's Np = 20: 0.75 MB of code, which a
+        # controller sharing its caches with a plant runs from memory every sample)
+        self._lin_kkt = self._mapped_lin(G, n_par, jac.sparsity()) if compact else self._lin
         if qp == "kkt":
             self._kkt_fun = LazyCompiled(self._kkt_function())
             if chained_bounds:
@@ -190,7 +195,7 @@ class ShootingOCP:
         par = ca.MX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
         h, g = ca.MX.sym("h", nw), ca.MX.sym("g", nw)
         held, target = ca.MX.sym("held", nw), ca.MX.sym("target", nw)
-        a_mat, b = self._lin(w, par)
+        a_mat, b = self._lin_kkt(w, par)
         ng = a_mat.size1()
         free = 1 - held
         kkt = ca.blockcat([[ca.diag(free * h + held), ca.mtimes(ca.diag(free), a_mat.T)],
@@ -211,6 +216,28 @@ class ShootingOCP:
         mu = h * x + g + ca.mtimes(a_mat.T, lam)
         name = f"rti_kkt_{self.ns}x{self.nc}_n{self.n}"
         return ca.Function(name, [w, par, h, g, held, target], [ca.vertcat(x, mu)])
+
+    def _mapped_lin(self, G: ca.Function, n_par: int, a_sp: ca.Sparsity) -> ca.Function:
+        """``_lin`` (A, b of A w = b) from one stage's Jacobians mapped over the horizon;
+        A gets the same sparsity as the unrolled Jacobian's."""
+        n, ns, nc = self.n, self.ns, self.nc
+        s, c, p = ca.SX.sym("s", ns), ca.SX.sym("c", nc), ca.SX.sym("p", n_par)
+        gk = G(s, c) if G.n_in() == 2 else G(s, c, p)
+        js, jc = ca.jacobian(gk, s), ca.jacobian(gk, c)
+        stage = ca.Function("stage", [s, c, p], [js, jc, ca.mtimes(js, s) + ca.mtimes(jc, c)
+                                                 - gk]).map(n, "serial")
+        w, par = ca.MX.sym("w", self.nw), ca.MX.sym("par", n_par, n)
+        states = ca.reshape(w[self.i_s[:n].ravel().tolist()], ns, n)
+        inputs = ca.reshape(w[self.i_c.ravel().tolist()], nc, n)
+        j_s, j_c, b = stage(states, inputs, par)
+        stride = ns + nc
+        rows = [ca.horzcat(ca.MX(ns, k * stride), j_s[:, k * ns:(k + 1) * ns],
+                           j_c[:, k * nc:(k + 1) * nc], -ca.MX.eye(ns),
+                           ca.MX(ns, self.nw - (k + 1) * stride - ns)) for k in range(n)]
+        a_mat = ca.vertcat(*rows)
+        if a_mat.sparsity() != a_sp:
+            raise ValueError("mapped linearisation: sparsity differs from the Jacobian's")
+        return ca.Function("lin_mapped", [w, par], [a_mat, ca.vec(b)])
 
     def solve_ipopt(self, w: np.ndarray, par: np.ndarray, g: np.ndarray, lbw: np.ndarray,
                     ubw: np.ndarray, hdiag: np.ndarray | None = None

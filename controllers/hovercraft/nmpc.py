@@ -200,13 +200,15 @@ class HovercraftNMPC:
     def _build_rti(self, w: ca.SX, gaps: ca.SX) -> None:
         """Linearisation Function (A, b of A w = b) and the conic QP solver, built once;
         for ``qp_solver="kkt"`` the shared shooting OCP (its gaps are these: same G, same
-        stage layout) with its compiled KKT step, gcc building it in a process of its own."""
+        stage layout) with its compiled KKT step (one stage's linearisation looped: `compact`),
+        gcc building it in a process of its own."""
         s = self.settings
         self.jit_active = False
         self._ocp: ShootingOCP | None = None
         self._hp_steps = 0
         if s.qp_solver == "kkt":
-            self._ocp = ShootingOCP(self._G, s.Np, 0, self._hdiag, qp="kkt", chained_bounds=True)
+            self._ocp = ShootingOCP(self._G, s.Np, 0, self._hdiag, qp="kkt",
+                                    chained_bounds=True, compact=True)
             self._no_par = np.zeros((0, s.Np))
             return
         jac = ca.jacobian(gaps, w)
@@ -430,6 +432,8 @@ class HovercraftNMPC:
         assert self._ocp is not None
         status, iters = "", 0
         self._ocp.hold_bounds_at(w, lbw, ubw)
+        if self.settings.rti_iters == 1:
+            return self._ocp.rti(w, self._no_par, g, lbw, ubw)
         for _ in range(self.settings.rti_iters):
             w_new, status, n = self._ocp.rti(w, self._no_par, g, lbw, ubw)
             iters += n
