@@ -30,12 +30,15 @@ static void fan_force(const double v[], double x, double y, double f[2]) {
 
 typedef struct {
     double om_cmd[3], mu_cmd;
-    int sat;
+    double util; /* largest rotor speed the mixer asks for, over omega_max */
+    int sat;     /* a rotor speed or the tilt command clipped at its limit */
 } Mix;
 
 /* The autopilot: attitude P -> rate set-points -> rate PID (normalised torques) -> mixer.
  * The mixer inverts the static force/moment map (without the drag-in-pitch and gyro terms)
- * for three rotor thrusts and the tilt; then rotor speeds are saturated. */
+ * for three rotor thrusts and the tilt; then rotor speeds and the tilt are saturated. The
+ * mixer does not know a motor's efficiency (a degraded motor is a thrust it does not get),
+ * so what it loses then is the rate loop's to make up, not a clipped command. */
 static void autopilot(const double v[], const double x[], double dx[], Mix *out) {
     const double e[3] = {P(phi_sp) - x[ix_phi], P(theta_sp) - x[ix_theta],
                          wrap(P(psi_sp) - x[ix_psi])};
@@ -69,12 +72,15 @@ static void autopilot(const double v[], const double x[], double dx[], Mix *out)
         f[0] = f1;
         f[1] = f2;
         f[2] = sqrt(f3c * f3c + f3s * f3s);
-        out->mu_cmd = util_clip(atan2(f3s, fmax(f3c, 1e-9)), -P(mu_max), P(mu_max));
+        const double mu = atan2(f3s, fmax(f3c, 1e-9));
+        out->mu_cmd = util_clip(mu, -P(mu_max), P(mu_max));
+        out->sat = fabs(mu) > P(mu_max);
     }
-    out->sat = 0;
+    out->util = 0.0;
     for (int i = 0; i < 3; i++) {
         const double om = sqrt(fmax(f[i], 0.0) / P(Kf));
         out->om_cmd[i] = util_clip(om, P(omega_min), P(omega_max));
+        out->util = fmax(out->util, om / P(omega_max));
         if (om > P(omega_max) || om < P(omega_min)) out->sat = 1;
     }
 }
@@ -176,6 +182,7 @@ void model_rhs(const double v[], double t, const double x[], double dx[], double
         out[vr_fdist_e] = fw[1];
         out[vr_om_cmd3] = mixer.om_cmd[2];
         out[vr_sat] = mixer.sat;
+        out[vr_rotor_util] = mixer.util;
     }
 }
 
