@@ -14,19 +14,31 @@ after 2 s with an estimate on its bound (1.35 <= m <= 2.0 kg, |F| <= 4 N, Eq. 19
 The estimate `diverged` when it ends on a bound or more than 0.1 kg / 0.5 N off the truth;
 the vehicle is `lost` from the last time it was within 1 m of its reference point, if it
 never comes back.
+
+A second table says whether a run ran out of actuator: the share of the flight (from the
+first command on; before it the rotors idle) with the FMU's mixer saturation flag set
+(`sat`: a rotor speed or the tilt command clipped; logged by the campaign's binding,
+fmus/tricopter/binding_faults.toml) and when it was first set; and from the fault's start
+(a motor event or a dropout; 0 for the link's delay and loss) until the vehicle is lost:
+the largest rotor speed the mixer asked for over its limit (`rotor_util`), the share of
+samples with the NMPC's roll command on its 20 deg bound, and the largest |roll command -
+roll|, the attitude the autopilot did not follow.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import tomllib
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from controllers.tricopter.nmhe import NmheSettings
+from controllers.tricopter.nmpc import NmpcSettings
 from testbench.log.reader import read_log
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -93,6 +105,49 @@ def estimates(run: Path) -> dict:
     return res
 
 
+def fault_start(run: Path) -> float:
+    """When the case's fault begins: a motor's efficiency event or a sensor dropout (from
+    the scenario the run flew); 0 for a fault of the whole run (the link's delay, loss)."""
+    result = json.loads((run / "result.json").read_text())
+    scen = tomllib.loads(Path(result["scenario_path"]).read_text())
+    times = [float(e["t"]) for e in scen.get("events", [])
+             if str(e.get("signal", "")).startswith("parameters.motor_eff_")]
+    times += [float(f["start"]) for f in scen.get("sensor_faults", []) if "start" in f]
+    return min(times, default=0.0)
+
+
+def authority(run: Path, lost_at: float | None, fault_s: float = 0.0) -> dict:
+    """Mixer saturation, rotor headroom and roll tracking of one run: the flag from the first
+    command on (before it the rotors idle), the rest from `fault_s` until `lost_at`."""
+    t, sat, util, phi, roll = [], [], [], [], []
+    cmd, first = math.nan, math.inf
+    for m in read_log(run / "log.mcap", topics=["/plant/state", "/plant/inputs"]):
+        s = m.data["signals"]
+        if m.topic == "/plant/inputs":
+            cmd = s.get("roll", cmd)  # the roll command in effect from this time on
+            first = min(first, m.data["t"])
+            continue
+        t.append(m.data["t"])
+        sat.append(s.get("sat", math.nan))
+        util.append(s.get("rotor_util", math.nan))
+        phi.append(s["phi"])
+        roll.append(cmd)
+    ta, sa, ua, ra = np.array(t), np.array(sat), np.array(util), np.array(roll)
+    flying = ta > first
+    end = lost_at if lost_at is not None else math.inf
+    win = (ta >= max(fault_s, first)) & (ta < end)
+    on = np.abs(ra) >= NmpcSettings().tilt_max - 1e-6
+    err = np.degrees(np.abs(ra - np.array(phi)))
+    logged = bool(flying.any()) and bool(np.all(np.isfinite(sa[flying])))
+    hit = np.flatnonzero(flying & (sa > 0.5)) if logged else np.array([], int)
+    return {"fault_s": fault_s, "sat_logged": logged,
+            "sat_frac": float(np.mean(sa[flying] > 0.5)) if logged else None,
+            "first_sat_s": float(ta[hit[0]]) if len(hit) else None,
+            "rotor_util_max": float(np.max(ua[win])) if logged and win.any() else None,
+            "roll_on_bound_frac": float(np.mean(on[win])) if win.any() else None,
+            "roll_err_max_deg": float(np.nanmax(err[win])) if win.any() else None}
+
+
 def rows(out: Path) -> dict[str, dict]:
     res = {}
     for result in sorted(out.glob("**/result.json")):
@@ -109,6 +164,7 @@ def rows(out: Path) -> dict[str, dict]:
         row["verdict"] = r["verdict"]
         row["sim_s"] = r["sim_s"]
         row["wall_s"] = r["wall_s"]
+        row["authority"] = authority(run, row["lost_at_s"], fault_start(run))
         if run.name.endswith("nmhe"):
             row["estimates"] = estimates(run)
         res[run.name] = row
@@ -151,6 +207,34 @@ def table(r: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def _auth_cells(row: dict) -> list[str]:
+    a = row["authority"]
+    if a["sat_logged"]:
+        sat = f"{100 * a['sat_frac']:.1f}" + (
+            f" (from {a['first_sat_s']:.1f} s)" if a["first_sat_s"] is not None else "")
+        util = f"{a['rotor_util_max']:.2f}" if a["rotor_util_max"] is not None else "-"
+    else:
+        sat = util = "not logged"
+    bound, err = a["roll_on_bound_frac"], a["roll_err_max_deg"]
+    return [sat, util, "-" if bound is None else f"{100 * bound:.0f}",
+            "-" if err is None else f"{err:.1f}"]
+
+
+def authority_table(r: dict[str, dict]) -> str:
+    """Per case, NMPC / NMHE: did it run out of rotor speed, tilt, or roll? (see the top)."""
+    lines = ["| case | fault | mixer saturated, % of the flight (first at), NMPC / NMHE | "
+             "largest rotor speed asked / limit | roll command on the 20 deg bound, % | "
+             "largest roll error, deg |", "|---|---|---|---|---|---|"]
+    for key in dict.fromkeys(k.rsplit("-", 1)[0] for k in r):
+        a, b = r.get(f"{key}-nmpc"), r.get(f"{key}-nmhe")
+        if a is None or b is None:
+            continue
+        case, fault = key.split("-", 1)
+        cells = [f"{x} / {y}" for x, y in zip(_auth_cells(a), _auth_cells(b), strict=True)]
+        lines.append(f"| {case} | {fault} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path, help="the campaign's --out folder")
@@ -164,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps(r, indent=2))
     print(table(r))
+    print()
+    print(authority_table(r))
     return 0
 
 
