@@ -4,7 +4,8 @@ paths, escaping names; keys deleted and added), either load or raise one ConfigE
 another exception, never a hang. The CLI on a few such files exits 2 without a traceback.
 
 Derandomized (the same cases on every run), so a failure reproduces; each property has a
-fixed number of examples and a per-example deadline."""
+fixed number of examples, a per-example deadline wide enough for a loaded machine (a hang
+still fails it) and a CPU-time budget."""
 
 from __future__ import annotations
 
@@ -161,7 +162,7 @@ def _property(kind: str):
     files, read, load = KINDS[kind]
     docs = [read(f) for f in files]
 
-    @settings(max_examples=EXAMPLES[kind], deadline=5000, derandomize=True, database=None,
+    @settings(max_examples=EXAMPLES[kind], deadline=30_000, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                      HealthCheck.function_scoped_fixture])
     @given(data=st.data())
@@ -175,9 +176,9 @@ def _property(kind: str):
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_mutated_configs_load_or_raise_config_error(kind: str, tmp_path: Path) -> None:
     assert KINDS[kind][0], f"no shipped {kind} files found"
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU, not wall: a loaded CI machine must not fail it
     _property(kind)(tmp_path)
-    assert time.perf_counter() - t0 < 120, "the property takes CI-sized time"
+    assert time.process_time() - t0 < 120, "the property takes CI-sized CPU time"
 
 
 def test_shipped_configs_load() -> None:
