@@ -101,6 +101,9 @@ class PiecewiseBezier:
         self.breaks = self.t0 + np.concatenate(([0.0], np.cumsum(self.durations)))
         n = self.ctrl.shape[2] - 1
         self._hodo = [_diff_matrix(n, lv) for lv in range(min(n, 4) + 1)]
+        # hodograph points per level, made on first use: a controller evaluates the same
+        # curve 12 times per sample (4 levels, 3 callers) until the next re-plan
+        self._hodo_pts: dict[int, np.ndarray] = {}
 
     @property
     def t_end(self) -> float:
@@ -108,8 +111,13 @@ class PiecewiseBezier:
 
     def hodograph(self, level: int) -> np.ndarray:
         """Control points of the level-th time derivative, shape (axes, m, n + 1 - level)."""
-        pts = np.einsum("rk,amk->amr", self._hodo[level], self.ctrl)
-        return pts / self.durations[None, :, None] ** level
+        pts = self._hodo_pts.get(level)
+        if pts is None:
+            pts = np.einsum("rk,amk->amr", self._hodo[level], self.ctrl)
+            pts = pts / self.durations[None, :, None] ** level
+            pts.flags.writeable = False  # shared by every later call
+            self._hodo_pts[level] = pts
+        return pts
 
     def evaluate(self, t: float | np.ndarray, level: int = 0) -> np.ndarray:
         """Value of the level-th derivative at times t: shape (len(t), axes).

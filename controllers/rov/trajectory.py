@@ -160,6 +160,7 @@ class RecedingTrajectory:
         self.n_replans = 0
         self.n_failed = 0
         self._next = 0  # index i of the next re-plan time i * T_g
+        self._memo: tuple[PiecewiseBezier, float, tuple[np.ndarray, ...]] | None = None
 
     def reset(self) -> None:
         self.plan = None
@@ -209,4 +210,11 @@ class RecedingTrajectory:
         if self.plan is None:
             raise RuntimeError("trajectory not started: call start() or update() first")
         c = self.plan.curve
-        return tuple(c.evaluate(t, lv) for lv in range(4))
+        if not isinstance(t, float):
+            return tuple(c.evaluate(t, lv) for lv in range(4))
+        # one sample asks for the same scalar t twice (the controller's reference and the
+        # NMPC's contraction row): the second gets copies of the first's values
+        memo = self._memo
+        if memo is None or memo[0] is not c or memo[1] != t:
+            memo = self._memo = (c, t, tuple(c.evaluate(t, lv) for lv in range(4)))
+        return tuple(a.copy() for a in memo[2])
