@@ -178,7 +178,7 @@ class CanLink(Link):
         self._frames: list[can.Message] = []
         self._tag = f"n{os.getpid()}x{secrets.token_hex(4)}"
         self._batch = batch
-        self._out: list[can.Message] = []  # batched frames not yet on the bus
+        self._out: list[bytes] = []  # batched frames (packed) not yet on the bus
         self.one_peer = one_peer and self.address.interface == "udp_multicast"
         self.peer: str | None = None  # the other node's tag, once heard
         self._echoes: deque[tuple[int, bytes]] = deque(maxlen=ECHO_WINDOW)
@@ -223,17 +223,16 @@ class CanLink(Link):
         if len(frame.data) > CLASSIC_MAX_DLC:
             raise LinkError(f"{self.address}: classic CAN carries at most 8 bytes, "
                             f"ID 0x{frame.can_id:03X} has {len(frame.data)}")
-        msg = can.Message(arbitration_id=frame.can_id, data=frame.data,
-                          is_extended_id=frame.can_id > STANDARD_ID_MAX, is_fd=False,
-                          channel=self._tag if self.address.interface == "udp_multicast"
-                          else None)
-        if self.address.interface == "udp_multicast" and not self._local_bus:
-            with self._echo_lock:  # (the host-local bus drops its own echoes itself)
-                self._echoes.append((frame.can_id, bytes(frame.data)))
-        if self._batching():
-            self._out.append(msg)
+        if self._local_bus:  # packed as python-can would, without a can.Message
+            self._send_local(self._bus.pack(frame.can_id, frame.data, self._tag))  # type: ignore[attr-defined]
         else:
-            self.flush()
+            msg = can.Message(arbitration_id=frame.can_id, data=frame.data,
+                              is_extended_id=frame.can_id > STANDARD_ID_MAX, is_fd=False,
+                              channel=self._tag if self.address.interface == "udp_multicast"
+                              else None)
+            if self.address.interface == "udp_multicast":
+                with self._echo_lock:  # (the host-local bus drops its own echoes itself)
+                    self._echoes.append((frame.can_id, bytes(frame.data)))
             try:
                 self._bus.send(msg)
             except can.CanError as exc:
@@ -241,6 +240,16 @@ class CanLink(Link):
                                 f"{exc}") from exc
         self.sent += 1
         self._seen(frame, is_rx=False)
+
+    def _send_local(self, packed: bytes) -> None:
+        if self._batching():
+            self._out.append(packed)
+            return
+        self.flush()
+        try:
+            self._bus.send_packed([packed])  # type: ignore[attr-defined]
+        except can.CanError as exc:
+            raise LinkError(f"{self.address}: send failed: {exc}") from exc
 
     def _batching(self) -> bool:
         """Batch this send: asked for, and the peer's bus reads batches."""
@@ -254,7 +263,7 @@ class CanLink(Link):
             return
         out, self._out = self._out, []
         try:
-            self._bus.send_batch(out)  # type: ignore[attr-defined]  # the host-local bus
+            self._bus.send_packed(out)  # type: ignore[attr-defined]  # the host-local bus
         except can.CanError as exc:
             raise LinkError(f"{self.address}: send of {len(out)} batched frame(s) failed: "
                             f"{exc}") from exc
@@ -265,17 +274,18 @@ class CanLink(Link):
         """Next acceptable frame; rejected ones are counted and skipped within the timeout."""
         self.flush()
         deadline = None if timeout is None else time.monotonic() + timeout
+        recv = self._bus.recv_raw if self._local_bus else self._bus.recv  # type: ignore[attr-defined]
         while True:
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
             try:
-                msg = self._bus.recv(left)
+                msg = recv(left)
             except can.CanOperationError as exc:  # e.g. an undecodable datagram on the port
                 self._reject(None, "undecodable", "-", str(exc))
                 msg = None
                 if deadline is None:
                     continue
             if msg is not None:
-                frame = self._accept(msg)
+                frame = self._accept_plain(*msg) if type(msg) is tuple else self._accept(msg)
                 if frame is not None:
                     self.received += 1
                     self._seen(frame, is_rx=True)
@@ -284,11 +294,40 @@ class CanLink(Link):
             if deadline is not None and time.monotonic() >= deadline:
                 return None
 
+    def _accept_plain(self, can_id: int, data: bytes, sender: str) -> Frame | None:
+        """A plain classic data frame from the host-local bus (standard ID, no flags)."""
+        if sender == self._tag:
+            self._reject(Frame(data, can_id), "impersonated", f"0x{can_id:03X}", "carries "
+                         "this node's tag, but this node never sent it")
+            return None  # (the bus dropped this node's own datagrams already)
+        if self.one_peer and sender != self.peer:
+            if self.peer is not None:
+                self._reject(Frame(data, can_id), "foreign", f"0x{can_id:03X}",
+                             f"from {sender!r}, the peer is {self.peer!r}")
+                return None
+            self.peer = sender
+        return self._expected(Frame(data, can_id))
+
+    def _expected(self, frame: Frame) -> Frame | None:
+        """The frame if the DBC knows its ID and length (or nothing is expected)."""
+        if self.expected is not None:
+            can_id = frame.can_id or 0
+            want = self.expected.get(can_id)
+            if want is None:
+                self._reject(frame, "unknown_id", f"0x{can_id:03X}", "ID not in the DBC")
+                return None
+            if len(frame.data) != want:
+                self._reject(frame, "wrong_length", f"0x{can_id:03X}",
+                             f"{len(frame.data)} bytes, the DBC says {want}")
+                return None
+        return frame
+
     def _accept(self, msg: can.Message) -> Frame | None:
         key = f"0x{msg.arbitration_id:03X}"
+        frame = Frame(bytes(msg.data), msg.arbitration_id)
         if self.address.interface == "udp_multicast" and msg.channel == self._tag:
-            if not self._own_echo(msg.arbitration_id, bytes(msg.data)):
-                self._reject(msg, "impersonated", key, "carries this node's tag, but this "
+            if self._local_bus or not self._own_echo(msg.arbitration_id, bytes(msg.data)):
+                self._reject(frame, "impersonated", key, "carries this node's tag, but this "
                              "node never sent it")
             return None  # our own frame, looped back by multicast
         if self.one_peer:
@@ -296,22 +335,13 @@ class CanLink(Link):
             if self.peer is None:
                 self.peer = sender
             elif sender != self.peer:
-                self._reject(msg, "foreign", key, f"from {sender!r}, the peer is {self.peer!r}")
+                self._reject(frame, "foreign", key, f"from {sender!r}, the peer is {self.peer!r}")
                 return None
         if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
             kind = "error" if msg.is_error_frame else "remote" if msg.is_remote_frame else "fd"
-            self._reject(msg, f"{kind}_frame", key, f"{kind} frame, not a classic data frame")
+            self._reject(frame, f"{kind}_frame", key, f"{kind} frame, not a classic data frame")
             return None
-        if self.expected is not None:
-            if msg.arbitration_id not in self.expected:
-                self._reject(msg, "unknown_id", key, "ID not in the DBC")
-                return None
-            want = self.expected[msg.arbitration_id]
-            if len(msg.data) != want:
-                self._reject(msg, "wrong_length", key,
-                             f"{len(msg.data)} bytes, the DBC says {want}")
-                return None
-        return Frame(bytes(msg.data), msg.arbitration_id)
+        return self._expected(frame)
 
     def _own_echo(self, can_id: int, data: bytes) -> bool:
         """True for a frame this link sent, come back by multicast loop (FIFO; earlier ones waiting
@@ -325,11 +355,10 @@ class CanLink(Link):
                 self._echoes.popleft()
             return True
 
-    def _reject(self, msg: can.Message | None, reason: str, key: str, detail: str) -> None:
+    def _reject(self, frame: Frame | None, reason: str, key: str, detail: str) -> None:
         self.rejections.reject(reason, key, detail)
         if self.on_reject is not None:
-            self.on_reject(Frame(bytes(msg.data), msg.arbitration_id) if msg is not None
-                           else Frame(b""), reason, detail)
+            self.on_reject(frame if frame is not None else Frame(b""), reason, detail)
 
     # -- accounting and export
 

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import can
 import msgpack
-from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+from can.interfaces.udp_multicast.utils import pack_message
 
 from hil.errors import LinkError
 
@@ -42,6 +42,41 @@ BATCH_BYTES = 3072  # a batch datagram stays below this (the receive buffer is M
 BATCH_MAX = 15  # frames per batch datagram (a msgpack fixarray holds up to 15)
 BATCH_TAG_SUFFIX = ".b"  # a link tag ending so: its bus reads batch datagrams
 OWN_WINDOW = 4096  # datagrams sent and not yet looped back (more: the kernel lost some)
+STANDARD_ID_MAX = 0x7FF
+# python-can's map keys, in pack_message's order; a received map with exactly these keys and
+# plain values is a classic data frame and skips can.Message (its checks are the same)
+_KEYS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame",
+         "channel", "dlc", "data", "is_fd", "bitrate_switch", "error_state_indicator")
+_FLAGS = ("is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
+          "error_state_indicator")
+
+# a received frame: (arbitration_id, data, sender tag) of a plain classic data frame, or the
+# can.Message of anything else (remote, error, FD, extended: checked as python-can does)
+RawFrame = tuple[int, bytes, str] | can.Message
+
+
+def _plain(item: object) -> tuple[int, bytes, str] | None:
+    """(id, data, channel) when `item` is python-can's map of a plain classic data frame."""
+    if type(item) is not dict or len(item) != len(_KEYS) or "timestamp" not in item:
+        return None
+    for flag in _FLAGS:
+        if item.get(flag) is not False:
+            return None
+    can_id, data, channel = item.get("arbitration_id"), item.get("data"), item.get("channel")
+    if (type(can_id) is not int or not 0 <= can_id <= STANDARD_ID_MAX or type(data) is not bytes
+            or len(data) > 8 or item.get("dlc") != len(data) or type(channel) is not str):
+        return None
+    return can_id, data, channel
+
+
+def _message(item: tuple[int, bytes, str], timestamp: float) -> can.Message:
+    can_id, data, channel = item
+    return can.Message(timestamp=timestamp, arbitration_id=can_id, data=data,
+                       is_extended_id=False, channel=channel, check=True)
+
+
+_DATA_KEY = msgpack.packb("data") + b"\xc4"  # then a bin 8 of the data (at most 8 bytes)
+_TAIL = b"".join(msgpack.packb(k) + msgpack.packb(False) for k in _KEYS[-3:])
 
 
 def multicast_interface(routes: Path = IPV6_ROUTES) -> int:
@@ -86,7 +121,8 @@ class HostLocalMulticastBus(can.BusABC):
             raise can.CanInitializationError(
                 f"[{channel}]:{port} on interface {self.index}: {exc.strerror}") from exc
         self._sock = sock
-        self._pending: deque[can.Message] = deque()  # the rest of a batch datagram
+        self._pending: deque[RawFrame] = deque()  # the rest of a batch datagram
+        self._heads: dict[tuple[int, str], bytes] = {}  # packed map up to "dlc", by id, tag
         self._own: deque[bytes] = deque(maxlen=OWN_WINDOW)  # sent, not yet looped back
         self._own_lock = threading.Lock()  # realtime: a forwarder thread sends too
         self.datagrams_sent = self.datagrams_received = self.own_dropped = 0
@@ -94,23 +130,34 @@ class HostLocalMulticastBus(can.BusABC):
         super().__init__(channel=channel)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        raw = self.recv_raw(timeout)
+        if raw is None or isinstance(raw, can.Message):
+            return raw, False
+        return _message(raw, time.time()), False
+
+    def recv_raw(self, timeout: float | None) -> RawFrame | None:
+        """The next frame another node sent, as (id, data, sender tag) when it is a plain
+        classic data frame (no can.Message made), else as python-can's Message; an
+        undecodable datagram raises CanOperationError, as python-can's bus does."""
         if self._pending:
-            return self._pending.popleft(), False
+            return self._pending.popleft()
         data = self._recv_datagram(timeout)
         if data is None:
-            return None, False
-        now = time.time()
+            return None
         try:
             if data[:1] and 0x91 <= data[0] <= 0x9F:  # a msgpack fixarray: a batch
                 items = msgpack.unpackb(data, raw=False)
-                msgs = [can.Message(check=True, **{**item, "timestamp": now})
-                        for item in items]
             else:
-                msgs = [unpack_message(data, replace={"timestamp": now}, check=True)]
+                items = [msgpack.unpackb(data, raw=False)]
+            frames: list[RawFrame] = []
+            for item in items:
+                plain = _plain(item)
+                frames.append(plain if plain is not None else
+                              can.Message(check=True, **{**item, "timestamp": time.time()}))
         except Exception as exc:  # noqa: BLE001 - any undecodable datagram is one error
             raise can.CanOperationError("could not unpack received message") from exc
-        self._pending.extend(msgs[1:])
-        return msgs[0], False
+        self._pending.extend(frames[1:])
+        return frames[0]
 
     def _recv_datagram(self, timeout: float | None) -> bytes | None:
         """The next datagram another node sent (own ones looped back are dropped)."""
@@ -142,11 +189,34 @@ class HostLocalMulticastBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._sendto(pack_message(msg))
 
+    def pack(self, can_id: int, data: bytes, tag: str) -> bytes:
+        """python-can's `pack_message` of a classic data frame (standard or extended ID,
+        timestamp 0), byte for byte, without a can.Message: the map's head is packed once
+        per (id, tag), then the DLC, the data and the constant tail are appended."""
+        head = self._heads.get((can_id, tag))
+        if head is None:
+            keys = _KEYS[:_KEYS.index("dlc") + 1]
+            values = (0.0, can_id, can_id > STANDARD_ID_MAX, False, False, tag)
+            head = bytes([0x80 | len(_KEYS)]) + b"".join(
+                msgpack.packb(k) + msgpack.packb(v) for k, v in zip(keys, values, strict=False))
+            head += msgpack.packb("dlc")
+            if len(self._heads) < 4096:
+                self._heads[(can_id, tag)] = head
+        return b"".join((head, bytes((len(data),)), _DATA_KEY, bytes((len(data),)), data,
+                         _TAIL))
+
+    def send_packed(self, packed: Sequence[bytes]) -> None:
+        """Frames packed by `pack`, in as few datagrams as fit (see `send_batch`)."""
+        self._send_packed(packed)
+
     def send_batch(self, msgs: Sequence[can.Message]) -> None:
         """Several frames in as few datagrams as fit (each one a msgpack array of them)."""
+        self._send_packed([pack_message(m) for m in msgs])
+
+    def _send_packed(self, packed_frames: Sequence[bytes]) -> None:
         chunk: list[bytes] = []
         size = 0
-        for packed in map(pack_message, msgs):
+        for packed in packed_frames:
             if chunk and (len(chunk) == BATCH_MAX or size + len(packed) > BATCH_BYTES):
                 self._send_chunk(chunk)
                 chunk, size = [], 0
