@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import can
+from can.io.canutils import CanutilsLogWriter
 
 from hil.errors import LinkError
 
@@ -34,6 +35,25 @@ class FrameLog:
     def write(self, msg: can.Message) -> None:
         for w in self._writers:
             w.on_message_received(msg)
+        self._maybe_flush()
+
+    def write_frame(self, t: float, can_id: int, data: bytes, is_rx: bool,
+                    channel: str) -> None:
+        """A classic data frame: the candump writer gets its line without a can.Message
+        (the text python-can's writer makes, `tests/can/test_frame_log.py`), the other
+        writers a Message made once."""
+        msg = None
+        for w in self._writers:
+            if type(w) is CanutilsLogWriter:
+                _candump_line(w, t, can_id, data, is_rx, channel)
+                continue
+            if msg is None:
+                msg = can.Message(timestamp=t, arbitration_id=can_id, data=data,
+                                  is_extended_id=can_id > 0x7FF, is_rx=is_rx, channel=channel)
+            w.on_message_received(msg)
+        self._maybe_flush()
+
+    def _maybe_flush(self) -> None:
         now = time.monotonic()
         if now - self._last_flush >= self.flush_period:
             self.flush()
@@ -48,3 +68,16 @@ class FrameLog:
     def close(self) -> None:
         while self._writers:
             self._writers.pop().stop()
+
+
+def _candump_line(w: CanutilsLogWriter, t: float, can_id: int, data: bytes, is_rx: bool,
+                  channel: str) -> None:
+    """`CanutilsLogWriter.on_message_received` for a classic data frame, step by step."""
+    if w.last_timestamp is None:
+        w.last_timestamp = t or 0.0
+    timestamp = w.last_timestamp if t < w.last_timestamp else t
+    if channel.isdigit():
+        channel = f"can{channel}"
+    ident = f"{can_id:08X}" if can_id > 0x7FF else f"{can_id:03X}"
+    w.file.write(f"({timestamp:f}) {channel} {ident}#{data.hex().upper()}"
+                 f"{' R' if is_rx else ' T'}\n")

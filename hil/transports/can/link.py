@@ -365,14 +365,14 @@ class CanLink(Link):
     def _seen(self, frame: Frame, is_rx: bool) -> None:
         t = self.clock()
         self.load.add(t, frame)
-        if self._record or self._frame_log is not None:
-            msg = can.Message(timestamp=t, arbitration_id=frame.can_id or 0, data=frame.data,
-                              is_extended_id=(frame.can_id or 0) > STANDARD_ID_MAX,
-                              is_rx=is_rx, channel=self.log_channel)
-            if self._record:
-                self._frames.append(msg)
-            if self._frame_log is not None:
-                self._frame_log.write(msg)
+        if self._record:
+            self._frames.append(can.Message(
+                timestamp=t, arbitration_id=frame.can_id or 0, data=frame.data,
+                is_extended_id=(frame.can_id or 0) > STANDARD_ID_MAX, is_rx=is_rx,
+                channel=self.log_channel))
+        if self._frame_log is not None:
+            self._frame_log.write_frame(t, frame.can_id or 0, bytes(frame.data), is_rx,
+                                        self.log_channel)
 
     @property
     def tag(self) -> str:
