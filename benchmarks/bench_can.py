@@ -232,6 +232,12 @@ def lockstep_rov(duration: float | None = None, scenario: Path = SCENARIO) -> di
             "loop_wall_s": res["wall_s"], "realtime_factor": res["realtime_factor"],
             "whole_run_s": whole, "cpu_s_run_and_controller": cpu,
             "sim_over_cpu": res["sim_s"] / cpu if cpu > 0 else None,
+            # per control sample, both processes; outside the solve: minus solve_total_s
+            # (the solves' wall time, about their CPU in a lockstep run)
+            "cpu_ms_per_sample": cpu / res["samples"] * 1e3 if res["samples"] else None,
+            "cpu_ms_per_sample_outside_solve": ((cpu - m["control"]["solve_total_s"])
+                                                / res["samples"] * 1e3) if res["samples"]
+            else None,
             "samples": res["samples"], "steps": res["steps"],
             "solve_total_s": m["control"]["solve_total_s"],
             "solve_ms": m["timing"]["solve_ms"], "answer_wall_ms": m["timing"]["latency_wall_ms"],
@@ -265,7 +271,10 @@ def run_lockstep(duration: float | None = None, n_codec: int = 5000,
         "load_before": load_before, "load_after": list(os.getloadavg()),
         "targets": {
             "lockstep_rov_can_rtf": {**bench_target(run["realtime_factor"], LOCKSTEP_TARGET_RTF),
-                                     "physical_limit": limit_rtf},
+                                     "physical_limit": limit_rtf,
+                                     "cpu_ms_per_sample": run["cpu_ms_per_sample"],
+                                     "cpu_ms_per_sample_outside_solve":
+                                         run["cpu_ms_per_sample_outside_solve"]},
             "frame_encode_decode_us": {**bench_target(frame_us, CODEC_TARGET_US, below=True),
                                        "physical_limit": codec["floor_us"],
                                        "thr1_status_us": thr,
