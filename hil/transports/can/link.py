@@ -34,15 +34,17 @@ import can
 
 from hil.errors import LinkError
 from hil.link import Frame, Link
+from hil.transports.can.bus_load import DEFAULT_BITRATE, STANDARD_ID_MAX, BusLoad, frame_bits
 from hil.transports.can.frame_log import FrameLog
 from hil.transports.can.local_bus import BATCH_TAG_SUFFIX, HostLocalMulticastBus
+
+# BusLoad and frame_bits live in bus_load.py; importable from here as before
+__all__ = ["BusLoad", "CanAddress", "CanLink", "Rejections", "frame_bits"]
 
 log = logging.getLogger(__name__)
 
 INTERFACES = ("udp_multicast", "socketcan", "virtual")
-DEFAULT_BITRATE = 1_000_000
 CLASSIC_MAX_DLC = 8
-STANDARD_ID_MAX = 0x7FF
 EXTENDED_ID_MAX = 0x1FFFFFFF
 ECHO_WINDOW = 4096  # own frames sent and not yet looped back (more: the kernel lost some)
 
@@ -107,115 +109,6 @@ class CanAddress:
             return f"can:{self.interface}:{self.channel}"
         group = f"[{self.channel}]" if ":" in self.channel else self.channel
         return f"can:udp_multicast:{group}:{self.port}" + ("?batch" if self.batch else "")
-
-
-# ---------------------------------------------------------------- bus load
-
-
-def frame_bits(dlc: int, extended: bool = False, data: bytes | None = None,
-               can_id: int = 0) -> int:
-    """Bits a classic data frame occupies on the wire, including the interframe space.
-
-    Fixed fields: SOF 1, ID 11 (+ SRR, IDE, ID 18 extended), RTR, IDE/r1, r0, DLC 4, data,
-    CRC 15 + 1, ACK 2, EOF 7, IFS 3 = 47 (67) + 8 dlc; stuffing from SOF to the CRC's end
-    (34 (54) + 8 dlc bits): without `data` the worst case, floor((n - 1) / 4) stuff bits;
-    with `data` (and `can_id`) the stuff bits of that exact frame.
-    """
-    fixed = (67 if extended else 47) + 8 * dlc
-    if data is None:
-        stuffed = (54 if extended else 34) + 8 * dlc
-        return fixed + (stuffed - 1) // 4
-    return fixed + _stuff_bits(_stuffed_region(can_id, extended, data[:dlc]))
-
-
-def _stuffed_region(can_id: int, extended: bool, data: bytes) -> list[int]:
-    def bits(value: int, n: int) -> list[int]:
-        return [(value >> (n - 1 - i)) & 1 for i in range(n)]
-
-    if extended:
-        head = [0, *bits(can_id >> 18, 11), 1, 1, *bits(can_id & 0x3FFFF, 18), 0, 0, 0]
-    else:
-        head = [0, *bits(can_id, 11), 0, 0, 0]
-    body = head + bits(len(data), 4) + [b for byte in data for b in bits(byte, 8)]
-    return body + bits(_crc15(body), 15)
-
-
-def _crc15(bits: list[int]) -> int:
-    crc = 0
-    for bit in bits:
-        feedback = bit ^ ((crc >> 14) & 1)
-        crc = (crc << 1) & 0x7FFF
-        if feedback:
-            crc ^= 0x4599
-    return crc
-
-
-def _stuff_bits(bits: list[int]) -> int:
-    """A stuff bit follows every 5 equal bits; it counts in the next run."""
-    count, run, last = 0, 0, None
-    for bit in bits:
-        if bit == last:
-            run += 1
-        else:
-            run, last = 1, bit
-        if run == 5:
-            count += 1
-            run, last = 1, 1 - bit  # the inserted complement starts a new run
-    return count
-
-
-class BusLoad:
-    """Bits on the bus over a sliding window, at a bit rate: the load a real bus would see."""
-
-    def __init__(self, bitrate: int = DEFAULT_BITRATE, window: float = 1.0,
-                 exact_stuffing: bool = False) -> None:
-        if bitrate <= 0 or window <= 0:
-            raise ValueError("bitrate and window must be positive")
-        self.bitrate, self.window, self.exact = bitrate, window, exact_stuffing
-        self._recent: deque[tuple[float, int]] = deque()
-        self._in_window = 0
-        self.frames = self.bits = 0
-        self.peak = 0.0
-        self.first: float | None = None
-        self.last: float | None = None
-
-    def add(self, t: float, frame: Frame) -> int:
-        """Account one frame seen at time t; returns its bits."""
-        extended = (frame.can_id or 0) > STANDARD_ID_MAX
-        data = frame.data if self.exact else None
-        n = frame_bits(len(frame.data), extended, data, frame.can_id or 0)
-        self.frames += 1
-        self.bits += n
-        self.first = t if self.first is None else self.first
-        self.last = t
-        self._recent.append((t, n))
-        self._in_window += n
-        self._expire(t)
-        self.peak = max(self.peak, self.load())
-        return n
-
-    def _expire(self, now: float) -> None:
-        while self._recent and self._recent[0][0] <= now - self.window:
-            self._in_window -= self._recent.popleft()[1]
-
-    def load(self, now: float | None = None) -> float:
-        """Fraction of the bit rate used over the window ending at `now` (default: last frame)."""
-        if now is not None:
-            self._expire(now)
-        return self._in_window / (self.bitrate * self.window)
-
-    def report(self, duration: float | None = None) -> dict:
-        """Totals and loads; the mean is over `duration` (default: first to last frame)."""
-        if duration is not None:
-            span = duration
-        elif self.first is not None and self.last is not None:
-            span = self.last - self.first
-        else:
-            span = 0.0
-        mean = self.bits / (self.bitrate * span) if span > 0 else 0.0
-        return {"bitrate": self.bitrate, "window_s": self.window, "frames": self.frames,
-                "bits": self.bits, "duration_s": span, "mean_load": mean,
-                "peak_load": self.peak, "window_load": self.load()}
 
 
 # ---------------------------------------------------------------- rejections
@@ -285,7 +178,7 @@ class CanLink(Link):
         self._frames: list[can.Message] = []
         self._tag = f"n{os.getpid()}x{secrets.token_hex(4)}"
         self._batch = batch
-        self._out: list[can.Message] = []  # batched frames not yet on the bus
+        self._out: list[bytes] = []  # batched frames (packed) not yet on the bus
         self.one_peer = one_peer and self.address.interface == "udp_multicast"
         self.peer: str | None = None  # the other node's tag, once heard
         self._echoes: deque[tuple[int, bytes]] = deque(maxlen=ECHO_WINDOW)
@@ -330,17 +223,16 @@ class CanLink(Link):
         if len(frame.data) > CLASSIC_MAX_DLC:
             raise LinkError(f"{self.address}: classic CAN carries at most 8 bytes, "
                             f"ID 0x{frame.can_id:03X} has {len(frame.data)}")
-        msg = can.Message(arbitration_id=frame.can_id, data=frame.data,
-                          is_extended_id=frame.can_id > STANDARD_ID_MAX, is_fd=False,
-                          channel=self._tag if self.address.interface == "udp_multicast"
-                          else None)
-        if self.address.interface == "udp_multicast" and not self._local_bus:
-            with self._echo_lock:  # (the host-local bus drops its own echoes itself)
-                self._echoes.append((frame.can_id, bytes(frame.data)))
-        if self._batching():
-            self._out.append(msg)
+        if self._local_bus:  # packed as python-can would, without a can.Message
+            self._send_local(self._bus.pack(frame.can_id, frame.data, self._tag))  # type: ignore[attr-defined]
         else:
-            self.flush()
+            msg = can.Message(arbitration_id=frame.can_id, data=frame.data,
+                              is_extended_id=frame.can_id > STANDARD_ID_MAX, is_fd=False,
+                              channel=self._tag if self.address.interface == "udp_multicast"
+                              else None)
+            if self.address.interface == "udp_multicast":
+                with self._echo_lock:  # (the host-local bus drops its own echoes itself)
+                    self._echoes.append((frame.can_id, bytes(frame.data)))
             try:
                 self._bus.send(msg)
             except can.CanError as exc:
@@ -348,6 +240,16 @@ class CanLink(Link):
                                 f"{exc}") from exc
         self.sent += 1
         self._seen(frame, is_rx=False)
+
+    def _send_local(self, packed: bytes) -> None:
+        if self._batching():
+            self._out.append(packed)
+            return
+        self.flush()
+        try:
+            self._bus.send_packed([packed])  # type: ignore[attr-defined]
+        except can.CanError as exc:
+            raise LinkError(f"{self.address}: send failed: {exc}") from exc
 
     def _batching(self) -> bool:
         """Batch this send: asked for, and the peer's bus reads batches."""
@@ -361,7 +263,7 @@ class CanLink(Link):
             return
         out, self._out = self._out, []
         try:
-            self._bus.send_batch(out)  # type: ignore[attr-defined]  # the host-local bus
+            self._bus.send_packed(out)  # type: ignore[attr-defined]  # the host-local bus
         except can.CanError as exc:
             raise LinkError(f"{self.address}: send of {len(out)} batched frame(s) failed: "
                             f"{exc}") from exc
@@ -372,17 +274,18 @@ class CanLink(Link):
         """Next acceptable frame; rejected ones are counted and skipped within the timeout."""
         self.flush()
         deadline = None if timeout is None else time.monotonic() + timeout
+        recv = self._bus.recv_raw if self._local_bus else self._bus.recv  # type: ignore[attr-defined]
         while True:
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
             try:
-                msg = self._bus.recv(left)
+                msg = recv(left)
             except can.CanOperationError as exc:  # e.g. an undecodable datagram on the port
                 self._reject(None, "undecodable", "-", str(exc))
                 msg = None
                 if deadline is None:
                     continue
             if msg is not None:
-                frame = self._accept(msg)
+                frame = self._accept_plain(*msg) if type(msg) is tuple else self._accept(msg)
                 if frame is not None:
                     self.received += 1
                     self._seen(frame, is_rx=True)
@@ -391,11 +294,40 @@ class CanLink(Link):
             if deadline is not None and time.monotonic() >= deadline:
                 return None
 
+    def _accept_plain(self, can_id: int, data: bytes, sender: str) -> Frame | None:
+        """A plain classic data frame from the host-local bus (standard ID, no flags)."""
+        if sender == self._tag:
+            self._reject(Frame(data, can_id), "impersonated", f"0x{can_id:03X}", "carries "
+                         "this node's tag, but this node never sent it")
+            return None  # (the bus dropped this node's own datagrams already)
+        if self.one_peer and sender != self.peer:
+            if self.peer is not None:
+                self._reject(Frame(data, can_id), "foreign", f"0x{can_id:03X}",
+                             f"from {sender!r}, the peer is {self.peer!r}")
+                return None
+            self.peer = sender
+        return self._expected(Frame(data, can_id))
+
+    def _expected(self, frame: Frame) -> Frame | None:
+        """The frame if the DBC knows its ID and length (or nothing is expected)."""
+        if self.expected is not None:
+            can_id = frame.can_id or 0
+            want = self.expected.get(can_id)
+            if want is None:
+                self._reject(frame, "unknown_id", f"0x{can_id:03X}", "ID not in the DBC")
+                return None
+            if len(frame.data) != want:
+                self._reject(frame, "wrong_length", f"0x{can_id:03X}",
+                             f"{len(frame.data)} bytes, the DBC says {want}")
+                return None
+        return frame
+
     def _accept(self, msg: can.Message) -> Frame | None:
         key = f"0x{msg.arbitration_id:03X}"
+        frame = Frame(bytes(msg.data), msg.arbitration_id)
         if self.address.interface == "udp_multicast" and msg.channel == self._tag:
-            if not self._own_echo(msg.arbitration_id, bytes(msg.data)):
-                self._reject(msg, "impersonated", key, "carries this node's tag, but this "
+            if self._local_bus or not self._own_echo(msg.arbitration_id, bytes(msg.data)):
+                self._reject(frame, "impersonated", key, "carries this node's tag, but this "
                              "node never sent it")
             return None  # our own frame, looped back by multicast
         if self.one_peer:
@@ -403,22 +335,13 @@ class CanLink(Link):
             if self.peer is None:
                 self.peer = sender
             elif sender != self.peer:
-                self._reject(msg, "foreign", key, f"from {sender!r}, the peer is {self.peer!r}")
+                self._reject(frame, "foreign", key, f"from {sender!r}, the peer is {self.peer!r}")
                 return None
         if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
             kind = "error" if msg.is_error_frame else "remote" if msg.is_remote_frame else "fd"
-            self._reject(msg, f"{kind}_frame", key, f"{kind} frame, not a classic data frame")
+            self._reject(frame, f"{kind}_frame", key, f"{kind} frame, not a classic data frame")
             return None
-        if self.expected is not None:
-            if msg.arbitration_id not in self.expected:
-                self._reject(msg, "unknown_id", key, "ID not in the DBC")
-                return None
-            want = self.expected[msg.arbitration_id]
-            if len(msg.data) != want:
-                self._reject(msg, "wrong_length", key,
-                             f"{len(msg.data)} bytes, the DBC says {want}")
-                return None
-        return Frame(bytes(msg.data), msg.arbitration_id)
+        return self._expected(frame)
 
     def _own_echo(self, can_id: int, data: bytes) -> bool:
         """True for a frame this link sent, come back by multicast loop (FIFO; earlier ones waiting
@@ -432,25 +355,24 @@ class CanLink(Link):
                 self._echoes.popleft()
             return True
 
-    def _reject(self, msg: can.Message | None, reason: str, key: str, detail: str) -> None:
+    def _reject(self, frame: Frame | None, reason: str, key: str, detail: str) -> None:
         self.rejections.reject(reason, key, detail)
         if self.on_reject is not None:
-            self.on_reject(Frame(bytes(msg.data), msg.arbitration_id) if msg is not None
-                           else Frame(b""), reason, detail)
+            self.on_reject(frame if frame is not None else Frame(b""), reason, detail)
 
     # -- accounting and export
 
     def _seen(self, frame: Frame, is_rx: bool) -> None:
         t = self.clock()
         self.load.add(t, frame)
-        if self._record or self._frame_log is not None:
-            msg = can.Message(timestamp=t, arbitration_id=frame.can_id or 0, data=frame.data,
-                              is_extended_id=(frame.can_id or 0) > STANDARD_ID_MAX,
-                              is_rx=is_rx, channel=self.log_channel)
-            if self._record:
-                self._frames.append(msg)
-            if self._frame_log is not None:
-                self._frame_log.write(msg)
+        if self._record:
+            self._frames.append(can.Message(
+                timestamp=t, arbitration_id=frame.can_id or 0, data=frame.data,
+                is_extended_id=(frame.can_id or 0) > STANDARD_ID_MAX, is_rx=is_rx,
+                channel=self.log_channel))
+        if self._frame_log is not None:
+            self._frame_log.write_frame(t, frame.can_id or 0, bytes(frame.data), is_rx,
+                                        self.log_channel)
 
     @property
     def tag(self) -> str:
