@@ -93,7 +93,10 @@ def test_an_answer_later_than_a_period_is_stale_and_the_plant_holds(
     r = run_scenario(load_scenario(scenario.path), tmp_path / "run", say=lambda *_: None).result
     setpoints = r["transport"]["port"]["setpoints"]
     delivered = sum(setpoints.values())
-    assert delivered > 6 * 100 and setpoints["unmatched"] == setpoints["out_of_order"] == 0
+    # lockstep answers every sample; in realtime a loaded machine answers fewer (510 of the
+    # 1,200 set-points were seen at load 13), and the claim is about those that arrive
+    assert delivered > (6 * 100 if clock == "lockstep" else 6 * 10)
+    assert setpoints["unmatched"] == setpoints["out_of_order"] == 0
     if clock == "lockstep":
         assert setpoints["stale"] == delivered and r["commands"] == 0
         assert [m for m in read_log(tmp_path / "run" / "log.mcap", ["/plant/inputs"])] == []
