@@ -224,6 +224,11 @@ class RunLogWriter:
             return cid
 
     # -- data -----------------------------------------------------------------------------
+    def wall_now(self) -> float:
+        """Now as a message's ``wall_s`` (s since ``wall_t0``): what ``write`` stamps when
+        given none, for a caller that writes the message later (``Recorder.hold``)."""
+        return time.monotonic() - self._wall_t0
+
     def write(
         self,
         channel_id: int,

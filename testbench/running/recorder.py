@@ -1,9 +1,17 @@
-"""What the loop tells the log, in the log's own terms (topics and schemas of log_schemas)."""
+"""What the loop tells the log, in the log's own terms (topics and schemas of log_schemas).
+
+`hold` / `release`: while a realtime command is being applied, the records it causes (the
+copies and telemetry before it, the command itself) are kept in memory with the wall time
+they happened at and written after it, so encoding and writing them is not part of the
+time from reading the answer to applying it (the records and their `wall_s` are the same).
+"""
 
 from __future__ import annotations
 
 import base64
+import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from hil.impair import Copy
@@ -21,6 +29,8 @@ class Recorder:
         self.link = link_name
         self.wall_t0 = wall_t0
         self._applied: int | None = None
+        self._held: list[tuple[Callable[..., None], tuple, float]] | None = None
+        self._holder = 0  # the thread whose records are held (others write at once)
         self._ch = {topic: writer.channel(topic, name, fn())
                     for topic, (name, fn) in ls.STANDARD_TOPICS.items()}
         for direction in ls.DIRECTIONS:
@@ -30,8 +40,25 @@ class Recorder:
     def _wall(self) -> float:
         return time.monotonic() - self.wall_t0
 
+    def hold(self) -> None:
+        """Keep this thread's records until `release` (see the module doc)."""
+        self._held, self._holder = [], threading.get_ident()
+
+    def release(self) -> None:
+        """Write the held records, in order, each with the wall time it was made at."""
+        held, self._held = self._held, None
+        for write, args, wall in held or ():
+            write(*args, wall)
+
+    def _write(self, channel: int, t: float, msg: dict) -> None:
+        held = self._held
+        if held is not None and threading.get_ident() == self._holder:
+            held.append((self.w.write, (channel, t, msg), self.w.wall_now()))
+        else:
+            self.w.write(channel, t, msg)
+
     def state(self, t: float, signals: dict[str, float]) -> None:
-        self.w.write(self._ch[ls.TOPIC_PLANT_STATE], t, {"t": t, "signals": signals})
+        self._write(self._ch[ls.TOPIC_PLANT_STATE], t, {"t": t, "signals": signals})
         if self.fox is not None:
             self.fox.state(t, signals)
 
@@ -39,9 +66,9 @@ class Recorder:
                latency_wall_ms: float, source: str = "controller") -> None:
         """A command as applied (before actuator faults): from the controller, answering
         `sample_t`, or from the failsafe."""
-        self.w.write(self._ch[ls.TOPIC_PLANT_INPUTS], t,
-                     {"t": t, "sample_t": sample_t, "signals": signals,
-                      "latency_wall_ms": latency_wall_ms, "source": source})
+        self._write(self._ch[ls.TOPIC_PLANT_INPUTS], t,
+                    {"t": t, "sample_t": sample_t, "signals": signals,
+                     "latency_wall_ms": latency_wall_ms, "source": source})
         if self.fox is not None:
             self.fox.inputs(signals)
 
@@ -50,10 +77,18 @@ class Recorder:
         if self._applied is None:
             self._applied = self.w.channel(ls.TOPIC_PLANT_APPLIED, ls.SCHEMA_PLANT_INPUTS,
                                            ls.plant_inputs_schema())
-        self.w.write(self._applied, t, {"t": t, "signals": signals})
+        self._write(self._applied, t, {"t": t, "signals": signals})
 
     def copy(self, direction: str, c: Copy) -> None:
-        """One copy of a frame and its fate, logged when the fate is decided."""
+        """One copy of a frame and its fate, logged when the fate is decided (held: the
+        message is also built later, from the copy as it is now)."""
+        held = self._held
+        if held is not None and threading.get_ident() == self._holder:
+            held.append((self._copy, (direction, c), self.w.wall_now()))
+        else:
+            self._copy(direction, c, None)
+
+    def _copy(self, direction: str, c: Copy, wall_s: float | None) -> None:
         m = c.meta
         deliver_wall = m.get("deliver_wall")
         msg = {"link": self.link, "direction": direction, "msg_type": m.get("msg_type", ""),
@@ -72,22 +107,22 @@ class Recorder:
         if "answers" in m:
             msg["answers"] = m["answers"]
         t = c.deliver_t if c.deliver_t is not None else c.send_t
-        self.w.write(self._ch[ls.link_topic(self.link, direction)], t, msg)
+        self.w.write(self._ch[ls.link_topic(self.link, direction)], t, msg, wall_s)
 
     def telemetry(self, t: float, sample_t: float, name: str, value: float) -> None:
-        self.w.write(self._ch[ls.TOPIC_CONTROLLER_TELEMETRY], t,
-                     {"t": t, "sample_t": sample_t, "name": name, "value": value})
+        self._write(self._ch[ls.TOPIC_CONTROLLER_TELEMETRY], t,
+                    {"t": t, "sample_t": sample_t, "name": name, "value": value})
         if self.fox is not None:
             self.fox.telemetry(name, value)
 
     def step(self, k: int, t: float, step_wall_ms: float, overrun: bool,
              lateness_ms: float) -> None:
-        self.w.write(self._ch[ls.TOPIC_STEP_TIMING], t,
-                     {"k": k, "t": t, "step_wall_ms": step_wall_ms, "overrun": overrun,
-                      "lateness_ms": lateness_ms})
+        self._write(self._ch[ls.TOPIC_STEP_TIMING], t,
+                    {"k": k, "t": t, "step_wall_ms": step_wall_ms, "overrun": overrun,
+                     "lateness_ms": lateness_ms})
 
     def event(self, t: float, kind: str, message: str, level: int = ls.LOG_WARNING,
               details: dict | None = None, **more) -> None:
-        self.w.write(self._ch[ls.TOPIC_EVENTS], t,
-                     ls.event_message(t, level, message, "testbench", kind,
-                                      {**(details or {}), **more}, wall_s=self._wall()))
+        self._write(self._ch[ls.TOPIC_EVENTS], t,
+                    ls.event_message(t, level, message, "testbench", kind,
+                                     {**(details or {}), **more}, wall_s=self._wall()))

@@ -16,6 +16,8 @@ class LoopHost:
 
     def __init__(self, loop: Any) -> None:
         self.loop = loop
+        self._hold = getattr(loop.rec, "hold", None)
+        self._release = getattr(loop.rec, "release", None)
 
     def next_arrival(self) -> float | None:
         return self.loop.link.next_due("to_plant")
@@ -29,13 +31,21 @@ class LoopHost:
         self.loop._deliver_to_controller(t, wait=True)
 
     def take_at(self, t: float, now: float) -> bool:
-        """Apply what is due by `now` (the link's clock) at plant time t; True if any."""
+        """Apply what is due by `now` (the link's clock) at plant time t; True if any. In
+        realtime the records it makes are written after it (Recorder.hold): the command
+        reaches the plant first."""
         loop = self.loop
         before = loop._applies
         if loop.s.clock == "lockstep":
             loop._take_delivered(t)
-        else:
+        elif self._hold is None or self._release is None:  # a stand-in recorder
             loop.port.deliver(now, functools.partial(loop._handle, t))
+        else:
+            self._hold()
+            try:
+                loop.port.deliver(now, functools.partial(loop._handle, t))
+            finally:
+                self._release()
         return bool(loop._applies != before)
 
     def intake(self, timeout: float) -> bool:

@@ -10,10 +10,13 @@ needs CAP_SYS_NICE (root), and it takes CPU time from everything else on the mac
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 from dataclasses import dataclass, field
 
 MAX_PRIORITY = 99
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30  # linux/prctl.h
 
 
 @dataclass
@@ -43,3 +46,20 @@ class Priority:
             except OSError:
                 pass  # the controller may have exited already
         self._raised.clear()
+
+
+def timer_slack(ns: int) -> int | None:
+    """Set the calling thread's timer slack (how late the kernel may end its timed waits to
+    batch wake-ups; 50 us by default, ignored under SCHED_FIFO); returns the previous value,
+    None where there is no prctl (not Linux). Why: under the normal scheduler the slack is
+    part of every wake-up error of the realtime loop."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        prctl = libc.prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.restype = ctypes.c_int
+    before = prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+    if before < 0 or prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, ns)), 0, 0, 0) != 0:
+        return None
+    return int(before)

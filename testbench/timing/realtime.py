@@ -14,8 +14,11 @@ import time
 from typing import Any
 
 from testbench.timing.host import LoopHost
-from testbench.timing.priority import Priority
+from testbench.timing.priority import Priority, timer_slack
 from testbench.timing.split import wait_until
+from testbench.timing.waker import Waker
+
+TIMER_SLACK_NS = 1  # the loop thread's timed waits: no coalescing slack (default 50 us)
 
 
 def run_realtime(loop: Any) -> None:
@@ -29,18 +32,22 @@ def run_realtime(loop: Any) -> None:
     prio.enter()  # before the forwarder starts: its thread inherits the policy
     if prio.failed:
         loop.rec.event(0.0, "realtime_priority", prio.failed)
+    slack = timer_slack(TIMER_SLACK_NS)  # this thread, and the forwarder started after it
     try:
         loop.link.start_forwarder(s.realtime_factor)
-        _steps(loop, start, tick)
+        _steps(loop, start, tick, Waker())
     finally:
+        if slack is not None:
+            timer_slack(slack)
         prio.leave()
 
 
-def _steps(loop: Any, start: float, tick: float) -> None:
+def _steps(loop: Any, start: float, tick: float, waker: Waker) -> None:
+    host = LoopHost(loop)
     for k in range(loop.n_steps):
         deadline = start + k * tick
         t = loop.t(k)
-        begin = _wake(loop, k, deadline, start)
+        begin = _wake(loop, k, deadline, start, waker, host)
         loop.link.check()
         loop._controller_faults(t)
         loop._parameters(t)
@@ -63,21 +70,21 @@ def _steps(loop: Any, start: float, tick: float) -> None:
         if k % loop.every == 0 and not loop._killed:
             loop._answering()
     if loop._split is not None and loop.n_steps:
-        _wake(loop, loop.n_steps, start + loop.n_steps * tick, start)
+        _wake(loop, loop.n_steps, start + loop.n_steps * tick, start, waker, host)
 
 
-def _wake(loop: Any, k: int, deadline: float, start: float) -> float:
+def _wake(loop: Any, k: int, deadline: float, start: float, waker: Waker,
+          host: LoopHost) -> float:
     """Wait for step k's wall time; returns the wake-up. Cutting steps, the wait reads the
     link and applies each command as it arrives, then ends step k - 1 on its boundary."""
     split = loop._split
     if split is None or k == 0:
-        wait_until(deadline)
+        wait_until(deadline, waker)
         return time.monotonic()
     factor = loop.s.realtime_factor
     t = loop.t(k)
-    host = LoopHost(loop)
     split.realtime_wait(host, deadline, t, loop.link.clock,
-                        lambda x: start + x / factor, host.intake)
+                        lambda x: start + x / factor, host.intake, waker)
     begin = time.monotonic()
     split.finish(t)
     loop._end_step(k - 1)

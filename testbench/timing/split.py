@@ -6,9 +6,10 @@ model-exchange integrator any interval, so the loop advances the plant to the ar
 applies the command and finishes the step from there. The loop's time still comes from its
 integer step index: every regular boundary stays k h, only the pieces between move.
 
-In realtime the loop waits for the next boundary by reading the link (with a timeout)
-instead of sleeping; in lockstep (`[timing] apply_commands = "at_arrival"`) the pieces end
-where a delay line (the link's delay, a modelled compute delay) says a copy is due.
+In realtime the loop waits for the next boundary by reading the link (a timed wait, then
+a spin: testbench.timing.waker) instead of sleeping; in lockstep (`[timing] apply_commands =
+"at_arrival"`) the pieces end where a delay line (the link's delay, a modelled compute
+delay) says a copy is due.
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ from collections.abc import Callable
 from typing import Protocol
 
 from hil.fmu.plant import FmuPlant
+from testbench.timing.waker import Waker
 
 MIN_PIECE_S = 1e-9  # an arrival closer than this to where the plant is: no cut
-SPIN_S = 0.0003  # the last part of a wait is a spin: a timed wait wakes up too late
 
 
 class SplitHost(Protocol):
@@ -93,33 +94,38 @@ class StepSplitter:
 
     def realtime_wait(self, host: SplitHost, deadline: float, t_next: float,
                       clock: Callable[[], float], to_wall: Callable[[float], float],
-                      intake: Callable[[float], bool]) -> None:
+                      intake: Callable[[float], bool], waker: Waker | None = None) -> None:
         """Wait until `deadline` (wall), taking the controller's frames as they come: each
         command due before the boundary is applied at the simulated time it arrived.
-        `intake(timeout)` reads frames (False: none); `to_wall` maps the link's clock to
-        wall time, for a copy a delay line holds."""
+        `intake(timeout)` reads frames (False: none), so a frame ends a timed wait at once;
+        `to_wall` maps the link's clock to wall time, for a copy a delay line holds. The
+        timed waits stop the waker's margin short of the boundary (or of a held copy's due
+        time); the rest is a spin that polls the link."""
+        waker = waker or _WAKER
         while True:
             now_w = time.monotonic()
-            remaining = deadline - now_w
-            if remaining <= 0:
+            if now_w >= deadline:
                 return
-            wait = remaining - SPIN_S
+            until = deadline
             nxt = host.next_arrival()
             if nxt is not None:
-                wait = min(wait, to_wall(nxt) - now_w)
-            intake(max(0.0, wait) if wait > 0 else 0.0)
+                until = min(until, to_wall(nxt))
+            if not waker.wait(intake, until):
+                intake(0.0)  # the spin: poll the link until the time comes
             nxt = host.next_arrival()
+            if nxt is None:
+                continue
             now = clock()
-            if nxt is not None and nxt <= now:
+            if nxt <= now:
                 at = self.advance(now, t_next)
                 if host.take_at(at, now):
                     self._applied(t_next)
 
 
-def wait_until(deadline: float) -> None:
-    """Sleep, then spin the last SPIN_S: an absolute schedule, so no drift accumulates."""
-    remaining = deadline - time.monotonic()
-    if remaining > SPIN_S:
-        time.sleep(remaining - SPIN_S)
-    while time.monotonic() < deadline:
-        pass
+_WAKER = Waker()  # for callers that keep none of their own
+
+
+def wait_until(deadline: float, waker: Waker | None = None) -> None:
+    """A timed sleep, then a spin (testbench.timing.waker): an absolute schedule, so no
+    drift accumulates."""
+    (waker or _WAKER).sleep_until(deadline)

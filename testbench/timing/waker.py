@@ -1,0 +1,77 @@
+"""Waking on time: a timed wait to the deadline minus a margin, then a spin to the deadline.
+
+Why: a timed wait (select on the link's socket, a sleep) returns late by the kernel's wake-up
+latency, which depends on the scheduler and the machine's load (measured here: 5-30 us under
+SCHED_FIFO, up to milliseconds under the normal scheduler on a loaded 2-core machine). A spin
+is exact but burns the core: a fixed 0.3 ms spin before every 1 ms step was 30 % of a core.
+So the margin is learned from the timed waits' own overshoot: the p99 of the last `WINDOW`
+ones plus `GUARD_S`, within [MIN_MARGIN_S, MAX_MARGIN_S]. The upper bound is the fixed spin
+this replaces, so the loop never spins longer than it did; under a scheduler that wakes it
+later than that, spinning longer would buy little (the spin itself gets preempted).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+WINDOW = 256  # overshoots kept
+EVERY = 32  # the margin is recomputed after this many timed waits
+MIN_MARGIN_S = 30e-6
+MAX_MARGIN_S = 300e-6  # the fixed spin before: never more CPU than that
+GUARD_S = 20e-6  # above the p99 overshoot
+P = 0.99
+
+
+class Waker:
+    """The margin a timed wait stops short of its deadline by, from measured overshoots."""
+
+    def __init__(self, margin: float = MAX_MARGIN_S) -> None:
+        self.margin = margin  # until measured: the old fixed spin
+        self._late: list[float] = []
+        self._next = 0  # ring position once WINDOW are kept
+        self._count = 0
+        self.timed_waits = 0
+        self.spun_s = 0.0  # wall time spent spinning (the CPU the margin costs)
+
+    def record(self, overshoot: float) -> None:
+        """A timed wait that ran to its timeout returned `overshoot` s after it."""
+        late = self._late
+        if len(late) < WINDOW:
+            late.append(overshoot)
+        else:
+            late[self._next] = overshoot
+            self._next = (self._next + 1) % WINDOW
+        self._count += 1
+        self.timed_waits += 1
+        if self._count >= EVERY:
+            self._count = 0
+            ranked = sorted(late)
+            p = ranked[min(len(ranked) - 1, int(P * len(ranked)))]
+            self.margin = min(MAX_MARGIN_S, max(MIN_MARGIN_S, p + GUARD_S))
+
+    def wait(self, timed: Callable[[float], bool], until: float) -> bool:
+        """`timed(timeout)` (True: something woke it, e.g. a frame) up to `until` - margin;
+        the overshoot of a wait that timed out is recorded. False when no time was left."""
+        target = until - self.margin
+        timeout = target - time.monotonic()
+        if timeout <= 0:
+            return False
+        woke = timed(timeout)
+        if not woke:
+            self.record(time.monotonic() - target)
+        return woke
+
+    def sleep_until(self, deadline: float) -> None:
+        """Sleep to the deadline minus the margin, then spin: returns at or after it."""
+        self.wait(_sleep, deadline)
+        spin0 = time.monotonic()
+        now = spin0
+        while now < deadline:
+            now = time.monotonic()
+        self.spun_s += now - spin0
+
+
+def _sleep(timeout: float) -> bool:
+    time.sleep(timeout)
+    return False

@@ -1,0 +1,144 @@
+"""Waking on time (testbench.timing.waker) and the records held while a realtime command is
+applied (Recorder.hold): behaviour only, no timing bounds."""
+
+from __future__ import annotations
+
+import select
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from testbench.log.reader import read_log
+from testbench.running.recorder import Recorder
+from testbench.timing import waker as wk
+from testbench.timing.priority import timer_slack
+from testbench.timing.split import wait_until
+from testbench.timing.waker import Waker
+from tests.testbench.test_timing import _run, scenario
+
+
+@pytest.mark.parametrize("ahead_s", [0.0, 0.00005, 0.001, 0.004])
+def test_a_hybrid_wait_returns_at_or_after_its_deadline(ahead_s):
+    w = Waker()
+    for _ in range(20):
+        deadline = time.monotonic() + ahead_s
+        w.sleep_until(deadline)
+        assert time.monotonic() >= deadline
+    wait_until(time.monotonic() + ahead_s)  # the module's own waker, same contract
+
+
+def test_the_margin_is_the_p99_overshoot_plus_a_guard_within_its_bounds():
+    w = Waker()
+    assert w.margin == wk.MAX_MARGIN_S  # until measured: the old fixed spin
+    for i in range(wk.WINDOW):  # overshoots 0..255 us: p99 is the 253rd
+        w.record(i * 1e-6)
+    assert w.margin == pytest.approx(253e-6 + wk.GUARD_S)
+    for _ in range(wk.WINDOW):  # a quiet scheduler: down to the floor, not below
+        w.record(0.0)
+    assert w.margin == wk.MIN_MARGIN_S
+    for _ in range(wk.WINDOW):  # a loaded one: never above the old fixed spin
+        w.record(0.05)
+    assert w.margin == wk.MAX_MARGIN_S
+
+
+def test_a_frame_ends_the_timed_wait_at_once_and_is_not_counted_as_an_overshoot():
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        rx.bind(("127.0.0.1", 0))
+        tx.sendto(b"answer", rx.getsockname())
+
+        def readable(timeout: float) -> bool:
+            return bool(select.select([rx], [], [], timeout)[0])
+
+        w = Waker()
+        assert w.wait(readable, time.monotonic() + 30.0)  # returns on the frame, not in 30 s
+        assert w.timed_waits == 0
+        assert rx.recv(16) == b"answer"
+        assert not w.wait(readable, time.monotonic() + 0.002)  # nothing: it times out
+        assert w.timed_waits == 1
+        assert not w.wait(readable, time.monotonic())  # no time left: no wait at all
+        assert w.timed_waits == 1
+    finally:
+        rx.close()
+        tx.close()
+
+
+def test_timer_slack_is_set_and_restored():
+    before = timer_slack(1)
+    if before is None:
+        pytest.skip("no prctl here")
+    assert timer_slack(before) == 1
+
+
+class _Writer:
+    """Collects what the recorder writes (the channels only need ids)."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, float, dict, float | None]] = []
+        self.n = 0
+
+    def channel(self, topic: str, name: str, schema: dict) -> int:
+        self.n += 1
+        return self.n
+
+    def wall_now(self) -> float:
+        return time.monotonic()
+
+    def write(self, channel: int, t: float, msg: dict, wall_s: float | None = None) -> None:
+        self.rows.append((channel, t, msg, wall_s))
+
+
+def _records(rec: Recorder) -> None:
+    rec.telemetry(0.1, 0.1, "solve_ms", 1.5)
+    rec.inputs(0.1003, 0.1, {"tau_u": 1.0}, 2.5)
+    rec.event(0.1003, "stale_command", "a repeat", sample_t=0.1)
+
+
+def test_held_records_are_written_on_release_unchanged_in_order_with_their_wall_times():
+    direct, held = _Writer(), _Writer()
+    _records(Recorder(direct, "mav0", 0.0))  # type: ignore[arg-type]
+    rec = Recorder(held, "mav0", 0.0)  # type: ignore[arg-type]
+    rec.hold()
+    t0 = time.monotonic()
+    _records(rec)
+    other = threading.Thread(target=rec.telemetry, args=(0.2, 0.2, "iters", 3.0))
+    other.start()
+    other.join()
+    assert [r[2]["name"] for r in held.rows] == ["iters"]  # another thread's: at once
+    t1 = time.monotonic()
+    rec.release()
+    rows = held.rows[1:]
+    assert [(c, t) for c, t, _, _ in rows] == [(c, t) for c, t, _, _ in direct.rows]
+    strip = [{k: v for k, v in m.items() if k != "wall_s"} for _, _, m, _ in rows]
+    assert strip == [{k: v for k, v in m.items() if k != "wall_s"} for _, _, m, _ in direct.rows]
+    walls = [w for _, _, _, w in rows]
+    assert all(w is not None and t0 <= w <= t1 for w in walls) and walls == sorted(walls)
+    rec.telemetry(0.3, 0.3, "status", 0.0)  # released: written at once again
+    assert held.rows[-1][3] is None
+
+
+def test_a_realtime_command_is_logged_after_its_frame_and_before_anything_later(tmp_path):
+    """Held while it is applied, an answer's records keep their order and their wall times:
+    the command's frame is logged before the command, at an earlier or equal wall time."""
+    path = scenario(tmp_path, "\n[realtime]\npriority = 5\n", duration=1.0,
+                    **{'clock = "lockstep"': 'clock = "realtime"',
+                       "max_deadline_miss_ratio = 0.05": "max_deadline_miss_ratio = 1.0"})
+    r = _run(path, tmp_path / "rt")
+    assert r["verdict"] == "pass", r["reasons"]
+    frame_wall: dict[int, float] = {}
+    checked = 0
+    for m in read_log(Path(tmp_path / "rt" / "log.mcap")):
+        d = m.data
+        if m.topic.endswith("/to_plant") and "answers" in d and d["copy"] == 0:
+            frame_wall.setdefault(round(d["answers"] * 1e6), d["wall_s"])
+        elif m.topic == "/plant/inputs" and d["source"] == "controller":
+            key = round(d["sample_t"] * 1e6)
+            assert key in frame_wall  # its frame's record came first
+            assert frame_wall[key] <= d["wall_s"]
+            assert d["sample_t"] <= d["t"]
+            checked += 1
+    assert checked >= 9
