@@ -12,6 +12,10 @@ Why it looks like this:
   cost per flush). The check is one ``time.monotonic()`` comparison per write; a daemon thread
   also flushes when no write comes (a run stuck waiting for a controller still gets its last
   messages on disk).
+- A realtime loop flushes at moments it chooses (``caller_flushes``: between steps, when the
+  time to the next one allows): a flush compresses the chunk, about 0.85 ms for a 0.25 s
+  chunk of a 1 kHz run, which inside a step made the next one late. ``write`` and the thread
+  then flush only as a backstop, ``BACKSTOP`` periods late.
 - zstd chunk compression: the mcap package depends on ``zstandard``, compressing a 0.25 s chunk
   is cheap and shrinks JSON about six-fold. Falls back to no compression if it is missing.
 - Thread-safe: one lock around the mcap Writer (link threads may log frames directly).
@@ -47,6 +51,7 @@ except ImportError:  # pragma: no cover - depends on the environment
 __all__ = ["RunLogWriter", "available_compressions"]
 
 LIBRARY = f"hilbench; {LIBRARY_IDENTIFIER}"
+BACKSTOP = 4  # caller_flushes: write() and the thread flush this many periods late
 
 
 def available_compressions() -> list[str]:
@@ -170,6 +175,8 @@ class RunLogWriter:
             raise ValueError("flush_period_s must be > 0")
         self.path = Path(path)
         self.flush_period_s = float(flush_period_s)
+        self._own_period = self.flush_period_s
+        self._backstop = 1.0  # periods after which write() and the thread flush
         self._fsync = fsync
         self._wall_t0 = time.monotonic() if wall_t0 is None else wall_t0
         self._start_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
@@ -269,7 +276,7 @@ class RunLogWriter:
             if not self._dirty:
                 self._dirty = True
                 self._dirty_since = now
-            if now - self._last_flush >= self.flush_period_s:
+            if now - self._last_flush >= self.flush_period_s * self._backstop:
                 self._flush_locked()
 
     def attach(self, name: str, data: bytes, media_type: str, log_time_s: float = 0.0) -> None:
@@ -297,6 +304,22 @@ class RunLogWriter:
         with self._lock:
             self._check_open()
             self._flush_locked()
+
+    def caller_flushes(self, period_s: float | None) -> None:
+        """The caller flushes every `period_s` itself (`flush_due`, `flush`), at moments it
+        chooses; `write` and the thread only as a backstop. None: back to the writer's own
+        period and flushing."""
+        with self._lock:
+            if period_s is None:
+                self.flush_period_s, self._backstop = self._own_period, 1.0
+            else:
+                if period_s <= 0:
+                    raise ValueError("flush period must be > 0")
+                self.flush_period_s, self._backstop = float(period_s), float(BACKSTOP)
+
+    def flush_due(self) -> bool:
+        """Unflushed messages older than the flush period (no lock: a hint)."""
+        return self._dirty and time.monotonic() - self._last_flush >= self.flush_period_s
 
     def maybe_flush(self) -> None:
         """Flush if the period has passed (cheap; for loops that idle without writing)."""
@@ -350,12 +373,13 @@ class RunLogWriter:
         self._last_flush = time.monotonic()
 
     def _flush_loop(self) -> None:
-        """Flush at latest ``flush_period_s`` after the oldest unflushed write."""
-        period = self.flush_period_s
+        """Flush at latest ``flush_period_s`` (times the backstop) after the oldest
+        unflushed write."""
         while True:
             with self._lock:
                 if self._closed:
                     return
+                period = self.flush_period_s * self._backstop
                 wait = self._dirty_since + period - time.monotonic() if self._dirty else period
                 if wait <= 0:
                     try:

@@ -19,6 +19,8 @@ from testbench.timing.split import wait_until
 from testbench.timing.waker import Waker
 
 TIMER_SLACK_NS = 1  # the loop thread's timed waits: no coalescing slack (default 50 us)
+FLUSH_PERIOD_S = 0.05  # the log's chunks: small enough to compress between two 1 ms steps
+FLUSH_SLACK_S = 0.0004  # ... when this much time is left before the next step
 
 
 def run_realtime(loop: Any) -> None:
@@ -33,16 +35,23 @@ def run_realtime(loop: Any) -> None:
     if prio.failed:
         loop.rec.event(0.0, "realtime_priority", prio.failed)
     slack = timer_slack(TIMER_SLACK_NS)  # this thread, and the forwarder started after it
+    writer = getattr(loop.rec, "w", None)  # a stand-in recorder may have none
+    if not hasattr(writer, "caller_flushes"):
+        writer = None
+    if writer is not None:
+        writer.caller_flushes(FLUSH_PERIOD_S)
     try:
         loop.link.start_forwarder(s.realtime_factor)
-        _steps(loop, start, tick, Waker())
+        _steps(loop, start, tick, Waker(), writer)
     finally:
+        if writer is not None:
+            writer.caller_flushes(None)
         if slack is not None:
             timer_slack(slack)
         prio.leave()
 
 
-def _steps(loop: Any, start: float, tick: float, waker: Waker) -> None:
+def _steps(loop: Any, start: float, tick: float, waker: Waker, writer: Any) -> None:
     host = LoopHost(loop)
     for k in range(loop.n_steps):
         deadline = start + k * tick
@@ -69,6 +78,9 @@ def _steps(loop: Any, start: float, tick: float, waker: Waker) -> None:
         loop.rec.step(k, t, (end - begin) * 1e3, overrun, (begin - deadline) * 1e3)
         if k % loop.every == 0 and not loop._killed:
             loop._answering()
+        if (writer is not None and writer.flush_due()
+                and deadline + tick - time.monotonic() > FLUSH_SLACK_S):
+            writer.flush()  # between steps, not inside one (RunLogWriter.caller_flushes)
     if loop._split is not None and loop.n_steps:
         _wake(loop, loop.n_steps, start + loop.n_steps * tick, start, waker, host)
 

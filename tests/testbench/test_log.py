@@ -292,6 +292,27 @@ def test_background_flush_while_idle(tmp_path: Path) -> None:
     assert len(list(read_log(path))) == 10
 
 
+def test_caller_flushes_when_it_chooses_and_write_does_not(tmp_path: Path) -> None:
+    """A realtime loop flushes between steps (caller_flushes): write() leaves the chunk open
+    until the caller flushes; None gives the writer its own period back."""
+    path = tmp_path / "caller.mcap"
+    with RunLogWriter(path, flush_period_s=0.25, background_flush=False) as w:
+        c = w.channel(S.TOPIC_PLANT_STATE, *S.schema_for_topic(S.TOPIC_PLANT_STATE))
+        w.caller_flushes(60.0)
+        assert not w.flush_due()  # nothing written yet
+        for i in range(10):
+            w.write(c, i * 0.01, _state(i))
+        assert not w.flush_due()  # 60 s have not passed
+        assert list(read_log(path)) == []  # still in the open chunk
+        w.flush()
+        assert [m.data["t"] for m in read_log(path)] == [i * 0.01 for i in range(10)]
+        with pytest.raises(ValueError):
+            w.caller_flushes(0.0)
+        w.caller_flushes(None)
+        assert w.flush_period_s == 0.25
+    assert len(list(read_log(path))) == 10
+
+
 # -- truncated files ------------------------------------------------------------------------
 def test_truncated_at_many_offsets(sample, tmp_path: Path) -> None:
     path, written = sample
