@@ -8,7 +8,9 @@ Every number comes from the run's log through the product's own audit
 (`testbench.audit.core.audit_log`): latency sample -> applied (wall), the solve time the
 controller reported, the loop's wake-up error and its real-time factor. The physical limit
 beside the latency is what no loop could avoid: the controller's answer reaching the plant
-(the round trip, solve included, from the link records).
+(the round trip, solve included, from the link records). `cpu_per_step_us` is the plant
+process's CPU time (all its threads, set-up and metrics included) over the run's steps: less
+sensitive to the machine's load than the wall-clock percentiles.
 """
 
 from __future__ import annotations
@@ -88,7 +90,8 @@ def one(dest: Path, duration: float, step: float, apply: str, priority: int) -> 
     return {"plant_step_s": step, "apply_commands": apply, "sched_fifo_priority": priority,
             "priority_refused": refused, "verdict": result["verdict"],
             "sim_s": result["sim_s"], "wall_s": result["wall_s"], "run_total_s": total,
-            "loop_cpu_s": cpu, "loadavg_1min": [load0, os.getloadavg()[0]],
+            "loop_cpu_s": cpu, "cpu_per_step_us": cpu / max(1, round(duration / step)) * 1e6,
+            "loadavg_1min": [load0, os.getloadavg()[0]],
             "latency_wall_ms": lat["wall_ms"], "latency_sim_ms": lat["sim_ms"],
             "solve_ms": rep["controller"]["solve_ms"],
             "wakeup_error_ms": rt["lateness_ms"], "overrun_ratio": rt["overrun_ratio"],
