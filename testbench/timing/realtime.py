@@ -19,8 +19,8 @@ from testbench.timing.split import wait_until
 from testbench.timing.waker import Waker
 
 TIMER_SLACK_NS = 1  # the loop thread's timed waits: no coalescing slack (default 50 us)
-FLUSH_PERIOD_S = 0.05  # the log's chunks: small enough to compress between two 1 ms steps
-FLUSH_SLACK_S = 0.0004  # ... when this much time is left before the next step
+FLUSH_STEPS = 50  # the log's chunks: at most this many steps (0.05 s at 1 kHz), so one
+FLUSH_SLACK_S = 0.0004  # compresses between two steps, when this much time is left
 
 
 def run_realtime(loop: Any) -> None:
@@ -38,8 +38,8 @@ def run_realtime(loop: Any) -> None:
     writer = getattr(loop.rec, "w", None)  # a stand-in recorder may have none
     if not hasattr(writer, "caller_flushes"):
         writer = None
-    if writer is not None:
-        writer.caller_flushes(FLUSH_PERIOD_S)
+    if writer is not None:  # the writer's own period unless steps are short (1 kHz)
+        writer.caller_flushes(min(writer.flush_period_s, FLUSH_STEPS * tick))
     try:
         loop.link.start_forwarder(s.realtime_factor)
         _steps(loop, start, tick, Waker(), writer)
