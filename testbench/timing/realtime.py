@@ -14,8 +14,13 @@ import time
 from typing import Any
 
 from testbench.timing.host import LoopHost
-from testbench.timing.priority import Priority
+from testbench.timing.priority import Priority, timer_slack
 from testbench.timing.split import wait_until
+from testbench.timing.waker import Waker
+
+TIMER_SLACK_NS = 1  # the loop thread's timed waits: no coalescing slack (default 50 us)
+FLUSH_STEPS = 50  # the log's chunks: at most this many steps (0.05 s at 1 kHz), so one
+FLUSH_SLACK_S = 0.0004  # compresses between two steps, when this much time is left
 
 
 def run_realtime(loop: Any) -> None:
@@ -29,18 +34,29 @@ def run_realtime(loop: Any) -> None:
     prio.enter()  # before the forwarder starts: its thread inherits the policy
     if prio.failed:
         loop.rec.event(0.0, "realtime_priority", prio.failed)
+    slack = timer_slack(TIMER_SLACK_NS)  # this thread, and the forwarder started after it
+    writer = getattr(loop.rec, "w", None)  # a stand-in recorder may have none
+    if not hasattr(writer, "caller_flushes"):
+        writer = None
+    if writer is not None:  # the writer's own period unless steps are short (1 kHz)
+        writer.caller_flushes(min(writer.flush_period_s, FLUSH_STEPS * tick))
     try:
         loop.link.start_forwarder(s.realtime_factor)
-        _steps(loop, start, tick)
+        _steps(loop, start, tick, Waker(), writer)
     finally:
+        if writer is not None:
+            writer.caller_flushes(None)
+        if slack is not None:
+            timer_slack(slack)
         prio.leave()
 
 
-def _steps(loop: Any, start: float, tick: float) -> None:
+def _steps(loop: Any, start: float, tick: float, waker: Waker, writer: Any) -> None:
+    host = LoopHost(loop)
     for k in range(loop.n_steps):
         deadline = start + k * tick
         t = loop.t(k)
-        begin = _wake(loop, k, deadline, start)
+        begin = _wake(loop, k, deadline, start, waker, host)
         loop.link.check()
         loop._controller_faults(t)
         loop._parameters(t)
@@ -62,22 +78,25 @@ def _steps(loop: Any, start: float, tick: float) -> None:
         loop.rec.step(k, t, (end - begin) * 1e3, overrun, (begin - deadline) * 1e3)
         if k % loop.every == 0 and not loop._killed:
             loop._answering()
+        if (writer is not None and writer.flush_due()
+                and deadline + tick - time.monotonic() > FLUSH_SLACK_S):
+            writer.flush()  # between steps, not inside one (RunLogWriter.caller_flushes)
     if loop._split is not None and loop.n_steps:
-        _wake(loop, loop.n_steps, start + loop.n_steps * tick, start)
+        _wake(loop, loop.n_steps, start + loop.n_steps * tick, start, waker, host)
 
 
-def _wake(loop: Any, k: int, deadline: float, start: float) -> float:
+def _wake(loop: Any, k: int, deadline: float, start: float, waker: Waker,
+          host: LoopHost) -> float:
     """Wait for step k's wall time; returns the wake-up. Cutting steps, the wait reads the
     link and applies each command as it arrives, then ends step k - 1 on its boundary."""
     split = loop._split
     if split is None or k == 0:
-        wait_until(deadline)
+        wait_until(deadline, waker)
         return time.monotonic()
     factor = loop.s.realtime_factor
     t = loop.t(k)
-    host = LoopHost(loop)
     split.realtime_wait(host, deadline, t, loop.link.clock,
-                        lambda x: start + x / factor, host.intake)
+                        lambda x: start + x / factor, host.intake, waker)
     begin = time.monotonic()
     split.finish(t)
     loop._end_step(k - 1)
