@@ -13,6 +13,7 @@ import math
 from pymavlink.dialects.v20 import common as mav
 
 from hil.link import Frame
+from hil.transports.mavlink import fast_codec
 
 PLANT_SYSTEM, PLANT_COMPONENT = 1, 1
 CONTROLLER_COMPONENT = mav.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -61,13 +62,16 @@ class MavlinkCodec:
         return self._rx.total_receive_errors
 
     def encode(self, msg) -> Frame:
-        """Pack with this sender's sequence number, then advance it (pack alone does not)."""
+        """Pack with this sender's sequence number, then advance it (pack alone does not).
+        The loop's own messages go through `fast_codec` (the same bytes), others pymavlink."""
+        m = self._mav
         if self._signed:
             from hil.transports.mavlink.signing import stamp
 
-            stamp(self._mav)
-        frame = Frame(msg.pack(self._mav))
-        self._mav.seq = (self._mav.seq + 1) % 256
+            stamp(m)
+        data = fast_codec.pack(msg, m)
+        frame = Frame(msg.pack(m) if data is None else data)
+        m.seq = (m.seq + 1) % 256
         return frame
 
     def decode(self, frame: Frame) -> list:
@@ -75,6 +79,9 @@ class MavlinkCodec:
         from a damaged packet are counted as an error and dropped, never carried into the
         next datagram."""
         m = self._rx
+        one = fast_codec.parse(frame.data, m)  # one intact frame of the loop's messages
+        if one is not None:
+            return [one]
         msgs, raised, leftover = parse_datagram(m, frame.data)
         m.total_receive_errors += raised + leftover
         good = [x for x in msgs if not isinstance(x, mav.MAVLink_unknown)
