@@ -2,8 +2,10 @@
 
 Frames go through an `ImpairedLink`. What the plant sends is described (message type, seq,
 fields) when it is encoded; what the controller sends is described when it arrives (`peek`),
-before any impairment touches it, and decoded again as received when it is delivered, so a
-corrupted copy fails the receiver's CRC exactly as it would on a wire.
+before any impairment touches it. When it is delivered, a copy whose bytes are still the ones
+peeked takes the messages decoded then (decoding the same bytes again can only give the same
+messages); any other copy (corrupted, or a second copy of a duplicated frame) is decoded as
+received, so a corrupted copy fails the receiver's CRC exactly as it would on a wire.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from hil.transports.mavlink.messages.section import MessageMap
 from hil.transports.mavlink.peers import Identity, PlantPeers
 
 _DEFAULT_ROLES = PlantMessages(MessageMap(), {})
+_PEEKED_MAX = 256  # frames peeked and not yet delivered (more only when copies are dropped)
 
 
 def describe(msg, roles: PlantMessages | None = None) -> dict:
@@ -51,6 +54,7 @@ class MavlinkPlantPort:
         me = plant or Identity(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
         self.codec = mc.MavlinkCodec(me.system, me.component, signing_key)
         self._peek = mc.MavlinkCodec(me.system, me.component)
+        self._peeked: dict[bytes, list] = {}  # frame bytes -> its messages, until delivered
         mm = binding.transport_binding
         self.messages = PlantMessages(mm if isinstance(mm, MessageMap) else MessageMap(),
                                       binding.actuators)
@@ -100,7 +104,11 @@ class MavlinkPlantPort:
     def peek(self, frame: Frame) -> dict:
         """Describe a frame as the controller sent it (the sender's view, for the log)."""
         msgs = self._peek.decode(frame)
-        if not msgs:
+        if msgs:
+            if len(self._peeked) >= _PEEKED_MAX:  # dropped copies are never delivered
+                self._peeked.clear()
+            self._peeked[frame.data] = msgs
+        else:
             return {"msg_type": "UNKNOWN", "msg_id": -1, "seq": -1, "fields": {}}
         meta = describe(msgs[0], self.messages)
         if meta["msg_type"] == "HEARTBEAT":
@@ -123,7 +131,7 @@ class MavlinkPlantPort:
         for copy in self.link.due_to_plant(now):
             count += 1
             copy.meta["deliver_wall"] = time.monotonic()
-            msgs = self.codec.decode(copy.frame)
+            msgs = self._peeked.pop(copy.frame.data, None) or self.codec.decode(copy.frame)
             copy.meta["rx_ok"] = bool(msgs)
             self.link.observer("to_plant", copy)
             for msg in msgs:
