@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from fastcrc.crc16 import mcrf4xx
@@ -53,37 +54,37 @@ class _Spec:
         self.size = self.unpacker.size
         self.extra = bytes((cls.crc_extra,))
         types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
-        # wire order: (attribute, array length or 0); char arrays go as their raw bytes
-        self.wire = [(f"_{name}_raw" if types[name] == "char" and n else name,
-                      0 if types[name] == "char" else n)
-                     for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)]
-        # constructor order: (first slot in the unpacked tuple, its length) per field
+        # wire order, as pymavlink's generated `pack` reads them: arrays element by element
+        # (a short list raises as there), char arrays as their raw bytes
+        wire = []
+        for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+            if types[name] == "char":
+                wire.append(f"m._{name}_raw" if n else f"m.{name}")
+            else:
+                wire += [f"m.{name}[{i}]" for i in range(n)] if n else [f"m.{name}"]
+        self.values: Callable[[Any], tuple] = _compiled(f"lambda m: ({', '.join(wire)},)")
+        # constructor order: each field's slot(s) in the unpacked tuple, as pymavlink's decode
         lengths = cls.lengths
-        self.arrays = sum(lengths) != len(lengths)
-        self.orders = list(cls.orders)
-        self.slots = [(sum(lengths[:o]), lengths[o]) for o in cls.orders]
+        slots = []
+        for o in cls.orders:
+            tip, n = sum(lengths[:o]), lengths[o]
+            slots.append(f"t[{tip}]" if n == 1 else f"list(t[{tip}:{tip + n}])")
+        self._fields: Callable[[tuple], list] = _compiled(f"lambda t: [{', '.join(slots)}]")
         self.has_text = any(t == "char" for t in cls.fieldtypes)
 
-    def values(self, msg: Any) -> list:
-        out: list = []
-        for attr, n in self.wire:
-            v = getattr(msg, attr)
-            if n:
-                out.extend(v[i] for i in range(n))  # as pymavlink indexes: short lists raise
-            else:
-                out.append(v)
-        return out
-
     def fields(self, t: tuple) -> list:
-        """Constructor arguments from the unpacked payload, exactly as pymavlink's decode."""
-        if not self.arrays:
-            out = [t[o] for o in self.orders]
-        else:
-            out = [t[tip] if n == 1 or isinstance(t[tip], bytes) else list(t[tip:tip + n])
-                   for tip, n in self.slots]
+        """Constructor arguments from the unpacked payload, strings cut at their first NUL
+        padding as pymavlink cuts them."""
+        out = self._fields(t)
         if self.has_text:
             out = [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in out]
         return out
+
+
+def _compiled(source: str) -> Callable:
+    """A lambda from the dialect's own field names (identifiers only: no user text)."""
+    fn: Callable = eval(compile(source, "<fast_codec>", "eval"), {"__builtins__": {"list": list}})
+    return fn
 
 
 _BY_CLASS: dict[type, _Spec] = {cls: _Spec(cls) for cls in FAST_TYPES}
