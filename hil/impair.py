@@ -193,9 +193,12 @@ class DelayLine:
         self._n += 1
 
     def due(self, now: float) -> list[Copy]:
+        heap = self._heap
+        if not heap or heap[0][0] > now + 1e-12:  # most lockstep steps: nothing due
+            return []
         out = []
-        while self._heap and self._heap[0][0] <= now + 1e-12:
-            out.append(heapq.heappop(self._heap)[2])
+        while heap and heap[0][0] <= now + 1e-12:
+            out.append(heapq.heappop(heap)[2])
         return out
 
     def pop_due(self, now: float) -> Copy | None:

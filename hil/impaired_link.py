@@ -177,6 +177,8 @@ class ImpairedLink:
         """Copies due by `now`; the caller decodes, logs and applies them (in realtime at
         `now`, the plant step that takes them)."""
         due = self._lines["to_plant"].due(now)
+        if not due:
+            return due
         if self.realtime:
             for c in due:
                 c.deliver_t = max(c.due_t, now)

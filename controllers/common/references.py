@@ -39,6 +39,7 @@ class TrajectoryReference:
         self._i_lo = 0
         self._i_hi = -1
         self._table = np.zeros(0)
+        self._grid = np.zeros(0)  # the table's own indices (np.interp's xp), kept with it
 
     # --- to be provided by subclasses ---------------------------------------------------
     def position(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -50,6 +51,11 @@ class TrajectoryReference:
         raise NotImplementedError
 
     # --- heading --------------------------------------------------------------------------
+    def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(x_d, y_d, x_d', y_d') at times t: `at` needs both; a subclass whose position and
+        velocity share terms may compute them once (the same numbers)."""
+        return (*self.position(t), *self.velocity(t))
+
     def _principal_heading(self, t: np.ndarray) -> np.ndarray:
         dx, dy = self.velocity(t)
         return np.arctan2(dy, dx)
@@ -77,16 +83,20 @@ class TrajectoryReference:
         p0 = self._principal_heading(np.zeros(1))[0]
         unwrapped -= TWO_PI * round((unwrapped[i0] - p0) / TWO_PI)
         self._i_lo, self._i_hi, self._table = i_lo, i_hi, unwrapped
+        self._grid = np.arange(unwrapped.size)
 
     def heading(self, t: np.ndarray) -> np.ndarray:
         """Continuous psi_d(t) by the module's unwrap rule (anchored at the t = 0 value)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if t.size == 0:
             return np.zeros(0)
+        return self._on_branch(t, self._principal_heading(t))
+
+    def _on_branch(self, t: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        """The principal headings `psi` at times t moved to the table's branch."""
         self._ensure_table(float(t.min()), float(t.max()))
         grid_t = (t / self._dt) - self._i_lo
-        approx = np.interp(grid_t, np.arange(self._table.size), self._table)
-        psi = self._principal_heading(t)
+        approx = np.interp(grid_t, self._grid, self._table)
         return psi + TWO_PI * np.round((approx - psi) / TWO_PI)
 
     def heading_near(self, t: float, psi_prev: float) -> float:
@@ -97,8 +107,13 @@ class TrajectoryReference:
     def at(self, t: np.ndarray) -> np.ndarray:
         """Reference rows ``[x_d, y_d, psi_d]`` for each time, shape (len(t), 3)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        xd, yd = self.position(t)
-        return np.column_stack((xd, yd, self.heading(t)))
+        rows = np.empty((t.size, 3))
+        if t.size == 0:
+            return rows
+        xd, yd, dx, dy = self.position_velocity(t)
+        rows[:, 0], rows[:, 1] = xd, yd
+        rows[:, 2] = self._on_branch(t, np.arctan2(dy, dx))
+        return rows
 
 
 class Lemniscate(TrajectoryReference):
@@ -127,11 +142,20 @@ class Lemniscate(TrajectoryReference):
 
     def velocity(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s, c = np.sin(self.w * t), np.cos(self.w * t)
-        d = 1.0 + c * c
+        return self._velocity(s, c, 1.0 + c * c)
+
+    def _velocity(self, s: np.ndarray, c: np.ndarray,
+                  d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = self.A * self.w / (d * d)
         dx = k * c * (3.0 - c * c)
         dy = k * ((c * c - s * s) * d + 2.0 * s * s * c * c)
         return dx, dy
+
+    def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """One sin and cos of w t for both (the same expressions as position, velocity)."""
+        s, c = np.sin(self.w * t), np.cos(self.w * t)
+        d = 1.0 + c * c
+        return (self.A * s / d, self.A * s * c / d, *self._velocity(s, c, d))
 
 
 class Sinusoid(TrajectoryReference):

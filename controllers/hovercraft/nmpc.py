@@ -39,6 +39,7 @@ from controllers.common.references import TrajectoryReference
 from controllers.common.shooting import qp_iteration, split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
+from controllers.hovercraft.warm_start import WarmStart
 
 TWO_PI = 2.0 * math.pi
 NZ = NX + NU  # augmented state [x; u_prev]
@@ -291,22 +292,13 @@ class HovercraftNMPC:
 
     def _initial_guess(self, z0: np.ndarray, shift: int = 1) -> np.ndarray:
         """Shift the previous solution ``shift`` intervals (more than one after an event
-        that held the input for several samples); cold start = hold state and input."""
-        n = self.settings.Np
-        w = np.empty(self._nw)
-        if self._w is None:
-            w[self._iz] = z0
-            w[self._idu] = 0.0
-        else:
-            old = self._w
-            s = min(max(shift, 1), n)
-            w[self._iz[: n + 1 - s]] = old[self._iz[s:]]
-            w[self._idu[: n - s]] = old[self._idu[s:]]
-            w[self._idu[n - s:]] = 0.0
-            for k in range(n + 1 - s, n + 1):
-                w[self._iz[k]] = np.asarray(self._G(w[self._iz[k - 1]], 0.0)).ravel()
-        w[self._iz[0]] = z0
-        return w
+        that held the input for several samples); cold start = hold state and input. The
+        warm start object is made on first use (`warm_start.py`: the same numbers, without
+        a per-stage numpy-to-casadi round trip)."""
+        warm = self.__dict__.get("_warm")
+        if warm is None:
+            warm = self._warm = WarmStart(self._G, self._iz, self._idu, self._nw)
+        return warm.guess(self._w, z0, shift)
 
     def _yref(self, t: float, psi: float) -> np.ndarray:
         """Reference at t + h .. t + Np h, heading moved to the branch of the craft's psi."""
@@ -332,7 +324,9 @@ class HovercraftNMPC:
         self._psi_prev = float(x[2])
         if u_prev is not None:
             self._u_prev = np.asarray(u_prev, dtype=float).copy()
-        u_last = np.clip(self._u_prev, -self._u_max, self._u_max)
+        # clips as maximum then minimum: np.clip's numbers at a third of its call overhead
+        u_max, du_max = self._u_max, self._du_max
+        u_last = np.minimum(np.maximum(self._u_prev, -u_max), u_max)
         z0 = np.concatenate((x, u_last))
         yref = self._yref(t, float(x[2]))
         w0 = self._initial_guess(z0, shift)
@@ -355,8 +349,8 @@ class HovercraftNMPC:
         solve_cpu_ms = 1e3 * (time.thread_time() - c0)  # the same, without preemption
 
         self._w = w
-        du0 = np.clip(w[self._idu[0]], -self._du_max, self._du_max)
-        u = np.clip(u_last + du0, -self._u_max, self._u_max)
+        du0 = np.minimum(np.maximum(w[self._idu[0]], -du_max), du_max)
+        u = np.minimum(np.maximum(u_last + du0, -u_max), u_max)
         self._u_prev = u.copy()
         # the cost is exactly 1/2 w'Hw + g'w + sum |y_ref|_W^2 (linear least squares)
         cost = float(

@@ -16,6 +16,7 @@ import os
 import socket
 import struct
 import sys
+import weakref
 from collections.abc import Sequence
 from typing import Any
 
@@ -89,6 +90,51 @@ def send_burst(link: Link, frames: Sequence[Frame]) -> None:
         link.send(frame)
 
 
+class _Batch:
+    """The C structures of one link's bursts, built once: per burst only the frames' bytes
+    are copied in (each frame in its own slot of one buffer) and their lengths set. Building
+    the ctypes objects anew cost more CPU than the frames' encoding."""
+
+    CAPACITY = 16
+    SLOT = 280  # the longest MAVLink 2 frame (header, 255 bytes, CRC, signature)
+
+    def __init__(self) -> None:
+        n, slot = self.CAPACITY, self.SLOT
+        self.buf = ctypes.create_string_buffer(n * slot)
+        base = ctypes.addressof(self.buf)
+        self.iovs = (_Iovec * n)(*[_Iovec(base + i * slot, 0) for i in range(n)])
+        self.msgs = (_Mmsghdr * n)()
+        self.name: ctypes.Array | None = None
+        for i in range(n):
+            hdr = self.msgs[i].msg_hdr
+            hdr.msg_iov = ctypes.pointer(self.iovs[i])
+            hdr.msg_iovlen = 1
+
+    def aim(self, name: ctypes.Array) -> None:
+        """Address every message to `name` (once per peer, not per burst)."""
+        if name is not self.name:
+            self.name = name
+            for i in range(self.CAPACITY):
+                hdr = self.msgs[i].msg_hdr
+                hdr.msg_name = ctypes.cast(name, ctypes.c_void_p)
+                hdr.msg_namelen = len(name)
+
+    def fill(self, frames: Sequence[Frame]) -> int:
+        """Copy up to CAPACITY frames in; how many (0: one is too long for a slot)."""
+        base, slot = ctypes.addressof(self.buf), self.SLOT
+        n = min(len(frames), self.CAPACITY)
+        for i in range(n):
+            data = frames[i].data
+            if len(data) > slot:
+                return 0
+            ctypes.memmove(base + i * slot, data, len(data))
+            self.iovs[i].iov_len = len(data)
+        return n
+
+
+_BATCHES: weakref.WeakKeyDictionary[UdpLink, _Batch] = weakref.WeakKeyDictionary()
+
+
 def _sendmmsg(link: UdpLink, frames: Sequence[Frame]) -> int:
     """How many of `frames` one ``sendmmsg`` sent (0: send them the ordinary way)."""
     sock = link._sock
@@ -98,18 +144,14 @@ def _sendmmsg(link: UdpLink, frames: Sequence[Frame]) -> int:
     name = _sockaddr(sock.family, peer)
     if name is None:
         return 0
-    n = len(frames)
-    bufs = [ctypes.create_string_buffer(f.data, len(f.data)) for f in frames]
-    iovs = (_Iovec * n)(*[_Iovec(ctypes.cast(b, ctypes.c_void_p), len(f.data))
-                         for b, f in zip(bufs, frames, strict=True)])
-    msgs = (_Mmsghdr * n)()
-    for i in range(n):
-        hdr = msgs[i].msg_hdr
-        hdr.msg_name = ctypes.cast(name, ctypes.c_void_p)
-        hdr.msg_namelen = len(name)
-        hdr.msg_iov = ctypes.pointer(iovs[i])
-        hdr.msg_iovlen = 1
-    sent = _SENDMMSG(sock.fileno(), msgs, n, 0)
+    batch = _BATCHES.get(link)
+    if batch is None:
+        batch = _BATCHES[link] = _Batch()
+    batch.aim(name)
+    n = batch.fill(frames)
+    if n == 0:
+        return 0
+    sent = _SENDMMSG(sock.fileno(), batch.msgs, n, 0)
     if sent < 0:  # as UdpLink.send says it
         raise LinkError(f"UDP send to {peer} failed: {os.strerror(ctypes.get_errno())}")
     link.frames_out += sent
