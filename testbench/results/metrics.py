@@ -4,7 +4,7 @@ recomputed from log.mcap alone."""
 from __future__ import annotations
 
 import math
-from collections.abc import Collection
+from collections.abc import Collection, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +14,8 @@ from testbench.log import schemas as ls
 from testbench.log.reader import read_log
 from testbench.results.tracking import TELEMETRY, build_series, telemetry_names, tracking_metrics
 
-__all__ = ["TELEMETRY", "compute_metrics", "event_series"]
+__all__ = ["METRIC_TOPICS", "TELEMETRY", "compute_metrics", "event_series", "metrics_from",
+           "wanted_topic"]
 
 # Telemetry the control block reads (the contract, docs/hovercraft_etmpc.md): per sample
 # `event` (0/1), `horizon`, `step_ms` (the controller's whole step); `solve_ms` only when it
@@ -28,6 +29,17 @@ def _pcts(values: list[float]) -> dict[str, float | None]:
     a = np.asarray(values, dtype=float)
     return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
             "max": float(a.max())}
+
+
+# the topics `_Collected.add` reads (and every link topic): the rest of a log (Foxglove
+# views, applied inputs) is not needed for the metrics
+METRIC_TOPICS = frozenset((ls.TOPIC_PLANT_STATE, ls.TOPIC_PLANT_INPUTS,
+                           ls.TOPIC_CONTROLLER_TELEMETRY, ls.TOPIC_STEP_TIMING, ls.TOPIC_EVENTS))
+
+
+def wanted_topic(topic: str) -> bool:
+    """Whether the metrics read this topic."""
+    return topic in METRIC_TOPICS or topic.startswith(ls.LINK_TOPIC_PREFIX)
 
 
 class _Collected:
@@ -89,8 +101,18 @@ def compute_metrics(log_path: Path, reference, period: float, clock: str,
     """Tracking against `reference` (an object with .at(t) -> [x, y, psi], or TELEMETRY)
     and the scenario's `[reference.signals]` (`tracking`), control effort, timing;
     `actuator_limits` tells when an input counts as saturated."""
+    return metrics_from(read_log(log_path), reference, period, clock, actuator_limits,
+                        realtime_factor, tracking)
+
+
+def metrics_from(messages: Iterable[Any], reference, period: float, clock: str,
+                 actuator_limits: dict[str, tuple[float, float]],
+                 realtime_factor: float = 1.0, tracking: Any = None) -> dict:
+    """`compute_metrics` over messages already decoded (objects with `topic` and `data`, in
+    the log's order): the log read back, or what the run handed over as it wrote them
+    (testbench.results.handover), so both give the same numbers."""
     c = _Collected(telemetry_names(tracking))
-    for m in read_log(log_path):
+    for m in messages:
         c.add(m)
     return {"tracking": _tracking(c, reference, tracking), "control": _control(c, actuator_limits),
             "timing": _timing(c, period, clock, realtime_factor),

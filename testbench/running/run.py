@@ -10,7 +10,7 @@ import json
 import platform
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +24,8 @@ from hil.plant_port import PlantPort
 from testbench.foxglove.hook import open_views
 from testbench.log import schemas as ls
 from testbench.log.writer import RunLogWriter
-from testbench.results.metrics import TELEMETRY, compute_metrics
+from testbench.results.handover import Handed, MessageTap
+from testbench.results.metrics import TELEMETRY, compute_metrics, metrics_from
 from testbench.results.verdict import judge
 from testbench.running.controller_faults import schedule
 from testbench.running.controller_process import ControllerProcess, expand_command
@@ -138,6 +139,7 @@ class _State:
     controller: ControllerProcess | None = None
     output_error: OSError | None = None
     views: Any = None  # the Foxglove topics (and --live server) of the run
+    tap: MessageTap | None = None  # the metrics' messages, kept as they are written
     # the loop ended as planned: the controller, told POWEROFF, exits by itself while the
     # metrics are computed, and is reaped after them (`_finish`)
     reap_late: bool = False
@@ -153,7 +155,7 @@ def _run(p: _Parts, signals: StopSignals | None) -> RunOutcome:
         if not is_output_error(exc):
             raise
         raise OutputError(describe(p.out_dir, exc)) from None
-    st = _State()
+    st = _State(tap=MessageTap(writer))
     _mark(p, RUNNING)
     try:
         if signals is not None:
@@ -202,6 +204,8 @@ def _close_log(writer: RunLogWriter, st: _State, p: _Parts) -> None:
         writer.close()
         _mark(p, LOG_CLOSED)
     except OSError as exc:
+        if st.tap is not None:
+            st.tap.drop()
         if not is_output_error(exc):
             raise
         st.output_error = st.output_error or exc
@@ -283,8 +287,9 @@ def _finish(p: _Parts, log_path: Path, st: _State) -> RunOutcome:
             else:
                 stats.aborted += said
     args = (p.scenario, p.binding, log_path, p.reference, stats)
-    try:
-        result = build_result(*args, error, st.pid)
+    try:  # the metrics from the messages handed over, not from reading the log back
+        result = build_result(*args, error, st.pid,
+                              messages=st.tap.messages() if st.tap is not None else None)
     except Exception as exc:  # metrics must not lose the run either
         _save_traceback(p.out_dir)
         result = build_result(*args, error or f"internal error computing metrics: {exc!r}",
@@ -378,15 +383,20 @@ def _loop_settings(s: Scenario) -> LoopSettings:
 
 
 def build_result(scenario, binding, log_path, reference, stats: LoopStats, error: str,
-                 pid, with_metrics: bool = True) -> dict:
-    """result.json's content (metrics read back from the log, the verdict); also what a
-    supervisor writes for a worker that died (testbench.running.crash)."""
+                 pid, with_metrics: bool = True,
+                 messages: Iterable[Handed] | None = None) -> dict:
+    """result.json's content (the metrics, the verdict); also what a supervisor writes for a
+    worker that died (testbench.running.crash). The metrics come from `messages` (the log's
+    messages as the run wrote them: testbench.results.handover) or, without them, from the
+    log read back; the two are the same numbers."""
     limits = {s.name: s.limits for s in binding.actuators.values()}
     metrics = {}
-    if with_metrics and log_path.exists():
-        metrics = compute_metrics(log_path, reference, scenario.controller.period,
-                                  scenario.clock, limits, scenario.realtime_factor,
-                                  getattr(scenario, "tracking", None))
+    given = (scenario.controller.period, scenario.clock, limits, scenario.realtime_factor,
+             getattr(scenario, "tracking", None))
+    if with_metrics and messages is not None:
+        metrics = metrics_from(messages, reference, *given)
+    elif with_metrics and log_path.exists():
+        metrics = compute_metrics(log_path, reference, *given)
     verdict, reasons = judge(scenario, metrics, stats, error)
     rtf = stats.sim_s / stats.wall_s if stats.wall_s > 0 else 0.0
     return {

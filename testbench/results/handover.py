@@ -1,0 +1,102 @@
+"""The messages the metrics read, handed over by the run as its log writer stores them, so
+result.json's metrics need not read log.mcap back (the read-back was most of the metrics'
+cost: about 0.2 s of CPU after a Case 1 run, on the way to the exit).
+
+Why this gives the log's metrics and no others: what is kept is each message's bytes as the
+writer puts them into the chunk (the very bytes log.mcap holds), in write order, decoded as
+`testbench.log.reader.read_log` decodes them (orjson, the stdlib for what orjson refuses).
+The tap sits on the writer's fast chunk path (`testbench.log.fast_chunk`); a writer without
+it (`fast=False`), a run whose kept bytes outgrow `MAX_BYTES` (a long realtime run), or a
+log that was not closed cleanly reads the log back as before (`messages()` is None).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from typing import Any, NamedTuple
+
+from testbench.results.metrics import wanted_topic
+
+try:
+    from orjson import loads as _loads
+except ImportError:  # pragma: no cover - orjson is a dependency; the reader falls back too
+    _loads = json.loads
+
+MAX_BYTES = 64 << 20  # kept message bytes beyond which the metrics read the log back
+
+
+class Handed(NamedTuple):
+    """What the metrics read of a log message (`testbench.log.reader.LogMessage` has more)."""
+
+    topic: str
+    data: Any
+
+
+class MessageTap:
+    """Keeps the bytes of the messages `testbench.results.metrics` reads, as they are written.
+
+    Install it on a new `RunLogWriter`, before any channel is registered."""
+
+    def __init__(self, writer: Any, max_bytes: int = MAX_BYTES) -> None:
+        self._topics: dict[int, str] = {}
+        self._kept: list[tuple[str, bytes]] = []
+        self._bytes = 0
+        self._max = max_bytes
+        self.active = False
+        fast = getattr(writer, "_fast", None)
+        if fast is None or not hasattr(fast, "add_record"):
+            return  # the library's write path: nothing to tap, the log is read back
+        self._wrap_channel(writer)
+        self._wrap_add(fast)
+        self.active = True
+
+    def _wrap_channel(self, writer: Any) -> None:
+        channel, topics = writer.channel, self._topics
+
+        def tapped_channel(topic: str, schema_name: str, schema: dict[str, Any],
+                           metadata: dict[str, str] | None = None) -> int:
+            cid: int = channel(topic, schema_name, schema, metadata)
+            if wanted_topic(topic):
+                topics[cid] = topic
+            return cid
+
+        writer.channel = tapped_channel
+
+    def _wrap_add(self, fast: Any) -> None:
+        add, topics, keep = fast.add_record, self._topics, self._kept.append
+
+        def tapped_add(channel_id: int, sequence: int, log_time: int, publish_time: int,
+                       data: bytes) -> None:
+            add(channel_id, sequence, log_time, publish_time, data)
+            topic = topics.get(channel_id)
+            if topic is not None and self.active:
+                keep((topic, data))
+                self._bytes += len(data)
+                if self._bytes > self._max:
+                    self.drop()
+
+        fast.add_record = tapped_add
+
+    def drop(self) -> None:
+        """Stop keeping (and free what was kept): the metrics will read the log back."""
+        self.active = False
+        self._kept.clear()
+
+    def messages(self) -> Iterator[Handed] | None:
+        """The kept messages decoded, in write order; None when the tap gave up (or never
+        started), so the caller reads the log back."""
+        if not self.active:
+            return None
+        return self._decoded()
+
+    def _decoded(self) -> Iterator[Handed]:
+        for topic, raw in self._kept:
+            try:
+                data = _loads(raw)
+            except ValueError:
+                try:  # as the reader does: what only the stdlib reads
+                    data = json.loads(raw)
+                except ValueError:
+                    continue  # the reader skips it too
+            yield Handed(topic, data)

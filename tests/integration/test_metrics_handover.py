@@ -1,0 +1,58 @@
+"""result.json's metrics come from the messages the run handed over as it wrote them
+(testbench.results.handover), not from reading log.mcap back; they must be the log's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from testbench.log.writer import RunLogWriter
+from testbench.results.handover import MessageTap
+from testbench.results.metrics import compute_metrics
+from testbench.running.run import load_reference, run_scenario
+from testbench.scenario.schema import load_scenario
+
+IMPAIRED = """
+[link.impair.to_plant]
+loss = 0.2
+duplicate = 0.1
+[link.impair.to_controller]
+loss = 0.1
+"""
+
+
+def _read_back(scenario, log: Path) -> dict:
+    limits = {s.name: s.limits for s in scenario.binding.actuators.values()}
+    return compute_metrics(log, load_reference(scenario), scenario.controller.period,
+                           scenario.clock, limits, scenario.realtime_factor,
+                           getattr(scenario, "tracking", None))
+
+
+def test_handed_over_metrics_equal_the_logs(make_scenario, tmp_path):
+    path = make_scenario(**{"duration = 60.0": "duration = 3.0",
+                            "seed = 1": "seed = 7"})
+    path.write_text(path.read_text() + IMPAIRED)
+    scenario = load_scenario(path)
+    r = run_scenario(scenario, tmp_path / "run", say=lambda *_: None).result
+    frames = r["metrics"]["timing"]["frames"]
+    assert frames["dropped"] > 0 and frames["to_plant"]["duplicated"] > 0  # fates exercised
+    assert r["metrics"]["tracking"]["rmse_pos_m"] is not None
+    assert r["metrics"] == _read_back(scenario, Path(r["log"]))
+
+
+def test_a_tap_that_gives_up_reads_the_log_back(tmp_path):
+    writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False)
+    tap = MessageTap(writer, max_bytes=100)
+    assert tap.active
+    cid = writer.channel("/events", "e", {"type": "object"})
+    writer.write(cid, 0.0, {"kind": "a"})
+    assert [m.data["kind"] for m in tap.messages() or []] == ["a"]
+    writer.write(cid, 0.1, {"kind": "b" * 200})  # past max_bytes: kept no more
+    writer.close()
+    assert tap.messages() is None
+
+
+def test_library_write_path_is_not_tapped(tmp_path):
+    writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False, fast=False)
+    tap = MessageTap(writer)
+    writer.close()
+    assert not tap.active and tap.messages() is None
