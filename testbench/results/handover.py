@@ -13,11 +13,12 @@ log that was not closed cleanly reads the log back as before (`messages()` is No
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
 
 from testbench.results.metrics import wanted_topic
 
+_loads: Callable[[bytes], Any]
 try:
     from orjson import loads as _loads
 except ImportError:  # pragma: no cover - orjson is a dependency; the reader falls back too
