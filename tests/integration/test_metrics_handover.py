@@ -56,3 +56,14 @@ def test_library_write_path_is_not_tapped(tmp_path):
     tap = MessageTap(writer)
     writer.close()
     assert not tap.active and tap.messages() is None
+
+
+def test_a_message_orjson_refuses_is_decoded_as_the_reader_does(tmp_path):
+    writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False)
+    tap = MessageTap(writer)
+    cid = writer.channel("/events", "e", {"type": "object"})
+    writer.write(cid, 0.0, {"kind": "a"})
+    writer.write(cid, 0.1, {"kind": "big", "n": 1 << 70})  # orjson writes it; the stdlib reads it
+    writer.close()
+    kinds = [(m.data["kind"], m.data.get("n")) for m in tap.messages() or []]
+    assert kinds == [("a", None), ("big", 1 << 70)]
