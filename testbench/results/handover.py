@@ -1,13 +1,13 @@
 """The messages the metrics read, handed over by the run as its log writer stores them, so
-result.json's metrics need not read log.mcap back (the read-back was most of the metrics'
-cost: about 0.2 s of CPU after a Case 1 run, on the way to the exit).
+result.json's metrics need not read log.mcap back (after a Case 1 run: about 0.12 s of CPU
+instead of 0.2, on the way to the exit; the tap costs the loop about 0.5 us per message).
 
 Why this gives the log's metrics and no others: what is kept is each message's bytes as the
 writer puts them into the chunk (the very bytes log.mcap holds), in write order, decoded as
 `testbench.log.reader.read_log` decodes them (orjson, the stdlib for what orjson refuses).
 The tap sits on the writer's fast chunk path (`testbench.log.fast_chunk`); a writer without
-it (`fast=False`), a run whose kept bytes outgrow `MAX_BYTES` (a long realtime run), or a
-log that was not closed cleanly reads the log back as before (`messages()` is None).
+it (`fast=False`), a run whose kept messages outnumber `MAX_MESSAGES` (a long realtime run)
+or a log that was not closed cleanly reads the log back as before (`messages()` is None).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ try:
 except ImportError:  # pragma: no cover - orjson is a dependency; the reader falls back too
     _loads = json.loads
 
-MAX_BYTES = 64 << 20  # kept message bytes beyond which the metrics read the log back
+MAX_MESSAGES = 400_000  # kept messages (about 80 MB) beyond which the log is read back
 
 
 class Handed(NamedTuple):
@@ -37,13 +37,14 @@ class Handed(NamedTuple):
 class MessageTap:
     """Keeps the bytes of the messages `testbench.results.metrics` reads, as they are written.
 
-    Install it on a new `RunLogWriter`, before any channel is registered."""
+    Install it on a new `RunLogWriter`, before any channel is registered. What it adds to a
+    write is one call, one set lookup and one append (about 0.5 us, in the loop)."""
 
-    def __init__(self, writer: Any, max_bytes: int = MAX_BYTES) -> None:
+    def __init__(self, writer: Any, max_messages: int = MAX_MESSAGES) -> None:
         self._topics: dict[int, str] = {}
-        self._kept: list[tuple[str, bytes]] = []
-        self._bytes = 0
-        self._max = max_bytes
+        self._wanted: set[int] = set()  # channel ids of the topics the metrics read
+        self._kept: list[tuple[int, bytes]] = []
+        self._max = max_messages
         self.active = False
         fast = getattr(writer, "_fast", None)
         if fast is None or not hasattr(fast, "add_record"):
@@ -53,28 +54,28 @@ class MessageTap:
         self.active = True
 
     def _wrap_channel(self, writer: Any) -> None:
-        channel, topics = writer.channel, self._topics
+        channel, topics, wanted = writer.channel, self._topics, self._wanted
 
         def tapped_channel(topic: str, schema_name: str, schema: dict[str, Any],
                            metadata: dict[str, str] | None = None) -> int:
             cid: int = channel(topic, schema_name, schema, metadata)
-            if wanted_topic(topic):
+            if wanted_topic(topic) and self.active:
                 topics[cid] = topic
+                wanted.add(cid)
             return cid
 
         writer.channel = tapped_channel
 
     def _wrap_add(self, fast: Any) -> None:
-        add, topics, keep = fast.add_record, self._topics, self._kept.append
+        add, wanted, kept, cap = fast.add_record, self._wanted, self._kept, self._max
+        keep = kept.append
 
         def tapped_add(channel_id: int, sequence: int, log_time: int, publish_time: int,
                        data: bytes) -> None:
             add(channel_id, sequence, log_time, publish_time, data)
-            topic = topics.get(channel_id)
-            if topic is not None and self.active:
-                keep((topic, data))
-                self._bytes += len(data)
-                if self._bytes > self._max:
+            if channel_id in wanted:
+                keep((channel_id, data))
+                if len(kept) > cap:
                     self.drop()
 
         fast.add_record = tapped_add
@@ -82,6 +83,7 @@ class MessageTap:
     def drop(self) -> None:
         """Stop keeping (and free what was kept): the metrics will read the log back."""
         self.active = False
+        self._wanted.clear()
         self._kept.clear()
 
     def messages(self) -> Iterator[Handed] | None:
@@ -98,11 +100,12 @@ class MessageTap:
         except ValueError:  # one that orjson refuses: each on its own, as the reader does
             yield from self._one_by_one()
             return
-        for (topic, _), data in zip(kept, values, strict=True):
-            yield Handed(topic, data)
+        topics = self._topics
+        for (cid, _), data in zip(kept, values, strict=True):
+            yield Handed(topics[cid], data)
 
     def _one_by_one(self) -> Iterator[Handed]:
-        for topic, raw in self._kept:
+        for cid, raw in self._kept:
             try:
                 data = _loads(raw)
             except ValueError:
@@ -110,4 +113,4 @@ class MessageTap:
                     data = json.loads(raw)
                 except ValueError:
                     continue  # the reader skips it too
-            yield Handed(topic, data)
+            yield Handed(self._topics[cid], data)

@@ -41,12 +41,15 @@ def test_handed_over_metrics_equal_the_logs(make_scenario, tmp_path):
 
 def test_a_tap_that_gives_up_reads_the_log_back(tmp_path):
     writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False)
-    tap = MessageTap(writer, max_bytes=100)
+    tap = MessageTap(writer, max_messages=2)
     assert tap.active
     cid = writer.channel("/events", "e", {"type": "object"})
+    other = writer.channel("/foxglove/pose", "p", {"type": "object"})  # not a metrics topic
     writer.write(cid, 0.0, {"kind": "a"})
-    assert [m.data["kind"] for m in tap.messages() or []] == ["a"]
-    writer.write(cid, 0.1, {"kind": "b" * 200})  # past max_bytes: kept no more
+    writer.write(other, 0.0, {"x": 1})
+    writer.write(cid, 0.05, {"kind": "b"})
+    assert [m.data["kind"] for m in tap.messages() or []] == ["a", "b"]
+    writer.write(cid, 0.1, {"kind": "c"})  # past max_messages: kept no more
     writer.close()
     assert tap.messages() is None
 
