@@ -1,6 +1,6 @@
 """The messages the metrics read, handed over by the run as its log writer stores them, so
-result.json's metrics need not read log.mcap back (after a Case 1 run: about 0.12 s of CPU
-instead of 0.2, on the way to the exit; the tap costs the loop about 0.5 us per message).
+result.json's metrics need not read log.mcap back (after a Case 1 run: a median 0.18 s of
+CPU instead of 0.27, on the way to the exit; the tap costs the loop about 0.5 us a message).
 
 Why this gives the log's metrics and no others: what is kept is each message's bytes as the
 writer puts them into the chunk (the very bytes log.mcap holds), in write order, decoded as
