@@ -1,0 +1,116 @@
+"""The messages the metrics read, handed over by the run as its log writer stores them, so
+result.json's metrics need not read log.mcap back (after a Case 1 run: a median 0.18 s of
+CPU instead of 0.27, on the way to the exit; the tap costs the loop about 0.5 us a message).
+
+Why this gives the log's metrics and no others: what is kept is each message's bytes as the
+writer puts them into the chunk (the very bytes log.mcap holds), in write order, decoded as
+`testbench.log.reader.read_log` decodes them (orjson, the stdlib for what orjson refuses).
+The tap sits on the writer's fast chunk path (`testbench.log.fast_chunk`); a writer without
+it (`fast=False`), a run whose kept messages outnumber `MAX_MESSAGES` (a long realtime run)
+or a log that was not closed cleanly reads the log back as before (`messages()` is None).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator
+from typing import Any, NamedTuple
+
+from testbench.results.metrics import wanted_topic
+
+_loads: Callable[[bytes], Any]
+try:
+    from orjson import loads as _loads
+except ImportError:  # pragma: no cover - orjson is a dependency; the reader falls back too
+    _loads = json.loads
+
+MAX_MESSAGES = 400_000  # kept messages (about 80 MB) beyond which the log is read back
+
+
+class Handed(NamedTuple):
+    """What the metrics read of a log message (`testbench.log.reader.LogMessage` has more)."""
+
+    topic: str
+    data: Any
+
+
+class MessageTap:
+    """Keeps the bytes of the messages `testbench.results.metrics` reads, as they are written.
+
+    Install it on a new `RunLogWriter`, before any channel is registered. What it adds to a
+    write is one call, one set lookup and one append (about 0.5 us, in the loop)."""
+
+    def __init__(self, writer: Any, max_messages: int = MAX_MESSAGES) -> None:
+        self._topics: dict[int, str] = {}
+        self._wanted: set[int] = set()  # channel ids of the topics the metrics read
+        self._kept: list[tuple[int, bytes]] = []
+        self._max = max_messages
+        self.active = False
+        fast = getattr(writer, "_fast", None)
+        if fast is None or not hasattr(fast, "add_record"):
+            return  # the library's write path: nothing to tap, the log is read back
+        self._wrap_channel(writer)
+        self._wrap_add(fast)
+        self.active = True
+
+    def _wrap_channel(self, writer: Any) -> None:
+        channel, topics, wanted = writer.channel, self._topics, self._wanted
+
+        def tapped_channel(topic: str, schema_name: str, schema: dict[str, Any],
+                           metadata: dict[str, str] | None = None) -> int:
+            cid: int = channel(topic, schema_name, schema, metadata)
+            if wanted_topic(topic) and self.active:
+                topics[cid] = topic
+                wanted.add(cid)
+            return cid
+
+        writer.channel = tapped_channel
+
+    def _wrap_add(self, fast: Any) -> None:
+        add, wanted, kept, cap = fast.add_record, self._wanted, self._kept, self._max
+        keep = kept.append
+
+        def tapped_add(channel_id: int, sequence: int, log_time: int, publish_time: int,
+                       data: bytes) -> None:
+            add(channel_id, sequence, log_time, publish_time, data)
+            if channel_id in wanted:
+                keep((channel_id, data))
+                if len(kept) > cap:
+                    self.drop()
+
+        fast.add_record = tapped_add
+
+    def drop(self) -> None:
+        """Stop keeping (and free what was kept): the metrics will read the log back."""
+        self.active = False
+        self._wanted.clear()
+        self._kept.clear()
+
+    def messages(self) -> Iterator[Handed] | None:
+        """The kept messages decoded, in write order; None when the tap gave up (or never
+        started), so the caller reads the log back."""
+        if not self.active:
+            return None
+        return self._decoded()
+
+    def _decoded(self) -> Iterator[Handed]:
+        kept = self._kept
+        try:  # one JSON array of them all: the same values, a third less time than one by one
+            values = _loads(b"[" + b",".join([raw for _, raw in kept]) + b"]")
+        except ValueError:  # one that orjson refuses: each on its own, as the reader does
+            yield from self._one_by_one()
+            return
+        topics = self._topics
+        for (cid, _), data in zip(kept, values, strict=True):
+            yield Handed(topics[cid], data)
+
+    def _one_by_one(self) -> Iterator[Handed]:
+        for cid, raw in self._kept:
+            try:
+                data = _loads(raw)
+            except ValueError:
+                try:  # as the reader does: what only the stdlib reads
+                    data = json.loads(raw)
+                except ValueError:
+                    continue  # the reader skips it too
+            yield Handed(self._topics[cid], data)
