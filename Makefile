@@ -14,7 +14,11 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# Byte-code of the project's own modules, written once: an editable install has none, and
+# with PYTHONDONTWRITEBYTECODE set (as on this machine) every process would compile every
+# module again at start-up (about 0.13 s of CPU per `hilbench run`). Incremental.
 fmus: setup
+	$(BIN)/python -m compileall -q controllers hil testbench fmus benchmarks campaigns
 	$(BIN)/hilbench build
 
 demo: fmus
