@@ -28,13 +28,15 @@ from __future__ import annotations
 import io
 import json
 from collections.abc import Callable, Iterable, Iterator
+from itertools import repeat
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
+import numpy as np
 from mcap.records import Attachment
 
 from testbench.log.walker import MAGIC as MAGIC
-from testbench.log.walker import AttachmentInfo, ReadSummary, _Walker
+from testbench.log.walker import AttachmentInfo, MessageTable, ReadSummary, _Walker
 
 _loads: Callable[[bytes], Any]
 try:  # a dependency (several times faster than json.loads); stdlib json if it is missing
@@ -45,8 +47,10 @@ except ImportError:  # pragma: no cover - depends on the environment
 __all__ = [
     "AttachmentInfo",
     "LogMessage",
+    "RawBatch",
     "ReadSummary",
     "iter_raw",
+    "raw_batches",
     "read_attachments",
     "read_log",
     "scan_log",
@@ -77,44 +81,135 @@ def _file_size(f: IO[bytes]) -> int:
 def _raw(path: Path | str, s: ReadSummary, wanted: frozenset[str] | None) -> Iterator[tuple]:
     """(topic, schema name, log ns, publish ns, sequence, data bytes) in file order; counts
     every message of a wanted topic into the summary."""
-    for batch in _raw_batches(path, s, wanted):
-        yield from batch
+    for batch in raw_batches(path, s, wanted):
+        yield from batch.rows()
 
 
-def _raw_batches(path: Path | str, s: ReadSummary,
-                 wanted: frozenset[str] | None) -> Iterator[list[tuple]]:
-    """``_raw``'s tuples a chunk at a time (the loops over them then run without a
-    generator step per message)."""
+class RawBatch:
+    """One chunk's messages of the wanted topics, in file order, JSON undecoded.
+
+    Why a batch and not a message at a time: a whole-log pass loops over a chunk's rows with
+    no generator step per message, and takes a topic's times as arrays (``column``) with no
+    Python step at all. ``rows()`` are ``(topic, schema name, log_time_ns, publish_time_ns,
+    sequence, data)`` tuples."""
+
+    __slots__ = ("table", "code", "names", "schemas", "_sel")
+
+    def __init__(self, table: MessageTable, code: np.ndarray, names: list[str],
+                 schemas: list[str], sel: np.ndarray | None) -> None:
+        self.table = table
+        self.code = code  # per message: index into names/schemas
+        self.names, self.schemas = names, schemas
+        self._sel = sel  # the wanted messages of the table (None: all)
+
+    def __len__(self) -> int:
+        return int(self.code.size)
+
+    def __iter__(self) -> Iterator[tuple]:
+        return iter(self.rows())
+
+    def _col(self, a: np.ndarray) -> np.ndarray:
+        return a if self._sel is None else a[self._sel]
+
+    @property
+    def log_ns(self) -> np.ndarray:
+        return self._col(self.table.log_ns)
+
+    def rows(self, skip: frozenset[str] = frozenset()) -> list[tuple]:
+        """The messages as tuples, in file order; ``skip``: topics to leave out."""
+        t = self.table
+        idx = self._sel
+        code = self.code
+        if skip and any(n in skip for n in self.names):
+            drop = np.array([n in skip for n in self.names])[code]
+            keep = np.flatnonzero(~drop)
+            idx = keep if idx is None else idx[keep]
+            code = code[keep]
+        if idx is None:
+            log, pub, seq, st, en = t.log_ns, t.pub_ns, t.sequence, t.start, t.end
+        else:
+            log, pub, seq = t.log_ns[idx], t.pub_ns[idx], t.sequence[idx]
+            st, en = t.start[idx], t.end[idx]
+        d = t.data
+        c = code.tolist()
+        return list(zip(map(self.names.__getitem__, c), map(self.schemas.__getitem__, c),
+                        log.tolist(), pub.tolist(), seq.tolist(),
+                        [d[a:b] for a, b in zip(st.tolist(), en.tolist())]))
+
+    def column(self, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(log_time_ns, publish_time_ns, payload start, payload end) of one topic's
+        messages, as arrays (the payloads are ``self.table.data[start:end]``)."""
+        if topic not in self.names:
+            z = np.zeros(0, dtype=np.int64)
+            return z, z.astype(np.uint64), z, z
+        idx = np.flatnonzero(self.code == self.names.index(topic))
+        if self._sel is not None:
+            idx = self._sel[idx]
+        t = self.table
+        return t.log_ns[idx], t.pub_ns[idx], t.start[idx], t.end[idx]
+
+
+def raw_batches(path: Path | str, summary: ReadSummary | None = None,
+                topics: Iterable[str] | None = None) -> Iterator[RawBatch]:
+    """The messages of a run log a chunk at a time (``RawBatch``), JSON undecoded.
+
+    The fast path for whole-log passes (the audit, ``read_log``): same messages, order,
+    tolerance of damage and ``ReadSummary`` (every message of a wanted topic counted) as
+    ``read_log``. ``topics`` filters; messages on a channel whose Channel record was lost
+    are skipped with a note, as in ``read_log``."""
+    s = summary if summary is not None else ReadSummary()
+    wanted = None if topics is None else frozenset(topics)
     s.path = str(path)
     counts = s.message_counts
     with open(path, "rb") as f:
         s.file_size = size = _file_size(f)
         w = _Walker(f, size, s)
-        topic_of = w.topic_of
+        w.tables = True
         first: int | None = None
         last = 0
         for recs in w.record_lists():
-            batch: list[tuple] = []
-            append = batch.append
-            for rec in recs:
-                if type(rec) is not tuple:
-                    continue
-                info = topic_of(rec[0])
-                if info is None:
-                    continue
-                topic = info[0]
-                if wanted is not None and topic not in wanted:
-                    continue
-                counts[topic] = counts.get(topic, 0) + 1
-                append((topic, info[1], rec[2], rec[3], rec[1], rec[4]))
-            if batch:
-                if first is None:
-                    first = batch[0][2]
-                last = batch[-1][2]
-                yield batch
+            table = recs[-1]
+            if type(table) is not MessageTable or not len(table):
+                continue
+            batch = _batch(w, table, wanted, counts)
+            if batch is None:
+                continue
+            log = batch.log_ns
+            if first is None:
+                first = int(log[0])
+            last = int(log[-1])
+            yield batch
         w.finish()
         if first is not None:
             s.first_log_time_s, s.last_log_time_s = first / 1e9, last / 1e9
+
+
+def _batch(w: _Walker, table: MessageTable, wanted: frozenset[str] | None,
+           counts: dict[str, int]) -> RawBatch | None:
+    """The table's messages of known, wanted channels (counted), or None: none."""
+    ids, first, inverse, n_of = np.unique(table.channel, return_index=True,
+                                          return_inverse=True, return_counts=True)
+    codes: dict[tuple[str, str], int] = {}  # (topic, schema) -> its index in the batch
+    code_of = np.full(ids.size, -1, dtype=np.int64)
+    for i in np.argsort(first, kind="stable").tolist():  # in order of first appearance
+        cid, n = int(ids[i]), int(n_of[i])
+        info = w.topic_of(cid)
+        if info is None:
+            w.unknown_channel_msgs[cid] += n - 1  # topic_of counted one of them
+            continue
+        if wanted is not None and info[0] not in wanted:
+            continue
+        counts[info[0]] = counts.get(info[0], 0) + n
+        code_of[i] = codes.setdefault(info, len(codes))
+    if not codes:
+        return None
+    names = [k[0] for k in codes]
+    schemas = [k[1] for k in codes]
+    code = code_of[inverse.ravel()]
+    if (code < 0).any():
+        sel = np.flatnonzero(code >= 0)
+        return RawBatch(table, code[sel], names, schemas, sel)
+    return RawBatch(table, code, names, schemas, None)
 
 
 def iter_raw(
@@ -140,17 +235,30 @@ def read_log(
     learn, after the iteration, whether the file was truncated and what was skipped.
     """
     s = summary if summary is not None else ReadSummary()
-    wanted = None if topics is None else frozenset(topics)
     loads, new = _loads, tuple.__new__
-    for batch in _raw_batches(path, s, wanted):
-        for topic, schema, log_t, pub_t, seq, raw in batch:
-            try:
-                data = loads(raw)
-            except ValueError:
-                data = _stdlib_loads(s, topic, seq, raw)
-                if data is _UNDECODABLE:
-                    continue
-            yield new(LogMessage, (topic, log_t / 1e9, pub_t, seq, data, log_t, schema))
+    for batch in raw_batches(path, s, topics):
+        rows = batch.rows()
+        try:  # the whole batch at C speed (map), unless a payload needs the slow way
+            datas = list(map(loads, [r[5] for r in rows]))
+        except ValueError:
+            yield from _slow_batch(s, rows)
+            continue
+        times = (batch.log_ns / 1e9).tolist()  # as log_t / 1e9 for each, at once
+        yield from map(new, repeat(LogMessage), zip(
+            [r[0] for r in rows], times, [r[3] for r in rows], [r[4] for r in rows], datas,
+            [r[2] for r in rows], [r[1] for r in rows]))
+
+
+def _slow_batch(s: ReadSummary, rows: list[tuple]) -> Iterator[LogMessage]:
+    """A batch with a payload orjson refuses: message by message, each the way it reads."""
+    for topic, schema, log_t, pub_t, seq, raw in rows:
+        try:
+            data = _loads(raw)
+        except ValueError:
+            data = _stdlib_loads(s, topic, seq, raw)
+            if data is _UNDECODABLE:
+                continue
+        yield LogMessage(topic, log_t / 1e9, pub_t, seq, data, log_t, schema)
 
 
 _UNDECODABLE = object()

@@ -41,6 +41,8 @@ from mcap.records import (
 )
 from mcap.stream_reader import breakup_chunk
 
+import numpy as np
+
 try:
     import zstandard as _zstd
 
@@ -124,6 +126,33 @@ class _Corrupt(Exception):
     pass
 
 
+class MessageTable:
+    """A chunk's Message records as columns (numpy arrays, file order) over its uncompressed
+    bytes: payload ``i`` is ``data[start[i]:end[i]]``. Why columns: a whole-log pass (the
+    audit, ``read_log``) then takes a topic's times with one array operation, not a Python
+    step per message."""
+
+    __slots__ = ("data", "channel", "sequence", "log_ns", "pub_ns", "start", "end")
+
+    def __init__(self, data: bytes, channel: np.ndarray, sequence: np.ndarray,
+                 log_ns: np.ndarray, pub_ns: np.ndarray, start: np.ndarray,
+                 end: np.ndarray) -> None:
+        self.data = data
+        self.channel, self.sequence = channel, sequence
+        self.log_ns, self.pub_ns = log_ns, pub_ns
+        self.start, self.end = start, end
+
+    def __len__(self) -> int:
+        return int(self.channel.size)
+
+    def rows(self) -> list[tuple[int, int, int, int, bytes]]:
+        """``(channel_id, sequence, log_time_ns, publish_time_ns, data)`` per message."""
+        d = self.data
+        payloads = [d[a:b] for a, b in zip(self.start.tolist(), self.end.tolist())]
+        return list(zip(self.channel.tolist(), self.sequence.tolist(), self.log_ns.tolist(),
+                        self.pub_ns.tolist(), payloads))
+
+
 class _Walker:
     """Walks the top-level records of one MCAP file, tolerating truncation and damage."""
 
@@ -140,6 +169,7 @@ class _Walker:
         self.fallback_schemas: dict[int, Schema] = {}
         self.unknown_channel_msgs: dict[int, int] = {}
         self.topic_cache: dict[int, tuple[str, str]] = {}
+        self.tables = False  # chunks' messages as one MessageTable (see record_lists)
 
     # -- public ---------------------------------------------------------------------------
     def records(self) -> Iterator[McapRecord]:
@@ -149,7 +179,9 @@ class _Walker:
 
     def record_lists(self) -> Iterator[list[McapRecord]]:
         """``records`` a top-level record at a time (a chunk's records as one list): the
-        message loop iterates the list itself, one generator step per chunk, not per message."""
+        message loop iterates the list itself, one generator step per chunk, not per message.
+        With ``self.tables`` set, a chunk's Message records come as one ``MessageTable`` at
+        the end of its list (after the chunk's Schema and Channel records)."""
         if not self._starts_with_magic():
             return
         self._load_summary_channels()
@@ -305,6 +337,9 @@ class _Walker:
         try:
             if opcode == Opcode.MESSAGE:
                 cid, seq, log_t, pub_t = _MSG.unpack_from(body, 0)
+                if self.tables:  # an unchunked message: a table of one
+                    return [MessageTable(body, *(np.array([v]) for v in (cid, seq, log_t, pub_t)),
+                                         np.array([_MSG.size]), np.array([len(body)]))]
                 return [(cid, seq, log_t, pub_t, body[_MSG.size :])]  # type: ignore[list-item]
             else:
                 rec = _PARSERS[opcode](stream)
@@ -334,7 +369,12 @@ class _Walker:
         if chunk.uncompressed_size > _MAX_UNCOMPRESSED:
             raise _Corrupt(f"implausible uncompressed size {chunk.uncompressed_size}")
         try:
-            recs = _split_chunk(_chunk_data(chunk))
+            data = _chunk_data(chunk)
+            table = _message_table(data)
+            if table is not None:  # messages only (the usual chunk): nothing to define
+                self.s.chunks += 1
+                return [table] if self.tables else table.rows()  # type: ignore[list-item]
+            recs = _split_chunk(data, offsets=self.tables)
         except _Corrupt:
             raise
         except Exception as e:  # noqa: BLE001 - CRC, decompression, struct errors
@@ -343,6 +383,8 @@ class _Walker:
         for r in recs:
             if type(r) is not tuple:
                 self._define(r)
+        if self.tables:
+            return [r for r in recs if type(r) is not tuple] + [_table_of(data, recs)]
         return recs
 
     def _define(self, rec: McapRecord) -> None:
@@ -446,15 +488,65 @@ def _chunk_data(chunk: Chunk) -> bytes:
     return data
 
 
-def _split_chunk(data: bytes) -> list[Any]:
+# a Message record's fixed part after its opcode and length, packed as in the file
+_MSG_FIELDS = np.dtype([("cid", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
+_LEN_AT = np.arange(1, 9)
+_FIELDS_AT = np.arange(9, 31)
+_OP_MESSAGE = int(Opcode.MESSAGE)
+
+
+def _message_table(data: bytes) -> MessageTable | None:
+    """A chunk made of Message records only, split with array operations; None: anything
+    else (Schema/Channel records, a short record, damage), which ``_split_chunk`` walks.
+
+    Why it is exact: every byte 0x05 is a candidate record start, each candidate's length
+    gives its successor, and the candidates kept must form the chain 0 -> ... -> end with
+    every successor the next kept candidate: the one way the framing walk can go."""
+    n = len(data)
+    if n < 31:
+        return None
+    a = np.frombuffer(data, np.uint8)
+    cand = np.flatnonzero(a[: n - 30] == _OP_MESSAGE)
+    if cand.size == 0 or cand[0] != 0:
+        return None
+    lens = a[cand[:, None] + _LEN_AT].view("<u8").ravel()
+    fits = lens <= n  # (also keeps the sum below from wrapping)
+    cand, lens = cand[fits], lens[fits]
+    nxt = cand + 9 + lens.astype(np.int64)
+    is_start = np.zeros(n + 1, dtype=bool)
+    is_start[cand] = True
+    is_start[n] = True
+    keep = is_start[np.minimum(nxt, n)] & (nxt <= n)
+    s, nxt, lens = cand[keep], nxt[keep], lens[keep]
+    if s.size == 0 or s[0] != 0 or nxt[-1] != n or not np.array_equal(nxt[:-1], s[1:]):
+        return None
+    if int(lens.min()) < 22:  # a record too short for its fields: the walk decides
+        return None
+    f = a[s[:, None] + _FIELDS_AT].view(_MSG_FIELDS).ravel()
+    return MessageTable(data, f["cid"].astype(np.int64), f["seq"].astype(np.int64),
+                        f["log"], f["pub"], s + 31, nxt)
+
+
+def _table_of(data: bytes, recs: list[Any]) -> MessageTable:
+    """The ``MessageTable`` of ``_split_chunk(data, offsets=True)``'s message tuples."""
+    rows = [r for r in recs if type(r) is tuple]
+    cols = list(zip(*rows)) if rows else [()] * 6
+    return MessageTable(data, np.array(cols[0], dtype=np.int64),
+                        np.array(cols[1], dtype=np.int64), np.array(cols[2], dtype=np.uint64),
+                        np.array(cols[3], dtype=np.uint64), np.array(cols[4], dtype=np.int64),
+                        np.array(cols[5], dtype=np.int64))
+
+
+def _split_chunk(data: bytes, offsets: bool = False) -> list[Any]:
     """Records of a chunk: Message records as plain tuples
     ``(channel_id, sequence, log_time_ns, publish_time_ns, data)`` (no object per message:
-    this is the hot loop of reading a log), Schema and Channel records as mcap records."""
+    this is the hot loop of reading a log), Schema and Channel records as mcap records.
+    ``offsets``: ``(..., payload start, payload end)`` in place of the payload."""
     out: list[Any] = []
     append = out.append
     unpack_hdr, unpack_msg = _HDR.unpack_from, _MSG.unpack_from
     pos, n = 0, len(data)
-    msg_op = int(Opcode.MESSAGE)
+    msg_op = _OP_MESSAGE
     while pos < n:
         opcode, length = unpack_hdr(data, pos)
         start = pos + 9
@@ -463,7 +555,10 @@ def _split_chunk(data: bytes) -> list[Any]:
             raise _Corrupt(f"record 0x{opcode:02x} runs past the end of its chunk")
         if opcode == msg_op:
             cid, seq, log_t, pub_t = unpack_msg(data, start)
-            append((cid, seq, log_t, pub_t, data[start + 22 : pos]))
+            if offsets:
+                append((cid, seq, log_t, pub_t, start + 22, max(start + 22, pos)))
+            else:
+                append((cid, seq, log_t, pub_t, data[start + 22 : pos]))
         elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
             stream = ReadDataStream(io.BytesIO(data[start:pos]))
             append(Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream))
