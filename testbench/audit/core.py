@@ -30,14 +30,15 @@ Definitions (``docs/audit.md`` has the long form):
 
 from __future__ import annotations
 
-import binascii
 import json
 import math
 import re
 import tomllib
 from array import array
+from binascii import a2b_base64
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import repeat
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -50,7 +51,7 @@ from testbench.audit.events import event_counts, failsafe, fault_windows
 from testbench.audit.samples import SampleDeadlines
 from testbench.audit.stats import Times, finite, jitter_series, pct, rtf_series
 from testbench.log import schemas as ls
-from testbench.log.reader import MAGIC, ReadSummary, _raw_batches, read_attachments
+from testbench.log.reader import MAGIC, RawBatch, ReadSummary, raw_batches, read_attachments
 
 if TYPE_CHECKING:
     from hil.transports.base import Detector
@@ -200,17 +201,23 @@ class _Pass:
     def _times(self, topic: str, tm: Times, log_ns: int, pub_ns: int, d: dict[str, Any],
                is_sample: bool) -> None:
         """Arrival times of a delivered frame: the direction's, its type's, its samples'."""
-        tm.add(log_ns, pub_ns)
-        by_type = self.link_types.setdefault(topic, {})
-        mt = by_type.get(d.get("msg_type", "?"))
+        tm.log.append(log_ns)
+        tm.pub.append(pub_ns)
+        by_type = self.link_types.get(topic)
+        if by_type is None:
+            by_type = self.link_types[topic] = {}
+        kind = d.get("msg_type", "?")
+        mt = by_type.get(kind)
         if mt is None:
-            mt = by_type[d.get("msg_type", "?")] = Times()
-        mt.add(log_ns, pub_ns)
+            mt = by_type[kind] = Times()
+        mt.log.append(log_ns)
+        mt.pub.append(pub_ns)
         if is_sample:
             st = self.sample_times.get(topic)
             if st is None:
                 st = self.sample_times[topic] = Times()
-            st.add(log_ns, pub_ns)
+            st.log.append(log_ns)
+            st.pub.append(pub_ns)
 
     def _refused(self, topic: str, d: dict[str, Any]) -> None:
         """A frame the receiving bus refused (foreign sender, malformed): by reason."""
@@ -227,7 +234,11 @@ class _Pass:
         new_detector = self.new_detector
         if new_detector is None:
             new_detector = self._choose_detectors()
-        sample_t = self._sample_t(d)
+        if self.legacy_mark is None:  # as _sample_t, inline (once per link record)
+            v = d.get("sample_t")
+            sample_t = float(v) if isinstance(v, int | float) else None
+        else:
+            sample_t = self.legacy_mark(d)
         if sample_t is not None and topic.endswith("/to_controller") and d.get("copy", 0) == 0:
             self.samples.sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
                                 d.get("send_wall_s", 0.0))
@@ -247,7 +258,7 @@ class _Pass:
             if self.reference and hasattr(det, "fast"):
                 det.fast = False
         try:
-            raw = _b64(d.get("raw") or "")
+            raw = a2b_base64(d.get("raw") or "")
         except (ValueError, TypeError):
             raw = b""
         sampled = det.feed(deliver_t, raw, d)
@@ -305,10 +316,6 @@ def _float(v: Any) -> float:
     return float(v) if isinstance(v, (int, float)) else math.nan
 
 
-def _b64(s: str) -> bytes:
-    return binascii.a2b_base64(s)
-
-
 def check_mcap(path: Path) -> None:
     """Refuse, with one line, what cannot be a run log."""
     if not path.is_file():
@@ -334,7 +341,7 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S,
     p = _Pass(_period(scenario), lambda: _detectors_for(
         path, summary.metadata.get(ls.METADATA_RUN, {}), attachments), reference)
     deadlines = p.samples
-    for batch in _raw_batches(path, summary, None):
+    for batch in raw_batches(path, summary):
         # the metadata is read between chunks: the same for every message of a batch
         if deadlines.period is None and summary.metadata.get(ls.METADATA_RUN):
             deadlines.use_period(_float_or_none(
@@ -343,28 +350,53 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S,
     return _build(p, summary, scenario, rtf_windows)
 
 
-def _feed_batch(p: _Pass, batch: list[tuple]) -> None:
-    """One chunk's messages: the two per-step topics (most of a log) inline, the rest
-    through ``_Pass.feed`` (why: a call per message was a third of the audit's time)."""
-    state = p.times.get(ls.TOPIC_PLANT_STATE)
-    step = p.times.get(ls.TOPIC_STEP_TIMING)
-    feed, late, wall = p.feed, p.f["late_ms"].append, p.f["step_ms"].append
-    for topic, _, log_ns, pub_ns, _, data in batch:
-        if topic == ls.TOPIC_PLANT_STATE and state is not None:
-            state.log.append(log_ns)
-            state.pub.append(pub_ns)
-        elif topic == ls.TOPIC_STEP_TIMING and step is not None:
-            step.log.append(log_ns)
-            step.pub.append(pub_ns)
-            p.steps += 1
-            if b'"overrun":true' in data:
-                p.overruns += 1
-            late(_num(data, _LATENESS))
-            wall(_num(data, _STEP_MS))
-        else:
-            feed(topic, log_ns, pub_ns, data)
-            state = p.times.get(ls.TOPIC_PLANT_STATE)
-            step = p.times.get(ls.TOPIC_STEP_TIMING)
+_COLUMNS = (ls.TOPIC_PLANT_STATE, ls.TOPIC_STEP_TIMING)  # most of a log: taken as columns
+_COLUMN_SET = frozenset(_COLUMNS)
+
+
+def _feed_batch(p: _Pass, batch: RawBatch) -> None:
+    """One chunk's messages: the two per-step topics (most of a log) as columns, their
+    times appended as arrays; the rest, in file order, through ``_Pass.feed`` (their order
+    matters: samples before the commands that answer them). Why: a Python step per message
+    of the per-step topics was most of the audit's time. The per-step topics' state is their
+    own, so taking them out of the order changes no number."""
+    if p.reference:  # message by message, the way the columns must agree with
+        for topic, _, log_ns, pub_ns, _, data in batch.rows():
+            p.feed(topic, log_ns, pub_ns, data)
+        return
+    for topic in _COLUMNS:
+        log, pub, start, end = batch.column(topic)
+        if not log.size:
+            continue
+        tm = p.times.get(topic)
+        if tm is None:
+            tm = p.times[topic] = Times()
+        tm.extend(log, pub)
+        if topic == ls.TOPIC_STEP_TIMING:
+            _steps(p, batch.table.data, start, end)
+    feed = p.feed
+    for topic, _, log_ns, pub_ns, _, data in batch.rows(skip=_COLUMN_SET):
+        feed(topic, log_ns, pub_ns, data)
+
+
+def _steps(p: _Pass, data: bytes, start: np.ndarray, end: np.ndarray) -> None:
+    """The fields the audit reads of a batch's /timing/step messages (as ``_Pass._step``)."""
+    payloads = [data[a:b] for a, b in zip(start.tolist(), end.tolist(), strict=True)]
+    p.steps += len(payloads)
+    p.overruns += sum(map(bytes.__contains__, payloads, repeat(b'"overrun":true')))
+    p.f["late_ms"].extend(_nums(payloads, _LATENESS))
+    p.f["step_ms"].extend(_nums(payloads, _STEP_MS))
+
+
+def _nums(payloads: list[bytes], pattern: re.Pattern[bytes]) -> list[float]:
+    """``_num`` of each payload, the searches mapped at C speed (a call per message was a
+    tenth of the audit)."""
+    nan = math.nan
+    found = list(map(pattern.search, payloads))
+    try:
+        return [nan if m is None else float(m.group(1)) for m in found]
+    except ValueError:  # a value that is no number: NaN for it, as _num says
+        return [_num(d, pattern) for d in payloads]
 
 
 def _scenario(text: bytes | None) -> dict[str, Any]:

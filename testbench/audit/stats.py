@@ -36,6 +36,11 @@ class Times:
         self.log.append(log_ns)
         self.pub.append(pub_ns)
 
+    def extend(self, log_ns: np.ndarray, pub_ns: np.ndarray) -> None:
+        """A batch's times at once (what ``add`` does for each, without a Python step)."""
+        self.log.frombytes(log_ns.astype("<i8").tobytes())
+        self.pub.frombytes(pub_ns.astype("<i8").tobytes())
+
     def stats(self) -> dict[str, Any]:
         lt = np.frombuffer(self.log, dtype=np.int64) / 1e9
         pt = np.frombuffer(self.pub, dtype=np.int64) / 1e9

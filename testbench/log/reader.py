@@ -132,9 +132,9 @@ class RawBatch:
             st, en = t.start[idx], t.end[idx]
         d = t.data
         c = code.tolist()
+        payloads = [d[a:b] for a, b in zip(st.tolist(), en.tolist(), strict=True)]
         return list(zip(map(self.names.__getitem__, c), map(self.schemas.__getitem__, c),
-                        log.tolist(), pub.tolist(), seq.tolist(),
-                        [d[a:b] for a, b in zip(st.tolist(), en.tolist())]))
+                        log.tolist(), pub.tolist(), seq.tolist(), payloads, strict=True))
 
     def column(self, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(log_time_ns, publish_time_ns, payload start, payload end) of one topic's
@@ -246,7 +246,7 @@ def read_log(
         times = (batch.log_ns / 1e9).tolist()  # as log_t / 1e9 for each, at once
         yield from map(new, repeat(LogMessage), zip(
             [r[0] for r in rows], times, [r[3] for r in rows], [r[4] for r in rows], datas,
-            [r[2] for r in rows], [r[1] for r in rows]))
+            [r[2] for r in rows], [r[1] for r in rows], strict=True))
 
 
 def _slow_batch(s: ReadSummary, rows: list[tuple]) -> Iterator[LogMessage]:

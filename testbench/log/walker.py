@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import IO, Any
 
+import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
@@ -40,8 +41,6 @@ from mcap.records import (
     SummaryOffset,
 )
 from mcap.stream_reader import breakup_chunk
-
-import numpy as np
 
 try:
     import zstandard as _zstd
@@ -148,9 +147,9 @@ class MessageTable:
     def rows(self) -> list[tuple[int, int, int, int, bytes]]:
         """``(channel_id, sequence, log_time_ns, publish_time_ns, data)`` per message."""
         d = self.data
-        payloads = [d[a:b] for a, b in zip(self.start.tolist(), self.end.tolist())]
+        payloads = [d[a:b] for a, b in zip(self.start.tolist(), self.end.tolist(), strict=True)]
         return list(zip(self.channel.tolist(), self.sequence.tolist(), self.log_ns.tolist(),
-                        self.pub_ns.tolist(), payloads))
+                        self.pub_ns.tolist(), payloads, strict=True))
 
 
 class _Walker:
@@ -177,7 +176,7 @@ class _Walker:
         for recs in self.record_lists():
             yield from recs
 
-    def record_lists(self) -> Iterator[list[McapRecord]]:
+    def record_lists(self) -> Iterator[list[Any]]:
         """``records`` a top-level record at a time (a chunk's records as one list): the
         message loop iterates the list itself, one generator step per chunk, not per message.
         With ``self.tables`` set, a chunk's Message records come as one ``MessageTable`` at
@@ -233,7 +232,7 @@ class _Walker:
             return False
         return True
 
-    def _next_record(self, pos: int) -> tuple[list[McapRecord], int | None, bool]:
+    def _next_record(self, pos: int) -> tuple[list[Any], int | None, bool]:
         """(records of the record at ``pos``, where to go on or None to stop, is it the
         footer); damage is noted in the summary and skipped."""
         if pos >= self.size:
@@ -332,15 +331,15 @@ class _Walker:
             self.fallback_channels = dict(summ.channels)
             self.fallback_schemas = dict(summ.schemas)
 
-    def _parse(self, opcode: int, body: bytes, pos: int) -> list[McapRecord]:
+    def _parse(self, opcode: int, body: bytes, pos: int) -> list[Any]:
         stream = ReadDataStream(io.BytesIO(body))
         try:
             if opcode == Opcode.MESSAGE:
                 cid, seq, log_t, pub_t = _MSG.unpack_from(body, 0)
                 if self.tables:  # an unchunked message: a table of one
-                    return [MessageTable(body, *(np.array([v]) for v in (cid, seq, log_t, pub_t)),
-                                         np.array([_MSG.size]), np.array([len(body)]))]
-                return [(cid, seq, log_t, pub_t, body[_MSG.size :])]  # type: ignore[list-item]
+                    one = [np.array([v]) for v in (cid, seq, log_t, pub_t, _MSG.size, len(body))]
+                    return [MessageTable(body, *one)]
+                return [(cid, seq, log_t, pub_t, body[_MSG.size :])]
             else:
                 rec = _PARSERS[opcode](stream)
         except Exception as e:  # noqa: BLE001 - struct/EndOfFile/Unicode errors alike
@@ -363,7 +362,7 @@ class _Walker:
             self._define(rec)
         return [rec]
 
-    def _chunk_records(self, chunk: Chunk) -> list[McapRecord]:
+    def _chunk_records(self, chunk: Chunk) -> list[Any]:
         if chunk.compression not in ("", "zstd", "lz4"):
             raise _Corrupt(f"unknown compression {chunk.compression!r}")
         if chunk.uncompressed_size > _MAX_UNCOMPRESSED:
@@ -373,7 +372,7 @@ class _Walker:
             table = _message_table(data)
             if table is not None:  # messages only (the usual chunk): nothing to define
                 self.s.chunks += 1
-                return [table] if self.tables else table.rows()  # type: ignore[list-item]
+                return [table] if self.tables else table.rows()
             recs = _split_chunk(data, offsets=self.tables)
         except _Corrupt:
             raise
@@ -530,7 +529,7 @@ def _message_table(data: bytes) -> MessageTable | None:
 def _table_of(data: bytes, recs: list[Any]) -> MessageTable:
     """The ``MessageTable`` of ``_split_chunk(data, offsets=True)``'s message tuples."""
     rows = [r for r in recs if type(r) is tuple]
-    cols = list(zip(*rows)) if rows else [()] * 6
+    cols = list(zip(*rows, strict=True)) if rows else [()] * 6
     return MessageTable(data, np.array(cols[0], dtype=np.int64),
                         np.array(cols[1], dtype=np.int64), np.array(cols[2], dtype=np.uint64),
                         np.array(cols[3], dtype=np.uint64), np.array(cols[4], dtype=np.int64),

@@ -84,14 +84,17 @@ class MavlinkDetector:
         self.received = self.corrupted = self.signed = 0
         self.baud = baud
         self._bytes = 0
-        self._span: list[float] = []
+        self._first: float | None = None  # first and last delivery
+        self._last = 0.0
 
     def feed(self, t: float, raw: bytes, record: dict | None = None) -> float | None:
         """One delivered datagram; returns the sample time of an intact sample marker in it
         (its own stamp: `time_usec`, or `time_boot_ms`)."""
         self.received += 1
         self._bytes += len(raw)
-        self._span = [self._span[0] if self._span else t, t]  # first and last delivery
+        if self._first is None:
+            self._first = t
+        self._last = t
         if len(raw) > 2 and raw[0] == 0xFD and raw[2] & 0x01:
             self.signed += 1
         if self.fast:
@@ -168,7 +171,7 @@ class MavlinkDetector:
             out["signed"] = self.signed
         if self.baud:
             busy = self._bytes * BITS_PER_BYTE / self.baud
-            span = self._span[1] - self._span[0] if self._span else 0.0
+            span = self._last - self._first if self._first is not None else 0.0
             out["wire"] = {"baud": self.baud, "bytes": self._bytes, "busy_s": busy,
                            "span_s": span, "utilisation": busy / span if span > 0 else None}
         return out
