@@ -1,0 +1,137 @@
+"""The reader's columns (``MessageTable``, ``raw_batches``) say what the record walk says: the
+array split of a chunk agrees with ``_split_chunk`` or refuses the chunk (never a different
+split), and a batch's rows and columns are ``iter_raw``'s messages, in its order."""
+
+from __future__ import annotations
+
+import random
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.data_stream import RecordBuilder
+from mcap.records import Channel
+
+from testbench.log import schemas as S
+from testbench.log.reader import ReadSummary, iter_raw, raw_batches, read_log
+from testbench.log.walker import _message_table, _split_chunk
+from testbench.log.writer import RunLogWriter
+
+_HEAD = struct.Struct("<BQHIQQ")
+
+
+def _record(cid: int, seq: int, log: int, pub: int, payload: bytes) -> bytes:
+    return _HEAD.pack(5, 22 + len(payload), cid, seq, log, pub) + payload
+
+
+def _chunk(rng: random.Random, n: int, binary: bool) -> bytes:
+    """n Message records; payloads JSON-like, or (binary) with bytes 0x05 and anything."""
+    out = []
+    for i in range(n):
+        if binary:
+            payload = bytes(rng.choice((5, 0, 9, 31, 255, rng.randrange(256)))
+                            for _ in range(rng.randrange(0, 60)))
+        else:
+            payload = b'{"k":%d,"t":%r}' % (i, rng.random())
+        out.append(_record(rng.choice((1, 2, 5, 261, 1285)), rng.randrange(1 << 32),
+                           rng.randrange(1 << 63), rng.randrange(1 << 64), payload))
+    return b"".join(out)
+
+
+def _rows(table) -> list[tuple]:
+    return [(c, s, lt, pt, table.data[a:b]) for c, s, lt, pt, a, b in zip(
+        table.channel.tolist(), table.sequence.tolist(), table.log_ns.tolist(),
+        table.pub_ns.tolist(), table.start.tolist(), table.end.tolist(), strict=True)]
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_array_split_is_the_walk_or_nothing(seed: int) -> None:
+    rng = random.Random(seed)
+    data = _chunk(rng, rng.randrange(1, 200), binary=seed % 2 == 1)
+    table = _message_table(data)
+    walked = _split_chunk(data)
+    if seed % 2 == 0:  # JSON payloads: the array split must take the chunk
+        assert table is not None
+    if table is not None:
+        assert _rows(table) == walked == table.rows()
+
+
+def test_a_record_hidden_in_a_payload_is_refused() -> None:
+    """A payload holding 0x05 + a length that lands exactly on the next record: the
+    candidate chain is not the walk's, so the array split refuses and the walk decides."""
+    second = _record(7, 2, 20, 21, b'{"b":2}')
+    head, filler, tail = b'{"a":"', b"x" * 10, b'"}'
+    o = 31 + len(head)  # where the hidden 0x05 sits in the chunk
+    first_len = 22 + len(head) + 9 + len(filler) + len(tail)  # the first record's length
+    length = first_len - o  # the hidden record "ends" where the second one starts
+    payload = head + b"\x05" + struct.pack("<Q", length) + filler + tail
+    data = _record(3, 1, 10, 11, payload) + second
+    assert o + 9 + length == 9 + first_len
+    assert _message_table(data) is None
+    walked = _split_chunk(data)
+    assert [r[4] for r in walked] == [payload, b'{"b":2}']
+
+
+def test_other_records_in_a_chunk_go_the_walk() -> None:
+    b = RecordBuilder()
+    Channel(id=1, schema_id=0, topic="/x", message_encoding="json", metadata={}).write(b)
+    data = bytes(b.end()) + _record(1, 0, 1, 2, b"{}")
+    assert _message_table(data) is None
+    assert len(_split_chunk(data)) == 2
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("columns") / "log.mcap"
+    rng = random.Random(3)
+    w = RunLogWriter(path, chunk_size=4096, background_flush=False, wall_t0=0.0)
+    ch = {t: w.channel(t, f"s{t}", {"type": "object"}) for t in
+          (S.TOPIC_PLANT_STATE, S.TOPIC_STEP_TIMING, S.TOPIC_EVENTS)}
+    for i in range(3000):
+        t = i * 0.005
+        topic = rng.choice(list(ch))
+        w.write(ch[topic], t, {"t": t, "v": rng.random(), "i": i}, wall_s=t)
+    w.close()
+    return path
+
+
+def test_batches_are_iter_raws_messages(log: Path) -> None:
+    s1, s2 = ReadSummary(), ReadSummary()
+    rows = [r for b in raw_batches(log, s1) for r in b.rows()]
+    assert [(r[0], r[2], r[3], r[5]) for r in rows] == list(iter_raw(log, summary=s2))
+    assert s1 == s2 and s1.ok and len(rows) == 3000
+    assert [m.sequence for m in read_log(log)] == [r[4] for r in rows]
+
+
+def test_columns_and_skip_split_the_rows(log: Path) -> None:
+    for b in raw_batches(log, topics=[S.TOPIC_PLANT_STATE, S.TOPIC_EVENTS]):
+        rows = b.rows()
+        assert {r[0] for r in rows} <= {S.TOPIC_PLANT_STATE, S.TOPIC_EVENTS}
+        log_ns, pub_ns, start, end = b.column(S.TOPIC_PLANT_STATE)
+        state = [r for r in rows if r[0] == S.TOPIC_PLANT_STATE]
+        assert log_ns.tolist() == [r[2] for r in state]
+        assert pub_ns.tolist() == [r[3] for r in state]
+        assert [b.table.data[a:e] for a, e in zip(start.tolist(), end.tolist(),
+                                                   strict=True)] == [r[5] for r in state]
+        rest = b.rows(skip=frozenset((S.TOPIC_PLANT_STATE,)))
+        assert rest == [r for r in rows if r[0] != S.TOPIC_PLANT_STATE]
+        assert b.column(S.TOPIC_STEP_TIMING)[0].size == 0  # filtered out
+
+
+def test_a_message_orjson_refuses_reads_as_before(tmp_path: Path) -> None:
+    """One NaN literal (another writer's log) in a batch: the batch goes message by message,
+    the NaN read the stdlib way, the others unchanged."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "nan.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        cid = w.register_channel("/x", "json", sid)
+        for i, text in enumerate((b'{"a":1}', b'{"a":NaN}', b'{"a":3}')):
+            w.add_message(cid, log_time=i, publish_time=i, data=text, sequence=i)
+        w.finish()
+    got = [m.data["a"] for m in read_log(path)]
+    assert got[0] == 1 and np.isnan(got[1]) and got[2] == 3
