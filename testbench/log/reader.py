@@ -117,6 +117,11 @@ class RawBatch:
 
     def rows(self, skip: frozenset[str] = frozenset()) -> list[tuple]:
         """The messages as tuples, in file order; ``skip``: topics to leave out."""
+        return list(zip(*self.lists(skip), strict=True))
+
+    def lists(self, skip: frozenset[str] = frozenset()) -> tuple[list, ...]:
+        """``rows()`` as six lists (topic, schema, log ns, publish ns, sequence, data): for
+        a loop that wants columns of Python values, without a tuple per message."""
         t = self.table
         idx = self._sel
         code = self.code
@@ -133,8 +138,8 @@ class RawBatch:
         d = t.data
         c = code.tolist()
         payloads = [d[a:b] for a, b in zip(st.tolist(), en.tolist(), strict=True)]
-        return list(zip(map(self.names.__getitem__, c), map(self.schemas.__getitem__, c),
-                        log.tolist(), pub.tolist(), seq.tolist(), payloads, strict=True))
+        return (list(map(self.names.__getitem__, c)), list(map(self.schemas.__getitem__, c)),
+                log.tolist(), pub.tolist(), seq.tolist(), payloads)
 
     def column(self, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(log_time_ns, publish_time_ns, payload start, payload end) of one topic's
@@ -237,19 +242,18 @@ def read_log(
     s = summary if summary is not None else ReadSummary()
     loads, new = _loads, tuple.__new__
     for batch in raw_batches(path, s, topics):
-        rows = batch.rows()
+        topic, schema, log_ns, pub_ns, seq, raw = batch.lists()
         try:  # the whole batch at C speed (map), unless a payload needs the slow way
-            datas = list(map(loads, [r[5] for r in rows]))
+            datas = list(map(loads, raw))
         except ValueError:
-            yield from _slow_batch(s, rows)
+            yield from _slow_batch(s, zip(topic, schema, log_ns, pub_ns, seq, raw, strict=True))
             continue
         times = (batch.log_ns / 1e9).tolist()  # as log_t / 1e9 for each, at once
-        yield from map(new, repeat(LogMessage), zip(
-            [r[0] for r in rows], times, [r[3] for r in rows], [r[4] for r in rows], datas,
-            [r[2] for r in rows], [r[1] for r in rows], strict=True))
+        yield from map(new, repeat(LogMessage),
+                       zip(topic, times, pub_ns, seq, datas, log_ns, schema, strict=True))
 
 
-def _slow_batch(s: ReadSummary, rows: list[tuple]) -> Iterator[LogMessage]:
+def _slow_batch(s: ReadSummary, rows: Iterable[tuple]) -> Iterator[LogMessage]:
     """A batch with a payload orjson refuses: message by message, each the way it reads."""
     for topic, schema, log_t, pub_t, seq, raw in rows:
         try:

@@ -489,8 +489,6 @@ def _chunk_data(chunk: Chunk) -> bytes:
 
 # a Message record's fixed part after its opcode and length, packed as in the file
 _MSG_FIELDS = np.dtype([("cid", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
-_LEN_AT = np.arange(1, 9)
-_FIELDS_AT = np.arange(9, 31)
 _OP_MESSAGE = int(Opcode.MESSAGE)
 
 
@@ -508,7 +506,8 @@ def _message_table(data: bytes) -> MessageTable | None:
     cand = np.flatnonzero(a[: n - 30] == _OP_MESSAGE)
     if cand.size == 0 or cand[0] != 0:
         return None
-    lens = a[cand[:, None] + _LEN_AT].view("<u8").ravel()
+    # views with a byte stride: element i is the field of a record starting at byte i
+    lens = np.ndarray((n - 30,), "<u8", data, 1, (1,))[cand]
     fits = lens <= n  # (also keeps the sum below from wrapping)
     cand, lens = cand[fits], lens[fits]
     nxt = cand + 9 + lens.astype(np.int64)
@@ -521,7 +520,7 @@ def _message_table(data: bytes) -> MessageTable | None:
         return None
     if int(lens.min()) < 22:  # a record too short for its fields: the walk decides
         return None
-    f = a[s[:, None] + _FIELDS_AT].view(_MSG_FIELDS).ravel()
+    f = np.ndarray((n - 30,), _MSG_FIELDS, data, 9, (1,))[s]
     return MessageTable(data, f["cid"].astype(np.int64), f["seq"].astype(np.int64),
                         f["log"], f["pub"], s + 31, nxt)
 
