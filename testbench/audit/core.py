@@ -39,6 +39,7 @@ from binascii import a2b_base64
 from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import repeat
+from operator import methodcaller
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -383,7 +384,7 @@ def _steps(p: _Pass, data: bytes, start: np.ndarray, end: np.ndarray) -> None:
     """The fields the audit reads of a batch's /timing/step messages (as ``_Pass._step``)."""
     payloads = [data[a:b] for a, b in zip(start.tolist(), end.tolist(), strict=True)]
     p.steps += len(payloads)
-    p.overruns += sum(map(bytes.__contains__, payloads, repeat(b'"overrun":true')))
+    p.overruns += _containing(payloads, b'"overrun":true')
     p.f["late_ms"].extend(_nums(payloads, _LATENESS))
     p.f["step_ms"].extend(_nums(payloads, _STEP_MS))
 
@@ -391,12 +392,36 @@ def _steps(p: _Pass, data: bytes, start: np.ndarray, end: np.ndarray) -> None:
 def _nums(payloads: list[bytes], pattern: re.Pattern[bytes]) -> list[float]:
     """``_num`` of each payload, the searches mapped at C speed (a call per message was a
     tenth of the audit)."""
-    nan = math.nan
     found = list(map(pattern.search, payloads))
     try:
+        if None not in found:  # the usual batch: every message has the field
+            return list(map(float, map(_GROUP1, found)))
+        nan = math.nan
         return [nan if m is None else float(m.group(1)) for m in found]
     except ValueError:  # a value that is no number: NaN for it, as _num says
         return [_num(d, pattern) for d in payloads]
+
+
+_GROUP1 = methodcaller("group", 1)
+_FEW = 64
+
+
+def _containing(payloads: list[bytes], literal: bytes) -> int:
+    """How many payloads contain `literal` (no NUL byte in it, and it cannot overlap
+    itself): counted in the payloads joined by NULs, and only the few hits placed."""
+    joined = b"\0".join(payloads)
+    k = joined.count(literal)
+    if k == 0:
+        return 0
+    if k > _FEW:
+        return sum(map(bytes.__contains__, payloads, repeat(literal)))
+    hits = []
+    i = joined.find(literal)
+    while i >= 0:
+        hits.append(i)
+        i = joined.find(literal, i + len(literal))
+    ends = np.cumsum(np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads)) + 1)
+    return int(np.unique(np.searchsorted(ends, hits, side="right")).size)
 
 
 def _scenario(text: bytes | None) -> dict[str, Any]:
