@@ -5,9 +5,11 @@ reader raises before the first message, and ``mcap.stream_reader.StreamReader`` 
 ``EndOfFile``/``CRCValidationError``/``struct.error`` at the first damaged record; it is a
 generator, so it cannot resume after that. Here the top-level record framing (opcode u8,
 length u64) is walked by hand and each record body is parsed with the mcap library's own
-record classes (``mcap.records``); chunk contents are CRC-checked and split by a small loop
-here that leaves Message records as plain tuples (the hot path: ``iter_raw`` yields them with
-the JSON undecoded, for whole-log passes such as the audit), so:
+record classes (``mcap.records``); chunk contents are CRC-checked and split here: a chunk of
+Message records only with array operations (``walker.MessageTable``, checked to be exactly the
+record walk's split), anything else by a small loop. ``raw_batches`` hands a chunk's messages
+over at once, as rows or per-topic columns with the JSON undecoded (the hot path of
+whole-log passes such as the audit; ``iter_raw`` and ``read_log`` are built on it), so:
 
 - a closed file reads like with the official reader (file order = write order);
 - a file cut at any byte yields every message of every complete chunk, then stops, and the
