@@ -32,14 +32,11 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import tomllib
 from array import array
 from binascii import a2b_base64
 from collections.abc import Callable
 from dataclasses import dataclass
-from itertools import repeat
-from operator import methodcaller
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -51,6 +48,7 @@ from hil.errors import HilError
 from testbench.audit.events import event_counts, failsafe, fault_windows
 from testbench.audit.samples import SampleDeadlines
 from testbench.audit.stats import Times, finite, jitter_series, pct, rtf_series
+from testbench.audit.steps import step_fields, step_one
 from testbench.log import schemas as ls
 from testbench.log.reader import MAGIC, RawBatch, ReadSummary, raw_batches, read_attachments
 
@@ -103,21 +101,6 @@ class Audit:
 
     report: dict[str, Any]
     series: dict[str, Any]
-
-
-_LATENESS = re.compile(rb'"lateness_ms":([^,}]+)')
-_STEP_MS = re.compile(rb'"step_wall_ms":([^,}]+)')
-
-
-def _num(data: bytes, pattern: re.Pattern[bytes]) -> float:
-    """A number field straight from JSON bytes (for the hot, tiny /timing/step)."""
-    m = pattern.search(data)
-    if m is None:
-        return math.nan
-    try:
-        return float(m.group(1))
-    except ValueError:
-        return math.nan
 
 
 def _loads(data: bytes) -> Any:
@@ -194,10 +177,10 @@ class _Pass:
 
     def _step(self, data: bytes) -> None:
         self.steps += 1
-        if b'"overrun":true' in data:
-            self.overruns += 1
-        self.f["late_ms"].append(_num(data, _LATENESS))
-        self.f["step_ms"].append(_num(data, _STEP_MS))
+        overrun, late, wall = step_one(data)
+        self.overruns += overrun
+        self.f["late_ms"].append(late)
+        self.f["step_ms"].append(wall)
 
     def _times(self, topic: str, tm: Times, log_ns: int, pub_ns: int, d: dict[str, Any],
                is_sample: bool) -> None:
@@ -374,54 +357,14 @@ def _feed_batch(p: _Pass, batch: RawBatch) -> None:
             tm = p.times[topic] = Times()
         tm.extend(log, pub)
         if topic == ls.TOPIC_STEP_TIMING:
-            _steps(p, batch.table.data, start, end)
+            n, overruns, late, wall = step_fields(batch.table.data, start, end)
+            p.steps += n
+            p.overruns += overruns
+            p.f["late_ms"].extend(late)
+            p.f["step_ms"].extend(wall)
     feed = p.feed
     for topic, _, log_ns, pub_ns, _, data in batch.rows(skip=_COLUMN_SET):
         feed(topic, log_ns, pub_ns, data)
-
-
-def _steps(p: _Pass, data: bytes, start: np.ndarray, end: np.ndarray) -> None:
-    """The fields the audit reads of a batch's /timing/step messages (as ``_Pass._step``)."""
-    payloads = [data[a:b] for a, b in zip(start.tolist(), end.tolist(), strict=True)]
-    p.steps += len(payloads)
-    p.overruns += _containing(payloads, b'"overrun":true')
-    p.f["late_ms"].extend(_nums(payloads, _LATENESS))
-    p.f["step_ms"].extend(_nums(payloads, _STEP_MS))
-
-
-def _nums(payloads: list[bytes], pattern: re.Pattern[bytes]) -> list[float]:
-    """``_num`` of each payload, the searches mapped at C speed (a call per message was a
-    tenth of the audit)."""
-    found = list(map(pattern.search, payloads))
-    try:
-        if None not in found:  # the usual batch: every message has the field
-            return list(map(float, map(_GROUP1, found)))
-        nan = math.nan
-        return [nan if m is None else float(m.group(1)) for m in found]
-    except ValueError:  # a value that is no number: NaN for it, as _num says
-        return [_num(d, pattern) for d in payloads]
-
-
-_GROUP1 = methodcaller("group", 1)
-_FEW = 64
-
-
-def _containing(payloads: list[bytes], literal: bytes) -> int:
-    """How many payloads contain `literal` (no NUL byte in it, and it cannot overlap
-    itself): counted in the payloads joined by NULs, and only the few hits placed."""
-    joined = b"\0".join(payloads)
-    k = joined.count(literal)
-    if k == 0:
-        return 0
-    if k > _FEW:
-        return sum(map(bytes.__contains__, payloads, repeat(literal)))
-    hits = []
-    i = joined.find(literal)
-    while i >= 0:
-        hits.append(i)
-        i = joined.find(literal, i + len(literal))
-    ends = np.cumsum(np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads)) + 1)
-    return int(np.unique(np.searchsorted(ends, hits, side="right")).size)
 
 
 def _scenario(text: bytes | None) -> dict[str, Any]:

@@ -42,6 +42,15 @@ from mcap.records import (
 )
 from mcap.stream_reader import breakup_chunk
 
+from testbench.log.split import (
+    _MSG,
+    ChunkError,
+    MessageTable,
+    _message_table,
+    _split_chunk,
+    _table_of,
+)
+
 try:
     import zstandard as _zstd
 
@@ -57,7 +66,6 @@ except ImportError:  # pragma: no cover
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _HDR = struct.Struct("<BQ")
-_MSG = struct.Struct("<HIQQ")  # Message record: channel id, sequence, log time, publish time
 _MAX_UNCOMPRESSED = 1 << 30  # refuse absurd sizes from a damaged chunk header
 _RESYNC_WINDOW = 1 << 20
 
@@ -123,33 +131,6 @@ class ReadSummary:
 
 class _Corrupt(Exception):
     pass
-
-
-class MessageTable:
-    """A chunk's Message records as columns (numpy arrays, file order) over its uncompressed
-    bytes: payload ``i`` is ``data[start[i]:end[i]]``. Why columns: a whole-log pass (the
-    audit, ``read_log``) then takes a topic's times with one array operation, not a Python
-    step per message."""
-
-    __slots__ = ("data", "channel", "sequence", "log_ns", "pub_ns", "start", "end")
-
-    def __init__(self, data: bytes, channel: np.ndarray, sequence: np.ndarray,
-                 log_ns: np.ndarray, pub_ns: np.ndarray, start: np.ndarray,
-                 end: np.ndarray) -> None:
-        self.data = data
-        self.channel, self.sequence = channel, sequence
-        self.log_ns, self.pub_ns = log_ns, pub_ns
-        self.start, self.end = start, end
-
-    def __len__(self) -> int:
-        return int(self.channel.size)
-
-    def rows(self) -> list[tuple[int, int, int, int, bytes]]:
-        """``(channel_id, sequence, log_time_ns, publish_time_ns, data)`` per message."""
-        d = self.data
-        payloads = [d[a:b] for a, b in zip(self.start.tolist(), self.end.tolist(), strict=True)]
-        return list(zip(self.channel.tolist(), self.sequence.tolist(), self.log_ns.tolist(),
-                        self.pub_ns.tolist(), payloads, strict=True))
 
 
 class _Walker:
@@ -376,6 +357,8 @@ class _Walker:
             recs = _split_chunk(data, offsets=self.tables)
         except _Corrupt:
             raise
+        except ChunkError as e:
+            raise _Corrupt(str(e)) from e
         except Exception as e:  # noqa: BLE001 - CRC, decompression, struct errors
             raise _Corrupt(f"chunk unreadable ({type(e).__name__}: {e})") from e
         self.s.chunks += 1
@@ -485,82 +468,6 @@ def _chunk_data(chunk: Chunk) -> bytes:
     if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
         raise _Corrupt("chunk CRC mismatch")
     return data
-
-
-# a Message record's fixed part after its opcode and length, packed as in the file
-_MSG_FIELDS = np.dtype([("cid", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
-_OP_MESSAGE = int(Opcode.MESSAGE)
-
-
-def _message_table(data: bytes) -> MessageTable | None:
-    """A chunk made of Message records only, split with array operations; None: anything
-    else (Schema/Channel records, a short record, damage), which ``_split_chunk`` walks.
-
-    Why it is exact: every byte 0x05 is a candidate record start, each candidate's length
-    gives its successor, and the candidates kept must form the chain 0 -> ... -> end with
-    every successor the next kept candidate: the one way the framing walk can go."""
-    n = len(data)
-    if n < 31:
-        return None
-    a = np.frombuffer(data, np.uint8)
-    cand = np.flatnonzero(a[: n - 30] == _OP_MESSAGE)
-    if cand.size == 0 or cand[0] != 0:
-        return None
-    # views with a byte stride: element i is the field of a record starting at byte i
-    lens = np.ndarray((n - 30,), "<u8", data, 1, (1,))[cand]
-    fits = lens <= n  # (also keeps the sum below from wrapping)
-    cand, lens = cand[fits], lens[fits]
-    nxt = cand + 9 + lens.astype(np.int64)
-    is_start = np.zeros(n + 1, dtype=bool)
-    is_start[cand] = True
-    is_start[n] = True
-    keep = is_start[np.minimum(nxt, n)] & (nxt <= n)
-    s, nxt, lens = cand[keep], nxt[keep], lens[keep]
-    if s.size == 0 or s[0] != 0 or nxt[-1] != n or not np.array_equal(nxt[:-1], s[1:]):
-        return None
-    if int(lens.min()) < 22:  # a record too short for its fields: the walk decides
-        return None
-    f = np.ndarray((n - 30,), _MSG_FIELDS, data, 9, (1,))[s]
-    return MessageTable(data, f["cid"].astype(np.int64), f["seq"].astype(np.int64),
-                        f["log"], f["pub"], s + 31, nxt)
-
-
-def _table_of(data: bytes, recs: list[Any]) -> MessageTable:
-    """The ``MessageTable`` of ``_split_chunk(data, offsets=True)``'s message tuples."""
-    rows = [r for r in recs if type(r) is tuple]
-    cols = list(zip(*rows, strict=True)) if rows else [()] * 6
-    return MessageTable(data, np.array(cols[0], dtype=np.int64),
-                        np.array(cols[1], dtype=np.int64), np.array(cols[2], dtype=np.uint64),
-                        np.array(cols[3], dtype=np.uint64), np.array(cols[4], dtype=np.int64),
-                        np.array(cols[5], dtype=np.int64))
-
-
-def _split_chunk(data: bytes, offsets: bool = False) -> list[Any]:
-    """Records of a chunk: Message records as plain tuples
-    ``(channel_id, sequence, log_time_ns, publish_time_ns, data)`` (no object per message:
-    this is the hot loop of reading a log), Schema and Channel records as mcap records.
-    ``offsets``: ``(..., payload start, payload end)`` in place of the payload."""
-    out: list[Any] = []
-    append = out.append
-    unpack_hdr, unpack_msg = _HDR.unpack_from, _MSG.unpack_from
-    pos, n = 0, len(data)
-    msg_op = _OP_MESSAGE
-    while pos < n:
-        opcode, length = unpack_hdr(data, pos)
-        start = pos + 9
-        pos = start + length
-        if pos > n:
-            raise _Corrupt(f"record 0x{opcode:02x} runs past the end of its chunk")
-        if opcode == msg_op:
-            cid, seq, log_t, pub_t = unpack_msg(data, start)
-            if offsets:
-                append((cid, seq, log_t, pub_t, start + 22, max(start + 22, pos)))
-            else:
-                append((cid, seq, log_t, pub_t, data[start + 22 : pos]))
-        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
-            stream = ReadDataStream(io.BytesIO(data[start:pos]))
-            append(Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream))
-    return out
 
 
 def _name(opcode: int) -> str:

@@ -15,7 +15,7 @@ from mcap.records import Channel
 
 from testbench.log import schemas as S
 from testbench.log.reader import ReadSummary, iter_raw, raw_batches, read_log
-from testbench.log.walker import _message_table, _split_chunk
+from testbench.log.split import _message_table, _split_chunk
 from testbench.log.writer import RunLogWriter
 
 _HEAD = struct.Struct("<BQHIQQ")

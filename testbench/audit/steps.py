@@ -1,0 +1,80 @@
+"""The fields the audit reads of `/timing/step` messages, straight from their JSON bytes.
+
+Why not decode them: the step timing is half of a log's messages and the audit needs three
+fields of each (`overrun`, `lateness_ms`, `step_wall_ms`), so they are searched in the bytes:
+one message (`step_one`, the reference) or a chunk's messages at once (`step_fields`, the
+searches mapped over the payloads at C speed), which says the same of each.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from itertools import repeat
+from operator import methodcaller
+
+import numpy as np
+
+OVERRUN = b'"overrun":true'
+_LATENESS = re.compile(rb'"lateness_ms":([^,}]+)')
+_STEP_MS = re.compile(rb'"step_wall_ms":([^,}]+)')
+
+
+def _num(data: bytes, pattern: re.Pattern[bytes]) -> float:
+    """A number field straight from JSON bytes (for the hot, tiny /timing/step)."""
+    m = pattern.search(data)
+    if m is None:
+        return math.nan
+    try:
+        return float(m.group(1))
+    except ValueError:
+        return math.nan
+
+
+def step_fields(data: bytes, start: np.ndarray,
+                end: np.ndarray) -> tuple[int, int, list[float], list[float]]:
+    """(steps, overruns, lateness ms, step wall ms) of a batch's /timing/step messages, the
+    payloads ``data[start:end]``: what ``step_one`` says of each, summed."""
+    payloads = [data[a:b] for a, b in zip(start.tolist(), end.tolist(), strict=True)]
+    return (len(payloads), _containing(payloads, OVERRUN), _nums(payloads, _LATENESS),
+            _nums(payloads, _STEP_MS))
+
+
+def step_one(data: bytes) -> tuple[bool, float, float]:
+    """(overrun, lateness ms, step wall ms) of one /timing/step message."""
+    return OVERRUN in data, _num(data, _LATENESS), _num(data, _STEP_MS)
+
+
+def _nums(payloads: list[bytes], pattern: re.Pattern[bytes]) -> list[float]:
+    """``_num`` of each payload, the searches mapped at C speed (a call per message was a
+    tenth of the audit)."""
+    found = list(map(pattern.search, payloads))
+    try:
+        if None not in found:  # the usual batch: every message has the field
+            return list(map(float, map(_GROUP1, found)))
+        nan = math.nan
+        return [nan if m is None else float(m.group(1)) for m in found]
+    except ValueError:  # a value that is no number: NaN for it, as _num says
+        return [_num(d, pattern) for d in payloads]
+
+
+_GROUP1 = methodcaller("group", 1)
+_FEW = 64
+
+
+def _containing(payloads: list[bytes], literal: bytes) -> int:
+    """How many payloads contain `literal` (no NUL byte in it, and it cannot overlap
+    itself): counted in the payloads joined by NULs, and only the few hits placed."""
+    joined = b"\0".join(payloads)
+    k = joined.count(literal)
+    if k == 0:
+        return 0
+    if k > _FEW:
+        return sum(map(bytes.__contains__, payloads, repeat(literal)))
+    hits = []
+    i = joined.find(literal)
+    while i >= 0:
+        hits.append(i)
+        i = joined.find(literal, i + len(literal))
+    ends = np.cumsum(np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads)) + 1)
+    return int(np.unique(np.searchsorted(ends, hits, side="right")).size)
