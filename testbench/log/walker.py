@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import IO, Any
 
+import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
@@ -41,6 +42,15 @@ from mcap.records import (
 )
 from mcap.stream_reader import breakup_chunk
 
+from testbench.log.split import (
+    _MSG,
+    ChunkError,
+    MessageTable,
+    _message_table,
+    _split_chunk,
+    _table_of,
+)
+
 try:
     import zstandard as _zstd
 
@@ -56,7 +66,6 @@ except ImportError:  # pragma: no cover
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _HDR = struct.Struct("<BQ")
-_MSG = struct.Struct("<HIQQ")  # Message record: channel id, sequence, log time, publish time
 _MAX_UNCOMPRESSED = 1 << 30  # refuse absurd sizes from a damaged chunk header
 _RESYNC_WINDOW = 1 << 20
 
@@ -140,6 +149,7 @@ class _Walker:
         self.fallback_schemas: dict[int, Schema] = {}
         self.unknown_channel_msgs: dict[int, int] = {}
         self.topic_cache: dict[int, tuple[str, str]] = {}
+        self.tables = False  # chunks' messages as one MessageTable (see record_lists)
 
     # -- public ---------------------------------------------------------------------------
     def records(self) -> Iterator[McapRecord]:
@@ -147,9 +157,11 @@ class _Walker:
         for recs in self.record_lists():
             yield from recs
 
-    def record_lists(self) -> Iterator[list[McapRecord]]:
+    def record_lists(self) -> Iterator[list[Any]]:
         """``records`` a top-level record at a time (a chunk's records as one list): the
-        message loop iterates the list itself, one generator step per chunk, not per message."""
+        message loop iterates the list itself, one generator step per chunk, not per message.
+        With ``self.tables`` set, a chunk's Message records come as one ``MessageTable`` at
+        the end of its list (after the chunk's Schema and Channel records)."""
         if not self._starts_with_magic():
             return
         self._load_summary_channels()
@@ -201,7 +213,7 @@ class _Walker:
             return False
         return True
 
-    def _next_record(self, pos: int) -> tuple[list[McapRecord], int | None, bool]:
+    def _next_record(self, pos: int) -> tuple[list[Any], int | None, bool]:
         """(records of the record at ``pos``, where to go on or None to stop, is it the
         footer); damage is noted in the summary and skipped."""
         if pos >= self.size:
@@ -300,12 +312,15 @@ class _Walker:
             self.fallback_channels = dict(summ.channels)
             self.fallback_schemas = dict(summ.schemas)
 
-    def _parse(self, opcode: int, body: bytes, pos: int) -> list[McapRecord]:
+    def _parse(self, opcode: int, body: bytes, pos: int) -> list[Any]:
         stream = ReadDataStream(io.BytesIO(body))
         try:
             if opcode == Opcode.MESSAGE:
                 cid, seq, log_t, pub_t = _MSG.unpack_from(body, 0)
-                return [(cid, seq, log_t, pub_t, body[_MSG.size :])]  # type: ignore[list-item]
+                if self.tables:  # an unchunked message: a table of one
+                    one = [np.array([v]) for v in (cid, seq, log_t, pub_t, _MSG.size, len(body))]
+                    return [MessageTable(body, *one)]
+                return [(cid, seq, log_t, pub_t, body[_MSG.size :])]
             else:
                 rec = _PARSERS[opcode](stream)
         except Exception as e:  # noqa: BLE001 - struct/EndOfFile/Unicode errors alike
@@ -328,21 +343,30 @@ class _Walker:
             self._define(rec)
         return [rec]
 
-    def _chunk_records(self, chunk: Chunk) -> list[McapRecord]:
+    def _chunk_records(self, chunk: Chunk) -> list[Any]:
         if chunk.compression not in ("", "zstd", "lz4"):
             raise _Corrupt(f"unknown compression {chunk.compression!r}")
         if chunk.uncompressed_size > _MAX_UNCOMPRESSED:
             raise _Corrupt(f"implausible uncompressed size {chunk.uncompressed_size}")
         try:
-            recs = _split_chunk(_chunk_data(chunk))
+            data = _chunk_data(chunk)
+            table = _message_table(data)
+            if table is not None:  # messages only (the usual chunk): nothing to define
+                self.s.chunks += 1
+                return [table] if self.tables else table.rows()
+            recs = _split_chunk(data, offsets=self.tables)
         except _Corrupt:
             raise
+        except ChunkError as e:
+            raise _Corrupt(str(e)) from e
         except Exception as e:  # noqa: BLE001 - CRC, decompression, struct errors
             raise _Corrupt(f"chunk unreadable ({type(e).__name__}: {e})") from e
         self.s.chunks += 1
         for r in recs:
             if type(r) is not tuple:
                 self._define(r)
+        if self.tables:
+            return [r for r in recs if type(r) is not tuple] + [_table_of(data, recs)]
         return recs
 
     def _define(self, rec: McapRecord) -> None:
@@ -444,30 +468,6 @@ def _chunk_data(chunk: Chunk) -> bytes:
     if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
         raise _Corrupt("chunk CRC mismatch")
     return data
-
-
-def _split_chunk(data: bytes) -> list[Any]:
-    """Records of a chunk: Message records as plain tuples
-    ``(channel_id, sequence, log_time_ns, publish_time_ns, data)`` (no object per message:
-    this is the hot loop of reading a log), Schema and Channel records as mcap records."""
-    out: list[Any] = []
-    append = out.append
-    unpack_hdr, unpack_msg = _HDR.unpack_from, _MSG.unpack_from
-    pos, n = 0, len(data)
-    msg_op = int(Opcode.MESSAGE)
-    while pos < n:
-        opcode, length = unpack_hdr(data, pos)
-        start = pos + 9
-        pos = start + length
-        if pos > n:
-            raise _Corrupt(f"record 0x{opcode:02x} runs past the end of its chunk")
-        if opcode == msg_op:
-            cid, seq, log_t, pub_t = unpack_msg(data, start)
-            append((cid, seq, log_t, pub_t, data[start + 22 : pos]))
-        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
-            stream = ReadDataStream(io.BytesIO(data[start:pos]))
-            append(Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream))
-    return out
 
 
 def _name(opcode: int) -> str:
