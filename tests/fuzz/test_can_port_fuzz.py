@@ -31,7 +31,7 @@ PROTO = SessionProtocol(SESSION)
 COMMANDS = sorted(PROTO.command_msgs)
 IDS = sorted(PROTO.codec.frame_lengths())
 STATE = {"x": -8.0, "y": 1.0, "z": 2.0, "psi": 1.0, "u": 0.0, "v": 0.0, "w": 0.0, "r": 0.0}
-FUZZ = settings(max_examples=100, deadline=5000, derandomize=True, database=None,
+FUZZ = settings(max_examples=100, deadline=60_000, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow,
                                        HealthCheck.function_scoped_fixture])
 

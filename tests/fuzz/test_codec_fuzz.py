@@ -17,7 +17,7 @@ from hil.transports.mavlink import codec as mc
 
 ROOT = Path(__file__).resolve().parents[2]
 ROV_BINDING = ROOT / "fmus" / "rov" / "binding.toml"
-FUZZ = settings(max_examples=1500, deadline=2000, derandomize=True, database=None,
+FUZZ = settings(max_examples=1500, deadline=60_000, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow])
 
 

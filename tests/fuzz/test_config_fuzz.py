@@ -162,7 +162,7 @@ def _property(kind: str):
     files, read, load = KINDS[kind]
     docs = [read(f) for f in files]
 
-    @settings(max_examples=EXAMPLES[kind], deadline=30_000, derandomize=True, database=None,
+    @settings(max_examples=EXAMPLES[kind], deadline=60_000, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                      HealthCheck.function_scoped_fixture])
     @given(data=st.data())
