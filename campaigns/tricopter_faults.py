@@ -33,6 +33,7 @@ import math
 import sys
 import tomllib
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -186,15 +187,20 @@ def _err(row: dict) -> str:
     return f"{row['mean_euclid_cm']:.1f}{lost}"
 
 
+def _pairs(r: dict[str, dict]) -> Iterator[tuple[str, str, dict, dict]]:
+    """(case, fault, NMPC row, NMHE row) in the campaign's order, where both ran."""
+    for key in dict.fromkeys(k.rsplit("-", 1)[0] for k in r):
+        a, b = r.get(f"{key}-nmpc"), r.get(f"{key}-nmhe")
+        if a is not None and b is not None:
+            case, fault = key.split("-", 1)
+            yield case, fault, a, b
+
+
 def table(r: dict[str, dict]) -> str:
     lines = ["| case | fault | Eucl. time NMPC / NMHE | Eucl. closest NMPC / NMHE | abs z NMPC / "
              "NMHE | mass final est/true, kg | F_xDist final est/true, N | "
              "F_yDist final est/true, N |", "|---|---|---|---|---|---|---|---|"]
-    for key in dict.fromkeys(k.rsplit("-", 1)[0] for k in r):
-        a, b = r.get(f"{key}-nmpc"), r.get(f"{key}-nmhe")
-        if a is None or b is None:
-            continue
-        case, fault = key.split("-", 1)
+    for case, fault, a, b in _pairs(r):
         e = b.get("estimates", {})
         forces = [_est_cell(e, k, ".2f") for k in ("fx", "fy")]
         if e and all(abs(e[k]["final_est"]) < 1e-9 for k in ("fx", "fy")):
@@ -225,11 +231,7 @@ def authority_table(r: dict[str, dict]) -> str:
     lines = ["| case | fault | mixer saturated, % of the flight (first at), NMPC / NMHE | "
              "largest rotor speed asked / limit | roll command on the 20 deg bound, % | "
              "largest roll error, deg |", "|---|---|---|---|---|---|"]
-    for key in dict.fromkeys(k.rsplit("-", 1)[0] for k in r):
-        a, b = r.get(f"{key}-nmpc"), r.get(f"{key}-nmhe")
-        if a is None or b is None:
-            continue
-        case, fault = key.split("-", 1)
+    for case, fault, a, b in _pairs(r):
         cells = [f"{x} / {y}" for x, y in zip(_auth_cells(a), _auth_cells(b), strict=True)]
         lines.append(f"| {case} | {fault} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
