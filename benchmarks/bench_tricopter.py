@@ -217,11 +217,14 @@ def _field_loop(plant: FMU2Slave, vr: dict, n_samples: int) -> dict:
     nmpc, nmhe = FieldNMPC(NearestPointReference(field_path())), FieldNMHE()
     for ocp in (nmpc.ocp, nmhe.ocp):  # time the generated C, not CasADi's evaluation
         ocp.wait_compiled()
-    rec: dict = {"mhe_in": [], "mpc_in": [], "wall": [], "cpu": [], "status": []}
+    rec: dict = {"mhe_in": [], "mpc_in": [], "wall": [], "cpu": [], "status": [],
+                 "mhe_solves": []}
     r, t = 0.0, 0.0
     for k in range(n_samples):
         z = np.array(plant.getReal([vr["x_m"], vr["y_m"], vr["v_m"], vr["r_m"]]))
+        solves = nmhe.ocp.kkt_solves
         xi, ie, r_new, info, wall, cpu = _timed_pair(nmhe, nmpc, z, r)
+        rec["mhe_solves"].append(nmhe.ocp.kkt_solves - solves)
         rec["wall"].append(wall)
         rec["cpu"].append(cpu)
         rec["mhe_in"].append((z, r))
@@ -236,6 +239,14 @@ def _field_loop(plant: FMU2Slave, vr: dict, n_samples: int) -> dict:
             rec["steps"] = {"nmpc": dict(nmpc.ocp.steps), "nmhe": dict(nmhe.ocp.steps)}
             rec["estimate_end"] = xi[3:].tolist()
     return rec
+
+
+def _by_solves(solves: list[int], cpu: list[float]) -> dict[str, dict[str, float]]:
+    """Samples and their median CPU ms by the NMHE's KKT solves (active-set steps) in them:
+    the p99 is the samples of several steps (kappa's random walk meeting its bound)."""
+    s, c = np.asarray(solves[FR_SKIP:]), np.asarray(cpu[FR_SKIP:])
+    return {str(k): {"samples": int(np.sum(s == k)), "cpu_p50_ms": float(np.median(c[s == k]))}
+            for k in np.unique(s)}
 
 
 def replay_field_robot(rec: dict, n: int, solver: str, qp: str) -> dict:
@@ -261,6 +272,7 @@ def run_field_robot(n_samples: int = 500, n_ipopt: int = 500) -> dict:
                  "rti_failures": int(sum(s not in ("success", "filling")
                                          for s in rec["status"])),
                  "paper_raspberry_pi3_ms": {"nmpc": 0.38, "nmhe": 0.21}}
+    out["nmhe_kkt_solves"] = _by_solves(rec["mhe_solves"], rec["cpu"])
     out["rti_hpipm"] = replay_field_robot(rec, n_samples, "rti", "hpipm")
     out["ipopt"] = replay_field_robot(rec, n_ipopt, "ipopt", "hpipm")
     out["load_average_1min"], out["cpus"] = os.getloadavg()[0], os.cpu_count()

@@ -42,6 +42,7 @@ class ShootingOCP:
             raise ValueError(f"qp must be kkt or hpipm, got {qp!r}")
         self.qp_mode = qp
         self.steps = {"kkt": 0, "hpipm": 0}  # how each RTI's QP was solved
+        self.kkt_solves = 0  # KKT systems solved, one per active-set step (a sample's cost)
         ns, nc = G.size1_in(0), G.size1_in(1)
         self.n, self.ns, self.nc = n, ns, nc
         self.nw, self.i_s, self.i_c = stage_indices(n, ns, nc)
@@ -120,6 +121,7 @@ class ShootingOCP:
         for _ in range(self.ACTIVE_SET_STEPS):
             held = equal | at_lo | at_hi
             target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
+            self.kkt_solves += 1
             try:
                 out = self._kkt_fun(w, par, h, g, held.astype(float), target)
             except RuntimeError:  # CasADi's own evaluation of a singular system

@@ -51,6 +51,8 @@ def test_kkt_matches_hpipm_on_the_field_nmhe() -> None:
         np.testing.assert_allclose(xa, xb, atol=1e-5)
         x = x + 0.2 * np.array([0.95 * np.cos(x[2]), 0.95 * np.sin(x[2]), 0.9 * r])
     assert a.ocp.steps["kkt"] > 30 and ia["status"] == "success"
+    # every RTI solved at least one KKT system; the HPIPM variant solves none
+    assert a.ocp.kkt_solves >= a.ocp.steps["kkt"] and b.ocp.kkt_solves == 0
 
 
 def test_generated_c_and_casadi_agree_bit_for_bit(monkeypatch: pytest.MonkeyPatch,
@@ -86,6 +88,7 @@ def test_a_qp_the_steps_cannot_settle_goes_to_hpipm(monkeypatch: pytest.MonkeyPa
     x = np.array([2.0, -2.0, 1.0, 0.0, 0.0, 0.0])
     u, info = nmpc.make_step(0.0, x, np.zeros(3), np.array([1.899, 0.0, 0.0]))
     assert info["status"] == "success" and nmpc.ocp.steps["hpipm"] == 1, nmpc.ocp.steps
+    assert nmpc.ocp.kkt_solves == 1  # the one step it was allowed, counted
     ref = _nmpc("hpipm").make_step(0.0, x, np.zeros(3), np.array([1.899, 0.0, 0.0]))[0]
     np.testing.assert_allclose(u, ref, atol=1e-9)
 
