@@ -6,8 +6,9 @@ Why this gives the log's metrics and no others: what is kept is each message's b
 writer puts them into the chunk (the very bytes log.mcap holds), in write order, decoded as
 `testbench.log.reader.read_log` decodes them (orjson, the stdlib for what orjson refuses).
 The tap sits on the writer's fast chunk path (`testbench.log.fast_chunk`); a writer without
-it (`fast=False`), a run whose kept messages outnumber `MAX_MESSAGES` (a long realtime run)
-or a log that was not closed cleanly reads the log back as before (`messages()` is None).
+it (`fast=False`), a run whose kept messages outnumber `MAX_MESSAGES` or their bytes
+`MAX_BYTES` (a long realtime run) or a log that was not closed cleanly reads the log back as
+before (`messages()` is None). Decoding goes a slice at a time, so memory stays bounded.
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ try:
 except ImportError:  # pragma: no cover - orjson is a dependency; the reader falls back too
     _loads = json.loads
 
-MAX_MESSAGES = 400_000  # kept messages (about 80 MB) beyond which the log is read back
+MAX_MESSAGES = 400_000  # kept messages beyond which the log is read back
+MAX_BYTES = 64 << 20  # kept JSON bytes beyond which the log is read back
+SLICE = 4096  # messages decoded at a time: the decoded objects are ~20x their JSON
 
 
 class Handed(NamedTuple):
@@ -40,11 +43,13 @@ class MessageTap:
     Install it on a new `RunLogWriter`, before any channel is registered. What it adds to a
     write is one call, one set lookup and one append (about 0.5 us, in the loop)."""
 
-    def __init__(self, writer: Any, max_messages: int = MAX_MESSAGES) -> None:
+    def __init__(self, writer: Any, max_messages: int = MAX_MESSAGES,
+                 max_bytes: int = MAX_BYTES) -> None:
         self._topics: dict[int, str] = {}
         self._wanted: set[int] = set()  # channel ids of the topics the metrics read
         self._kept: list[tuple[int, bytes]] = []
         self._max = max_messages
+        self._max_bytes = max_bytes
         self.active = False
         fast = getattr(writer, "_fast", None)
         if fast is None or not hasattr(fast, "add_record"):
@@ -69,13 +74,15 @@ class MessageTap:
     def _wrap_add(self, fast: Any) -> None:
         add, wanted, kept, cap = fast.add_record, self._wanted, self._kept, self._max
         keep = kept.append
+        budget = [self._max_bytes]  # bytes still allowed (a cell the closure can lower)
 
         def tapped_add(channel_id: int, sequence: int, log_time: int, publish_time: int,
                        data: bytes) -> None:
             add(channel_id, sequence, log_time, publish_time, data)
             if channel_id in wanted:
                 keep((channel_id, data))
-                if len(kept) > cap:
+                budget[0] -= len(data)
+                if len(kept) > cap or budget[0] < 0:
                     self.drop()
 
         fast.add_record = tapped_add
@@ -94,18 +101,20 @@ class MessageTap:
         return self._decoded()
 
     def _decoded(self) -> Iterator[Handed]:
-        kept = self._kept
-        try:  # one JSON array of them all: the same values, a third less time than one by one
-            values = _loads(b"[" + b",".join([raw for _, raw in kept]) + b"]")
-        except ValueError:  # one that orjson refuses: each on its own, as the reader does
-            yield from self._one_by_one()
-            return
-        topics = self._topics
-        for (cid, _), data in zip(kept, values, strict=True):
-            yield Handed(topics[cid], data)
+        """A slice at a time, so the decoded objects of the whole run never exist at once."""
+        kept, topics = self._kept, self._topics
+        for start in range(0, len(kept), SLICE):
+            part = kept[start:start + SLICE]
+            try:  # one JSON array per slice: the same values, a third less time
+                values = _loads(b"[" + b",".join([raw for _, raw in part]) + b"]")
+            except ValueError:  # one that orjson refuses: each on its own, as the reader does
+                yield from self._one_by_one(part)
+                continue
+            for (cid, _), data in zip(part, values, strict=True):
+                yield Handed(topics[cid], data)
 
-    def _one_by_one(self) -> Iterator[Handed]:
-        for cid, raw in self._kept:
+    def _one_by_one(self, part: list[tuple[int, bytes]]) -> Iterator[Handed]:
+        for cid, raw in part:
             try:
                 data = _loads(raw)
             except ValueError:

@@ -70,3 +70,28 @@ def test_a_message_orjson_refuses_is_decoded_as_the_reader_does(tmp_path):
     writer.close()
     kinds = [(m.data["kind"], m.data.get("n")) for m in tap.messages() or []]
     assert kinds == [("a", None), ("big", 1 << 70)]
+
+
+def test_a_tap_past_its_byte_budget_reads_the_log_back(tmp_path):
+    writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False)
+    tap = MessageTap(writer, max_bytes=200)
+    cid = writer.channel("/events", "e", {"type": "object"})
+    writer.write(cid, 0.0, {"kind": "a"})
+    assert tap.messages() is not None
+    writer.write(cid, 0.1, {"kind": "b", "text": "x" * 300})  # over 200 bytes kept
+    writer.close()
+    assert tap.messages() is None
+
+
+def test_messages_across_decode_slices_keep_their_order(tmp_path, monkeypatch):
+    import testbench.results.handover as handover
+
+    monkeypatch.setattr(handover, "SLICE", 3)
+    writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False)
+    tap = MessageTap(writer)
+    cid = writer.channel("/events", "e", {"type": "object"})
+    for i in range(8):
+        writer.write(cid, 0.01 * i, {"kind": "k", "i": i, "n": (1 << 70) if i == 4 else 0})
+    writer.close()
+    got = [(m.data["i"], m.data["n"]) for m in tap.messages() or []]
+    assert got == [(i, (1 << 70) if i == 4 else 0) for i in range(8)]  # slice 2 one by one
