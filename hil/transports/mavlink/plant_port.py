@@ -103,11 +103,13 @@ class MavlinkPlantPort:
 
     def peek(self, frame: Frame) -> dict:
         """Describe a frame as the controller sent it (the sender's view, for the log)."""
+        errors = self._peek.receive_errors
         msgs = self._peek.decode(frame)
         if msgs:
             if len(self._peeked) >= _PEEKED_MAX:  # dropped copies are never delivered
                 self._peeked.clear()
-            self._peeked[frame.data] = msgs
+            if self._peek.receive_errors == errors:  # else decode again, so they are counted
+                self._peeked[frame.data] = msgs
         else:
             return {"msg_type": "UNKNOWN", "msg_id": -1, "seq": -1, "fields": {}}
         meta = describe(msgs[0], self.messages)

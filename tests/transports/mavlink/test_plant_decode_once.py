@@ -4,6 +4,7 @@ is counted) and a duplicate's second copy is decoded again, so both apply."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from hil.binding import load_binding
@@ -68,5 +69,19 @@ def test_both_copies_of_a_duplicated_answer_apply() -> None:
         got = _deliver(port, 0.1)
         assert sorted(type(x).__name__ for x in got) == ["Command"] * 2 + ["Telemetry"] * 2
         assert port.receive_errors == 0
+    finally:
+        link.inner.close()
+
+
+def test_a_frame_with_trailing_junk_is_decoded_again_so_its_error_counts() -> None:
+    """The peek's own decode saw the junk; the delivery must count it as a receiver does."""
+    port, link = _port(ImpairmentSpec())
+    try:
+        (good, _), (cmd, _) = _answer(0.1)
+        junky = dataclasses.replace(cmd, data=cmd.data + b"\xfd\x01\x02")
+        port.accept([(good, 0.0), (junky, 0.0)], 0.1)
+        got = _deliver(port, 0.1)
+        assert [type(x) for x in got] == [Telemetry, Command]  # the command still applies
+        assert port.receive_errors == 1 and port._peeked == {}
     finally:
         link.inner.close()
