@@ -28,9 +28,11 @@ lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-# headless Chromium for the report test (Debian's package; needs root, as CI has)
+# headless Chromium for the report test (Debian's package; needs root, as CI has); waits for
+# the package lock if another install holds it (two CI runs side by side)
 chromium:
-	@command -v chromium >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq chromium)
+	@command -v chromium >/dev/null 2>&1 || (apt-get -o DPkg::Lock::Timeout=600 update -qq && \
+	  apt-get -o DPkg::Lock::Timeout=600 install -y -qq chromium)
 
 test: fmus lint chromium
 	$(BIN)/python -m pytest -q -rs
