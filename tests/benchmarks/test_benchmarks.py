@@ -67,8 +67,11 @@ def test_nmpc_section_has_targets():
     res = bm.nmpc(n_samples=4, include_jit=False)
     assert ordered(res["nmpc_rti"], "_ms") and ordered(res["nmpc_ipopt"], "_ms")
     check_targets(res["targets"])
-    assert set(res["targets"]) == {"rti_p99_ms", "ipopt_over_rti_p99"}
+    assert set(res["targets"]) == {"rti_p99_ms", "ipopt_over_rti_p99", "np20_rti_p99_ms",
+                                   "np20_rti_cpu_p99_ms", "np20_ipopt_over_rti_p99"}
     assert res["targets"]["rti_p99_ms"]["target"] == 2.0
+    assert res["targets"]["np20_rti_p99_ms"]["target"] == 0.5  # issue 15, target 8
+    assert res["targets"]["np20_ipopt_over_rti_p99"]["target"] == 20.0
 
 
 def test_scenario_copy_loads_from_elsewhere(tmp_path):
