@@ -59,23 +59,61 @@ def _pct(values: list[float]) -> dict:
             "max": float(a.max())}
 
 
+STAGES = ("send_ms", "controller_ms", "solve_ms", "controller_other_ms", "read_to_delivered_ms",
+          "delivered_to_applied_ms")
+
+
 def link_times(log: Path) -> dict:
     """From the link records: sample sent -> its answer read by the plant (the round trip,
-    solve included) and answer read -> applied (the loop's own share of the latency)."""
-    sent, answered, applied = {}, {}, {}
+    solve included) and answer read -> applied (the loop's own share of the latency); and
+    each command's latency end to end (`stages`), p50/p99 of each stage and its mean over
+    the slowest 5 % of commands (which part the p99 is made of):
+    send (sample stamped -> on the wire: its encoding and the link's send, plant),
+    controller (on the wire -> its answer read by the plant; solve and the rest: the
+    controller's receive, set-up, answer, the OS both ways and the plant's wake-up),
+    read -> delivered (the port describing the answer's frames, the cut, the frames before
+    the command) and delivered -> applied (plant)."""
+    sent, on_wire, answered, delivered, applied, solve = {}, {}, {}, {}, {}, {}
     for m in read_log(log):
         d = m.data
         if m.topic == "/plant/inputs" and d.get("source") == "controller":
-            applied.setdefault(round(d["sample_t"] * 1e6), d.get("wall_s"))
+            applied.setdefault(round(d["sample_t"] * 1e6), (d.get("wall_s"),
+                                                            d["latency_wall_ms"]))
+        elif m.topic == "/controller/telemetry" and d["name"] == "solve_ms":
+            solve[round(d["sample_t"] * 1e6)] = d["value"]
         elif m.topic.startswith("/link/") and d.get("copy", 0) == 0:
             if d["direction"] == "to_controller" and "sample_t" in d:
-                sent[round(d["sample_t"] * 1e6)] = d["send_wall_s"]
+                key = round(d["sample_t"] * 1e6)
+                sent[key], on_wire[key] = d["send_wall_s"], d["deliver_wall_s"]
             elif d["direction"] == "to_plant" and "answers" in d:
-                answered.setdefault(round(d["answers"] * 1e6), d["send_wall_s"])
-    keys = [k for k in applied if k in sent and k in answered and applied[k] is not None]
+                key = round(d["answers"] * 1e6)
+                answered.setdefault(key, d["send_wall_s"])
+                delivered.setdefault(key, d["deliver_wall_s"])
+    keys = [k for k in applied if k in sent and k in answered and applied[k][0] is not None
+            and on_wire.get(k) is not None and delivered.get(k) is not None]
+    rows = []
+    for k in keys:
+        wall, latency = applied[k]
+        stamped = wall - latency / 1e3  # the sample's send stamp (before its encoding)
+        row = {"latency_ms": latency, "send_ms": (on_wire[k] - stamped) * 1e3,
+               "controller_ms": (answered[k] - on_wire[k]) * 1e3,
+               "solve_ms": solve.get(k, float("nan")),
+               "read_to_delivered_ms": (delivered[k] - answered[k]) * 1e3,
+               "delivered_to_applied_ms": (wall - delivered[k]) * 1e3}
+        row["controller_other_ms"] = row["controller_ms"] - row["solve_ms"]
+        rows.append(row)
+    stages: dict = {}
+    if rows:
+        worst = sorted(rows, key=lambda r: r["latency_ms"])[int(0.95 * len(rows)):]
+        for name in ("latency_ms", *STAGES):
+            values = [r[name] for r in rows if np.isfinite(r[name])]
+            top = [r[name] for r in worst if np.isfinite(r[name])]
+            stages[name] = _pct(values) | {"slowest_5pct_mean": float(np.mean(top))
+                                           if top else None}
     return {"round_trip_ms": _pct([(answered[k] - sent[k]) * 1e3 for k in keys]),
-            "arrival_to_applied_ms": _pct([(applied[k] - answered[k]) * 1e3 for k in keys]),
-            "commands": len(keys)}
+            "arrival_to_applied_ms": _pct([(applied[k][0] - answered[k]) * 1e3
+                                           for k in keys]),
+            "stages": stages, "commands": len(keys)}
 
 
 def one(dest: Path, duration: float, step: float, apply: str, priority: int) -> dict:

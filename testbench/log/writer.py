@@ -15,7 +15,10 @@ Why it looks like this:
 - A realtime loop flushes at moments it chooses (``caller_flushes``: between steps, when the
   time to the next one allows): a flush compresses the chunk, about 0.85 ms for a 0.25 s
   chunk of a 1 kHz run, which inside a step made the next one late. ``write`` and the thread
-  then flush only as a backstop, ``BACKSTOP`` periods late.
+  then flush only as a backstop, ``BACKSTOP`` periods late but never later than
+  ``BACKSTOP_MAX_S`` nor past ``BACKSTOP_BYTES`` of unflushed messages: when steps overrun
+  constantly the loop finds no time to flush, and a backstop flush inside a step must not
+  compress an unbounded chunk (its cost grows with the bytes, about 8.5 us per kB).
 - zstd chunk compression: the mcap package depends on ``zstandard``, compressing a 0.25 s chunk
   is cheap and shrinks JSON about six-fold. Falls back to no compression if it is missing.
 - Thread-safe: one lock around the mcap Writer (link threads may log frames directly).
@@ -51,7 +54,9 @@ except ImportError:  # pragma: no cover - depends on the environment
 __all__ = ["RunLogWriter", "available_compressions"]
 
 LIBRARY = f"hilbench; {LIBRARY_IDENTIFIER}"
-BACKSTOP = 4  # caller_flushes: write() and the thread flush this many periods late
+BACKSTOP = 4  # caller_flushes: write() and the thread flush this many periods late,
+BACKSTOP_MAX_S = 0.5  # but at most this long after the last flush
+BACKSTOP_BYTES = 128 * 1024  # or once this many message bytes are unflushed (~1 ms of zstd)
 
 
 def available_compressions() -> list[str]:
@@ -176,7 +181,9 @@ class RunLogWriter:
         self.path = Path(path)
         self.flush_period_s = float(flush_period_s)
         self._own_period = self.flush_period_s
-        self._backstop = 1.0  # periods after which write() and the thread flush
+        self._backstop_s = self.flush_period_s  # write() and the thread flush this late
+        self._backstop_bytes = 0  # caller_flushes: unflushed bytes that flush (0: no cap)
+        self._unflushed = 0  # message bytes written since the last flush
         self._fsync = fsync
         self._wall_t0 = time.monotonic() if wall_t0 is None else wall_t0
         self._start_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
@@ -273,10 +280,12 @@ class RunLogWriter:
                     self._finalize_chunk()  # when the library's add_message would
             else:
                 self._writer.add_message(channel_id, log_ns, data, pub_ns, seq)
+            self._unflushed += len(data)
             if not self._dirty:
                 self._dirty = True
                 self._dirty_since = now
-            if now - self._last_flush >= self.flush_period_s * self._backstop:
+            if now - self._last_flush >= self._backstop_s or (
+                    self._backstop_bytes and self._unflushed >= self._backstop_bytes):
                 self._flush_locked()
 
     def attach(self, name: str, data: bytes, media_type: str, log_time_s: float = 0.0) -> None:
@@ -307,15 +316,30 @@ class RunLogWriter:
 
     def caller_flushes(self, period_s: float | None) -> None:
         """The caller flushes every `period_s` itself (`flush_due`, `flush`), at moments it
-        chooses; `write` and the thread only as a backstop. None: back to the writer's own
-        period and flushing."""
+        chooses; `write` and the thread only as a backstop (BACKSTOP periods late, capped at
+        BACKSTOP_MAX_S and BACKSTOP_BYTES). None: back to the writer's own period and
+        flushing."""
         with self._lock:
             if period_s is None:
-                self.flush_period_s, self._backstop = self._own_period, 1.0
+                self.flush_period_s = self._own_period
+                self._backstop_s, self._backstop_bytes = self._own_period, 0
             else:
                 if period_s <= 0:
                     raise ValueError("flush period must be > 0")
-                self.flush_period_s, self._backstop = float(period_s), float(BACKSTOP)
+                self.flush_period_s = float(period_s)
+                self._backstop_s = max(self.flush_period_s,
+                                       min(BACKSTOP * self.flush_period_s, BACKSTOP_MAX_S))
+                self._backstop_bytes = BACKSTOP_BYTES
+
+    def flush_overdue(self) -> bool:
+        """Halfway to the backstop (in time or bytes; no lock: a hint): a realtime loop that
+        found no slack between its steps flushes now, between two steps, before a write
+        inside the next step would."""
+        if not self._dirty or not self._backstop_bytes:
+            return False
+        half_s = (self.flush_period_s + self._backstop_s) / 2
+        return (time.monotonic() - self._last_flush >= half_s
+                or 2 * self._unflushed >= self._backstop_bytes)
 
     def flush_due(self) -> bool:
         """Unflushed messages older than the flush period (no lock: a hint)."""
@@ -370,6 +394,7 @@ class RunLogWriter:
         if self._fsync:
             os.fsync(self._file.fileno())
         self._dirty = False
+        self._unflushed = 0
         self._last_flush = time.monotonic()
 
     def _flush_loop(self) -> None:
@@ -379,7 +404,7 @@ class RunLogWriter:
             with self._lock:
                 if self._closed:
                     return
-                period = self.flush_period_s * self._backstop
+                period = self._backstop_s
                 wait = self._dirty_since + period - time.monotonic() if self._dirty else period
                 if wait <= 0:
                     try:

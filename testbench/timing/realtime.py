@@ -9,7 +9,6 @@ commands, the controller's health) and calls `run_realtime(self)`.
 
 from __future__ import annotations
 
-import functools
 import time
 from typing import Any
 
@@ -60,9 +59,8 @@ def _steps(loop: Any, start: float, tick: float, waker: Waker, writer: Any) -> N
         loop.link.check()
         loop._controller_faults(t)
         loop._parameters(t)
-        now = loop.link.clock()
-        loop.port.accept(loop.link.intake(0.0), now)
-        loop.port.deliver(now, functools.partial(loop._handle, t))
+        host.intake(0.0)  # what came since the wait ended: applied at the boundary, its
+        host.take_at(t, loop.link.clock())  # records written after it (Recorder.hold)
         if k % loop.every == 0:
             loop._check_missed(t)
             loop._check_stall(t, begin)
@@ -78,11 +76,17 @@ def _steps(loop: Any, start: float, tick: float, waker: Waker, writer: Any) -> N
         loop.rec.step(k, t, (end - begin) * 1e3, overrun, (begin - deadline) * 1e3)
         if k % loop.every == 0 and not loop._killed:
             loop._answering()
-        if (writer is not None and writer.flush_due()
-                and deadline + tick - time.monotonic() > FLUSH_SLACK_S):
+        if writer is not None and _flush_now(writer, deadline + tick - time.monotonic()):
             writer.flush()  # between steps, not inside one (RunLogWriter.caller_flushes)
     if loop._split is not None and loop.n_steps:
         _wake(loop, loop.n_steps, start + loop.n_steps * tick, start, waker, host)
+
+
+def _flush_now(writer: Any, left_s: float) -> bool:
+    """Flush between these two steps: due and time left, or halfway to the writer's backstop
+    whatever is left (steps that overrun constantly leave no slack; better a late step here
+    than the backstop compressing inside one)."""
+    return bool((writer.flush_due() and left_s > FLUSH_SLACK_S) or writer.flush_overdue())
 
 
 def _wake(loop: Any, k: int, deadline: float, start: float, waker: Waker,

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from testbench.log import writer as lw
+from testbench.log import schemas as S
 from testbench.log.reader import read_log
 from testbench.running.recorder import Recorder
 from testbench.timing import waker as wk
@@ -121,10 +123,13 @@ def test_held_records_are_written_on_release_unchanged_in_order_with_their_wall_
     assert held.rows[-1][3] is None
 
 
-def test_a_realtime_command_is_logged_after_its_frame_and_before_anything_later(tmp_path):
+@pytest.mark.parametrize("apply", ["at_arrival", "at_step"])
+def test_a_realtime_command_is_logged_after_its_frame_and_before_anything_later(tmp_path, apply):
     """Held while it is applied, an answer's records keep their order and their wall times:
-    the command's frame is logged before the command, at an earlier or equal wall time."""
-    path = scenario(tmp_path, "\n[realtime]\npriority = 5\n", duration=1.0,
+    the command's frame is logged before the command, at an earlier or equal wall time
+    (applied in the wait at its arrival, or at the start of a step: both hold them)."""
+    extra = f'\n[realtime]\npriority = 5\n\n[timing]\napply_commands = "{apply}"\n'
+    path = scenario(tmp_path, extra, duration=1.0,
                     **{'clock = "lockstep"': 'clock = "realtime"',
                        "max_deadline_miss_ratio = 0.05": "max_deadline_miss_ratio = 1.0"})
     r = _run(path, tmp_path / "rt")
@@ -142,3 +147,46 @@ def test_a_realtime_command_is_logged_after_its_frame_and_before_anything_later(
             assert d["sample_t"] <= d["t"]
             checked += 1
     assert checked >= 9
+
+
+def _state(i: int) -> dict:
+    return {"t": i * 0.001, "signals": {f"x{j}": i + j * 0.5 for j in range(40)}}
+
+
+def test_the_realtime_backstop_flush_is_capped_in_bytes_and_halfway_is_overdue(tmp_path):
+    """Steps that overrun constantly leave the loop no time to flush: the writer's backstop
+    then flushes once BACKSTOP_BYTES are unflushed however long its period, and halfway
+    there `flush_overdue` tells the loop to flush between steps first."""
+    path = tmp_path / "capped.mcap"
+    with lw.RunLogWriter(path, flush_period_s=0.25, background_flush=False) as w:
+        c = w.channel(S.TOPIC_PLANT_STATE, *S.schema_for_topic(S.TOPIC_PLANT_STATE))
+        w.write(c, 0.0, _state(0))
+        assert not w.flush_overdue()  # the writer's own flushing: no backstop
+        w.caller_flushes(60.0)  # a period far longer than any step
+        n, written, overdue_at = 1, 0, None
+        while not list(read_log(path)):  # nothing on disk until the backstop flushes
+            assert written < 2 * lw.BACKSTOP_BYTES, "no backstop flush"
+            w.write(c, n * 0.001, _state(n))
+            written += len(lw.encode_json({**_state(n), "wall_s": w.wall_now()}))
+            n += 1
+            if overdue_at is None and w.flush_overdue():
+                overdue_at = written
+        assert written >= lw.BACKSTOP_BYTES * 0.95  # it flushed at the cap, not before
+        assert overdue_at is not None and overdue_at < written * 0.6
+        assert not w.flush_overdue()  # flushed: nothing unflushed
+        assert len(list(read_log(path))) == n
+
+
+def test_the_realtime_backstop_flush_is_capped_in_time(tmp_path):
+    """BACKSTOP periods of a 0.25 s period would be 1 s: capped at BACKSTOP_MAX_S."""
+    path = tmp_path / "late.mcap"
+    with lw.RunLogWriter(path, flush_period_s=0.25, background_flush=False) as w:
+        c = w.channel(S.TOPIC_PLANT_STATE, *S.schema_for_topic(S.TOPIC_PLANT_STATE))
+        w.caller_flushes(0.25)
+        w.write(c, 0.0, _state(0))
+        halfway = (0.25 + lw.BACKSTOP_MAX_S) / 2
+        time.sleep(halfway + 0.01)
+        assert w.flush_overdue() and not list(read_log(path))
+        time.sleep(lw.BACKSTOP_MAX_S - halfway)
+        w.write(c, 0.001, _state(1))  # past the cap: this write flushes
+        assert len(list(read_log(path))) == 2
