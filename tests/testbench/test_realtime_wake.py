@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from testbench.log import writer as lw
 from testbench.log import schemas as S
+from testbench.log import writer as lw
 from testbench.log.reader import read_log
 from testbench.running.recorder import Recorder
 from testbench.timing import waker as wk
