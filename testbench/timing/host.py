@@ -8,7 +8,10 @@ here, so the two can change apart.
 from __future__ import annotations
 
 import functools
+import time
 from typing import Any
+
+from testbench.timing.waker import AnswerWindow
 
 
 class LoopHost:
@@ -18,6 +21,13 @@ class LoopHost:
         self.loop = loop
         self._hold = getattr(loop.rec, "hold", None)
         self._release = getattr(loop.rec, "release", None)
+        self.answers = AnswerWindow()  # realtime: when answers come, learned from them
+
+    def answer_window(self) -> tuple[float, float] | None:
+        """Realtime: [from, to] (wall) in which the newest outstanding sample's answer is
+        expected; None when none is outstanding or too few answers were measured."""
+        pending = self.loop.stats.pending
+        return self.answers.window(max(pending.values())) if pending else None
 
     def next_arrival(self) -> float | None:
         return self.loop.link.next_due("to_plant")
@@ -41,11 +51,15 @@ class LoopHost:
         elif self._hold is None or self._release is None:  # a stand-in recorder
             loop.port.deliver(now, functools.partial(loop._handle, t))
         else:
+            sent = loop._last_applied_wall
             self._hold()
             try:
                 loop.port.deliver(now, functools.partial(loop._handle, t))
+                done = time.monotonic()
             finally:
                 self._release()
+            if loop._last_applied_wall != sent:  # a sample's command: how long it took
+                self.answers.record(done - loop._last_applied_wall)
         return bool(loop._applies != before)
 
     def intake(self, timeout: float) -> bool:

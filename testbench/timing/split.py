@@ -100,8 +100,11 @@ class StepSplitter:
         `intake(timeout)` reads frames (False: none), so a frame ends a timed wait at once;
         `to_wall` maps the link's clock to wall time, for a copy a delay line holds. The
         timed waits stop the waker's margin short of the boundary (or of a held copy's due
-        time); the rest is a spin that polls the link."""
+        time); the rest is a spin that polls the link. A host with `answer_window` (the
+        wall-time window in which the outstanding sample's answer is expected) has the
+        link polled inside it instead of waited on."""
         waker = waker or _WAKER
+        expected = getattr(host, "answer_window", None)
         while True:
             now_w = time.monotonic()
             if now_w >= deadline:
@@ -110,8 +113,14 @@ class StepSplitter:
             nxt = host.next_arrival()
             if nxt is not None:
                 until = min(until, to_wall(nxt))
-            if not waker.wait(intake, until):
-                intake(0.0)  # the spin: poll the link until the time comes
+            window = expected() if expected is not None else None
+            if window is not None and window[0] <= now_w < window[1]:
+                intake(0.0)  # the answer is due about now: poll (AnswerWindow)
+            else:
+                if window is not None and now_w < window[0]:
+                    until = min(until, window[0])
+                if not waker.wait(intake, until):
+                    intake(0.0)  # the spin: poll the link until the time comes
             nxt = host.next_arrival()
             if nxt is None:
                 continue

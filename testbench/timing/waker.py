@@ -75,3 +75,50 @@ class Waker:
 def _sleep(timeout: float) -> bool:
     time.sleep(timeout)
     return False
+
+
+POLL_MIN_ANSWERS = 8  # answers measured before the window is used (until then: no polling)
+POLL_LEAD_S = 0.0003  # the window opens this much before the earliest answers came
+POLL_GUARD_S = 0.0005  # and closes this much after the p99
+POLL_MAX_S = 0.003  # never wider: at most this much CPU per sample
+
+
+class AnswerWindow:
+    """When a sample's answer is expected, from the measured sample -> applied times; the
+    realtime wait polls the link (no blocking wait) inside that window.
+
+    Why: a loop blocked in a timed wait leaves its core idle, and waking an idle core (in a
+    VM, the hypervisor's too) and its cold caches cost the answer 0.2-0.4 ms here, on
+    a quiet machine more than on a loaded one (measured: the plant's read -> delivered 0.41
+    ms p50 quiet, 0.25 ms at load 5). Polling only inside the window ([p05 - lead, p99 +
+    guard], at most POLL_MAX_S wide) keeps that to about a millisecond of CPU per sample.
+    """
+
+    def __init__(self) -> None:
+        self._seen: list[float] = []
+        self._next = 0
+        self._count = 0
+        self.opens = self.closes = 0.0  # offsets from the sample's send; closes 0: no window
+
+    def record(self, latency: float) -> None:
+        """A command for a sample sent `latency` s before it was applied."""
+        seen = self._seen
+        if len(seen) < WINDOW:
+            seen.append(latency)
+        else:
+            seen[self._next] = latency
+            self._next = (self._next + 1) % WINDOW
+        self._count += 1
+        if len(seen) >= POLL_MIN_ANSWERS and (self._count >= EVERY or not self.closes):
+            self._count = 0
+            ranked = sorted(seen)
+            lo = ranked[int(0.05 * len(ranked))]
+            hi = ranked[min(len(ranked) - 1, int(P * len(ranked)))]
+            self.opens = max(0.0, lo - POLL_LEAD_S)
+            self.closes = min(hi + POLL_GUARD_S, self.opens + POLL_MAX_S)
+
+    def window(self, sent: float) -> tuple[float, float] | None:
+        """[from, to] (wall) in which the answer to a sample sent at `sent` is expected."""
+        if not self.closes:
+            return None
+        return sent + self.opens, sent + self.closes

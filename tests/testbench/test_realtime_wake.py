@@ -190,3 +190,43 @@ def test_the_realtime_backstop_flush_is_capped_in_time(tmp_path):
         time.sleep(lw.BACKSTOP_MAX_S - halfway)
         w.write(c, 0.001, _state(1))  # past the cap: this write flushes
         assert len(list(read_log(path))) == 2
+
+
+def test_the_answer_window_is_learned_from_the_answers_and_bounded():
+    """No window until POLL_MIN_ANSWERS answers; then [p05 - lead, p99 + guard] after the
+    sample's send, never wider than POLL_MAX_S."""
+    w = wk.AnswerWindow()
+    for i in range(wk.POLL_MIN_ANSWERS - 1):
+        w.record(0.002 + i * 1e-5)
+        assert w.window(10.0) is None
+    w.record(0.002)
+    lo, hi = w.window(10.0) or (0.0, 0.0)
+    assert lo == pytest.approx(10.0 + 0.002 - wk.POLL_LEAD_S)
+    assert 10.002 < hi <= 10.0021 + wk.POLL_GUARD_S
+    for i in range(wk.WINDOW):  # answers spread over 10 ms: the window is capped
+        w.record(0.001 + (i % 100) * 1e-4)
+    lo, hi = w.window(0.0) or (0.0, 0.0)
+    assert hi - lo == pytest.approx(wk.POLL_MAX_S)
+
+
+def test_a_realtime_run_polls_for_its_answers_and_still_passes(tmp_path):
+    """At arrival the wait polls inside the learned window: the loop keeps its schedule and
+    the controller's commands are applied (the window was learned and used)."""
+    used: list[int] = []
+    original = wk.AnswerWindow.window
+
+    def window(self, sent):
+        got = original(self, sent)
+        used.append(got is not None)
+        return got
+
+    wk.AnswerWindow.window = window  # type: ignore[method-assign]
+    try:
+        path = scenario(tmp_path, "\n[realtime]\npriority = 5\n", duration=2.0,
+                        **{'clock = "lockstep"': 'clock = "realtime"',
+                           "max_deadline_miss_ratio = 0.05": "max_deadline_miss_ratio = 1.0"})
+        r = _run(path, tmp_path / "rt")
+    finally:
+        wk.AnswerWindow.window = original  # type: ignore[method-assign]
+    assert r["verdict"] == "pass", r["reasons"]
+    assert any(used) and not all(used)  # none before 8 answers, then one
