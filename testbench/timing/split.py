@@ -7,7 +7,8 @@ applies the command and finishes the step from there. The loop's time still come
 integer step index: every regular boundary stays k h, only the pieces between move.
 
 In realtime the loop waits for the next boundary by reading the link (a timed wait, then
-a spin: testbench.timing.waker) instead of sleeping; in lockstep (`[timing] apply_commands =
+a spin: testbench.timing.waker; polling inside the window an answer is expected in)
+instead of sleeping; in lockstep (`[timing] apply_commands =
 "at_arrival"`) the pieces end where a delay line (the link's delay, a modelled compute
 delay) says a copy is due.
 """
