@@ -45,10 +45,11 @@ import orjson
 
 from hil import transports
 from hil.errors import HilError
+from testbench.audit.batch import _LinkFeed, feed_batch
 from testbench.audit.events import event_counts, failsafe, fault_windows
 from testbench.audit.samples import SampleDeadlines
 from testbench.audit.stats import Times, finite, jitter_series, pct, rtf_series
-from testbench.audit.steps import step_fields, step_one
+from testbench.audit.steps import step_one
 from testbench.log import schemas as ls
 from testbench.log.reader import MAGIC, RawBatch, ReadSummary, raw_batches, read_attachments
 
@@ -145,6 +146,7 @@ class _Pass:
         self.rx: dict[str, float] = {}
         self.events: list[dict[str, Any]] = []
         self.bad_json = 0
+        self.link_feeds: dict[str, _LinkFeed] = {}  # the fast way's per-direction handlers
 
     def feed(self, topic: str, log_ns: int, pub_ns: int, data: bytes) -> None:
         tm = self.times.get(topic)
@@ -334,37 +336,14 @@ def audit_log(path: Path | str, rtf_windows: tuple[float, ...] = RTF_WINDOWS_S,
     return _build(p, summary, scenario, rtf_windows)
 
 
-_COLUMNS = (ls.TOPIC_PLANT_STATE, ls.TOPIC_STEP_TIMING)  # most of a log: taken as columns
-_COLUMN_SET = frozenset(_COLUMNS)
-
-
 def _feed_batch(p: _Pass, batch: RawBatch) -> None:
-    """One chunk's messages: the two per-step topics (most of a log) as columns, their
-    times appended as arrays; the rest, in file order, through ``_Pass.feed`` (their order
-    matters: samples before the commands that answer them). Why: a Python step per message
-    of the per-step topics was most of the audit's time. The per-step topics' state is their
-    own, so taking them out of the order changes no number."""
-    if p.reference:  # message by message, the way the columns must agree with
-        for topic, _, log_ns, pub_ns, _, data in batch.rows():
-            p.feed(topic, log_ns, pub_ns, data)
+    """One chunk's messages: the fast way (``batch.feed_batch``), or in reference mode
+    message by message through ``_Pass.feed``, the way the fast one must agree with."""
+    if not p.reference:
+        feed_batch(p, batch)
         return
-    for topic in _COLUMNS:
-        log, pub, start, end = batch.column(topic)
-        if not log.size:
-            continue
-        tm = p.times.get(topic)
-        if tm is None:
-            tm = p.times[topic] = Times()
-        tm.extend(log, pub)
-        if topic == ls.TOPIC_STEP_TIMING:
-            n, overruns, late, wall = step_fields(batch.table.data, start, end)
-            p.steps += n
-            p.overruns += overruns
-            p.f["late_ms"].extend(late)
-            p.f["step_ms"].extend(wall)
-    feed = p.feed
-    for topic, _, log_ns, pub_ns, _, data in batch.rows(skip=_COLUMN_SET):
-        feed(topic, log_ns, pub_ns, data)
+    for topic, _, log_ns, pub_ns, _, data in batch.rows():
+        p.feed(topic, log_ns, pub_ns, data)
 
 
 def _scenario(text: bytes | None) -> dict[str, Any]:

@@ -3,7 +3,8 @@
 Why not decode them: the step timing is half of a log's messages and the audit needs three
 fields of each (`overrun`, `lateness_ms`, `step_wall_ms`), so they are searched in the bytes:
 one message (`step_one`, the reference) or a chunk's messages at once (`step_fields`, the
-searches mapped over the payloads at C speed), which says the same of each.
+searches mapped over the payloads at C speed, or, for the plain shape every log of ours
+has, all the batch's payloads decoded in one orjson call), which says the same of each.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from itertools import repeat
 from operator import methodcaller
 
 import numpy as np
+import orjson
 
 OVERRUN = b'"overrun":true'
 _LATENESS = re.compile(rb'"lateness_ms":([^,}]+)')
@@ -36,8 +38,40 @@ def step_fields(data: bytes, start: np.ndarray,
     """(steps, overruns, lateness ms, step wall ms) of a batch's /timing/step messages, the
     payloads ``data[start:end]``: what ``step_one`` says of each, summed."""
     payloads = [data[a:b] for a, b in zip(start.tolist(), end.tolist(), strict=True)]
-    return (len(payloads), _containing(payloads, OVERRUN), _nums(payloads, _LATENESS),
-            _nums(payloads, _STEP_MS))
+    joined = _SEP.join(payloads)
+    fields = _decoded(payloads, joined)
+    if fields is None:  # not the plain shape: each payload searched as step_one does
+        fields = _nums(payloads, _LATENESS), _nums(payloads, _STEP_MS)
+    return len(payloads), _containing(payloads, OVERRUN, joined), fields[0], fields[1]
+
+
+_SEP = b"\n,"  # between payloads: a raw newline cannot be inside a JSON string
+_NUMBERS = ((b'"lateness_ms"', "lateness_ms"), (b'"step_wall_ms"', "step_wall_ms"))
+
+
+def _decoded(payloads: list[bytes], joined: bytes) -> tuple[list[float], list[float]] | None:
+    """(lateness ms, step wall ms) of each payload from one orjson call over them all (a
+    JSON array), when that says what ``_num`` says of each; None: the caller searches.
+
+    Why it says the same: with no ``\\u`` escape in the bytes, a key ``lateness_ms`` is
+    spelled as it is; each payload's object has it, the bytes hold the quoted name exactly
+    once per payload, each time followed by ``:``: so the one place the search finds is the
+    key, and what it takes up to the next ``,`` or ``}`` is the key's value. That value is a
+    float (not an int, not a bool), whose text ``float()`` reads as orjson did."""
+    n = len(payloads)
+    if b"\\u" in joined:
+        return None
+    for quoted, _ in _NUMBERS:
+        if joined.count(quoted) != n or joined.count(quoted + b":") != n:
+            return None
+    try:
+        objs = orjson.loads(b"[" + joined + b"]")
+        out = tuple([d[key] for d in objs] for _, key in _NUMBERS)
+    except (orjson.JSONDecodeError, KeyError, TypeError):
+        return None
+    if len(objs) != n or any(set(map(type, v)) != {float} for v in out):
+        return None
+    return out[0], out[1]
 
 
 def step_one(data: bytes) -> tuple[bool, float, float]:
@@ -62,10 +96,10 @@ _GROUP1 = methodcaller("group", 1)
 _FEW = 64
 
 
-def _containing(payloads: list[bytes], literal: bytes) -> int:
-    """How many payloads contain `literal` (no NUL byte in it, and it cannot overlap
-    itself): counted in the payloads joined by NULs, and only the few hits placed."""
-    joined = b"\0".join(payloads)
+def _containing(payloads: list[bytes], literal: bytes, joined: bytes) -> int:
+    """How many payloads contain `literal` (no newline or comma in it, and it cannot
+    overlap itself): counted in ``joined`` (the payloads joined by ``_SEP``), and only
+    the few hits placed."""
     k = joined.count(literal)
     if k == 0:
         return 0
@@ -76,5 +110,6 @@ def _containing(payloads: list[bytes], literal: bytes) -> int:
     while i >= 0:
         hits.append(i)
         i = joined.find(literal, i + len(literal))
-    ends = np.cumsum(np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads)) + 1)
+    ends = np.cumsum(np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
+                     + len(_SEP))
     return int(np.unique(np.searchsorted(ends, hits, side="right")).size)

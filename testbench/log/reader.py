@@ -31,6 +31,7 @@ import io
 import json
 from collections.abc import Callable, Iterable, Iterator
 from itertools import repeat
+from operator import length_hint
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
@@ -240,19 +241,26 @@ def read_log(
 
     ``topics`` filters (only matching messages are JSON-decoded). Pass a ``ReadSummary`` to
     learn, after the iteration, whether the file was truncated and what was skipped.
+
+    Why each payload is decoded only as its message is taken (a lazy ``map`` inside the
+    ``zip``, no Python step per message), not a chunk's at once: a caller that drops each
+    message frees its dict before the next is made, so the next parse writes into memory
+    still in cache; a chunk's thousands of dicts alive at once cost a third more (measured,
+    ``benchmarks/README.md``).
     """
     s = summary if summary is not None else ReadSummary()
     loads, new = _loads, tuple.__new__
     for batch in raw_batches(path, s, topics):
         topic, schema, log_ns, pub_ns, seq, raw = batch.lists()
-        try:  # the whole batch at C speed (map), unless a payload needs the slow way
-            datas = list(map(loads, raw))
-        except ValueError:
-            yield from _slow_batch(s, zip(topic, schema, log_ns, pub_ns, seq, raw, strict=True))
-            continue
         times = (batch.log_ns / 1e9).tolist()  # as log_t / 1e9 for each, at once
-        yield from map(new, repeat(LogMessage),
-                       zip(topic, times, pub_ns, seq, datas, log_ns, schema, strict=True))
+        left = iter(topic)
+        try:  # at C speed, each payload decoded as its message is taken (see above)
+            yield from map(new, repeat(LogMessage),
+                           zip(left, times, pub_ns, seq, map(loads, raw), log_ns, schema))
+        except ValueError:  # raised by the payload after the last message yielded
+            k = len(topic) - length_hint(left) - 1
+            yield from _slow_batch(s, zip(topic[k:], schema[k:], log_ns[k:], pub_ns[k:],
+                                          seq[k:], raw[k:], strict=True))
 
 
 def _slow_batch(s: ReadSummary, rows: Iterable[tuple]) -> Iterator[LogMessage]:

@@ -43,3 +43,42 @@ def test_batch_says_what_each_message_says(seed: int) -> None:
     assert n == len(payloads)
     assert overruns == sum(e[0] for e in each)
     assert _same(late, [e[1] for e in each]) and _same(wall, [e[2] for e in each])
+
+
+PLAIN = b'{"k":%d,"t":0.005,"step_wall_ms":0.2,"overrun":false,"lateness_ms":%r}'
+# each passes some of the one-call read's checks; each must read as the search reads it
+TRICKY = [b'{"lateness\\u005fms":1.5,"x":{"lateness_ms":2.5},"step_wall_ms":0.1}',
+          b'{"lateness_ms" :1.5,"step_wall_ms":0.1}', b'{"lateness_ms": 1.5 ,"step_wall_ms":0.1}',
+          b'{"lateness_ms":1,"step_wall_ms":0.1}', b'{"lateness_ms":-0,"step_wall_ms":0.1}',
+          b'{"lateness_ms":true,"step_wall_ms":0.1}', b'{"lateness_ms":null,"step_wall_ms":0.1}',
+          b'{"s":"x\\"lateness_ms\\":9","lateness_ms":1.5,"step_wall_ms":0.1}',
+          b'{"x\\"lateness_ms":5.5,"lateness_ms":1.5,"step_wall_ms":0.1}',
+          b'{"lateness_ms":1.5,"lateness_ms":2.5,"step_wall_ms":0.1}',
+          b'{"x":{"lateness_ms":2.5},"step_wall_ms":0.1}',
+          b'{"s":"\\"overrun\\":true","overrun":true,"lateness_ms":1.5,"step_wall_ms":0.1}',
+          b'{"lateness_ms":1e400,"step_wall_ms":-1e-400}',
+          b'{"lateness_ms":2.2250738585072011e-308,"step_wall_ms":0.1000000000000000055511151231}',
+          b'{"lateness_ms":[1.5],"step_wall_ms":0.1}', b'[1.5]', b'{"a":"\n"}',
+          b'{"lateness_ms":1.5,"step_wall_ms":0.1', b'"lateness_ms":1.5,"step_wall_ms":0.1}']
+
+
+@pytest.mark.parametrize("tricky", TRICKY)
+def test_an_odd_payload_among_plain_ones_reads_as_alone(tricky: bytes) -> None:
+    rng = random.Random(len(tricky))
+    payloads = [PLAIN % (i, rng.gauss(0, 1)) for i in range(50)]
+    payloads.insert(rng.randrange(50), tricky)
+    data = b"".join(payloads)
+    en = np.cumsum([len(p) for p in payloads])
+    n, overruns, late, wall = step_fields(data, en - [len(p) for p in payloads], en)
+    each = [step_one(p) for p in payloads]
+    assert overruns == sum(e[0] for e in each)
+    assert _same(late, [e[1] for e in each]) and _same(wall, [e[2] for e in each])
+
+
+def test_plain_payloads_take_the_one_call_read() -> None:
+    """The fast read is taken for the shape our writer gives (else the test above proves
+    nothing of it)."""
+    from testbench.audit.steps import _SEP, _decoded
+
+    payloads = [PLAIN % (i, i * 0.1) for i in range(10)]
+    assert _decoded(payloads, _SEP.join(payloads)) is not None

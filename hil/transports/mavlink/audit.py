@@ -14,16 +14,16 @@ corrupted those that never arrived at all. loss_ratio = lost / (valid - duplicat
 
 Fast path (why: pymavlink's parse of every frame was most of an audit's time): a datagram
 that is exactly one unsigned MAVLink 2 frame of a known message with a good CRC is what
-pymavlink would accept whole, so its header fields come from ``struct`` and its CRC from
-``crc_mcrf4xx``; only the sample marker's timestamp is unpacked from its payload. Anything
-else (signed, MAVLink 1, several frames, a bad length, CRC or id) goes the pymavlink way
-(``fast=False`` sends every datagram there; the tests compare both on real logs).
+pymavlink would accept whole, so its header fields come from its bytes and its CRC from
+``crc_mcrf4xx``'s two C calls, inline; only the sample marker's timestamp is unpacked from
+its payload. Anything else (signed, MAVLink 1, several frames, a bad length, CRC or id)
+goes the pymavlink way (``fast=False`` sends every datagram there; the tests compare both
+on real logs).
 """
 
 from __future__ import annotations
 
 import binascii
-import struct
 import tomllib
 from typing import Any
 
@@ -34,11 +34,14 @@ from hil.transports.mavlink import codec as mc
 from hil.transports.mavlink.links.base import BITS_PER_BYTE
 
 _UNPROVEN = (mav.MAVLink_bad_data, mav.MAVLink_unknown)
-_HEADER = struct.Struct("<BBBBBBBHB")  # magic len incompat compat seq sys comp msgid(24 bit)
-_CRC = struct.Struct("<H")
 _V2_OVERHEAD = 12  # 10 header bytes + 2 CRC bytes
 # CRC-16/MCRF4XX is CRC-16/XMODEM (binascii.crc_hqx, in C) on bit-reversed bytes, reversed
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+
+
+_crc_hqx = binascii.crc_hqx
+# per known message id: its CRC_EXTRA byte, bit-reversed (as crc_mcrf4xx feeds crc_hqx)
+_EXTRA_REV = {i: bytes((_REV8[c.crc_extra],)) for i, c in mav.mavlink_map.items()}
 
 
 def _rev16(v: int) -> int:
@@ -91,40 +94,34 @@ class MavlinkDetector:
         """One delivered datagram; returns the sample time of an intact sample marker in it
         (its own stamp: `time_usec`, or `time_boot_ms`)."""
         self.received += 1
-        self._bytes += len(raw)
+        n = len(raw)
+        self._bytes += n
         if self._first is None:
             self._first = t
         self._last = t
-        if len(raw) > 2 and raw[0] == 0xFD and raw[2] & 0x01:
+        if n > 2 and raw[0] == 0xFD and raw[2] & 0x01:
             self.signed += 1
-        if self.fast:
-            header = self._plain_frame(raw)
-            if header is not None:
-                return self._feed_plain(t, raw, header)
+        if self.fast and n >= _V2_OVERHEAD and raw[0] == 0xFD and raw[2] == 0 \
+                and raw[1] == n - _V2_OVERHEAD:
+            msgid = raw[7] | (raw[8] << 8) | (raw[9] << 16)
+            extra = _EXTRA_REV.get(msgid)  # None: an unknown id, its CRC cannot be checked
+            # crc_mcrf4xx(frame + CRC_EXTRA) == the stored CRC, both sides bit-reversed
+            # (rev16 is its own inverse): C calls only, once per frame
+            if extra is not None and _crc_hqx(extra, _crc_hqx(raw[1:-2].translate(_REV8),
+                                                              0xFFFF)) == \
+                    (_REV8[raw[-2]] << 8) | _REV8[raw[-1]]:
+                return self._feed_plain(t, raw, raw[4], (raw[5], raw[6]), msgid)
         return self._feed_parsed(t, raw)
 
-    @staticmethod
-    def _plain_frame(raw: bytes) -> tuple[int, ...] | None:
-        """The header of a datagram pymavlink would accept as one unsigned MAVLink 2 frame
-        (length, known id, CRC all good); None: let pymavlink judge it."""
-        if len(raw) < _V2_OVERHEAD or raw[0] != 0xFD or raw[2] != 0:
-            return None
-        h = _HEADER.unpack_from(raw)
-        if h[1] != len(raw) - _V2_OVERHEAD:
-            return None
-        cls = mav.mavlink_map.get(h[7] | (h[8] << 16))
-        if cls is None:
-            return None
-        crc = crc_mcrf4xx(raw[1:-2] + bytes((cls.crc_extra,)))
-        return h if crc == _CRC.unpack_from(raw, len(raw) - 2)[0] else None
-
-    def _feed_plain(self, t: float, raw: bytes, h: tuple[int, ...]) -> float | None:
-        key = (h[5], h[6])
+    def _feed_plain(self, t: float, raw: bytes, seq: int, key: tuple[int, int],
+                    msgid: int) -> float | None:
+        """A datagram pymavlink would accept as one unsigned MAVLink 2 frame (length, known
+        id, CRC all good): its header from the bytes, the marker's stamp from its payload."""
         st = self.streams.get(key)
         if st is None:
             st = self.streams[key] = SeqStream()
-        st.see(h[4], t, self.events)
-        if (h[7] | (h[8] << 16)) != self._marker_id:
+        st.see(seq, t, self.events)
+        if msgid != self._marker_id:
             return None
         if self._stamp is None:  # a marker without a timestamp field: as pymavlink reads it
             return self._marker_t([self.mav.decode(bytearray(raw))])

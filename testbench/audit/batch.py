@@ -1,0 +1,153 @@
+"""One chunk's messages fed to the audit's pass (``core._Pass``): the fast way.
+
+Why apart from the pass: ``_Pass.feed`` is the audit message by message, the reference the
+fast way is checked against (``audit_log(reference=True)``, the tests compare the reports);
+here the same state is filled with less Python per message:
+
+- the two per-step topics (most of a log) as columns: their times appended as arrays, the
+  step timing's three fields from ``steps.step_fields``. Their state is their own, so taking
+  them out of the file order changes no number;
+- the rest in file order (samples come before the commands that answer them), each topic
+  through a handler made at its first message, a link direction's (``_LinkFeed``) with its
+  state looked up once, not per record. What a handler does to the pass is what
+  ``_Pass.feed`` does, step for step.
+"""
+
+from __future__ import annotations
+
+import json
+from array import array
+from binascii import a2b_base64
+from typing import TYPE_CHECKING, Any
+
+import orjson
+
+from testbench.audit.stats import Times
+from testbench.audit.steps import step_fields
+from testbench.log import schemas as ls
+from testbench.log.reader import RawBatch
+
+if TYPE_CHECKING:
+    from hil.transports.base import Detector
+    from testbench.audit.core import _Pass
+
+COLUMNS = (ls.TOPIC_PLANT_STATE, ls.TOPIC_STEP_TIMING)  # most of a log: taken as columns
+COLUMN_SET = frozenset(COLUMNS)
+_loads = orjson.loads
+
+
+def feed_batch(p: _Pass, batch: RawBatch) -> None:
+    """One chunk's messages into the pass: what ``_Pass.feed`` of each, in file order, does."""
+    for topic in COLUMNS:
+        log, pub, start, end = batch.column(topic)
+        if not log.size:
+            continue
+        tm = p.times.get(topic)
+        if tm is None:
+            tm = p.times[topic] = Times()
+        tm.extend(log, pub)
+        if topic == ls.TOPIC_STEP_TIMING:
+            n, overruns, late, wall = step_fields(batch.table.data, start, end)
+            p.steps += n
+            p.overruns += overruns
+            p.f["late_ms"].extend(late)
+            p.f["step_ms"].extend(wall)
+    topics, _, logs, pubs, _, datas = batch.lists(skip=COLUMN_SET)
+    links = p.link_feeds
+    feed = p.feed
+    for topic, log_ns, pub_ns, data in zip(topics, logs, pubs, datas, strict=True):
+        handler = links.get(topic)
+        if handler is not None:
+            handler.feed(log_ns, pub_ns, data)
+        elif topic.startswith(ls.LINK_TOPIC_PREFIX):
+            tm = p.times.get(topic)
+            if tm is None:
+                tm = p.times[topic] = Times()
+            links[topic] = handler = _LinkFeed(p, topic, tm)
+            handler.feed(log_ns, pub_ns, data)
+        else:
+            feed(topic, log_ns, pub_ns, data)
+
+
+class _LinkFeed:
+    """One link direction's records: ``_Pass._link`` with the direction's state at hand."""
+
+    __slots__ = ("p", "topic", "to_controller", "log", "pub", "by_type", "marked", "det",
+                 "ages")
+
+    def __init__(self, p: _Pass, topic: str, tm: Times) -> None:
+        self.p, self.topic = p, topic
+        self.to_controller = topic.endswith("/to_controller")
+        self.log, self.pub = tm.log.append, tm.pub.append
+        self.by_type: dict[str, Times] | None = None  # made at the first delivered record
+        self.marked: Times | None = None
+        self.det: Detector | None = None
+        self.ages: array | None = None
+
+    def feed(self, log_ns: int, pub_ns: int, data: bytes) -> None:
+        p = self.p
+        try:
+            d = _loads(data)
+        except orjson.JSONDecodeError:
+            d = _slow_loads(p, data)
+            if d is None:
+                return
+        if p.new_detector is None:
+            p._choose_detectors()
+        sample_t = p._sample_t(d)
+        if sample_t is not None and self.to_controller and d.get("copy", 0) == 0:
+            p.samples.sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
+                             d.get("send_wall_s", 0.0))
+        fate = d.get("fate")
+        if fate == "rejected":
+            p._refused(self.topic, d)
+            return
+        deliver_t = d.get("deliver_t")
+        if deliver_t is None and fate == "sent":  # legacy: no impairment layer
+            deliver_t = d.get("send_t")
+        if deliver_t is None:
+            p.undelivered[self.topic] = p.undelivered.get(self.topic, 0) + 1
+            return
+        self._times(log_ns, pub_ns, d.get("msg_type", "?"), sample_t is not None)
+        det = self.det
+        if det is None:
+            assert p.new_detector is not None  # chosen above
+            det = self.det = p.detectors[self.topic] = p.new_detector()
+        try:
+            raw = a2b_base64(d.get("raw") or "")
+        except (ValueError, TypeError):
+            raw = b""
+        sampled = det.feed(deliver_t, raw, d)
+        if sampled is not None:  # the sample's own timestamp says when it was taken
+            if self.ages is None:
+                self.ages = p.ages.setdefault(self.topic, array("d"))
+            self.ages.append((deliver_t - sampled) * 1e3)
+
+    def _times(self, log_ns: int, pub_ns: int, kind: Any, is_sample: bool) -> None:
+        """Arrival times of a delivered frame: the direction's, its type's, its samples'."""
+        self.log(log_ns)
+        self.pub(pub_ns)
+        by_type = self.by_type
+        if by_type is None:
+            by_type = self.by_type = self.p.link_types.setdefault(self.topic, {})
+        mt = by_type.get(kind)
+        if mt is None:
+            mt = by_type[kind] = Times()
+        mt.log.append(log_ns)
+        mt.pub.append(pub_ns)
+        if is_sample:
+            st = self.marked
+            if st is None:
+                st = self.marked = self.p.sample_times.setdefault(self.topic, Times())
+            st.log.append(log_ns)
+            st.pub.append(pub_ns)
+
+
+def _slow_loads(p: _Pass, data: bytes) -> Any:
+    """What orjson refuses, the standard library's way (NaN, huge ints), as ``_Pass`` reads
+    it; None (counted as undecodable) when that fails too."""
+    try:
+        return json.loads(data)
+    except ValueError:
+        p.bad_json += 1
+        return None
