@@ -7,6 +7,7 @@ here the same state is filled with less Python per message:
 - the two per-step topics (most of a log) as columns: their times appended as arrays, the
   step timing's three fields from ``steps.step_fields``. Their state is their own, so taking
   them out of the file order changes no number;
+- ``/controller/telemetry`` (a topic of its own state too) a chunk's records at a time;
 - the rest in file order (samples come before the commands that answer them), each topic
   through a handler made at its first message, a link direction's (``_LinkFeed``) with its
   state looked up once, not per record. What a handler does to the pass is what
@@ -33,6 +34,7 @@ if TYPE_CHECKING:
 
 COLUMNS = (ls.TOPIC_PLANT_STATE, ls.TOPIC_STEP_TIMING)  # most of a log: taken as columns
 COLUMN_SET = frozenset(COLUMNS)
+_OWN_STATE = COLUMN_SET | {ls.TOPIC_CONTROLLER_TELEMETRY}  # taken apart from the file order
 _loads = orjson.loads
 
 
@@ -52,7 +54,8 @@ def feed_batch(p: _Pass, batch: RawBatch) -> None:
             p.overruns += overruns
             p.f["late_ms"].extend(late)
             p.f["step_ms"].extend(wall)
-    topics, _, logs, pubs, _, datas = batch.lists(skip=COLUMN_SET)
+    _telemetry(p, batch)
+    topics, _, logs, pubs, _, datas = batch.lists(skip=_OWN_STATE)
     links = p.link_feeds
     feed = p.feed
     for topic, log_ns, pub_ns, data in zip(topics, logs, pubs, datas, strict=True):
@@ -67,6 +70,28 @@ def feed_batch(p: _Pass, batch: RawBatch) -> None:
             handler.feed(log_ns, pub_ns, data)
         else:
             feed(topic, log_ns, pub_ns, data)
+
+
+def _telemetry(p: _Pass, batch: RawBatch) -> None:
+    """The batch's ``/controller/telemetry``, a topic of its own state (``_Pass._telemetry``
+    is all it touches): its times as arrays, then each record decoded, in its order."""
+    log, pub, start, end = batch.column(ls.TOPIC_CONTROLLER_TELEMETRY)
+    if not log.size:
+        return
+    tm = p.times.get(ls.TOPIC_CONTROLLER_TELEMETRY)
+    if tm is None:
+        tm = p.times[ls.TOPIC_CONTROLLER_TELEMETRY] = Times()
+    tm.extend(log, pub)
+    data, record = batch.table.data, p._telemetry
+    for a, b in zip(start.tolist(), end.tolist(), strict=True):
+        raw = data[a:b]
+        try:
+            d = _loads(raw)
+        except orjson.JSONDecodeError:
+            d = _slow_loads(p, raw)
+            if d is None:
+                continue
+        record(d)
 
 
 class _LinkFeed:
@@ -94,7 +119,11 @@ class _LinkFeed:
                 return
         if p.new_detector is None:
             p._choose_detectors()
-        sample_t = p._sample_t(d)
+        if p.legacy_mark is None:  # as _Pass._sample_t, inline (once per record)
+            v = d.get("sample_t")
+            sample_t = float(v) if isinstance(v, int | float) else None
+        else:
+            sample_t = p.legacy_mark(d)
         if sample_t is not None and self.to_controller and d.get("copy", 0) == 0:
             p.samples.sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
                              d.get("send_wall_s", 0.0))
@@ -108,7 +137,13 @@ class _LinkFeed:
         if deliver_t is None:
             p.undelivered[self.topic] = p.undelivered.get(self.topic, 0) + 1
             return
-        self._times(log_ns, pub_ns, d.get("msg_type", "?"), sample_t is not None)
+        self._deliver(log_ns, pub_ns, d, deliver_t, sample_t is not None)
+
+    def _deliver(self, log_ns: int, pub_ns: int, d: dict[str, Any], deliver_t: float,
+                 is_sample: bool) -> None:
+        """A delivered frame: its arrival times, then its bytes to the direction's detector."""
+        p = self.p
+        self._times(log_ns, pub_ns, d.get("msg_type", "?"), is_sample)
         det = self.det
         if det is None:
             assert p.new_detector is not None  # chosen above

@@ -46,7 +46,7 @@ def step_fields(data: bytes, start: np.ndarray,
 
 
 _SEP = b"\n,"  # between payloads: a raw newline cannot be inside a JSON string
-_NUMBERS = ((b'"lateness_ms"', "lateness_ms"), (b'"step_wall_ms"', "step_wall_ms"))
+_NUMBERS = ("lateness_ms", "step_wall_ms")
 
 
 def _decoded(payloads: list[bytes], joined: bytes) -> tuple[list[float], list[float]] | None:
@@ -55,18 +55,18 @@ def _decoded(payloads: list[bytes], joined: bytes) -> tuple[list[float], list[fl
 
     Why it says the same: with no ``\\u`` escape in the bytes, a key ``lateness_ms`` is
     spelled as it is; each payload's object has it, the bytes hold the quoted name exactly
-    once per payload, each time followed by ``:``: so the one place the search finds is the
-    key, and what it takes up to the next ``,`` or ``}`` is the key's value. That value is a
-    float (not an int, not a bool), whose text ``float()`` reads as orjson did."""
+    once per payload (counted with the other name: both end in ``ms"``), each time followed
+    by ``:``: so the one place the search finds is the key, and what it takes up to the
+    next ``,`` or ``}`` is the key's value. That value is a float (not an int, not a bool),
+    whose text ``float()`` reads as orjson did."""
     n = len(payloads)
-    if b"\\u" in joined:
+    # both names end in ms": each payload's two keys make 2 n of them, so 2 n means there
+    # is no other place either name could be found (two scans of the bytes, not four)
+    if b"\\u" in joined or joined.count(b'ms"') != 2 * n or joined.count(b'ms":') != 2 * n:
         return None
-    for quoted, _ in _NUMBERS:
-        if joined.count(quoted) != n or joined.count(quoted + b":") != n:
-            return None
     try:
         objs = orjson.loads(b"[" + joined + b"]")
-        out = tuple([d[key] for d in objs] for _, key in _NUMBERS)
+        out = tuple([d[key] for d in objs] for key in _NUMBERS)
     except (orjson.JSONDecodeError, KeyError, TypeError):
         return None
     if len(objs) != n or any(set(map(type, v)) != {float} for v in out):

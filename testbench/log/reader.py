@@ -30,7 +30,7 @@ from __future__ import annotations
 import io
 import json
 from collections.abc import Callable, Iterable, Iterator
-from itertools import repeat
+from itertools import chain, repeat
 from operator import length_hint
 from pathlib import Path
 from typing import IO, Any, NamedTuple
@@ -122,9 +122,11 @@ class RawBatch:
         """The messages as tuples, in file order; ``skip``: topics to leave out."""
         return list(zip(*self.lists(skip), strict=True))
 
-    def lists(self, skip: frozenset[str] = frozenset()) -> tuple[list, ...]:
+    def lists(self, skip: frozenset[str] = frozenset(), payloads: bool = True
+              ) -> tuple[list, ...]:
         """``rows()`` as six lists (topic, schema, log ns, publish ns, sequence, data): for
-        a loop that wants columns of Python values, without a tuple per message."""
+        a loop that wants columns of Python values, without a tuple per message.
+        ``payloads=False``: the data list is left empty (the caller decodes in place)."""
         t = self.table
         idx = self._sel
         code = self.code
@@ -140,9 +142,10 @@ class RawBatch:
             st, en = t.start[idx], t.end[idx]
         d = t.data
         c = code.tolist()
-        payloads = [d[a:b] for a, b in zip(st.tolist(), en.tolist(), strict=True)]
+        data = ([d[a:b] for a, b in zip(st.tolist(), en.tolist(), strict=True)]
+                if payloads else [])
         return (list(map(self.names.__getitem__, c)), list(map(self.schemas.__getitem__, c)),
-                log.tolist(), pub.tolist(), seq.tolist(), payloads)
+                log.tolist(), pub.tolist(), seq.tolist(), data)
 
     def column(self, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(log_time_ns, publish_time_ns, payload start, payload end) of one topic's
@@ -242,25 +245,83 @@ def read_log(
     ``topics`` filters (only matching messages are JSON-decoded). Pass a ``ReadSummary`` to
     learn, after the iteration, whether the file was truncated and what was skipped.
 
-    Why each payload is decoded only as its message is taken (a lazy ``map`` inside the
-    ``zip``, no Python step per message), not a chunk's at once: a caller that drops each
-    message frees its dict before the next is made, so the next parse writes into memory
-    still in cache; a chunk's thousands of dicts alive at once cost a third more (measured,
-    ``benchmarks/README.md``).
+    Why the payloads are decoded a few at a time as the messages are taken (``_texts``:
+    one orjson call per ``_SUB`` of them, chained lazily into the ``zip``, no Python step
+    per message): a caller that drops each message frees its dict soon, so the next parse
+    writes into memory still in cache (a chunk's thousands of dicts alive at once cost a
+    third more), and no payload is cut out of the chunk as a bytes object of its own.
     """
     s = summary if summary is not None else ReadSummary()
     loads, new = _loads, tuple.__new__
     for batch in raw_batches(path, s, topics):
-        topic, schema, log_ns, pub_ns, seq, raw = batch.lists()
+        texts = _texts(batch)
+        topic, schema, log_ns, pub_ns, seq, raw = batch.lists(payloads=texts is None)
         times = (batch.log_ns / 1e9).tolist()  # as log_t / 1e9 for each, at once
         left = iter(topic)
-        try:  # at C speed, each payload decoded as its message is taken (see above)
+        datas = (map(loads, raw) if texts is None
+                 else chain.from_iterable(map(_loads_n, *texts)))
+        try:  # at C speed, the payloads decoded as their messages are taken (see above)
             yield from map(new, repeat(LogMessage),
-                           zip(left, times, pub_ns, seq, map(loads, raw), log_ns, schema))
-        except ValueError:  # raised by the payload after the last message yielded
+                           zip(left, times, pub_ns, seq, datas, log_ns, schema,
+                               strict=False))  # all of the batch's length (datas: checked)
+        except ValueError:  # raised by the payload(s) after the last message yielded
             k = len(topic) - length_hint(left) - 1
+            if texts is not None:
+                raw = batch.lists()[5]
             yield from _slow_batch(s, zip(topic[k:], schema[k:], log_ns[k:], pub_ns[k:],
                                           seq[k:], raw[k:], strict=True))
+
+
+_SUB = 64  # payloads per orjson call: few enough dicts alive at once to stay in cache
+_OPEN, _CLOSE, _COMMA, _NEWLINE, _LBRACKET, _RBRACKET = b"{},\n[]"
+_HEADER_BYTES = np.arange(1, 32)  # a Message record's 31 bytes before its payload, backwards
+
+
+def _texts(batch: RawBatch) -> tuple[list[memoryview], list[int]] | None:
+    """The batch's payloads as JSON arrays of up to ``_SUB`` each, and their sizes, cut from
+    one copy of the chunk with every record header blanked to newlines and a comma or
+    brackets written into it; None: not a messages-only chunk read whole (then the caller
+    decodes each payload alone).
+
+    Why an array reads as its payloads alone: a raw newline is invalid inside a JSON
+    string, so every separator is outside strings; k values from k payloads that each start
+    with ``{`` and end with ``}`` (checked here; ``_loads_n`` checks the count) are the
+    payloads one to one, unless payloads that are each broken JSON join into valid JSON
+    with the count still right, which a chunk whose CRC matched holds from no JSON writer.
+    Anything else raises in ``_loads_n`` and the rest of the chunk reads message by message.
+    """
+    t = batch.table
+    st, en = t.start, t.end
+    n = int(st.size)
+    if batch._sel is not None or not n or int(st[0]) != 31 or int(en[-1]) != len(t.data) \
+            or not np.array_equal(st[1:], en[:-1] + 31):
+        return None
+    a = np.frombuffer(t.data, np.uint8)
+    if not ((en > st).all() and (a[st] == _OPEN).all() and (a[en - 1] == _CLOSE).all()):
+        return None
+    buf = np.empty(a.size + 1, np.uint8)
+    buf[:-1] = a
+    buf[(st[:, None] - _HEADER_BYTES).ravel()] = _NEWLINE
+    buf[st[1:] - 1] = _COMMA
+    first = st[::_SUB]  # each array opens before its first payload, the one before closes
+    buf[first - 1] = _LBRACKET
+    buf[first[1:] - 31] = _RBRACKET
+    buf[-1] = _RBRACKET
+    view = memoryview(buf)
+    lo = (first - 1).tolist()
+    hi = (en[_SUB - 1 :: _SUB] + 1).tolist()
+    if len(hi) < len(lo):
+        hi.append(a.size + 1)
+    sizes = [_SUB] * (len(lo) - 1) + [n - _SUB * (len(lo) - 1)]
+    return [view[i:j] for i, j in zip(lo, hi, strict=True)], sizes
+
+
+def _loads_n(text: memoryview, n: int) -> list[Any]:
+    """``n`` payloads from one JSON array (``_texts``); ValueError when it is not that."""
+    out = _loads(text)
+    if type(out) is not list or len(out) != n:
+        raise ValueError("not one value per payload")
+    return out
 
 
 def _slow_batch(s: ReadSummary, rows: Iterable[tuple]) -> Iterator[LogMessage]:

@@ -1,7 +1,8 @@
-"""The fast audit decoders (struct + CRC for MAVLink frames, orjson) report exactly what the
-reference ones (pymavlink on every frame, the standard library's json) report, on the logs of
-real lockstep runs of shipped scenarios: a MAVLink run, a lossy one, a signed one and a CAN
-one, and on a synthetic log with many corrupted frames."""
+"""The fast audit (a chunk's messages a topic at a time, ``testbench.audit.batch``; struct +
+CRC for MAVLink frames, orjson) reports exactly what the reference (message by message through
+``_Pass.feed``, pymavlink on every frame, the standard library's json) reports, on the logs
+of real runs of shipped scenarios: a MAVLink lockstep run, a lossy one, a signed one, a CAN
+one and a realtime one, and on a synthetic log with many corrupted frames."""
 
 from __future__ import annotations
 
@@ -32,6 +33,8 @@ RUNS = {
         'address = "udp:127.0.0.1:0"': 'address = "udp:127.0.0.1:0"\n'
                                       'signing_key = "mavlink.key"'}),
     "can": ("rov/rov_docking_nmpc.toml", {"duration = 60.0": "duration = 8.0"}),
+    "realtime": ("hovercraft_case1.toml", {"duration = 60.0": "duration = 4.0",
+                                           'clock = "lockstep"': 'clock = "realtime"'}),
 }
 
 
