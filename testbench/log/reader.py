@@ -9,7 +9,9 @@ record classes (``mcap.records``); chunk contents are CRC-checked and split here
 Message records only with array operations (``walker.MessageTable``, checked to be exactly the
 record walk's split), anything else by a small loop. ``raw_batches`` hands a chunk's messages
 over at once, as rows or per-topic columns with the JSON undecoded (the hot path of
-whole-log passes such as the audit; ``iter_raw`` and ``read_log`` are built on it), so:
+whole-log passes such as the audit; ``iter_raw`` and ``read_log`` are built on it).
+``read_log`` decodes a messages-only chunk in place, a few payloads per orjson call
+(``_texts``), each the way it reads alone. So:
 
 - a closed file reads like with the official reader (file order = write order);
 - a file cut at any byte yields every message of every complete chunk, then stops, and the
@@ -41,11 +43,14 @@ from mcap.records import Attachment
 from testbench.log.walker import MAGIC as MAGIC
 from testbench.log.walker import AttachmentInfo, MessageTable, ReadSummary, _Walker
 
-_loads: Callable[[bytes], Any]
+_loads: Callable[[bytes | memoryview], Any]
 try:  # a dependency (several times faster than json.loads); stdlib json if it is missing
     from orjson import loads as _loads
+
+    _IN_PLACE = True  # orjson reads a memoryview (json.loads does not)
 except ImportError:  # pragma: no cover - depends on the environment
-    _loads = json.loads
+    _loads = json.loads  # type: ignore[assignment]
+    _IN_PLACE = False
 
 __all__ = [
     "AttachmentInfo",
@@ -293,8 +298,9 @@ def _texts(batch: RawBatch) -> tuple[list[memoryview], list[int]] | None:
     t = batch.table
     st, en = t.start, t.end
     n = int(st.size)
-    if batch._sel is not None or not n or int(st[0]) != 31 or int(en[-1]) != len(t.data) \
-            or not np.array_equal(st[1:], en[:-1] + 31):
+    if not _IN_PLACE or batch._sel is not None or not n:
+        return None
+    if int(st[0]) != 31 or int(en[-1]) != len(t.data) or not np.array_equal(st[1:], en[:-1] + 31):
         return None
     a = np.frombuffer(t.data, np.uint8)
     if not ((en > st).all() and (a[st] == _OPEN).all() and (a[en - 1] == _CLOSE).all()):
@@ -307,7 +313,7 @@ def _texts(batch: RawBatch) -> tuple[list[memoryview], list[int]] | None:
     buf[first - 1] = _LBRACKET
     buf[first[1:] - 31] = _RBRACKET
     buf[-1] = _RBRACKET
-    view = memoryview(buf)
+    view = buf.data
     lo = (first - 1).tolist()
     hi = (en[_SUB - 1 :: _SUB] + 1).tolist()
     if len(hi) < len(lo):
