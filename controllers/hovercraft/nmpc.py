@@ -44,6 +44,7 @@ from controllers.common.rti import ShootingOCP
 from controllers.common.shooting import qp_iteration, split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
+from controllers.hovercraft.rti_buffer import BufferedRti, bufferable
 from controllers.hovercraft.warm_start import WarmStart
 
 TWO_PI = 2.0 * math.pi
@@ -190,6 +191,7 @@ class HovercraftNMPC:
         # without a terminal set they are written in place instead of copied every sample
         self._lbw_k, self._ubw_k = lbw.copy(), ubw.copy()
         self._ref_offsets = s.h * np.arange(0, n + 1)  # the reference's times after t
+        self._warm = WarmStart(self._G, self._iz, self._idu, self._nw)
 
         if s.solver == "rti":
             self._build_rti(w, gaps)
@@ -246,6 +248,8 @@ class HovercraftNMPC:
         elif s.qp_solver == "qpoases":
             opts.update(printLevel="none", sparse=True)
         self._qp = ca.conic("qp", s.qp_solver, {"h": h_sp, "a": self._lin_sp}, opts)
+        self._rti: BufferedRti | None = (BufferedRti(self._lin, self._qp, self._hdiag)
+                                         if bufferable(self._lin, self._qp) else None)
 
     def _build_ipopt(self, w: ca.SX, gaps: ca.SX) -> None:
         """The same NLP for IPOPT: parameters z0 and the flattened reference."""
@@ -311,13 +315,9 @@ class HovercraftNMPC:
 
     def _initial_guess(self, z0: np.ndarray, shift: int = 1) -> np.ndarray:
         """Shift the previous solution ``shift`` intervals (more than one after an event
-        that held the input for several samples); cold start = hold state and input. The
-        warm start object is made on first use (`warm_start.py`: the same numbers, without
-        a per-stage numpy-to-casadi round trip)."""
-        warm = self.__dict__.get("_warm")
-        if warm is None:
-            warm = self._warm = WarmStart(self._G, self._iz, self._idu, self._nw)
-        return warm.guess(self._w, z0, shift)
+        that held the input for several samples); cold start = hold state and input
+        (`warm_start.py`: the same numbers, without a per-stage numpy-to-casadi round trip)."""
+        return self._warm.guess(self._w, z0, shift)
 
     def _yref(self, t: float, psi: float) -> np.ndarray:
         """Reference at t + h .. t + Np h, heading moved to the branch of the craft's psi."""
@@ -410,9 +410,12 @@ class HovercraftNMPC:
             return self._solve_kkt(w, g, lbw, ubw)
         for _ in range(self.settings.rti_iters):
             self._hp_steps += 1
-            a_mat, b = self._lin(w)
-            w, status, n, step = qp_iteration(self._qp, w, h=self._H, g=g, a=a_mat, lba=b,
-                                              uba=b, lbx=lbw, ubx=ubw)
+            if self._rti is not None:  # the same iteration without numpy <-> DM conversions
+                w, status, n, step = self._rti.iterate(w, g, lbw, ubw)
+            else:
+                a_mat, b = self._lin(w)
+                w, status, n, step = qp_iteration(self._qp, w, h=self._H, g=g, a=a_mat,
+                                                  lba=b, uba=b, lbx=lbw, ubx=ubw)
             iters += n
             if step < 1e-10:  # SQP converged: further iterations would change nothing
                 break
