@@ -199,10 +199,12 @@ def _memory_limit(c: Problems, doc: dict) -> float:
 def _can_formats(c: Problems, doc: dict) -> tuple[str, ...]:
     """`[log] can_formats`: the frame logs a CAN run writes as frames pass (python-can's
     writers: candump `log`, Vector `asc`, `blf`, `csv`)."""
+    table = doc.get("log", {})
+    if not isinstance(table, dict) or "can_formats" not in table:
+        return ("log",)  # the default: python-can (0.06 s) is not imported for it
     from hil.transports.can.frame_log import FORMATS
 
-    table = doc.get("log", {})
-    value = table.get("can_formats", ["log"]) if isinstance(table, dict) else ["log"]
+    value = table["can_formats"]
     if (not isinstance(value, list) or not value
             or not all(isinstance(v, str) and v in FORMATS for v in value)):
         c.bad("log.can_formats", value, f"a non-empty list of {list(FORMATS)}")

@@ -39,8 +39,12 @@ from hil.binding_types import Binding
 from hil.errors import HilError, Problem
 from hil.link import Frame
 from hil.plant_port import Command
-from hil.transports.base import LinkSpec
 from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink.ground_options import (  # noqa: F401 - re-exported
+    KEYS,
+    GroundOptions,
+    check_ground,
+)
 from hil.transports.mavlink.messages.geodetic import Origin
 from hil.transports.mavlink.messages.plant import PlantMessages
 from hil.transports.mavlink.messages.state_maps import STATE_MESSAGES
@@ -57,7 +61,6 @@ CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mav.MAV_PROTOCOL_CAPAB
                 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
 GROUND_LINK_ID = 1  # signing link id of the ground codec (the controller's stream uses 0)
-KEYS = ("require_armed", "control", "parameters", "offboard")
 PX4_MAIN_OFFBOARD = 6  # PX4's custom main mode OFFBOARD (px4_custom_mode.h)
 _MESSAGE_ID_COMMANDS = (mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_SET_MESSAGE_INTERVAL,
                         mav.MAV_CMD_GET_MESSAGE_INTERVAL)
@@ -67,48 +70,6 @@ def _whole(value: float, lo: int, hi: int) -> bool:
     """A command parameter that is a whole number in [lo, hi] (a float on the wire: it may be
     NaN, infinite, a fraction or out of the field's range)."""
     return math.isfinite(value) and value == int(value) and lo <= value <= hi
-
-
-@dataclass(frozen=True)
-class GroundOptions:
-    require_armed: bool = False
-    control: bool = True
-    parameters: tuple[str, ...] | None = None  # None: every tunable binding parameter
-    offboard: bool = False
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> GroundOptions:
-        p = d.get("parameters")
-        return cls(bool(d.get("require_armed", False)), bool(d.get("control", True)),
-                   tuple(p) if p is not None else None, bool(d.get("offboard", False)))
-
-
-def check_ground(spec: LinkSpec, problems: list[Problem]) -> dict[str, Any]:
-    """`[link.ground]`: every problem (file, key, value, expected), and the options as
-    {"ground": {...}} (nothing when the scenario has no such table)."""
-    raw, out = spec.ground or {}, dict[str, Any]()
-    for k, v in raw.items():
-        key = f"link.ground.{k}"
-        if k not in KEYS:
-            problems.append(Problem(spec.file, key, v, f"one of {list(KEYS)}"))
-        elif k in ("require_armed", "control", "offboard"):
-            if not isinstance(v, bool):
-                problems.append(Problem(spec.file, key, v, "true or false"))
-            else:
-                out[k] = v
-        elif not isinstance(v, list) or not all(isinstance(n, str) for n in v):
-            problems.append(Problem(spec.file, key, v, "a list of the binding's parameter "
-                                    "names"))
-        else:
-            for i, name in enumerate(v):
-                if name not in spec.parameters:
-                    problems.append(Problem(spec.file, f"{key}[{i}]", name, "a parameter of "
-                                            f"the binding: {sorted(spec.parameters)}"))
-                elif len(name.encode()) > NAME_BYTES:
-                    problems.append(Problem(spec.file, f"{key}[{i}]", name, f"a name of at "
-                                            f"most {NAME_BYTES} bytes (PARAM_VALUE.param_id)"))
-            out[k] = list(dict.fromkeys(v))
-    return {"ground": out} if raw else {}
 
 
 def tunable_problems(options: dict[str, Any], binding: Binding, tunable: frozenset[str],

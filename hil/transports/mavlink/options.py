@@ -26,7 +26,7 @@ from hil.errors import Problem
 from hil.transports.base import LinkSpec
 from hil.transports.mavlink import codec as mc
 from hil.transports.mavlink import signing
-from hil.transports.mavlink.ground import GroundOptions, check_ground
+from hil.transports.mavlink.ground_options import GroundOptions, check_ground
 from hil.transports.mavlink.links.base import Address
 from hil.transports.mavlink.peers import Identity
 
