@@ -37,6 +37,9 @@ StepFn = Callable[[float, dict[str, float]],
 LIFELINE_ENV = "HILBENCH_LIFELINE_FD"  # read end of a pipe the testbench holds open
 # lockstep: write end of a pipe for "no command this sample" (testbench/timing/done.py)
 SAMPLE_DONE_ENV = "HILBENCH_SAMPLE_DONE_FD"
+# a pipe whose EOF (or a byte) lets the endpoint say BOOT: a controller started before the
+# plant was ready (testbench/running/controller_process.py, `gated`) waits on it
+START_ENV = "HILBENCH_START_FD"
 LIFELINE_CHECK_S = 0.1
 
 
@@ -196,6 +199,7 @@ class ControllerEndpoint(ABC):
         """Answer samples until told to stop; returns the process exit code."""
         signal.signal(signal.SIGTERM, self._on_term)
         try:
+            self._await_start()
             while not self._stop:
                 sample = self.next_sample(self.idle_timeout)
                 if sample is None:
@@ -217,6 +221,20 @@ class ControllerEndpoint(ABC):
                 pass
             self.link.close()
         return 0
+
+    def _await_start(self) -> None:
+        """Started early by the testbench (START_ENV names a pipe): wait until it says go
+        (EOF: it closed the pipe, or is gone, which the lifeline then tells), or SIGTERM."""
+        fd = _fd_from(START_ENV)
+        if fd is None:
+            return
+        try:
+            while not self._stop and not select.select([fd], [], [], LIFELINE_CHECK_S)[0]:
+                pass
+        except (OSError, ValueError):
+            pass
+        finally:
+            os.close(fd)
 
     def _say_why(self) -> None:
         if self.testbench_gone:

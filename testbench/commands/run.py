@@ -96,9 +96,8 @@ def one_line(result: dict) -> str:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from testbench.running.out_dir import OutputError, refuse_reuse
-    from testbench.running.run import run_scenario
-    from testbench.running.supervisor import run_supervised
-    from testbench.scenario.schema import load_scenario
+    from testbench.running.supervisor import run_supervised  # not the run's modules (the
+    from testbench.scenario.schema import load_scenario  # worker's, beside its controller)
 
     if args.live is not None:  # Foxglove WebSocket server in the run (testbench.foxglove.live)
         from testbench.foxglove.live import check, parse, request
@@ -114,6 +113,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         refuse_reuse(out, force=args.force)
         if args.in_process:  # debugging, and the benchmark's side-by-side
+            from testbench.running.run import run_scenario
+
             outcome = run_scenario(scenario, out, external=args.external, handle_signals=True,
                                    clear_previous=args.force, say=say)
         else:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
+import functools
 import os
 import resource
 import signal
@@ -12,8 +12,9 @@ import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-from hil.endpoint import LIFELINE_ENV, SAMPLE_DONE_ENV
+from hil.endpoint import LIFELINE_ENV, SAMPLE_DONE_ENV, START_ENV
 from hil.errors import ControllerError
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -69,13 +70,20 @@ def expand_command(command: tuple[str, ...], values: dict[str, str]) -> list[str
     return out
 
 
+@functools.cache
 def _prctl() -> Callable[..., int] | None:
+    """libc's prctl from the process's own symbols: `ctypes.util.find_library` would run
+    `ldconfig -p` in a subprocess (5 ms quiet, more forked from a big process) on each
+    start of a worker and of a controller."""
     if not sys.platform.startswith("linux"):
         return None
     try:
-        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True).prctl
+        return ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):
-        return None
+        try:
+            return ctypes.CDLL("libc.so.6", use_errno=True).prctl
+        except (OSError, AttributeError):
+            return None
 
 
 def set_pdeathsig(sig: signal.Signals, parent: int) -> None:
@@ -121,16 +129,25 @@ class ControllerProcess:
     endpoint sees EOF as soon as the testbench is gone, even through a wrapper script."""
 
     def __init__(self, argv: list[str], log_path: Path, cwd: Path | None = None,
-                 sample_done: bool = False) -> None:
+                 sample_done: bool = False, gated: bool = False) -> None:
         """`sample_done` (lockstep): a pipe on which a controller that answers only on
-        events says "no command this sample" (`done_fd`, testbench/timing/done.py)."""
+        events says "no command this sample" (`done_fd`, testbench/timing/done.py).
+        `gated`: started before the plant is ready, the controller's endpoint says BOOT
+        only once `release()` is called (START_ENV: a pipe it waits on), so it announces
+        itself when it would have had it been started then, and the log stays the same."""
         self.argv = argv
         self.log_path = log_path
         self._log = open(log_path, "wb")  # noqa: SIM115 - closed in stop()
         read_end, self._lifeline = os.pipe()  # both non-inheritable (PEP 446)
         env = {**os.environ, LIFELINE_ENV: str(read_end)}
         env.pop(SAMPLE_DONE_ENV, None)
+        env.pop(START_ENV, None)
         keep = [read_end]
+        self._gate = -1
+        if gated:
+            gate_read, self._gate = os.pipe()
+            env[START_ENV] = str(gate_read)
+            keep.append(gate_read)
         self.done_fd: int | None = None
         if sample_done:
             self.done_fd, done_write = os.pipe()
@@ -144,6 +161,8 @@ class ControllerProcess:
         except OSError as exc:
             self._log.close()
             os.close(self._lifeline)
+            if self._gate >= 0:
+                os.close(self._gate)
             if self.done_fd is not None:
                 os.close(self.done_fd)
             raise ControllerError(f"cannot start controller {argv[0]!r}: {exc.strerror}") from exc
@@ -154,6 +173,12 @@ class ControllerProcess:
     @property
     def pid(self) -> int:
         return self.proc.pid
+
+    def release(self) -> None:
+        """A gated controller may say BOOT from now on (closing the gate's write end)."""
+        if self._gate >= 0:
+            os.close(self._gate)
+            self._gate = -1
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -192,6 +217,7 @@ class ControllerProcess:
             self._close_lifeline()
 
     def _close_lifeline(self) -> None:
+        self.release()
         if self._lifeline >= 0:
             os.close(self._lifeline)
             self._lifeline = -1
@@ -217,3 +243,104 @@ class ControllerProcess:
             os.killpg(self.proc.pid, sig)
         except ProcessLookupError:
             pass
+
+
+# --- the command line a run gives its controller, and its early start ------------------------
+
+CONTROLLER_LOG = "controller.log"  # the controller's stdout and stderr, in the run folder
+
+
+def reference_arg(scenario: Any) -> str:
+    """The reference as one command-line word: name[:key=value,...]."""
+    ref = {k: v for k, v in scenario.reference.items() if k != "source"}
+    name = ref.pop("name", "")
+    return name + (":" + ",".join(f"{k}={v}" for k, v in ref.items()) if ref else "")
+
+
+def controller_argv(scenario: Any, binding_path: Path, address: str) -> list[str]:
+    """The scenario's controller command, placeholders filled, and the link arguments."""
+    argv = expand_command(scenario.controller.command,
+                          {"binding": str(binding_path), "reference": reference_arg(scenario),
+                           "seed": str(scenario.seed), "period": str(scenario.controller.period),
+                           "link": address})
+    return argv + ["--link", address, "--binding", str(binding_path),
+                   "--period", str(scenario.controller.period)]
+
+
+class EarlyStart:
+    """The controller started as a plant worker begins, before the run's own imports and
+    the plant's set-up, so its interpreter start and solver build overlap them instead of
+    following them (`docs/architecture.md`, start and stop). The transport binds the plant's
+    end first (`prebind`: only it knows the address to give); the controller waits to say
+    BOOT until the run, where it used to start it, calls `release()`; the log is the same.
+
+    Used only when nothing needs deciding first: a transport that can bind early (MAVLink
+    over UDP), a controller the testbench starts, an output folder without a previous run's
+    files (none to clear before the controller's log is opened). `discard()` undoes it all
+    when the run stops before it took the controller (a configuration error found once the
+    FMU is read): the controller stopped, its log and any folder made for it removed."""
+
+    def __init__(self, process: ControllerProcess, link: Any, address: str,
+                 created: list[Path]) -> None:
+        self.process, self.link, self.address = process, link, address
+        self._created = created
+        self.taken = False
+
+    @classmethod
+    def begin(cls, scenario: Any, out_dir: Path) -> EarlyStart | None:
+        """Start it if the run allows (see the class); None: the run starts it as before."""
+        from hil import transports
+        from testbench.running.out_dir import run_files
+
+        binding = scenario.binding
+        if binding is None or (out_dir.exists() and (not out_dir.is_dir() or run_files(out_dir))):
+            return None
+        prebind = getattr(transports.get(binding.transport), "prebind", None)
+        if prebind is None:
+            return None
+        created = [d for d in (out_dir, *out_dir.parents) if not d.exists()]
+        link = None
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            bound = prebind(scenario.link.address, scenario.link.options)
+            if bound is None:
+                _remove_dirs(created)
+                return None
+            link, address = bound
+            argv = controller_argv(scenario, binding.path, address)
+            process = ControllerProcess(argv, out_dir / CONTROLLER_LOG,
+                                        sample_done=scenario.clock == "lockstep", gated=True)
+        except Exception:  # noqa: BLE001 - the run finds and reports it as it always did
+            if link is not None:
+                link.close()
+            _remove_dirs(created)
+            return None
+        return cls(process, link, address, created)
+
+    def take(self) -> ControllerProcess:
+        """The run takes the controller over (and the link, through the transport)."""
+        self.taken = True
+        return self.process
+
+    def discard(self) -> None:
+        """The run ended before it took the controller: nothing of the start is left."""
+        if self.taken:
+            return
+        self.taken = True
+        self.process.kill()
+        self.process.stop(grace_s=0.0)
+        self.link.close()
+        try:
+            self.process.log_path.unlink()
+        except OSError:
+            pass
+        _remove_dirs(self._created)
+
+
+def _remove_dirs(created: list[Path]) -> None:
+    """The folders made for an early start, deepest first, each only if still empty."""
+    for d in created:
+        try:
+            d.rmdir()
+        except OSError:
+            return

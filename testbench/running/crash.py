@@ -15,10 +15,9 @@ import os
 import signal
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from testbench.log.recover import Recovery, recover_log
-from testbench.running.loop import LoopStats
-from testbench.running.out_dir import OutputError, describe
+from testbench.running.out_dir import OutputError, RunOutcome, describe
 from testbench.running.progress import (
     LOG_CLOSED,
     RESULT_WRITTEN,
@@ -26,8 +25,10 @@ from testbench.running.progress import (
     ProgressBlock,
     phase_name,
 )
-from testbench.running.run import RunOutcome, build_result, load_reference
 from testbench.scenario.schema import Scenario
+
+if TYPE_CHECKING:  # the run's modules are imported only when a worker died (below)
+    from testbench.log.recover import Recovery
 
 CONTROLLER_GONE_S = 5.0  # how long the supervisor waits for the killed controller to go
 MEMORY_SIGNALS = ("SIGSEGV", "SIGBUS", "SIGABRT")  # what a failed allocation ends in, often
@@ -124,6 +125,8 @@ def worker_died(scenario: Scenario, out_dir: Path, block: ProgressBlock,
 
 
 def _recover(log_path: Path) -> tuple[Recovery | None, str]:
+    from testbench.log.recover import recover_log
+
     try:
         return recover_log(log_path), ""
     except OSError as exc:  # a full disk: the damaged log stays as it is, still readable
@@ -133,6 +136,9 @@ def _recover(log_path: Path) -> tuple[Recovery | None, str]:
 def _fresh_result(scenario: Scenario, log_path: Path, block: ProgressBlock, cause: str,
                   controller_pid: int, interrupted: str, grace_s: float) -> dict:
     """result.json as the worker would have written it, from the log it left."""
+    from testbench.running.loop import LoopStats
+    from testbench.running.run import build_result, load_reference
+
     wall = time.monotonic() - block.loop_t0 if block.loop_t0 > 0 else 0.0
     stats = LoopStats(steps=int(block.steps), sim_s=float(block.sim_s), wall_s=wall)
     error = cause

@@ -9,6 +9,7 @@ result sits next to the new one.
 from __future__ import annotations
 
 import errno
+from dataclasses import dataclass
 from pathlib import Path
 
 from hil.errors import HilError
@@ -20,6 +21,19 @@ RUN_GLOBS = ("can.*",)  # can.log, can.asc, can.blf, can.csv: [log] can_formats
 OUTPUT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES,
                  errno.EPERM, errno.ENOTDIR, errno.EIO}
 EXIT_FAIL, EXIT_USAGE = 1, 2
+
+
+@dataclass
+class RunOutcome:
+    """What a run left: its result.json content and its folder (here, not in run.py, so a
+    supervising parent that never runs the plant need not import the run's modules)."""
+
+    result: dict
+    out_dir: Path
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.result["verdict"] == "pass" else 1
 
 
 class OutputError(HilError):

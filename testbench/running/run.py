@@ -28,11 +28,23 @@ from testbench.results.handover import Handed, MessageTap
 from testbench.results.metrics import TELEMETRY, compute_metrics, metrics_from
 from testbench.results.verdict import judge
 from testbench.running.controller_faults import schedule
-from testbench.running.controller_process import ControllerProcess, expand_command
+from testbench.running.controller_process import (  # noqa: F401 - reference_arg re-exported
+    CONTROLLER_LOG,
+    ControllerProcess,
+    EarlyStart,
+    controller_argv,
+    reference_arg,
+)
 from testbench.running.failsafe import Failsafe
 from testbench.running.interrupt import RunInterrupted, StopSignals
 from testbench.running.loop import LoopParts, LoopSettings, LoopStats, PlantLoop
-from testbench.running.out_dir import OutputError, describe, is_output_error, make_out_dir
+from testbench.running.out_dir import (  # noqa: F401 - RunOutcome re-exported
+    OutputError,
+    RunOutcome,
+    describe,
+    is_output_error,
+    make_out_dir,
+)
 from testbench.running.plant_setup import resolve_fmu, start_values
 from testbench.running.progress import LOG_CLOSED, RESULT_WRITTEN, RUNNING, ProgressBlock
 from testbench.running.recorder import Recorder
@@ -40,16 +52,6 @@ from testbench.running.transport import link_name, open_transport
 from testbench.scenario.faults import check_tunable, tunable_vars
 from testbench.scenario.schema import Scenario
 from testbench.timing.done import SampleDone
-
-
-@dataclass
-class RunOutcome:
-    result: dict
-    out_dir: Path
-
-    @property
-    def exit_code(self) -> int:
-        return 0 if self.result["verdict"] == "pass" else 1
 
 
 def load_reference(scenario: Scenario):
@@ -69,17 +71,11 @@ def load_reference(scenario: Scenario):
                                    str(exc))]) from None
 
 
-def reference_arg(scenario: Scenario) -> str:
-    """The reference as one command-line word: name[:key=value,...]."""
-    ref = {k: v for k, v in scenario.reference.items() if k != "source"}
-    name = ref.pop("name", "")
-    return name + (":" + ",".join(f"{k}={v}" for k, v in ref.items()) if ref else "")
-
-
 def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
                  say=print, handle_signals: bool = False,
                  clear_previous: bool = False,
-                 progress: ProgressBlock | None = None) -> RunOutcome:
+                 progress: ProgressBlock | None = None,
+                 early: EarlyStart | None = None) -> RunOutcome:
     """Run one scenario into `out_dir`; config errors raise before anything starts (and
     before `clear_previous`, from --force, removes a previous run's files).
 
@@ -89,7 +85,21 @@ def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
 
     `progress`: set by a plant worker (testbench.running.supervisor), the shared block where
     the run says how far it got (simulated time, controller pid, phase); nothing else about
-    the run changes."""
+    the run changes.
+
+    `early`: the controller a plant worker started before this (`EarlyStart`); the run
+    takes it where it would have started one, or discards it if it stops before."""
+    try:
+        return _run_scenario(scenario, out_dir, external, say, handle_signals, clear_previous,
+                             progress, early)
+    finally:
+        if early is not None:
+            early.discard()  # nothing, once the run took it
+
+
+def _run_scenario(scenario: Scenario, out_dir: Path, external: bool, say,
+                  handle_signals: bool, clear_previous: bool,
+                  progress: ProgressBlock | None, early: EarlyStart | None) -> RunOutcome:
     binding = scenario.binding or load_binding(scenario.plant.binding)  # read once, by the loader
     fmu_path = resolve_fmu(binding, scenario.plant.fmi_version)
     reference = load_reference(scenario)
@@ -105,9 +115,10 @@ def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
                                         tunable_vars(plant.md), str(scenario.path))
             if problems:
                 raise ConfigError(problems)
-            make_out_dir(out_dir, clear=clear_previous)
+            # an early start found no previous run's files: only its own log to keep
+            make_out_dir(out_dir, clear=clear_previous and early is None)
             parts = _Parts(scenario, binding, plant, values, reference, out_dir, external, say,
-                           progress)
+                           progress, early)
             return _run(parts, signals)
         finally:
             plant.close()
@@ -126,6 +137,7 @@ class _Parts:
     external: bool
     say: Callable[[str], Any]
     progress: ProgressBlock | None = None
+    early: EarlyStart | None = None
 
 
 @dataclass
@@ -226,12 +238,20 @@ def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State,
     _write_header(writer, scenario, p.plant, binding)
     recorder = Recorder(writer, link_name(binding), wall_t0)
     recorder.fox = st.views = open_views(writer, scenario, binding, p.reference)
-    with open_transport(scenario, binding, p.plant, recorder, p.out_dir) as tr:
+    early = p.early if p.early is not None and not p.external else None
+    if early is not None:
+        st.controller = early.take()  # from here the run stops it, as one it started
+    with open_transport(scenario, binding, p.plant, recorder, p.out_dir,
+                        prebound=early.link if early is not None else None) as tr:
         if p.external:
             p.say(f"waiting for an external controller at {tr.address} "
                   f"(binding {binding.path})")
         else:
-            st.controller = _start_controller(scenario, binding, tr.address, p.out_dir)
+            if early is not None:  # started by the worker: it may say BOOT now
+                assert st.controller is not None
+                st.controller.release()
+            else:
+                st.controller = _start_controller(scenario, binding, tr.address, p.out_dir)
             st.pid = st.controller.pid
             if p.progress is not None:  # the supervisor stops it should this process die
                 p.progress.controller_pid = st.pid
@@ -332,14 +352,8 @@ def _write_header(writer: RunLogWriter, scenario: Scenario, plant: FmuPlant,
 
 def _start_controller(scenario: Scenario, binding: Binding, address: str,
                       out_dir: Path) -> ControllerProcess:
-    argv = expand_command(scenario.controller.command,
-                          {"binding": str(binding.path), "reference": reference_arg(scenario),
-                           "seed": str(scenario.seed), "period": str(scenario.controller.period),
-                           "link": address})
-    argv += ["--link", address, "--binding", str(binding.path),
-             "--period", str(scenario.controller.period)]
-    return ControllerProcess(argv, out_dir / "controller.log",
-                             sample_done=scenario.clock == "lockstep")
+    return ControllerProcess(controller_argv(scenario, binding.path, address),
+                             out_dir / CONTROLLER_LOG, sample_done=scenario.clock == "lockstep")
 
 
 def _loop_parts(scenario: Scenario, controller: ControllerProcess | None, plant: FmuPlant,

@@ -17,13 +17,15 @@ a log without its index and, until PDEATHSIG caught it, the controller running o
   `aborted`; if it has not ended within `grace_s`, it is killed and the supervisor writes
   the aborted result itself.
 
-How it starts: `fork`, when this process has one thread (the CLI, a campaign's pool
-worker): the child has every module and the loaded scenario already, for a few
-milliseconds. The fork happens before any thread of the run exists: the log writer's flush
-thread, the realtime forwarder and the transport's threads all start in the worker. A
-process with other threads (a Dask worker, an application embedding hilbench) gets `spawn`,
-which costs an interpreter start and the imports (about 0.3 s). The worker asks the kernel
-to SIGKILL it if the supervisor dies (PR_SET_PDEATHSIG), like the controller.
+How it starts: `fork`, when this process has one thread (the CLI, a campaign's pool worker):
+the child has the loaded scenario already, for a few milliseconds. The worker starts the
+controller at once (`EarlyStart`), then imports the run's modules (this module does not: so
+the controller's start overlaps them instead of following them). The fork happens before any
+thread of the run exists: the log writer's flush thread, the realtime forwarder and the
+transport's threads all start in the worker. A process with other threads (a Dask worker, an
+application embedding hilbench) gets `spawn`, which costs an interpreter start and the
+imports (about 0.3 s). The worker asks the kernel to SIGKILL it if the supervisor dies
+(PR_SET_PDEATHSIG), like the controller.
 """
 
 from __future__ import annotations
@@ -41,11 +43,11 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from testbench.running.controller_process import set_pdeathsig
+from testbench.running.controller_process import EarlyStart, set_pdeathsig
 from testbench.running.crash import stop_controller_group, worker_died
 from testbench.running.interrupt import StopSignals
+from testbench.running.out_dir import RunOutcome
 from testbench.running.progress import ProgressBlock, SharedProgress
-from testbench.running.run import RunOutcome, run_scenario
 from testbench.scenario.schema import Scenario
 
 GRACE_S = 20.0  # from a forwarded stop signal to killing the worker
@@ -260,10 +262,17 @@ def worker_main(job: WorkerJob, shared: SharedProgress, conn: Connection) -> Non
             signal.signal(sig, _noted)
     limit_memory(job.memory_limit_mb)
     message: tuple[str, Any]
+    early = None
     try:
+        if not job.external:  # the controller starts now, the run's imports beside it
+            early = EarlyStart.begin(job.scenario, job.out_dir)
+            if early is not None:  # should this process die, the supervisor stops it
+                block.controller_pid = early.process.pid
+        from testbench.running.run import run_scenario  # the run's modules: after that
+
         outcome = run_scenario(job.scenario, job.out_dir, external=job.external, say=job.say,
                                handle_signals=job.handle_signals,
-                               clear_previous=job.clear_previous, progress=block)
+                               clear_previous=job.clear_previous, progress=block, early=early)
         message = ("result", outcome.result)
     except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
         message = ("raise", exc)

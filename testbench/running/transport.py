@@ -38,7 +38,9 @@ def impaired(scenario: Scenario, inner: Link, recorder: Recorder, name: str,
 
 @contextmanager
 def open_transport(scenario: Scenario, binding: Binding, plant: FmuPlant,
-                   recorder: Recorder, out_dir: Path) -> Iterator[PlantSide]:
+                   recorder: Recorder, out_dir: Path,
+                   prebound: Link | None = None) -> Iterator[PlantSide]:
+    """`prebound`: the plant's end the transport bound early (`prebind`), for it to use."""
     transport = transports.get(binding.transport)
     ctx = PlantContext(
         address=scenario.link.address, binding=binding,
@@ -48,6 +50,7 @@ def open_transport(scenario: Scenario, binding: Binding, plant: FmuPlant,
         write_parameters=plant.set_values, tunable=tunable_vars(plant.md),
         options={"node_settings": scenario.thrusters.settings,
                  "thruster_faults": scenario.thrusters.faults,
-                 "can_formats": scenario.can_formats, "link": scenario.link.options})
+                 "can_formats": scenario.can_formats, "link": scenario.link.options,
+                 **({"prebound": prebound} if prebound is not None else {})})
     with transport.open_plant(ctx) as side:
         yield side

@@ -68,6 +68,26 @@ class MavlinkTransport:
         `hilbench inspect BINDING` and the run's result."""
         return dict(_messages(binding).carried_by)
 
+    def prebind(self, address: str, options: dict) -> tuple[Any, str] | None:
+        """The plant's UDP socket bound before the plant is set up, and the `--link` the
+        controller is to be given, so the controller can start at once (the run hands the
+        link back to `open_plant` as `options["prebound"]`); None for TCP and serial
+        (their plant end is opened as the run comes to it)."""
+        from hil.transports.mavlink import links
+        from hil.transports.mavlink.options import LinkOptions
+
+        text = "udp:127.0.0.1:0" if address == "auto" else address
+        where = links.Address.parse(text).bare()
+        if where.scheme != "udp":
+            return None
+        inner = links.listen(where)
+        try:
+            return inner, LinkOptions.from_dict(options or {}).controller_address(
+                inner.local_address)
+        except Exception:
+            inner.close()
+            raise
+
     @contextmanager
     def open_plant(self, ctx: PlantContext) -> Iterator[PlantSide]:
         """The plant's end of the link, its peer table and port. The address handed to the
@@ -81,8 +101,10 @@ class MavlinkTransport:
         from hil.transports.mavlink.plant_port import MavlinkPlantPort
 
         opts = LinkOptions.from_dict(ctx.options.get("link") or {})
-        text = "udp:127.0.0.1:0" if ctx.address == "auto" else ctx.address
-        inner = links.listen(links.Address.parse(text).bare())
+        inner = ctx.options.get("prebound")  # bound early by `prebind`
+        if inner is None:
+            text = "udp:127.0.0.1:0" if ctx.address == "auto" else ctx.address
+            inner = links.listen(links.Address.parse(text).bare())
         link = ctx.make_link(inner, False)
         try:
             mine = str(inner.local_address)
