@@ -51,6 +51,8 @@ except ImportError:  # pragma: no cover - depends on the environment
 __all__ = ["RunLogWriter", "available_compressions"]
 
 LIBRARY = f"hilbench; {LIBRARY_IDENTIFIER}"
+# a message record's adder: (channel id, sequence, log ns, publish ns, JSON bytes)
+AddRecord = Callable[[int, int, int, int, bytes], None]
 BACKSTOP = 4  # caller_flushes: write() and the thread flush this many periods late
 
 
@@ -278,6 +280,17 @@ class RunLogWriter:
                 self._dirty_since = now
             if now - self._last_flush >= self.flush_period_s * self._backstop:
                 self._flush_locked()
+
+    def hook_records(self, wrap: Callable[[AddRecord], AddRecord]) -> bool:
+        """Let `wrap` see each message record as it goes into the chunk (channel id,
+        sequence, log and publish time in ns, the JSON bytes the file holds): it is given
+        the record adder and returns the one to use. Why: the run's metrics are handed
+        over from these bytes instead of read back (testbench.results.handover). False,
+        with nothing hooked, on the library's write path (`fast=False`)."""
+        if self._fast is None:
+            return False
+        self._fast.add_record = wrap(self._fast.add_record)  # type: ignore[method-assign,assignment]
+        return True
 
     def attach(self, name: str, data: bytes, media_type: str, log_time_s: float = 0.0) -> None:
         """Store a file (scenario, modelDescription.xml, DBC); on disk when this returns."""

@@ -5,7 +5,7 @@ CPU instead of 0.27, on the way to the exit; the tap costs the loop about 0.5 us
 Why this gives the log's metrics and no others: what is kept is each message's bytes as the
 writer puts them into the chunk (the very bytes log.mcap holds), in write order, decoded as
 `testbench.log.reader.read_log` decodes them (orjson, the stdlib for what orjson refuses).
-The tap sits on the writer's fast chunk path (`testbench.log.fast_chunk`); a writer without
+The tap sits on the writer's fast chunk path (`RunLogWriter.hook_records`); a writer without
 it (`fast=False`), a run whose kept messages outnumber `MAX_MESSAGES` or their bytes
 `MAX_BYTES` (a long realtime run) or a log that was not closed cleanly reads the log back as
 before (`messages()` is None). Decoding goes a slice at a time, so memory stays bounded.
@@ -17,6 +17,7 @@ import json
 from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
 
+from testbench.log.writer import AddRecord
 from testbench.results.metrics import wanted_topic
 
 _loads: Callable[[bytes], Any]
@@ -51,11 +52,9 @@ class MessageTap:
         self._max = max_messages
         self._max_bytes = max_bytes
         self.active = False
-        fast = getattr(writer, "_fast", None)
-        if fast is None or not hasattr(fast, "add_record"):
+        if not writer.hook_records(self._tapped):
             return  # the library's write path: nothing to tap, the log is read back
         self._wrap_channel(writer)
-        self._wrap_add(fast)
         self.active = True
 
     def _wrap_channel(self, writer: Any) -> None:
@@ -71,8 +70,9 @@ class MessageTap:
 
         writer.channel = tapped_channel
 
-    def _wrap_add(self, fast: Any) -> None:
-        add, wanted, kept, cap = fast.add_record, self._wanted, self._kept, self._max
+    def _tapped(self, add: AddRecord) -> AddRecord:
+        """The writer's record adder, keeping the wanted topics' bytes as they pass."""
+        wanted, kept, cap = self._wanted, self._kept, self._max
         keep = kept.append
         budget = [self._max_bytes]  # bytes still allowed (a cell the closure can lower)
 
@@ -85,7 +85,7 @@ class MessageTap:
                 if len(kept) > cap or budget[0] < 0:
                     self.drop()
 
-        fast.add_record = tapped_add
+        return tapped_add
 
     def drop(self) -> None:
         """Stop keeping (and free what was kept): the metrics will read the log back."""

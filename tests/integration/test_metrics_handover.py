@@ -95,3 +95,31 @@ def test_messages_across_decode_slices_keep_their_order(tmp_path, monkeypatch):
     writer.close()
     got = [(m.data["i"], m.data["n"]) for m in tap.messages() or []]
     assert got == [(i, (1 << 70) if i == 4 else 0) for i in range(8)]  # slice 2 one by one
+
+
+def test_the_writers_record_hook_sees_the_bytes_the_log_holds(tmp_path):
+    import json
+
+    from testbench.log.reader import read_log
+
+    seen: list[tuple[int, int, int, bytes]] = []
+
+    def wrap(add):
+        def hooked(cid, seq, log_ns, pub_ns, data):
+            seen.append((cid, seq, log_ns, data))
+            add(cid, seq, log_ns, pub_ns, data)
+        return hooked
+
+    writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False)
+    assert writer.hook_records(wrap)
+    cid = writer.channel("/events", "e", {"type": "object"})
+    for k in range(3):
+        writer.write(cid, 0.1 * k, {"kind": f"k{k}", "n": k})
+    writer.close()
+    back = list(read_log(tmp_path / "log.mcap"))
+    assert [s[1] for s in seen] == [0, 1, 2]
+    assert [json.loads(s[3]) for s in seen] == [m.data for m in back]
+    assert [s[2] for s in seen] == [m.log_time_ns for m in back]
+    library = RunLogWriter(tmp_path / "lib.mcap", background_flush=False, fast=False)
+    assert not library.hook_records(wrap)
+    library.close()
