@@ -15,7 +15,8 @@ from collections.abc import Callable
 from hil.errors import HilError
 from hil.transports.mavlink.endpoint import ControllerEndpoint
 
-Step = Callable[[float, dict[str, float]], tuple[dict[str, float], dict]]
+# a command of None: nothing sent this sample (send-on-event), as hil.endpoint.StepFn says
+Step = Callable[[float, dict[str, float]], tuple[dict[str, float] | None, dict]]
 
 
 def mavlink_parser(prog: str, doc: str | None, period: float) -> argparse.ArgumentParser:

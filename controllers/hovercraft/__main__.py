@@ -16,37 +16,31 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 
+from controllers.common.entry import Step, mavlink_parser, serve_mavlink
 from controllers.common.references import parse_reference
 from controllers.common.status import hovercraft_code
 from controllers.hovercraft.event import APPLY, MODES, SEND, EventSettings, EventTriggeredNMPC
 from controllers.hovercraft.model import load_params
 from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
-from hil.errors import HilError
-from hil.transports.mavlink.endpoint import ControllerEndpoint
 
 __all__ = ["STATE", "main", "parse_reference"]
 
 STATE = ("x", "y", "psi", "u", "v", "r")
+PROG = "controllers.hovercraft"
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="controllers.hovercraft", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--link", required=True, help="plant address, udp:HOST:PORT")
-    ap.add_argument("--binding", required=True, help="the plant's binding file")
+    ap = mavlink_parser(PROG, __doc__, period=0.1)  # --link, --binding, --period, --idle-timeout
     ap.add_argument("--reference", default="case1", help="case1 | case2 [:key=value,...]")
-    ap.add_argument("--period", type=float, default=0.1, help="sample period h, s")
     ap.add_argument("--horizon", type=int, default=8, help="prediction horizon Np")
     ap.add_argument("--solver", choices=("rti", "ipopt"), default="rti")
     ap.add_argument("--qp", choices=("hpipm", "kkt"), default="hpipm",
                     help="the RTI's QP: HPIPM, or the compiled KKT active-set step (HPIPM "
                     "when it does not settle)")
-    ap.add_argument("--idle-timeout", type=float, default=30.0)
     ev = ap.add_argument_group("event-triggered NMPC (docs/hovercraft_etmpc.md); without "
                                "--mode: today's DMPC and its telemetry")
     ev.add_argument("--mode", choices=MODES, help="dmpc | etmpc | eanmpc")
@@ -88,24 +82,17 @@ def _event_controller(args: argparse.Namespace, settings: NmpcSettings,
 def main(argv: list[str] | None = None) -> int:
     """Serve the MAVLink link until the plant ends the run; 2 (one line) on a bad argument."""
     args = _parser().parse_args(argv)
-    try:
+
+    def make_step() -> Step:
         ref = parse_reference(args.reference)
         settings = NmpcSettings(h=args.period, Np=args.horizon, solver=args.solver,
                                 qp_solver=args.qp, du_from_1=args.du_from_1)
         if args.mode is None:
-            nmpc = HovercraftNMPC(settings, load_params(), ref)
-            step = _legacy_step(nmpc)
-        else:
-            step = _event_step(_event_controller(args, settings, ref),
-                               on_event=args.send == "on-event")
-        endpoint = ControllerEndpoint(args.link, args.binding, args.idle_timeout)
-    except (ValueError, OSError, HilError) as exc:
-        print(f"controllers.hovercraft: {exc}", file=sys.stderr)
-        return 2
-    return endpoint.serve(step)
+            return _legacy_step(HovercraftNMPC(settings, load_params(), ref))
+        return _event_step(_event_controller(args, settings, ref),
+                           on_event=args.send == "on-event")
 
-
-Step = Callable[[float, dict[str, float]], tuple[dict[str, float] | None, dict]]
+    return serve_mavlink(PROG, args, make_step)
 
 
 def _legacy_step(nmpc: HovercraftNMPC) -> Step:
