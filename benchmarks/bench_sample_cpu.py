@@ -8,6 +8,7 @@ plant's pack of ODOMETRY and its peek and delivery decode of the answer frames. 
 section of `python -m benchmarks` (run it on its own, alternating trees, to compare):
 
     python -m benchmarks.bench_sample_cpu [--samples 600]
+    python -m benchmarks.bench_sample_cpu --timeline   # the round trip across two processes
 """
 
 from __future__ import annotations
@@ -88,7 +89,103 @@ def run(n_samples: int = 600, seed: int = 1) -> dict:
             **{k: round(1e6 * float(np.median(v[skip:])), 1) for k, v in pieces.items()}}
 
 
+STAMPS = ("c_wake", "c_decoded", "c_solve_start", "c_solve_end", "c_sent")
+
+
+def _controller_side(port: int, n_samples: int, conn) -> None:
+    """The child: the real endpoint and NMPC, a CLOCK_MONOTONIC stamp (ns, the same clock in
+    both processes) at each point of each sample, sent back at the end."""
+    ep = ControllerEndpoint(f"udp:127.0.0.1:{port}", BINDING)
+    ep._maybe_announce = lambda: None  # type: ignore[method-assign]
+    nmpc = HovercraftNMPC(NmpcSettings(), load_params(), parse_reference("case1"))
+    recv, now = ep.link.recv, time.monotonic_ns
+    woke = [0]
+
+    def stamped_recv(timeout):  # the sample's datagram is in the controller's hands
+        frame = recv(timeout)
+        if frame is not None and not woke[0]:
+            woke[0] = now()
+        return frame
+
+    ep.link.recv = stamped_recv  # type: ignore[method-assign]
+    conn.send(ep.link._sock.getsockname())  # type: ignore[attr-defined]
+    rows = []
+    for _ in range(n_samples):
+        sample = ep.next_sample(5.0)
+        decoded = now()
+        u, info = nmpc.make_step(sample.t, np.array([sample.signals[s] for s in STATE]))
+        solve_end = now()  # the set-up after the solve is a few us: counted with the answer
+        solve_start = solve_end - round(info["solve_ms"] * 1e6)
+        ep.answer(sample, {"tau_u": float(u[0]), "tau_r": float(u[1])},
+                  {"solve_ms": info["solve_ms"], "status": 0.0, "iters": float(info["iters"])})
+        rows.append((woke[0], decoded, solve_start, solve_end, now()))
+        woke[0] = 0
+    conn.send(rows)
+    ep.link.close()
+
+
+def timeline(n_samples: int = 600, plant_work_us: float = 1000.0, seed: int = 1) -> dict:
+    """One sample's round trip end to end, controller in its own process: medians (us) of
+    each gap between plant send, controller wake, decode done, set-up done (solve start),
+    solve done, answer sent, plant wake, answer taken; `plant_work_us` of CPU spun by the
+    plant between samples (its FMU steps and logging), so the controller sleeps as in a run."""
+    import multiprocessing
+    import select
+
+    plant = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    plant.bind(("127.0.0.1", 0))
+    ctx = multiprocessing.get_context("fork")
+    mine, theirs = ctx.Pipe()
+    child = ctx.Process(target=_controller_side,
+                        args=(plant.getsockname()[1], n_samples, theirs))
+    child.start()
+    to_ctrl = mine.recv()
+    codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
+    rng = np.random.default_rng(seed)
+    state = dict(x=0.0, y=0.0, psi=0.78, u=0.3, v=0.0, r=0.0)
+    plant_rows = []
+    now = time.monotonic_ns
+    try:
+        for k in range(n_samples):
+            for key in state:
+                state[key] += float(rng.normal(0.0, 0.01))
+            spin_end = time.thread_time() + plant_work_us * 1e-6
+            while time.thread_time() < spin_end:
+                pass
+            data = codec.encode(mc.odometry(0.1 * k, state)).data
+            sent = now()
+            plant.sendto(data, to_ctrl)
+            select.select([plant], [], [], 5.0)
+            wake = now()
+            frames = [Frame(plant.recv(2048)) for _ in range(4 + (k % 10 == 0))]
+            for f in frames:
+                describe(codec.decode(f)[0])
+            plant_rows.append((sent, wake, now()))
+        ctrl_rows = mine.recv()
+    finally:
+        child.join(10)
+        plant.close()
+    skip = min(50, n_samples // 2)
+    p, c = np.array(plant_rows[skip:], dtype=float), np.array(ctrl_rows[skip:], dtype=float)
+    gaps = {"plant send -> controller wake": c[:, 0] - p[:, 0],
+            "controller wake -> decoded": c[:, 1] - c[:, 0],
+            "decoded -> solve start (set-up)": c[:, 2] - c[:, 1],
+            "solve": c[:, 3] - c[:, 2],
+            "solve end -> answer sent": c[:, 4] - c[:, 3],
+            "answer sent -> plant wake": p[:, 1] - c[:, 4],
+            "plant wake -> answer taken": p[:, 2] - p[:, 1],
+            "round trip minus solve": (p[:, 2] - p[:, 0]) - (c[:, 3] - c[:, 2])}
+    return {"samples": n_samples, "plant_work_us": plant_work_us,
+            "unit": "us (CLOCK_MONOTONIC, median / p90)",
+            **{k: [round(float(np.median(v)) / 1e3, 1),
+                   round(float(np.percentile(v, 90)) / 1e3, 1)] for k, v in gaps.items()}}
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(prog="benchmarks.bench_sample_cpu", description=__doc__)
     ap.add_argument("--samples", type=int, default=600)
-    print(json.dumps(run(ap.parse_args().samples)))
+    ap.add_argument("--timeline", action="store_true",
+                    help="the round trip's timeline across two processes instead")
+    ap.add_argument("--plant-work-us", type=float, default=1000.0)
+    a = ap.parse_args()
+    print(json.dumps(timeline(a.samples, a.plant_work_us) if a.timeline else run(a.samples)))
