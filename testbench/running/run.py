@@ -375,6 +375,7 @@ def _handshake(port: PlantPort, scenario: Scenario,
                controller: ControllerProcess | None) -> None:
     """Wait for the controller's HEARTBEAT before the first step (PX4's lockstep rule)."""
     deadline = time.monotonic() + scenario.controller.startup_timeout
+    warm: Callable[[], None] | None = _warm_metrics
     while not port.controller_seen:
         if controller is not None and not controller.alive():
             raise ControllerError(f"controller {controller.exit_reason()} before its first "
@@ -383,8 +384,19 @@ def _handshake(port: PlantPort, scenario: Scenario,
             raise LinkTimeout(f"no HEARTBEAT from the controller within "
                               f"{scenario.controller.startup_timeout} s "
                               "(controller.startup_timeout)")
-        for frame, _ in port.link.intake(0.2):
+        for frame, _ in port.link.intake(0.0 if warm is not None else 0.2):
             port.peek(frame)
+        if warm is not None:
+            if not port.controller_seen:  # nothing yet: the controller is still starting
+                warm()
+            warm = None
+
+
+def _warm_metrics() -> None:
+    """What the metrics after the loop would import (numpy.ma, for `np.unique`: 0.01-0.03 s
+    of CPU, more wall on a loaded machine), loaded while the plant waits for its controller
+    instead of on the way to the exit."""
+    import numpy.ma  # noqa: F401
 
 
 def _loop_settings(s: Scenario) -> LoopSettings:

@@ -200,3 +200,15 @@ def test_supervised_side_by_side_short():
     assert res["rtf_ratio_supervised_over_in_process"] > 0
     assert res["progress_store_ns_per_step"] >= 0
     assert set(res["targets"]) == {"rtf_ratio"}
+
+
+def test_sample_cpu_pieces_and_the_round_trip_timeline():
+    from benchmarks import bench_sample_cpu
+
+    pieces = bench_sample_cpu.run(40)
+    assert pieces["samples"] == 40 and pieces["solve"] > 0.0
+    line = bench_sample_cpu.timeline(60, plant_work_us=0.0)
+    gaps = {k: v for k, v in line.items() if isinstance(v, list)}
+    assert len(gaps) == 8  # plant send ... answer taken, and the round trip minus the solve
+    assert all(len(v) == 2 and v[0] == v[0] for v in gaps.values())  # median, p90; not NaN
+    assert line["solve"][0] > 0.0 and line["round trip minus solve"][0] > 0.0
