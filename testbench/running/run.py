@@ -93,8 +93,10 @@ def run_scenario(scenario: Scenario, out_dir: Path, external: bool = False,
         return _run_scenario(scenario, out_dir, external, say, handle_signals, clear_previous,
                              progress, early)
     finally:
-        if early is not None:
-            early.discard()  # nothing, once the run took it
+        if early is not None and not early.taken:  # it stopped before it took the controller
+            early.discard()
+            if progress is not None:  # gone: the supervisor must not signal that pid later
+                progress.controller_pid = 0
 
 
 def _run_scenario(scenario: Scenario, out_dir: Path, external: bool, say,
