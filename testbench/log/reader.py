@@ -158,7 +158,9 @@ class RawBatch:
         if topic not in self.names:
             z = np.zeros(0, dtype=np.int64)
             return z, z.astype(np.uint64), z, z
-        idx = np.flatnonzero(self.code == self.names.index(topic))
+        mine = [i for i, n in enumerate(self.names) if n == topic]  # a topic on two channels
+        idx = np.flatnonzero(np.isin(self.code, mine) if len(mine) > 1
+                             else self.code == mine[0])
         if self._sel is not None:
             idx = self._sel[idx]
         t = self.table

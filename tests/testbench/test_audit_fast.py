@@ -115,3 +115,27 @@ def test_the_crc_is_pymavlinks_on_every_frame(logs) -> None:
         assert crc_mcrf4xx(b) == mav.x25crc(b).crc == mav._x25crc_slow(b).crc, b.hex()
         cut = len(b) // 3  # accumulated in two parts, as pymavlink's accumulate does
         assert crc_mcrf4xx(b[cut:], crc_mcrf4xx(b[:cut])) == mav.x25crc(b).crc
+
+
+def test_a_topic_on_two_channels_is_counted_on_both(tmp_path) -> None:
+    """One topic under two schema names (a log that merged two writers' versions): the
+    fast pass takes a topic's column from every channel of that name, as the reference."""
+    import orjson
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "two_schemas.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=4096, compression=CompressionType.ZSTD)
+        w.start()
+        chans = [w.register_channel("/controller/telemetry", "json",
+                                    w.register_schema(name, "jsonschema", b"{}"))
+                 for name in ("telemetry", "telemetry_v2")]
+        for i in range(400):
+            data = orjson.dumps({"t": i * 0.1, "sample_t": i * 0.1, "name": "solve_ms",
+                                 "value": 1.0 + i})
+            w.add_message(chans[i % 2], log_time=i * 10**8, publish_time=i, data=data,
+                          sequence=i)
+        w.finish()
+    fast, ref = audit_log(path).report, audit_log(path, reference=True).report
+    assert fast["channels"]["/controller/telemetry"]["count"] == 400
+    assert fast == ref
