@@ -37,7 +37,7 @@ class ShootingOCP:
 
     def __init__(self, G: ca.Function, n: int, n_par: int, hdiag: np.ndarray,
                  ipopt: bool = False, qp: str = "kkt", chained_bounds: bool = False,
-                 compact: bool = False) -> None:
+                 compact: bool = False, reduced: bool = False) -> None:
         if qp not in ("kkt", "hpipm"):
             raise ValueError(f"qp must be kkt or hpipm, got {qp!r}")
         self.qp_mode = qp
@@ -66,8 +66,15 @@ class ShootingOCP:
         # of the whole horizon unrolled (the hovercraft's Np = 20: 0.75 MB of code, which a
         # controller sharing its caches with a plant runs from memory every sample)
         self._lin_kkt = self._mapped_lin(G, n_par, jac.sparsity()) if compact else self._lin
+        # reduced: the active-set steps after the first find their way on the states-only
+        # system (G = f(s, par) + c: the NMHE's process noise), the answer is still the KKT
+        # solve of the final active set (_kkt_step)
+        self._red_fun: LazyCompiled | None = None
+        self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
             self._kkt_fun = LazyCompiled(self._kkt_function())
+            if reduced:
+                self._red_fun = LazyCompiled(self._reduced_function(jac))
             if chained_bounds:
                 self._rows = np.asarray(ca.DM(jac.sparsity(), 1.0), dtype=float)
         opts: dict = {"error_on_fail": False, "N": n, "nx": [ns] * (n + 1), "nu": [nc] * n + [0],
@@ -109,7 +116,11 @@ class ShootingOCP:
         """The QP's solution by a few active-set steps on the KKT system (None if they do not
         settle, or the factorisation fails). A step holds
         the active bounds as equalities; the result is optimal when no free variable breaks
-        a bound and every held bound's multiplier has the right sign."""
+        a bound and every held bound's multiplier has the right sign. With ``reduced`` the
+        steps after the first are taken on the states-only system (a fraction of the cost)
+        and the active set they settle on is solved once more on the KKT system: the answer
+        is that solve, the same as without, since the steps make the same choices (the two
+        systems differ in rounding only); a failure or a disagreement goes on by KKT steps."""
         assert self._kkt_fun is not None
         lbw, ubw = np.asarray(lbw, dtype=float), np.asarray(ubw, dtype=float)
         h = self.hdiag if hdiag is None else hdiag
@@ -118,21 +129,24 @@ class ShootingOCP:
         at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
         if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
             at_lo, at_hi = self._independent(equal, at_lo, at_hi, np.zeros(self.nw))
-        for _ in range(self.ACTIVE_SET_STEPS):
+        reduced, exact, step = self._red_fun is not None, True, 0
+        while step < self.ACTIVE_SET_STEPS:
             held = equal | at_lo | at_hi
             target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
-            self.kkt_solves += 1
-            try:
-                out = self._kkt_fun(w, par, h, g, held.astype(float), target)
-            except RuntimeError:  # CasADi's own evaluation of a singular system
-                return None
-            x, mu = out[:self.nw], out[self.nw:]
-            if not np.all(np.isfinite(x)):
-                return None
+            x, mu = self._solve(exact, w, par, h, g, held, target)
+            if x is None:
+                if exact:  # a singular KKT: the next sample starts afresh, as after HPIPM
+                    self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
+                    return None
+                exact, reduced = True, False  # this step again on the KKT system
+                continue
             tol = 1e-9 * (1.0 + np.abs(x))
             below, above = ~held & (x < lbw - tol), ~held & (x > ubw + tol)
             wrong_lo, wrong_hi = at_lo & (mu < -1e-9), at_hi & (mu > 1e-9)
             if not (below.any() or above.any() or wrong_lo.any() or wrong_hi.any()):
+                if not exact:  # settled: the KKT solve of this active set is the answer
+                    exact, reduced = True, False
+                    continue
                 self._active_lo, self._active_hi = at_lo, at_hi
                 x[held] = target[held]
                 return np.clip(x, lbw, ubw)
@@ -141,8 +155,37 @@ class ShootingOCP:
                 below, above = self._independent(equal | at_lo | at_hi, below, above,
                                                  np.where(below, lbw - x, x - ubw))
             at_lo, at_hi = at_lo | below, at_hi | above
+            step += 1
+            if step == 1 and reduced:  # bounds on the inputs: not the states-only system's
+                reduced = bool(np.isinf(lbw[self.i_c]).all() and np.isinf(ubw[self.i_c]).all())
+            exact = not reduced
         self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
         return None
+
+    def _solve(self, exact: bool, w: np.ndarray, par: np.ndarray, h: np.ndarray,
+               g: np.ndarray, held: np.ndarray, target: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        """One active-set step's (x, mu): the KKT system's, or (not ``exact``) the states-only
+        system's with zeros for the inputs (unbounded there); (None, None) if singular."""
+        fun = self._kkt_fun if exact else self._red_fun
+        assert fun is not None
+        if exact:
+            self.kkt_solves += 1
+        else:
+            self.reduced_solves += 1
+        try:
+            out = fun(w, par, h, g, held.astype(float), target)
+        except RuntimeError:  # CasADi's own evaluation of a singular system
+            return None, None
+        if exact:
+            x, mu = out[:self.nw], out[self.nw:]
+        else:
+            x, mu = np.zeros(self.nw), np.zeros(self.nw)
+            m = self.i_s.size
+            x[self.i_s.ravel()], mu[self.i_s.ravel()] = out[:m], out[m:]
+        if not np.all(np.isfinite(x)):
+            return None, None
+        return x, mu
 
     def _independent(self, held: np.ndarray, below: np.ndarray, above: np.ndarray,
                      broken: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -218,6 +261,38 @@ class ShootingOCP:
         mu = h * x + g + ca.mtimes(a_mat.T, lam)
         name = f"rti_kkt_{self.ns}x{self.nc}_n{self.n}"
         return ca.Function(name, [w, par, h, g, held, target], [ca.vertcat(x, mu)])
+
+    def _reduced_function(self, jac: ca.SX) -> ca.Function:
+        """(w, par, h, g, held, target) -> [s; mu_s]: ``_kkt_function``'s step on the states
+        alone. Why: with G = f(s, par) + c the inputs follow from the states (c = b - A_s s),
+        and the QP in s is a banded positive definite system a third the KKT's size, solved
+        by LDL' (a held row reads s_i = target_i); mu = Q s + q is the held bound's
+        multiplier, as the KKT step's is. Only its choices are used, never its numbers."""
+        i_s, i_c = self.i_s.ravel().tolist(), self.i_c.ravel().tolist()
+        a_c = jac[:, i_c]
+        if self.ns != self.nc or not a_c.is_constant() or \
+                not np.array_equal(np.asarray(ca.evalf(a_c)), np.eye(len(i_c))):
+            raise ValueError("reduced needs G(s, c, par) = f(s, par) + c")
+        nw = self.nw
+        w, h, g = ca.SX.sym("w", nw), ca.SX.sym("h", nw), ca.SX.sym("g", nw)
+        par = ca.SX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
+        held, target = ca.SX.sym("held", nw), ca.SX.sym("target", nw)
+        a_mat, b = self._lin(w, par)
+        a_s, h_c = a_mat[:, i_s], h[i_c]
+        q_mat = ca.diag(h[i_s]) + ca.mtimes(ca.mtimes(a_s.T, ca.diag(h_c)), a_s)
+        q_vec = g[i_s] - ca.mtimes(a_s.T, h_c * b + g[i_c])
+        on, off = held[i_s], 1 - held[i_s]
+        t_s = on * target[i_s]
+        lhs = ca.mtimes(ca.mtimes(ca.diag(off), q_mat), ca.diag(off)) + ca.diag(on)
+        rhs = t_s - off * (q_vec + ca.mtimes(q_mat, t_s))
+        # the system built as SX (half the cost of building it in MX), the LDL' in MX
+        system = ca.Function("system", [w, par, h, g, held, target], [lhs, rhs, q_mat, q_vec])
+        args = [ca.MX.sym(n, a.sparsity()) for n, a in zip(
+            ("w", "par", "h", "g", "held", "target"), (w, par, h, g, held, target), strict=True)]
+        lhs_m, rhs_m, q_m, qv_m = system(*args)
+        s = ca.solve(lhs_m, rhs_m, "ldl")
+        name = f"rti_reduced_{self.ns}x{self.nc}_n{self.n}"
+        return ca.Function(name, args, [ca.vertcat(s, ca.mtimes(q_m, s) + qv_m)])
 
     def _mapped_lin(self, G: ca.Function, n_par: int, a_sp: ca.Sparsity) -> ca.Function:
         """``_lin`` (A, b of A w = b) from one stage's Jacobians mapped over the horizon;

@@ -81,7 +81,7 @@ class FieldNMHE:
     SIG_NOMINAL = (0.5, 0.5, 0.5)  # per window, toward [1 m/s, 1, 1]
 
     def __init__(self, learn: bool = True, prior: tuple[float, ...] = (0, 0, 0, 1, 1, 1),
-                 solver: str = "rti", qp: str = "kkt") -> None:
+                 solver: str = "rti", qp: str = "kkt", reduced: bool = True) -> None:
         self.solver = _solver(solver)
         nw, i_s, i_c = stage_indices(M, 6, 6)
         self._wz = 1.0 / np.square(self.SIG_Z)
@@ -90,8 +90,10 @@ class FieldNMHE:
         self._nominal = np.array(prior[3:], float)
         h = np.zeros(nw)
         h[i_c] = 2.0 / np.square(self.SIG_PROC)
+        # reduced: kappa's random walk meeting its bound takes several active-set steps; the
+        # ones after the first on the states-only system (rti.py), the same answer
         self.ocp = ShootingOCP(shooting_map(DT, 2, noise=True), M, 1, h,
-                               ipopt=solver == "ipopt", qp=qp)
+                               ipopt=solver == "ipopt", qp=qp, reduced=reduced)
         lo = np.array([-np.inf, -np.inf, -np.inf, 0.0, 0.0, 0.0])
         hi = np.array([np.inf, np.inf, np.inf, 2.0, 1.0, 1.0])
         if not learn:
