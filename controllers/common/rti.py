@@ -143,6 +143,9 @@ class ShootingOCP:
             tol = 1e-9 * (1.0 + np.abs(x))
             below, above = ~held & (x < lbw - tol), ~held & (x > ubw + tol)
             wrong_lo, wrong_hi = at_lo & (mu < -1e-9), at_hi & (mu > 1e-9)
+            if not exact and self._doubtful(x, mu, held, at_lo | at_hi, lbw - tol, ubw + tol):
+                exact = True  # this step's choice is the KKT step's own to make
+                continue
             if not (below.any() or above.any() or wrong_lo.any() or wrong_hi.any()):
                 if not exact:  # settled: the KKT solve of this active set is the answer
                     exact, reduced = True, False
@@ -161,6 +164,22 @@ class ShootingOCP:
             exact = not reduced
         self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
         return None
+
+    def _doubtful(self, x: np.ndarray, mu: np.ndarray, held: np.ndarray, bound: np.ndarray,
+                  lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether a states-only step's choice could differ from the KKT step's: a held
+        bound's multiplier, or a free variable's distance to its threshold (``lo``, ``hi``),
+        within that step's error. Measured against the KKT step on the field robot's NMHE:
+        up to 8e-6 on multipliers of up to 90 (Q s + q cancels, Q ~ 1e5), 7e-11 on x; the
+        margins are 100 and 10 times that. A bound of zero multiplier (alpha at 1 while the
+        robot grips) is decided by the KKT step's own rounding, which only it can repeat."""
+        m = np.abs(mu[bound])
+        if m.size and np.any(m < 1e-5 * (1.0 + m.max())):
+            return True
+        d = 1e-9 * (1.0 + np.abs(x))
+        with np.errstate(invalid="ignore"):  # inf - inf: no bound on that side
+            near = ~held & ((np.abs(x - lo) < d) | (np.abs(x - hi) < d))
+        return bool(near.any())
 
     def _solve(self, exact: bool, w: np.ndarray, par: np.ndarray, h: np.ndarray,
                g: np.ndarray, held: np.ndarray, target: np.ndarray
