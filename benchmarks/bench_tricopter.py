@@ -217,14 +217,17 @@ def _field_loop(plant: FMU2Slave, vr: dict, n_samples: int) -> dict:
     nmpc, nmhe = FieldNMPC(NearestPointReference(field_path())), FieldNMHE()
     for ocp in (nmpc.ocp, nmhe.ocp):  # time the generated C, not CasADi's evaluation
         ocp.wait_compiled()
+    if nmhe.ocp._red_fun is not None:  # and the states-only steps' C
+        nmhe.ocp._red_fun.wait()
     rec: dict = {"mhe_in": [], "mpc_in": [], "wall": [], "cpu": [], "status": [],
-                 "mhe_solves": []}
+                 "mhe_solves": [], "mhe_steps": []}
     r, t = 0.0, 0.0
     for k in range(n_samples):
         z = np.array(plant.getReal([vr["x_m"], vr["y_m"], vr["v_m"], vr["r_m"]]))
-        solves = nmhe.ocp.kkt_solves
+        solves, reduced = nmhe.ocp.kkt_solves, nmhe.ocp.reduced_solves
         xi, ie, r_new, info, wall, cpu = _timed_pair(nmhe, nmpc, z, r)
         rec["mhe_solves"].append(nmhe.ocp.kkt_solves - solves)
+        rec["mhe_steps"].append(rec["mhe_solves"][-1] + nmhe.ocp.reduced_solves - reduced)
         rec["wall"].append(wall)
         rec["cpu"].append(cpu)
         rec["mhe_in"].append((z, r))
@@ -242,8 +245,10 @@ def _field_loop(plant: FMU2Slave, vr: dict, n_samples: int) -> dict:
 
 
 def _by_solves(solves: list[int], cpu: list[float]) -> dict[str, dict[str, float]]:
-    """Samples and their median CPU ms by the NMHE's KKT solves (active-set steps) in them:
-    the p99 is the samples of several steps (kappa's random walk meeting its bound)."""
+    """Samples and their median CPU ms by the NMHE's KKT solves (or active-set steps) in
+    them: the tail is the samples of several steps (kappa's random walk meeting its bound),
+    the steps after the first taken on the states-only system (rti.py ``reduced``) and
+    the settled active set solved once more on the KKT system."""
     s, c = np.asarray(solves[FR_SKIP:]), np.asarray(cpu[FR_SKIP:])
     return {str(k): {"samples": int(np.sum(s == k)), "cpu_p50_ms": float(np.median(c[s == k]))}
             for k in np.unique(s)}
@@ -273,6 +278,7 @@ def run_field_robot(n_samples: int = 500, n_ipopt: int = 500) -> dict:
                                          for s in rec["status"])),
                  "paper_raspberry_pi3_ms": {"nmpc": 0.38, "nmhe": 0.21}}
     out["nmhe_kkt_solves"] = _by_solves(rec["mhe_solves"], rec["cpu"])
+    out["nmhe_active_set_steps"] = _by_solves(rec["mhe_steps"], rec["cpu"])
     out["rti_hpipm"] = replay_field_robot(rec, n_samples, "rti", "hpipm")
     out["ipopt"] = replay_field_robot(rec, n_ipopt, "ipopt", "hpipm")
     out["load_average_1min"], out["cpus"] = os.getloadavg()[0], os.cpu_count()

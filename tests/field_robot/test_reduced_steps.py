@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import controllers.common.rti as rti
-from controllers.field_robot.control import DT, N, FieldNMHE
+from controllers.field_robot.control import DT, FieldNMHE, N
 from controllers.field_robot.model import shooting_map
 
 
