@@ -129,27 +129,35 @@ class ShootingOCP:
         at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
         if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
             at_lo, at_hi = self._independent(equal, at_lo, at_hi, np.zeros(self.nw))
-        reduced, exact, step = self._red_fun is not None, True, 0
+        reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
         while step < self.ACTIVE_SET_STEPS:
             held = equal | at_lo | at_hi
             target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
-            x, mu = self._solve(exact, w, par, h, g, held, target)
-            if x is None:
-                if exact:  # a singular KKT: the next sample starts afresh, as after HPIPM
-                    self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
-                    return None
-                exact, reduced = True, False  # this step again on the KKT system
+            if not exact:
+                flags = self._reduced_flags(w, par, h, g, held, target, lbw, ubw, at_lo, at_hi)
+                if flags is None:  # singular, or a choice within its error: the KKT's own
+                    exact = True
+                    continue
+                below, above, wrong = flags
+                if not (below.any() or above.any() or wrong.any()):
+                    exact, reduced = True, False  # the KKT solve of this set is the answer
+                    continue
+                at_lo, at_hi = (at_lo & ~wrong) | below, (at_hi & ~wrong) | above
+                step += 1
                 continue
+            self.kkt_solves += 1
+            try:
+                out = self._kkt_fun(w, par, h, g, held.astype(float), target)
+            except RuntimeError:  # CasADi's own evaluation of a singular system
+                out = np.full(2 * self.nw, np.nan)
+            x, mu = out[:self.nw], out[self.nw:]
+            if not np.all(np.isfinite(x)):  # singular: the next sample starts afresh
+                self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
+                return None
             tol = 1e-9 * (1.0 + np.abs(x))
             below, above = ~held & (x < lbw - tol), ~held & (x > ubw + tol)
             wrong_lo, wrong_hi = at_lo & (mu < -1e-9), at_hi & (mu > 1e-9)
-            if not exact and self._doubtful(x, mu, held, at_lo | at_hi, lbw - tol, ubw + tol):
-                exact = True  # this step's choice is the KKT step's own to make
-                continue
             if not (below.any() or above.any() or wrong_lo.any() or wrong_hi.any()):
-                if not exact:  # settled: the KKT solve of this active set is the answer
-                    exact, reduced = True, False
-                    continue
                 self._active_lo, self._active_hi = at_lo, at_hi
                 x[held] = target[held]
                 return np.clip(x, lbw, ubw)
@@ -165,46 +173,26 @@ class ShootingOCP:
         self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
         return None
 
-    def _doubtful(self, x: np.ndarray, mu: np.ndarray, held: np.ndarray, bound: np.ndarray,
-                  lo: np.ndarray, hi: np.ndarray) -> bool:
-        """Whether a states-only step's choice could differ from the KKT step's: a held
-        bound's multiplier, or a free variable's distance to its threshold (``lo``, ``hi``),
-        within that step's error. Measured against the KKT step on the field robot's NMHE:
-        up to 8e-6 on multipliers of up to 90 (Q s + q cancels, Q ~ 1e5), 7e-11 on x; the
-        margins are 100 and 10 times that. A bound of zero multiplier (alpha at 1 while the
-        robot grips) is decided by the KKT step's own rounding, which only it can repeat."""
-        m = np.abs(mu[bound])
-        if m.size and np.any(m < 1e-5 * (1.0 + m.max())):
-            return True
-        d = 1e-9 * (1.0 + np.abs(x))
-        with np.errstate(invalid="ignore"):  # inf - inf: no bound on that side
-            near = ~held & ((np.abs(x - lo) < d) | (np.abs(x - hi) < d))
-        return bool(near.any())
-
-    def _solve(self, exact: bool, w: np.ndarray, par: np.ndarray, h: np.ndarray,
-               g: np.ndarray, held: np.ndarray, target: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
-        """One active-set step's (x, mu): the KKT system's, or (not ``exact``) the states-only
-        system's with zeros for the inputs (unbounded there); (None, None) if singular."""
-        fun = self._kkt_fun if exact else self._red_fun
-        assert fun is not None
-        if exact:
-            self.kkt_solves += 1
-        else:
-            self.reduced_solves += 1
+    def _reduced_flags(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
+                       held: np.ndarray, target: np.ndarray, lbw: np.ndarray,
+                       ubw: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """A states-only step's choices (bounds broken below, above, held ones of the wrong
+        sign), made in its generated C; None if it is singular or a choice lies within its
+        error (``_reduced_function``)."""
+        assert self._red_fun is not None
+        self.reduced_solves += 1
+        side = at_hi.astype(float) - at_lo
         try:
-            out = fun(w, par, h, g, held.astype(float), target)
-        except RuntimeError:  # CasADi's own evaluation of a singular system
-            return None, None
-        if exact:
-            x, mu = out[:self.nw], out[self.nw:]
-        else:
-            x, mu = np.zeros(self.nw), np.zeros(self.nw)
-            m = self.i_s.size
-            x[self.i_s.ravel()], mu[self.i_s.ravel()] = out[:m], out[m:]
-        if not np.all(np.isfinite(x)):
-            return None, None
-        return x, mu
+            out = self._red_fun(w, par, h, g, held.astype(float), target, lbw, ubw, side)
+        except RuntimeError:
+            return None
+        if out[-1] != 0.0:
+            return None
+        m = self.i_s.size
+        flags = np.zeros((3, self.nw), dtype=bool)
+        flags[:, self.i_s.ravel()] = out[:3 * m].reshape(3, m) != 0.0
+        return flags[0], flags[1], flags[2]
 
     def _independent(self, held: np.ndarray, below: np.ndarray, above: np.ndarray,
                      broken: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -309,9 +297,32 @@ class ShootingOCP:
         args = [ca.MX.sym(n, a.sparsity()) for n, a in zip(
             ("w", "par", "h", "g", "held", "target"), (w, par, h, g, held, target), strict=True)]
         lhs_m, rhs_m, q_m, qv_m = system(*args)
-        s = ca.solve(lhs_m, rhs_m, "ldl")
-        name = f"rti_reduced_{self.ns}x{self.nc}_n{self.n}"
-        return ca.Function(name, args, [ca.vertcat(s, ca.mtimes(q_m, s) + qv_m)])
+        x = ca.solve(lhs_m, rhs_m, "ldl")
+        mu = ca.mtimes(q_m, x) + qv_m
+        lbw, ubw, side = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("side", nw)
+        return ca.Function(f"rti_reduced_{self.ns}x{self.nc}_n{self.n}",
+                           [*args, lbw, ubw, side],
+                           [self._choices(x, mu, 1 - args[4][i_s], lbw[i_s], ubw[i_s],
+                                          side[i_s])])
+
+    @staticmethod
+    def _choices(x: ca.MX, mu: ca.MX, free: ca.MX, lo: ca.MX, hi: ca.MX, side: ca.MX) -> ca.MX:
+        """[below; above; wrong sign; doubt]: ``_kkt_step``'s choices on a states-only step
+        (side: -1 held at the lower bound, 1 at the upper), and 1 in doubt when x is not
+        finite or a choice lies within the step's error. Measured against the KKT step on
+        the field robot's NMHE: up to 8e-6 on multipliers of up to 90 (Q x + q cancels,
+        Q ~ 1e5), 7e-11 on x; the margins are 100 and 10 times that. A bound of zero
+        multiplier (alpha at 1 while the robot grips) is decided by the KKT step's own
+        rounding, which only it can repeat."""
+        tol = 1e-9 * (1 + ca.fabs(x))
+        below, above = free * (x < lo - tol), free * (x > hi + tol)
+        wrong = (side < 0) * (mu < -1e-9) + (side > 0) * (mu > 1e-9)
+        m = ca.fabs(mu)
+        bound = side != 0
+        small = ca.mmin(m + (1 - bound) * 1e300) < 1e-5 * (1 + ca.mmax(bound * m))
+        near = free * ((ca.fabs(x - (lo - tol)) < tol) + (ca.fabs(x - (hi + tol)) < tol))
+        bad = ca.mmin(ca.fabs(x) < 1e300) < 1
+        return ca.vertcat(below, above, wrong, (small + ca.mmax(near) + bad) > 0)
 
     def _mapped_lin(self, G: ca.Function, n_par: int, a_sp: ca.Sparsity) -> ca.Function:
         """``_lin`` (A, b of A w = b) from one stage's Jacobians mapped over the horizon;
