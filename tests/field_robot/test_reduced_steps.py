@@ -64,3 +64,12 @@ def test_reduced_needs_additive_noise() -> None:
     with pytest.raises(ValueError, match="f\\(s, par\\) \\+ c"):
         rti.ShootingOCP(shooting_map(DT, 2, noise=False), N, 3, np.ones(4 * N + 3),
                         reduced=True)
+
+
+def test_reduced_steps_without_gcc(monkeypatch: pytest.MonkeyPatch) -> None:
+    """CasADi's own evaluation of both steps (no generated C): the same answers too."""
+    monkeypatch.setenv("HILBENCH_NO_CODEGEN", "1")
+    a, b = FieldNMHE(reduced=False), FieldNMHE(reduced=True)
+    assert b.ocp._red_fun is not None and not b.ocp._red_fun.compiled
+    _run_both(a, b, 60)
+    assert b.ocp.reduced_solves > 0 and a.ocp.steps == b.ocp.steps
