@@ -52,9 +52,11 @@ class CompiledFunction:
         self._iw_p = ctypes.cast(self._iw, ctypes.c_void_p)
         self._w_p = ctypes.cast(self._w, ctypes.c_void_p)
 
-    def __call__(self, *args: object) -> list[np.ndarray]:
-        """Dense, column-major inputs in the Function's order."""
-        for buf, val in zip(self.ins, args, strict=True):
+    def __call__(self, *args: object, first: int = 0) -> list[np.ndarray]:
+        """Dense, column-major inputs in the Function's order; ``first``: how many leading
+        inputs are the previous call's and stay in their buffers (an active-set step
+        changes only the held bounds)."""
+        for buf, val in zip(self.ins[first:], args[first:], strict=True):
             buf[:] = np.asarray(val, dtype=float).ravel(order="F")
         if self._f(self._arg, self._res, self._iw_p, self._w_p, 0) != 0:
             raise RuntimeError(f"{self._f.__name__}: generated code returned an error")
@@ -156,6 +158,7 @@ class LazyCompiled:
         self._c: CompiledFunction | None = None
         self._so: Path | None = None
         self._calls = 0
+        self._c_warm = False  # the C has been called: its input buffers hold the last call's
         if shutil.which("gcc") is None or os.environ.get("HILBENCH_NO_CODEGEN"):
             return
         try:  # a build folder that cannot be written, a library that does not load: CasADi
@@ -192,10 +195,14 @@ class LazyCompiled:
                 time.sleep(0.5)
         return self._c is not None
 
-    def __call__(self, *args: object) -> np.ndarray:
+    def __call__(self, *args: object, first: int = 0) -> np.ndarray:
+        """``first`` as in `CompiledFunction`: leading inputs the same as the previous call's
+        (ignored on the first call through the C, whose buffers hold nothing yet)."""
         c = self._c
         if c is not None:
-            return c(*args)[0]
+            out = c(*args, first=first if self._c_warm else 0)[0]
+            self._c_warm = True
+            return out
         self._calls += 1
         so = self._so
         if so is not None and self._calls % POLL_CALLS == 0 and so.exists():

@@ -135,11 +135,14 @@ class ShootingOCP:
         if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
             at_lo, at_hi = self._independent(equal, at_lo, at_hi, np.zeros(self.nw))
         reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
+        same_kkt = same_red = 0  # leading inputs unchanged since this sample's last call
         while step < self.ACTIVE_SET_STEPS:
             held = equal | at_lo | at_hi
             target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
             if not exact:
-                flags = self._reduced_flags(w, par, h, g, held, target, lbw, ubw, at_lo, at_hi)
+                flags = self._reduced_flags(w, par, h, g, held, target, lbw, ubw, at_lo, at_hi,
+                                            same_red)
+                same_red = 6
                 if flags is None:  # singular, or a choice within its error: the KKT's own
                     exact = True
                     continue
@@ -152,7 +155,8 @@ class ShootingOCP:
                 continue
             self.kkt_solves += 1
             try:
-                out = self._kkt_fun(w, par, h, g, held.astype(float), target)
+                out = self._kkt_fun(w, par, h, g, held.astype(float), target, first=same_kkt)
+                same_kkt = 4
             except RuntimeError:  # CasADi's own evaluation of a singular system
                 out = np.full(2 * self.nw, np.nan)
             x, mu = out[:self.nw], out[self.nw:]
@@ -180,7 +184,7 @@ class ShootingOCP:
 
     def _reduced_flags(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
                        held: np.ndarray, target: np.ndarray, lbw: np.ndarray,
-                       ubw: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray
+                       ubw: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray, first: int
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """A states-only step's choices (bounds broken below, above, held ones of the wrong
         sign), made in its generated C; None if it is singular or a choice lies within its
@@ -189,7 +193,8 @@ class ShootingOCP:
         self.reduced_solves += 1
         side = at_hi.astype(float) - at_lo
         try:
-            out = self._red_fun(w, par, h, g, held.astype(float), target, lbw, ubw, side)
+            out = self._red_fun(w, par, h, g, lbw, ubw, held.astype(float), target, side,
+                                first=first)
         except RuntimeError:
             return None
         if out[-1] != 0.0:
@@ -275,11 +280,11 @@ class ShootingOCP:
         return ca.Function(name, [w, par, h, g, held, target], [ca.vertcat(x, mu)])
 
     def _reduced_function(self, jac: ca.SX) -> ca.Function:
-        """(w, par, h, g, held, target) -> [s; mu_s]: ``_kkt_function``'s step on the states
-        alone. Why: with G = f(s, par) + c the inputs follow from the states (c = b - A_s s),
-        and the QP in s is a banded positive definite system a third the KKT's size, solved
-        by LDL' (a held row reads s_i = target_i); mu = Q s + q is the held bound's
-        multiplier, as the KKT step's is. Only its choices are used, never its numbers."""
+        """(w, par, h, g, lbw, ubw, held, target, side) -> ``_choices``: ``_kkt_function``'s
+        step on the states alone. Why: with G = f(s, par) + c the inputs follow from the
+        states (c = b - A_s s), and the QP in s is a banded positive definite system a third
+        the KKT's size, solved by LDL' (a held row reads s_i = target_i); mu = Q s + q is
+        the held bound's multiplier, as the KKT step's is. Only its choices are used."""
         i_s, i_c = self.i_s.ravel().tolist(), self.i_c.ravel().tolist()
         a_c = jac[:, i_c]
         if self.ns != self.nc or not a_c.is_constant() or \
@@ -305,8 +310,9 @@ class ShootingOCP:
         x = ca.solve(lhs_m, rhs_m, "ldl")
         mu = ca.mtimes(q_m, x) + qv_m
         lbw, ubw, side = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("side", nw)
+        # the inputs a step changes last: a step after the first copies only those
         return ca.Function(f"rti_reduced_{self.ns}x{self.nc}_n{self.n}",
-                           [*args, lbw, ubw, side],
+                           [*args[:4], lbw, ubw, *args[4:], side],
                            [self._choices(x, mu, 1 - args[4][i_s], lbw[i_s], ubw[i_s],
                                           side[i_s])])
 
