@@ -16,7 +16,12 @@ block-banded structure), which ``qp="hpipm"`` uses every time. ``solve_ipopt`` s
 same NLP to convergence, for the benchmark's comparison. The hovercraft NMPC's ``qp_solver="kkt"``
 is this OCP too (its augmented state [x; u_prev] and move du as s_k and c_k, no parameters:
 ``G(s, c)``); it builds its own warm start, so it names the bounds to hold with
-``hold_bounds_at`` instead of ``shift``.
+``hold_bounds_at`` instead of ``shift``. ``reduced=True`` (the field robot's NMHE, whose
+inputs are additive process noise) takes the active-set steps after the first on the
+states-only system, a fifth of the KKT step's cost, and solves the active set they settle
+on once on the KKT system: the same answer to the bit, since the answer is that solve and
+the steps make the same choices (a choice within the states-only step's error is left to
+a KKT step).
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ class ShootingOCP:
 
     def __init__(self, G: ca.Function, n: int, n_par: int, hdiag: np.ndarray,
                  ipopt: bool = False, qp: str = "kkt", chained_bounds: bool = False,
-                 compact: bool = False) -> None:
+                 compact: bool = False, reduced: bool = False) -> None:
         if qp not in ("kkt", "hpipm"):
             raise ValueError(f"qp must be kkt or hpipm, got {qp!r}")
         self.qp_mode = qp
@@ -66,8 +71,15 @@ class ShootingOCP:
         # of the whole horizon unrolled (the hovercraft's Np = 20: 0.75 MB of code, which a
         # controller sharing its caches with a plant runs from memory every sample)
         self._lin_kkt = self._mapped_lin(G, n_par, jac.sparsity()) if compact else self._lin
+        # reduced: the active-set steps after the first find their way on the states-only
+        # system (G = f(s, par) + c: the NMHE's process noise), the answer is still the KKT
+        # solve of the final active set (_kkt_step)
+        self._red_fun: LazyCompiled | None = None
+        self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
             self._kkt_fun = LazyCompiled(self._kkt_function())
+            if reduced:
+                self._red_fun = LazyCompiled(self._reduced_function(jac))
             if chained_bounds:
                 self._rows = np.asarray(ca.DM(jac.sparsity(), 1.0), dtype=float)
         opts: dict = {"error_on_fail": False, "N": n, "nx": [ns] * (n + 1), "nu": [nc] * n + [0],
@@ -109,7 +121,11 @@ class ShootingOCP:
         """The QP's solution by a few active-set steps on the KKT system (None if they do not
         settle, or the factorisation fails). A step holds
         the active bounds as equalities; the result is optimal when no free variable breaks
-        a bound and every held bound's multiplier has the right sign."""
+        a bound and every held bound's multiplier has the right sign. With ``reduced`` the
+        steps after the first are taken on the states-only system (a fraction of the cost)
+        and the active set they settle on is solved once more on the KKT system: the answer
+        is that solve, the same as without, since the steps make the same choices (the two
+        systems differ in rounding only); a failure or a disagreement goes on by KKT steps."""
         assert self._kkt_fun is not None
         lbw, ubw = np.asarray(lbw, dtype=float), np.asarray(ubw, dtype=float)
         h = self.hdiag if hdiag is None else hdiag
@@ -118,16 +134,34 @@ class ShootingOCP:
         at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
         if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
             at_lo, at_hi = self._independent(equal, at_lo, at_hi, np.zeros(self.nw))
-        for _ in range(self.ACTIVE_SET_STEPS):
+        reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
+        same_kkt = same_red = 0  # leading inputs unchanged since this sample's last call
+        while step < self.ACTIVE_SET_STEPS:
             held = equal | at_lo | at_hi
             target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
+            if not exact:
+                flags = self._reduced_flags(w, par, h, g, held, target, lbw, ubw, at_lo, at_hi,
+                                            same_red)
+                same_red = 6
+                if flags is None:  # singular, or a choice within its error: the KKT's own
+                    exact = True
+                    continue
+                below, above, wrong = flags
+                if not (below.any() or above.any() or wrong.any()):
+                    exact, reduced = True, False  # the KKT solve of this set is the answer
+                    continue
+                at_lo, at_hi = (at_lo & ~wrong) | below, (at_hi & ~wrong) | above
+                step += 1
+                continue
             self.kkt_solves += 1
             try:
-                out = self._kkt_fun(w, par, h, g, held.astype(float), target)
+                out = self._kkt_fun(w, par, h, g, held.astype(float), target, first=same_kkt)
+                same_kkt = 4
             except RuntimeError:  # CasADi's own evaluation of a singular system
-                return None
+                out = np.full(2 * self.nw, np.nan)
             x, mu = out[:self.nw], out[self.nw:]
-            if not np.all(np.isfinite(x)):
+            if not np.all(np.isfinite(x)):  # singular: the next sample starts afresh
+                self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
                 return None
             tol = 1e-9 * (1.0 + np.abs(x))
             below, above = ~held & (x < lbw - tol), ~held & (x > ubw + tol)
@@ -141,8 +175,34 @@ class ShootingOCP:
                 below, above = self._independent(equal | at_lo | at_hi, below, above,
                                                  np.where(below, lbw - x, x - ubw))
             at_lo, at_hi = at_lo | below, at_hi | above
+            step += 1
+            if step == 1 and reduced:  # bounds on the inputs: not the states-only system's
+                reduced = bool(np.isinf(lbw[self.i_c]).all() and np.isinf(ubw[self.i_c]).all())
+            exact = not reduced
         self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
         return None
+
+    def _reduced_flags(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
+                       held: np.ndarray, target: np.ndarray, lbw: np.ndarray,
+                       ubw: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray, first: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """A states-only step's choices (bounds broken below, above, held ones of the wrong
+        sign), made in its generated C; None if it is singular or a choice lies within its
+        error (``_reduced_function``)."""
+        assert self._red_fun is not None
+        self.reduced_solves += 1
+        side = at_hi.astype(float) - at_lo
+        try:
+            out = self._red_fun(w, par, h, g, lbw, ubw, held.astype(float), target, side,
+                                first=first)
+        except RuntimeError:
+            return None
+        if out[-1] != 0.0:
+            return None
+        m = self.i_s.size
+        flags = np.zeros((3, self.nw), dtype=bool)
+        flags[:, self.i_s.ravel()] = out[:3 * m].reshape(3, m) != 0.0
+        return flags[0], flags[1], flags[2]
 
     def _independent(self, held: np.ndarray, below: np.ndarray, above: np.ndarray,
                      broken: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -218,6 +278,62 @@ class ShootingOCP:
         mu = h * x + g + ca.mtimes(a_mat.T, lam)
         name = f"rti_kkt_{self.ns}x{self.nc}_n{self.n}"
         return ca.Function(name, [w, par, h, g, held, target], [ca.vertcat(x, mu)])
+
+    def _reduced_function(self, jac: ca.SX) -> ca.Function:
+        """(w, par, h, g, lbw, ubw, held, target, side) -> ``_choices``: ``_kkt_function``'s
+        step on the states alone. Why: with G = f(s, par) + c the inputs follow from the
+        states (c = b - A_s s), and the QP in s is a banded positive definite system a third
+        the KKT's size, solved by LDL' (a held row reads s_i = target_i); mu = Q s + q is
+        the held bound's multiplier, as the KKT step's is. Only its choices are used."""
+        i_s, i_c = self.i_s.ravel().tolist(), self.i_c.ravel().tolist()
+        a_c = jac[:, i_c]
+        if self.ns != self.nc or not a_c.is_constant() or \
+                not np.array_equal(np.asarray(ca.evalf(a_c)), np.eye(len(i_c))):
+            raise ValueError("reduced needs G(s, c, par) = f(s, par) + c")
+        nw = self.nw
+        w, h, g = ca.SX.sym("w", nw), ca.SX.sym("h", nw), ca.SX.sym("g", nw)
+        par = ca.SX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
+        held, target = ca.SX.sym("held", nw), ca.SX.sym("target", nw)
+        a_mat, b = self._lin(w, par)
+        a_s, h_c = a_mat[:, i_s], h[i_c]
+        q_mat = ca.diag(h[i_s]) + ca.mtimes(ca.mtimes(a_s.T, ca.diag(h_c)), a_s)
+        q_vec = g[i_s] - ca.mtimes(a_s.T, h_c * b + g[i_c])
+        on, off = held[i_s], 1 - held[i_s]
+        t_s = on * target[i_s]
+        lhs = ca.mtimes(ca.mtimes(ca.diag(off), q_mat), ca.diag(off)) + ca.diag(on)
+        rhs = t_s - off * (q_vec + ca.mtimes(q_mat, t_s))
+        # the system built as SX (half the cost of building it in MX), the LDL' in MX
+        system = ca.Function("system", [w, par, h, g, held, target], [lhs, rhs, q_mat, q_vec])
+        args = [ca.MX.sym(n, a.sparsity()) for n, a in zip(
+            ("w", "par", "h", "g", "held", "target"), (w, par, h, g, held, target), strict=True)]
+        lhs_m, rhs_m, q_m, qv_m = system(*args)
+        x = ca.solve(lhs_m, rhs_m, "ldl")
+        mu = ca.mtimes(q_m, x) + qv_m
+        lbw, ubw, side = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("side", nw)
+        # the inputs a step changes last: a step after the first copies only those
+        return ca.Function(f"rti_reduced_{self.ns}x{self.nc}_n{self.n}",
+                           [*args[:4], lbw, ubw, *args[4:], side],
+                           [self._choices(x, mu, 1 - args[4][i_s], lbw[i_s], ubw[i_s],
+                                          side[i_s])])
+
+    @staticmethod
+    def _choices(x: ca.MX, mu: ca.MX, free: ca.MX, lo: ca.MX, hi: ca.MX, side: ca.MX) -> ca.MX:
+        """[below; above; wrong sign; doubt]: ``_kkt_step``'s choices on a states-only step
+        (side: -1 held at the lower bound, 1 at the upper), and 1 in doubt when x is not
+        finite or a choice lies within the step's error. Measured against the KKT step on
+        the field robot's NMHE: up to 8e-6 on multipliers of up to 90 (Q x + q cancels,
+        Q ~ 1e5), 7e-11 on x; the margins are 100 and 10 times that. A bound of zero
+        multiplier (alpha at 1 while the robot grips) is decided by the KKT step's own
+        rounding, which only it can repeat."""
+        tol = 1e-9 * (1 + ca.fabs(x))
+        below, above = free * (x < lo - tol), free * (x > hi + tol)
+        wrong = (side < 0) * (mu < -1e-9) + (side > 0) * (mu > 1e-9)
+        m = ca.fabs(mu)
+        bound = side != 0
+        small = ca.mmin(m + (1 - bound) * 1e300) < 1e-5 * (1 + ca.mmax(bound * m))
+        near = free * ((ca.fabs(x - (lo - tol)) < tol) + (ca.fabs(x - (hi + tol)) < tol))
+        bad = ca.mmin(ca.fabs(x) < 1e300) < 1
+        return ca.vertcat(below, above, wrong, (small + ca.mmax(near) + bad) > 0)
 
     def _mapped_lin(self, G: ca.Function, n_par: int, a_sp: ca.Sparsity) -> ca.Function:
         """``_lin`` (A, b of A w = b) from one stage's Jacobians mapped over the horizon;
