@@ -24,10 +24,25 @@ class LoopHost:
         self.answers = AnswerWindow()  # realtime: when answers come, learned from them
 
     def answer_window(self) -> tuple[float, float] | None:
-        """Realtime: [from, to] (wall) in which the newest outstanding sample's answer is
-        expected; None when none is outstanding or too few answers were measured."""
-        pending = self.loop.stats.pending
-        return self.answers.window(max(pending.values())) if pending else None
+        """Realtime: the [from, to] (wall) an outstanding sample's answer is expected in
+        that ends soonest after now; None when none is outstanding, too few answers were
+        measured, the controller is paused or killed, or a delayed copy waits for the
+        link's forwarder thread (the poll would keep the GIL from it and delay the copy:
+        found in review, 1.3 ms p90 late under a 3 ms delay with jitter)."""
+        loop = self.loop
+        pending = loop.stats.pending
+        if (not pending or loop._paused or loop._killed
+                or loop.link.next_due("to_controller") is not None):
+            return None
+        now = time.monotonic()
+        best = None
+        for sent in pending.values():  # an answer later than a period is an older one's
+            window = self.answers.window(sent)
+            if window is None:
+                return None
+            if window[1] > now and (best is None or window[1] < best[1]):
+                best = window
+        return best
 
     def next_arrival(self) -> float | None:
         return self.loop.link.next_due("to_plant")

@@ -91,7 +91,9 @@ class AnswerWindow:
     VM, the hypervisor's too) and its cold caches cost the answer 0.2-0.4 ms here, on
     a quiet machine more than on a loaded one (measured: the plant's read -> delivered 0.41
     ms p50 quiet, 0.25 ms at load 5). Polling only inside the window ([p05 - lead, p99 +
-    guard], at most POLL_MAX_S wide) keeps that to about a millisecond of CPU per sample.
+    guard], at most POLL_MAX_S wide) bounds that CPU to POLL_MAX_S per outstanding answer
+    (0.5 ms measured). testbench.timing.host.LoopHost does not poll while a delayed copy
+    waits for the link's forwarder thread, which the poll would keep from the GIL.
     """
 
     def __init__(self) -> None:

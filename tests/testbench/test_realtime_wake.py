@@ -210,9 +210,10 @@ def test_the_answer_window_is_learned_from_the_answers_and_bounded():
 
 
 def test_a_realtime_run_polls_for_its_answers_and_still_passes(tmp_path):
-    """At arrival the wait polls inside the learned window: the loop keeps its schedule and
-    the controller's commands are applied (the window was learned and used)."""
-    used: list[int] = []
+    """At arrival the wait asks for the learned window (none before 8 answers), the loop
+    keeps its schedule and the controller's commands are applied. Whether an answer lands
+    inside a window is the machine's timing: the polling itself is tested below."""
+    used: list[bool] = []
     original = wk.AnswerWindow.window
 
     def window(self, sent):
@@ -230,3 +231,67 @@ def test_a_realtime_run_polls_for_its_answers_and_still_passes(tmp_path):
         wk.AnswerWindow.window = original  # type: ignore[method-assign]
     assert r["verdict"] == "pass", r["reasons"]
     assert any(used) and not all(used)  # none before 8 answers, then one
+
+
+class _Host:
+    """The splitter's view of a loop with nothing due (the wait logic alone)."""
+
+    def __init__(self, window: tuple[float, float] | None) -> None:
+        self.window = window
+
+    def next_arrival(self) -> None:
+        return None
+
+    def answer_window(self) -> tuple[float, float] | None:
+        return self.window
+
+
+@pytest.mark.parametrize("inside", [True, False])
+def test_the_wait_polls_inside_the_answer_window_and_blocks_outside(inside):
+    """Inside the window every read is a poll (timeout 0); outside it the wait blocks on
+    the link (a timed read) until the margin before the deadline."""
+    from testbench.timing.split import StepSplitter
+
+    now = time.monotonic()
+    deadline = now + 0.004
+    window = (now - 0.001, deadline + 0.001) if inside else (deadline + 1.0, deadline + 2.0)
+    timeouts: list[float] = []
+
+    def intake(timeout: float) -> bool:
+        timeouts.append(timeout)
+        return False
+
+    StepSplitter.__new__(StepSplitter).realtime_wait(
+        _Host(window), deadline, 0.0, time.monotonic, lambda t: t, intake, wk.Waker())
+    assert time.monotonic() >= deadline
+    blocking = [t for t in timeouts if t > 0.0]
+    assert (not blocking) if inside else (len(blocking) >= 1 and blocking[0] > 0.003)
+
+
+def _loop(pending: dict, paused: bool = False, killed: bool = False,
+          delayed: float | None = None):
+    from types import SimpleNamespace
+
+    link = SimpleNamespace(next_due=lambda d: delayed if d == "to_controller" else None)
+    return SimpleNamespace(stats=SimpleNamespace(pending=pending), _paused=paused,
+                           _killed=killed, link=link, rec=None)
+
+
+def test_no_answer_window_while_a_delayed_copy_waits_or_no_answer_can_come():
+    """The loop does not poll while the link's forwarder thread has a delayed copy to send
+    (the poll would hold the GIL from it), nor for a paused or killed controller; with two
+    samples outstanding it polls for the one whose window ends soonest after now."""
+    from testbench.timing.host import LoopHost
+
+    now = time.monotonic()
+    host = LoopHost(_loop({1.0: now - 0.002, 1.1: now}))
+    for _ in range(wk.POLL_MIN_ANSWERS):
+        host.answers.record(0.003)
+    lo, hi = host.answer_window() or (0.0, 0.0)
+    assert lo == pytest.approx(now - 0.002 + 0.003 - wk.POLL_LEAD_S)  # the older sample's
+    assert hi > time.monotonic()
+    for kwargs in ({"delayed": 5.0}, {"paused": True}, {"killed": True}):
+        other = LoopHost(_loop({1.1: now}, **kwargs))
+        other.answers = host.answers
+        assert other.answer_window() is None, kwargs
+    assert LoopHost(_loop({})).answer_window() is None
