@@ -104,6 +104,8 @@ class PiecewiseBezier:
         # hodograph points per level, made on first use: a controller evaluates the same
         # curve 12 times per sample (4 levels, 3 callers) until the next re-plan
         self._hodo_pts: dict[int, np.ndarray] = {}
+        self._combs = {d: np.array([[float(math.comb(d, i))] for i in range(d + 1)])
+                       for d in range(n + 1)}
 
     @property
     def t_end(self) -> float:
@@ -125,17 +127,35 @@ class PiecewiseBezier:
         Outside [t0, t_end] the curve is held at its end values (derivatives zero beyond the
         end only if the end was planned at rest, which the docking planner does).
         """
+        return self.evaluate_levels(t, (level,))[0]
+
+    def evaluate_levels(self, t: float | np.ndarray, levels: tuple[int, ...] = (0, 1, 2, 3)
+                        ) -> tuple[np.ndarray, ...]:
+        """`evaluate(t, level)` for each level, sharing the segment lookup and the powers of
+        tau: a controller sample asks for all four levels at once, and the same numpy
+        operations on the same inputs give the same bits as four separate calls."""
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         tc = np.clip(tt, self.breaks[0], self.breaks[-1])
         j = np.clip(np.searchsorted(self.breaks, tc, side="right") - 1, 0, len(self.durations) - 1)
         tau = (tc - self.breaks[j]) / self.durations[j]
-        pts = self.hodograph(level)  # (axes, m, d + 1)
-        d = pts.shape[2] - 1
-        basis = np.array([math.comb(d, i) * tau**i * (1.0 - tau) ** (d - i) for i in range(d + 1)])
-        out = np.einsum("atk,kt->ta", pts[:, j, :], basis)
-        if level > 0:
-            out[(tt < self.breaks[0]) | (tt > self.breaks[-1])] = 0.0
-        return out
+        one_minus = 1.0 - tau
+        top = max(self.hodograph(lv).shape[2] for lv in levels)  # highest degree + 1
+        pw = np.array([tau**i for i in range(top)])  # (top, len(t))
+        qw = np.array([one_minus**i for i in range(top)])
+        outside: np.ndarray | None = None
+        outs = []
+        for level in levels:
+            pts = self.hodograph(level)  # (axes, m, d + 1)
+            d = pts.shape[2] - 1
+            # comb(d, i) tau^i (1 - tau)^(d - i), row i: elementwise products, exact as before
+            basis = self._combs[d] * pw[: d + 1] * qw[d::-1]
+            out = np.einsum("atk,kt->ta", pts[:, j, :], basis)
+            if level > 0:
+                if outside is None:
+                    outside = (tt < self.breaks[0]) | (tt > self.breaks[-1])
+                out[outside] = 0.0
+            outs.append(out)
+        return tuple(outs)
 
 
 class BezierQP:

@@ -187,7 +187,7 @@ class RecedingTrajectory:
         self._next = math.floor(t / s.period + 1e-9) + 1
         if s.t_dock - t < s.min_replan_horizon:
             return False
-        st = np.stack([self.plan.curve.evaluate(t, lv)[0] for lv in range(4)], axis=1)
+        st = np.stack([v[0] for v in self.plan.curve.evaluate_levels(t)], axis=1)
         if s.start_from == "measured":
             st[:, 0] = np.asarray(eta, dtype=float)
         return self._replan(t, st)
@@ -211,10 +211,10 @@ class RecedingTrajectory:
             raise RuntimeError("trajectory not started: call start() or update() first")
         c = self.plan.curve
         if not isinstance(t, float):
-            return tuple(c.evaluate(t, lv) for lv in range(4))
+            return c.evaluate_levels(t)
         # one sample asks for the same scalar t twice (the controller's reference and the
         # NMPC's contraction row): the second gets copies of the first's values
         memo = self._memo
         if memo is None or memo[0] is not c or memo[1] != t:
-            memo = self._memo = (c, t, tuple(c.evaluate(t, lv) for lv in range(4)))
+            memo = self._memo = (c, t, c.evaluate_levels(t))
         return tuple(a.copy() for a in memo[2])

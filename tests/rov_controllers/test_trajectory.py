@@ -113,3 +113,32 @@ def test_receding_replans_on_the_grid_and_stays_bounded() -> None:
 def test_settings_validation_names_the_field(cls, field: str, value: object) -> None:
     with pytest.raises(ValueError, match=rf"\b{field}\b"):
         cls(**{field: value})
+
+
+def _evaluate_reference(curve, t, level: int) -> np.ndarray:
+    """The per-level evaluation as it was before `evaluate_levels` (one basis per call)."""
+    tt = np.atleast_1d(np.asarray(t, dtype=float))
+    tc = np.clip(tt, curve.breaks[0], curve.breaks[-1])
+    j = np.clip(np.searchsorted(curve.breaks, tc, side="right") - 1, 0, len(curve.durations) - 1)
+    tau = (tc - curve.breaks[j]) / curve.durations[j]
+    pts = curve.hodograph(level)
+    d = pts.shape[2] - 1
+    basis = np.array([math.comb(d, i) * tau**i * (1.0 - tau) ** (d - i) for i in range(d + 1)])
+    out = np.einsum("atk,kt->ta", pts[:, j, :], basis)
+    if level > 0:
+        out[(tt < curve.breaks[0]) | (tt > curve.breaks[-1])] = 0.0
+    return out
+
+
+def test_evaluate_levels_is_bit_identical_to_one_level_at_a_time(plan) -> None:
+    """The shared powers of tau must not change a bit: the lockstep logs depend on it."""
+    curve = plan[0].curve
+    rng = np.random.default_rng(15)
+    times = [rng.uniform(curve.t0 - 2.0, curve.t_end + 2.0, size=n) for n in (1, 7, 40)]
+    times += [float(curve.t0), float(curve.t_end), float(curve.breaks[2]), curve.t_end + 1.0]
+    for t in times:
+        got = curve.evaluate_levels(t)
+        for level in range(4):
+            want = _evaluate_reference(curve, t, level)
+            assert got[level].tobytes() == want.tobytes()
+            assert curve.evaluate(t, level).tobytes() == want.tobytes()
