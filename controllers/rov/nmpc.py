@@ -300,11 +300,10 @@ class RovNMPC:
         xi_d, u_d = self.reference(t)
         # keep the reference heading on the branch of the measured one
         xi_d[:, 2] += 2 * math.pi * round((x[3] - xi_d[0, 2]) / (2 * math.pi))
+        # all stages at once: the same elementwise products as one stage at a time
         gvec = np.zeros(self._nw)
-        for k in range(1, s.N + 1):
-            gvec[self._ix[k][:NXE]] = -2.0 * self._wx[k] * xi_d[k]
-        for k in range(s.N):
-            gvec[self._iu[k]] = -2.0 * self._r * u_d[k] / U_SCALE
+        gvec[self._ix[1:, :NXE]] = -2.0 * self._wx[1:] * xi_d[1:]
+        gvec[self._iu] = -2.0 * self._r * u_d[: s.N] / U_SCALE
         lbw, ubw = self._lbw.copy(), self._ubw.copy()
         lbw[self._ix[0]] = xh
         ubw[self._ix[0]] = xh
@@ -312,9 +311,8 @@ class RovNMPC:
             c3, s3 = math.cos(x[3]), math.sin(x[3])
             rate = np.array([c3 * x[4] - s3 * x[5], s3 * x[4] + c3 * x[5], x[7]])
             lo, hi = self._corridor_bounds(t, x[[0, 1, 3]], rate)
-            for k in range(1, s.N + 1):
-                lbw[self._ix[k][:3]] = lo[k - 1]
-                ubw[self._ix[k][:3]] = hi[k - 1]
+            lbw[self._ix[1:, :3]] = lo
+            ubw[self._ix[1:, :3]] = hi
         lba = np.zeros(self._ng)
         uba = np.zeros(self._ng)
         row, ub, relaxed, clipped = self._lyapunov_row(xh, x[:8], t)

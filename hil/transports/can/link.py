@@ -122,8 +122,12 @@ class Rejections:
         self.source = source
         self.counts: Counter[str] = Counter()
         self.by_key: Counter[tuple[str, str]] = Counter()
+        self.n = 0  # = total, kept as it goes: a per-frame caller compares it, no copy
+        self.last_reason: str | None = None
 
     def reject(self, reason: str, key: str, detail: str) -> None:
+        self.n += 1
+        self.last_reason = reason
         self.counts[reason] += 1
         self.by_key[(reason, key)] += 1
         n = self.by_key[(reason, key)]

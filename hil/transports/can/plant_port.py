@@ -146,10 +146,12 @@ class CanPlantPort:
         """Describe a frame as the controller sent it; a frame the DBC does not describe is
         msg_type REJECTED with the reason (counted in `rejections`)."""
         codec = self.proto.codec
-        before = Counter(codec.rejections.counts)
+        before = codec.rejections.n
         d = codec.decode(frame)
-        if d is None:
-            reason = next(iter((codec.rejections.counts - before).keys()), "undecodable")
+        if d is None:  # a decode rejects at most once: the reason is the last one
+            rejections = codec.rejections
+            reason = (rejections.last_reason if rejections.n != before else None) \
+                or "undecodable"
             return {"msg_type": REJECTED, "msg_id": -1 if frame.can_id is None else frame.can_id,
                     "seq": -1, "fields": {}, "reason": reason}
         counter = self.proto.counter_of(d)

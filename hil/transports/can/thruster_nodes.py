@@ -103,6 +103,8 @@ class ThrusterNode:
     _next_status: float = 0.0
 
     def fault(self, t: float) -> ThrusterFault | None:
+        if not self.faults:  # the usual node: asked ~90 times a sample, no generator
+            return None
         return next((f for f in self.faults if f.active(t)), None)
 
     def update(self, t: float) -> None:
