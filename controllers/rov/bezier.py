@@ -199,6 +199,7 @@ class BezierQP:
         elif s.qp_solver == "highs":
             opts.update(highs={"output_flag": False})
         self._qp = ca.conic("bezier_qp", s.qp_solver, {"h": self._h_sp, "a": self._a_sp}, opts)
+        self._last_matrices: tuple[bytes, tuple[np.ndarray, ca.DM, ca.DM]] | None = None
 
     def _a_matrix(self, dur: np.ndarray) -> np.ndarray:
         n, m, s = self.n, self.m, self.settings
@@ -248,13 +249,7 @@ class BezierQP:
             raise ValueError(f"durations must be {self.m} positive values, got {dur}")
         vmax = s.v_max if v_max is None else v_max
         amax = s.a_max if a_max is None else a_max
-        h = np.zeros((self.nv, self.nv))
-        for j in range(self.m):
-            sl = slice(j * (self.n + 1), (j + 1) * (self.n + 1))
-            h[sl, sl] = 2.0 * self._q_unit / dur[j] ** (2 * s.cost_derivative - 1)
-        scale = float(np.max(np.abs(h))) or 1.0
-        h = h / scale + s.reg * np.eye(self.nv)
-        a = self._a_matrix(dur)
+        a, h_dm, a_dm = self._matrices(dur)
         lba = np.full(self.nrows, -np.inf)
         uba = np.full(self.nrows, np.inf)
 
@@ -283,8 +278,7 @@ class BezierQP:
             b = np.asarray(box, dtype=float)
             lbx = np.repeat(b[:, 0], self.n + 1)
             ubx = np.repeat(b[:, 1], self.n + 1)
-        sol = self._qp(h=ca.DM(self._h_sp, h.ravel(order="F")), g=np.zeros(self.nv),
-                       a=ca.DM(self._a_sp, a.T[self._mask_t()]), lba=lba, uba=uba,
+        sol = self._qp(h=h_dm, g=np.zeros(self.nv), a=a_dm, lba=lba, uba=uba,
                        lbx=lbx, ubx=ubx)
         ok = bool(self._qp.stats().get("success", False))
         c = np.asarray(sol["x"]).ravel().reshape(self.m, self.n + 1)
@@ -294,6 +288,26 @@ class BezierQP:
             ok = bool(np.all(ax >= lba - tol) and np.all(ax <= uba + tol)
                       and np.all(c.ravel() >= lbx - tol) and np.all(c.ravel() <= ubx + tol))
         return c, ok
+
+    def _matrices(self, dur: np.ndarray) -> tuple[np.ndarray, ca.DM, ca.DM]:
+        """(A, H as a DM, A as a DM) for these durations. A plan solves its four axes with
+        the same durations: they are made once for the four (the same numbers each time)."""
+        key = dur.tobytes()
+        cached = self._last_matrices
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        s = self.settings
+        h = np.zeros((self.nv, self.nv))
+        for j in range(self.m):
+            sl = slice(j * (self.n + 1), (j + 1) * (self.n + 1))
+            h[sl, sl] = 2.0 * self._q_unit / dur[j] ** (2 * s.cost_derivative - 1)
+        scale = float(np.max(np.abs(h))) or 1.0
+        h = h / scale + s.reg * np.eye(self.nv)
+        a = self._a_matrix(dur)
+        a.flags.writeable = False  # shared by the axes' solves
+        made = (a, ca.DM(self._h_sp, h.ravel(order="F")), ca.DM(self._a_sp, a.T[self._mask_t()]))
+        self._last_matrices = (key, made)
+        return made
 
     def _mask_t(self) -> np.ndarray:
         """Boolean mask of A's structural nonzeros in column-major order (CasADi's layout)."""

@@ -142,3 +142,21 @@ def test_evaluate_levels_is_bit_identical_to_one_level_at_a_time(plan) -> None:
             want = _evaluate_reference(curve, t, level)
             assert got[level].tobytes() == want.tobytes()
             assert curve.evaluate(t, level).tobytes() == want.tobytes()
+
+
+def test_bezier_qp_reuses_its_matrices_without_changing_a_solution() -> None:
+    """A plan's four axes share the durations, so H and A are made once: the same call
+    sequence with the matrices made afresh for every solve gives the same bits (qpOASES
+    keeps state between calls, so both QPs see the same history)."""
+    from controllers.rov.bezier import BezierQP
+
+    settings = BezierSettings()
+    start = np.array([-8.0, 0.0, 0.0, 0.0])
+    end = np.array([0.0, 0.0, 0.0, 0.0])
+    cached, afresh = BezierQP(settings), BezierQP(settings)
+    for d in (8.0, 8.0, 9.0, 9.0, 8.0):
+        afresh._last_matrices = None  # what every solve did before the reuse
+        a, ok_a = afresh.solve(np.full(5, d), start, end)
+        c, ok_c = cached.solve(np.full(5, d), start, end)
+        assert ok_a and ok_c and c.tobytes() == a.tobytes()
+    assert cached._last_matrices is not None

@@ -62,6 +62,10 @@ def _stuff_bits(bits: list[int]) -> int:
     return count
 
 
+# frame_bits(dlc, extended) of every classic length, looked up once per frame
+_WORST_BITS = {(dlc, ext): frame_bits(dlc, ext) for dlc in range(9) for ext in (False, True)}
+
+
 class BusLoad:
     """Bits on the bus over a sliding window, at a bit rate: the load a real bus would see."""
 
@@ -80,8 +84,11 @@ class BusLoad:
     def add(self, t: float, frame: Frame) -> int:
         """Account one frame seen at time t; returns its bits."""
         extended = (frame.can_id or 0) > STANDARD_ID_MAX
-        data = frame.data if self.exact else None
-        n = frame_bits(len(frame.data), extended, data, frame.can_id or 0)
+        if self.exact:
+            n = frame_bits(len(frame.data), extended, frame.data, frame.can_id or 0)
+        else:  # the worst case depends on the length and the ID format only
+            n = _WORST_BITS.get((len(frame.data), extended)) or frame_bits(len(frame.data),
+                                                                           extended)
         self.frames += 1
         self.bits += n
         self.first = t if self.first is None else self.first

@@ -112,6 +112,7 @@ class SessionProtocol(CanProtocol):
         self.status_msgs = {s.status: s.name for s in b.actuators.values() if s.status}
         self.reference_msgs = {r.message: r for r in session.reference}
         self.state_msgs = {s.message for s in b.state.values()}
+        self._counter_sigs: dict[str, str | None] = {}  # message -> its counter signal
 
     def _check_session(self) -> list[Problem]:
         file = str(self.session.can.path)
@@ -172,8 +173,17 @@ class SessionProtocol(CanProtocol):
     def counter_of(self, decoded: Decoded) -> int | None:
         """The SYNC counter a frame carries or echoes (SYNC, commands, telemetry, reference,
         status), else None."""
-        b = self.session.can
         name = decoded.message
+        try:  # asked ~35 times a sample: the signal is looked up once per message
+            sig = self._counter_sigs[name]
+        except KeyError:
+            sig = self._counter_sigs[name] = self._counter_signal(name)
+        if sig is None or sig not in decoded.signals:
+            return None
+        return int(decoded.signals[sig])
+
+    def _counter_signal(self, name: str) -> str | None:
+        b = self.session.can
         if name == b.sync.message:
             sig = b.sync.counter
         elif name in self.command_msgs:
@@ -187,9 +197,7 @@ class SessionProtocol(CanProtocol):
             sig = "Counter" if name in self.status_msgs else self.session.heartbeat.counter
         else:
             sig = None
-        if sig is None or sig not in decoded.signals:
-            return None
-        return int(decoded.signals[sig])
+        return sig
 
     def heartbeat_state(self, decoded: Decoded, role: str) -> int | None:
         """The State of a heartbeat from `role`, or None if the frame is not one."""
