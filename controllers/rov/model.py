@@ -176,6 +176,16 @@ def body_reference(
          -s * acc[:, 0] + c * acc[:, 1] - dpsi * (c * vel[:, 0] + s * vel[:, 1]),
          acc[:, 2], acc[:, 3]], axis=1)
     mdiag = mass_diag(p)
-    tau = np.array([mdiag * dnu[i] + (coriolis(p, nu[i]) + damping(p, nu[i])) @ nu[i]
-                    for i in range(len(nu))])
+    # C(nu_i) + D(nu_i) per row as `coriolis` and `damping` make them (the same numbers),
+    # with the parameters read once for the rows instead of once a row
+    m11, m22 = mdiag[0], mdiag[1]
+    lin = np.array([p["Xu"], p["Yv"], p["Zw"], p["Nr"]])
+    quad = np.array([p["Xuu"], p["Yvv"], p["Zww"], p["Nrr"]])
+    tau = np.empty((len(nu), 4))
+    for i in range(len(nu)):
+        row = nu[i]
+        u, v = row[0], row[1]
+        c_mat = np.array([[0.0, 0.0, 0.0, -m22 * v], [0.0, 0.0, 0.0, m11 * u], [0.0] * 4,
+                          [m22 * v, -m11 * u, 0.0, 0.0]])
+        tau[i] = mdiag * dnu[i] + (c_mat + np.diag(lin + quad * np.abs(row))) @ row
     return nu, dnu, tau
