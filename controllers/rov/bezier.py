@@ -104,6 +104,8 @@ class PiecewiseBezier:
         # hodograph points per level, made on first use: a controller evaluates the same
         # curve 12 times per sample (4 levels, 3 callers) until the next re-plan
         self._hodo_pts: dict[int, np.ndarray] = {}
+        self._combs = {d: np.array([[float(math.comb(d, i))] for i in range(d + 1)])
+                       for d in range(n + 1)}
 
     @property
     def t_end(self) -> float:
@@ -125,17 +127,35 @@ class PiecewiseBezier:
         Outside [t0, t_end] the curve is held at its end values (derivatives zero beyond the
         end only if the end was planned at rest, which the docking planner does).
         """
+        return self.evaluate_levels(t, (level,))[0]
+
+    def evaluate_levels(self, t: float | np.ndarray, levels: tuple[int, ...] = (0, 1, 2, 3)
+                        ) -> tuple[np.ndarray, ...]:
+        """`evaluate(t, level)` for each level, sharing the segment lookup and the powers of
+        tau: a controller sample asks for all four levels at once, and the same numpy
+        operations on the same inputs give the same bits as four separate calls."""
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         tc = np.clip(tt, self.breaks[0], self.breaks[-1])
         j = np.clip(np.searchsorted(self.breaks, tc, side="right") - 1, 0, len(self.durations) - 1)
         tau = (tc - self.breaks[j]) / self.durations[j]
-        pts = self.hodograph(level)  # (axes, m, d + 1)
-        d = pts.shape[2] - 1
-        basis = np.array([math.comb(d, i) * tau**i * (1.0 - tau) ** (d - i) for i in range(d + 1)])
-        out = np.einsum("atk,kt->ta", pts[:, j, :], basis)
-        if level > 0:
-            out[(tt < self.breaks[0]) | (tt > self.breaks[-1])] = 0.0
-        return out
+        one_minus = 1.0 - tau
+        top = max(self.hodograph(lv).shape[2] for lv in levels)  # highest degree + 1
+        pw = np.array([tau**i for i in range(top)])  # (top, len(t))
+        qw = np.array([one_minus**i for i in range(top)])
+        outside: np.ndarray | None = None
+        outs = []
+        for level in levels:
+            pts = self.hodograph(level)  # (axes, m, d + 1)
+            d = pts.shape[2] - 1
+            # comb(d, i) tau^i (1 - tau)^(d - i), row i: elementwise products, exact as before
+            basis = self._combs[d] * pw[: d + 1] * qw[d::-1]
+            out = np.einsum("atk,kt->ta", pts[:, j, :], basis)
+            if level > 0:
+                if outside is None:
+                    outside = (tt < self.breaks[0]) | (tt > self.breaks[-1])
+                out[outside] = 0.0
+            outs.append(out)
+        return tuple(outs)
 
 
 class BezierQP:
@@ -179,6 +199,7 @@ class BezierQP:
         elif s.qp_solver == "highs":
             opts.update(highs={"output_flag": False})
         self._qp = ca.conic("bezier_qp", s.qp_solver, {"h": self._h_sp, "a": self._a_sp}, opts)
+        self._last_matrices: tuple[bytes, tuple[np.ndarray, ca.DM, ca.DM]] | None = None
 
     def _a_matrix(self, dur: np.ndarray) -> np.ndarray:
         n, m, s = self.n, self.m, self.settings
@@ -228,13 +249,7 @@ class BezierQP:
             raise ValueError(f"durations must be {self.m} positive values, got {dur}")
         vmax = s.v_max if v_max is None else v_max
         amax = s.a_max if a_max is None else a_max
-        h = np.zeros((self.nv, self.nv))
-        for j in range(self.m):
-            sl = slice(j * (self.n + 1), (j + 1) * (self.n + 1))
-            h[sl, sl] = 2.0 * self._q_unit / dur[j] ** (2 * s.cost_derivative - 1)
-        scale = float(np.max(np.abs(h))) or 1.0
-        h = h / scale + s.reg * np.eye(self.nv)
-        a = self._a_matrix(dur)
+        a, h_dm, a_dm = self._matrices(dur)
         lba = np.full(self.nrows, -np.inf)
         uba = np.full(self.nrows, np.inf)
 
@@ -263,8 +278,7 @@ class BezierQP:
             b = np.asarray(box, dtype=float)
             lbx = np.repeat(b[:, 0], self.n + 1)
             ubx = np.repeat(b[:, 1], self.n + 1)
-        sol = self._qp(h=ca.DM(self._h_sp, h.ravel(order="F")), g=np.zeros(self.nv),
-                       a=ca.DM(self._a_sp, a.T[self._mask_t()]), lba=lba, uba=uba,
+        sol = self._qp(h=h_dm, g=np.zeros(self.nv), a=a_dm, lba=lba, uba=uba,
                        lbx=lbx, ubx=ubx)
         ok = bool(self._qp.stats().get("success", False))
         c = np.asarray(sol["x"]).ravel().reshape(self.m, self.n + 1)
@@ -274,6 +288,26 @@ class BezierQP:
             ok = bool(np.all(ax >= lba - tol) and np.all(ax <= uba + tol)
                       and np.all(c.ravel() >= lbx - tol) and np.all(c.ravel() <= ubx + tol))
         return c, ok
+
+    def _matrices(self, dur: np.ndarray) -> tuple[np.ndarray, ca.DM, ca.DM]:
+        """(A, H as a DM, A as a DM) for these durations. A plan solves its four axes with
+        the same durations: they are made once for the four (the same numbers each time)."""
+        key = dur.tobytes()
+        cached = self._last_matrices
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        s = self.settings
+        h = np.zeros((self.nv, self.nv))
+        for j in range(self.m):
+            sl = slice(j * (self.n + 1), (j + 1) * (self.n + 1))
+            h[sl, sl] = 2.0 * self._q_unit / dur[j] ** (2 * s.cost_derivative - 1)
+        scale = float(np.max(np.abs(h))) or 1.0
+        h = h / scale + s.reg * np.eye(self.nv)
+        a = self._a_matrix(dur)
+        a.flags.writeable = False  # shared by the axes' solves
+        made = (a, ca.DM(self._h_sp, h.ravel(order="F")), ca.DM(self._a_sp, a.T[self._mask_t()]))
+        self._last_matrices = (key, made)
+        return made
 
     def _mask_t(self) -> np.ndarray:
         """Boolean mask of A's structural nonzeros in column-major order (CasADi's layout)."""
