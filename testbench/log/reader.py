@@ -261,7 +261,7 @@ def read_log(
     s = summary if summary is not None else ReadSummary()
     loads, new = _loads, tuple.__new__
     for batch in raw_batches(path, s, topics):
-        texts = _texts(batch)
+        texts = _texts(batch) if s.library.startswith(OUR_LIBRARY) else None
         topic, schema, log_ns, pub_ns, seq, raw = batch.lists(payloads=texts is None)
         times = (batch.log_ns / 1e9).tolist()  # as log_t / 1e9 for each, at once
         left = iter(topic)
@@ -279,6 +279,9 @@ def read_log(
                                           seq[k:], raw[k:], strict=True))
 
 
+# the Header's library of the logs hilbench writes (testbench.log.writer.LIBRARY): only
+# their chunks are decoded in place; another writer's payloads are each decoded alone
+OUR_LIBRARY = "hilbench; "
 _SUB = 64  # payloads per orjson call: few enough dicts alive at once to stay in cache
 _OPEN, _CLOSE, _COMMA, _NEWLINE, _LBRACKET, _RBRACKET = b"{},\n[]"
 _HEADER_BYTES = np.arange(1, 32)  # a Message record's 31 bytes before its payload, backwards
@@ -294,8 +297,10 @@ def _texts(batch: RawBatch) -> tuple[list[memoryview], list[int]] | None:
     string, so every separator is outside strings; k values from k payloads that each start
     with ``{`` and end with ``}`` (checked here; ``_loads_n`` checks the count) are the
     payloads one to one, unless payloads that are each broken JSON join into valid JSON
-    with the count still right, which a chunk whose CRC matched holds from no JSON writer.
-    Anything else raises in ``_loads_n`` and the rest of the chunk reads message by message.
+    with the count still right, which a chunk whose CRC matched holds from no JSON writer
+    (so ``read_log`` takes this path only for hilbench's own logs, whose payloads are
+    orjson's output). Anything else raises in ``_loads_n`` and the rest of the chunk reads
+    message by message.
     """
     t = batch.table
     st, en = t.start, t.end

@@ -13,7 +13,15 @@ import orjson
 import pytest
 from mcap.writer import CompressionType, Writer
 
-from testbench.log.reader import ReadSummary, _texts, iter_raw, raw_batches, read_log
+from testbench.log.reader import (
+    OUR_LIBRARY,
+    ReadSummary,
+    _texts,
+    iter_raw,
+    raw_batches,
+    read_log,
+)
+from testbench.log.writer import LIBRARY
 
 ODD = [b'{"a":NaN}', b'{"a":1', b'{"a":"x', b'"}', b'{"a":1} ', b" {}", b"[1,2]", b"{}",
        b'{"a":1},{"b":2}', b'{"a":[{}', b'{}]}', b'{"a":{"b":[1,{"c":"\\u00e9\\n"}]}}',
@@ -21,10 +29,10 @@ ODD = [b'{"a":NaN}', b'{"a":1', b'{"a":"x', b'"}', b'{"a":1} ', b" {}", b"[1,2]"
        b'{"a":true,"a":false}']
 
 
-def _write(path: Path, payloads: list[bytes]) -> None:
+def _write(path: Path, payloads: list[bytes], library: str = LIBRARY) -> None:
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=16384, compression=CompressionType.ZSTD)
-        w.start()
+        w.start(library=library)
         sid = w.register_schema("s", "jsonschema", b"{}")
         cids = [w.register_channel(f"/t{i}", "json", sid) for i in range(3)]
         for i, data in enumerate(payloads):
@@ -81,3 +89,18 @@ def test_halves_of_a_string_are_not_joined(tmp_path: Path) -> None:
     got = [m.data for m in read_log(path, summary=s)]
     assert len(got) == 598 and {"a": "x,y"} not in got
     assert len(s.skipped) == 2
+
+
+def test_another_writers_log_is_decoded_a_payload_at_a_time(tmp_path: Path) -> None:
+    """Payloads that are each broken JSON but join into valid JSON with the count right
+    (found in review): in a log another library wrote, each is skipped as it reads alone,
+    none turns into messages under the wrong sequence numbers."""
+    assert LIBRARY.startswith(OUR_LIBRARY)
+    payloads = [b'{"k":%d}' % i for i in range(3000)]
+    payloads[2010:2013] = [b'{"a":1},{"b":2}', b'{"a":[{}', b'{}]}']
+    path = tmp_path / "foreign.mcap"
+    _write(path, payloads, library="another writer 1.0")
+    s = ReadSummary()
+    got = [(m.sequence, m.data) for m in read_log(path, summary=s)]
+    assert len(got) == 2997 and len(s.skipped) == 3
+    assert got == [(i, {"k": i}) for i in range(3000) if not 2010 <= i < 2013]
