@@ -226,6 +226,7 @@ class ControllerEndpoint(ABC):
         """Started early by the testbench (START_ENV names a pipe): wait until it says go
         (EOF: it closed the pipe, or is gone, which the lifeline then tells), or SIGTERM."""
         fd = _fd_from(START_ENV)
+        os.environ.pop(START_ENV, None)  # used once: a later serve() or child must not
         if fd is None:
             return
         try:

@@ -96,25 +96,30 @@ def set_pdeathsig(sig: signal.Signals, parent: int) -> None:
         os._exit(1)
 
 
-def _die_with_parent() -> Callable[[], None] | None:
+def _die_with_parent() -> Callable[[], None]:
     """A `preexec_fn` that makes the kernel SIGKILL the child when this process dies (Linux
     PR_SET_PDEATHSIG), so even a SIGKILLed testbench leaves no controller behind. SIGKILL,
     not SIGTERM: a controller paused by a fault (SIGSTOP) would never act on a SIGTERM.
     It also gives the controller back the address space a plant worker's memory limit
-    took (only the soft limit is lowered there). Everything is looked up before the fork:
-    the child only calls into libc."""
+    took (only the soft limit is lowered there), and unblocks SIGINT and SIGTERM: a plant
+    worker starts with them blocked until its run takes them over, and a controller started
+    early, before that, would inherit the mask through exec and ignore `stop()`'s SIGTERM
+    (found in review). Everything is looked up before the fork: the child only calls into
+    libc."""
     prctl = _prctl()
-    if prctl is None:
-        return None
     parent = os.getpid()
     getppid, kill_self = os.getppid, os._exit
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     setrlimit, rlimit_as = resource.setrlimit, resource.RLIMIT_AS
+    sigmask, unblock = signal.pthread_sigmask, (signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
 
     def preexec() -> None:
-        prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        sigmask(*unblock)
         if soft != hard:
             setrlimit(rlimit_as, (hard, hard))
+        if prctl is None:
+            return
+        prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
         if getppid() != parent:  # the parent died before prctl took effect
             kill_self(1)
 
@@ -199,12 +204,13 @@ class ControllerProcess:
         return "\n".join(text[-lines:])
 
     def stop(self, grace_s: float = 3.0) -> None:
-        """Wait briefly for a clean exit, then SIGTERM, then SIGKILL the process group."""
+        """Wait briefly for a clean exit, then SIGTERM, then SIGKILL the process group. A
+        gated controller never released is still waiting to start: no exit to wait for."""
         try:
             if self.alive():
                 self._signal(signal.SIGCONT)  # a paused process cannot exit
                 try:
-                    self.proc.wait(timeout=grace_s)
+                    self.proc.wait(timeout=0.0 if self._gate >= 0 else grace_s)
                 except subprocess.TimeoutExpired:
                     self._signal(signal.SIGTERM)
                     try:
@@ -313,6 +319,7 @@ class EarlyStart:
         except Exception:  # noqa: BLE001 - the run finds and reports it as it always did
             if link is not None:
                 link.close()
+            (out_dir / CONTROLLER_LOG).unlink(missing_ok=True)  # opened before a failed spawn
             _remove_dirs(created)
             return None
         return cls(process, link, address, created)
@@ -342,5 +349,7 @@ def _remove_dirs(created: list[Path]) -> None:
     for d in created:
         try:
             d.rmdir()
+        except FileNotFoundError:  # a mkdir that stopped short of it
+            continue
         except OSError:
             return

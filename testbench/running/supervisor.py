@@ -276,6 +276,9 @@ def worker_main(job: WorkerJob, shared: SharedProgress, conn: Connection) -> Non
         message = ("result", outcome.result)
     except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
         message = ("raise", exc)
+    finally:  # stopped before the run took it (e.g. interrupted during the imports)
+        if early is not None and not early.taken:
+            early.discard()
     try:
         conn.send(message)
     except Exception as exc:  # noqa: BLE001 - an exception that does not pickle

@@ -102,3 +102,52 @@ def _cmdline(pid: int) -> str:
             return f.read().replace(b"\0", b" ").decode(errors="replace").strip()
     except OSError:
         return ""
+
+
+SIGBLK_CONTROLLER = '''import sys
+with open("/proc/self/status") as f:
+    print(*[ln.strip() for ln in f if ln.startswith("SigBlk")], file=sys.stderr, flush=True)
+from hil.transports.mavlink.endpoint import ControllerEndpoint
+args = dict(zip(sys.argv[1::2], sys.argv[2::2]))
+ControllerEndpoint(args["--link"], args["--binding"]).serve(
+    lambda t, signals: ({"tau_u": 0.2, "tau_r": 0.05}, {}))
+'''
+
+
+def test_an_early_controller_has_no_signal_blocked(crash_scenario, tmp_path):
+    """The plant worker blocks SIGINT and SIGTERM until its run takes them over; a
+    controller started before that must not inherit the mask (found in review: it then
+    ignored the SIGTERM of `stop()`)."""
+    controller = tmp_path / "sigblk.py"
+    controller.write_text(SIGBLK_CONTROLLER)
+    path = crash_scenario("none", duration=1.0)
+    path.write_text(path.read_text().replace(str(tmp_path / "controller.py"), str(controller)))
+    assert str(controller) in path.read_text()
+    out = tmp_path / "run"
+    result = run_supervised(load_scenario(path), out, say=_quiet, handle_signals=True).result
+    assert result["verdict"] == "pass"
+    masks = [ln for ln in (out / "controller.log").read_text().splitlines()
+             if ln.startswith("SigBlk")]
+    assert masks == ["SigBlk:\t0000000000000000"]
+
+
+def test_a_controller_that_cannot_start_and_a_config_error_leave_nothing(crash_scenario,
+                                                                        tmp_path):
+    """An early start whose controller command does not exist, then a configuration error
+    found in the worker: the error is the one said, and no folder or log is left (found in
+    review: the empty controller.log kept its folders)."""
+    from hil.errors import ConfigError
+
+    path = crash_scenario("none")
+    text = path.read_text().replace("crash_kind = 0", "crash_kind = 0, no_such_parameter = 1")
+    path.write_text(text.replace(f'"{{python}}", "{tmp_path / "controller.py"}"',
+                                 f'"{tmp_path / "no-such-controller"}"'))
+    assert "no-such-controller" in path.read_text()
+    out = tmp_path / "deep" / "bad"
+    try:
+        run_supervised(load_scenario(path), out, say=_quiet)
+    except ConfigError as exc:
+        assert "no_such_parameter" in str(exc)
+    else:
+        raise AssertionError("the configuration error was not raised")
+    assert not (tmp_path / "deep").exists()

@@ -100,12 +100,17 @@ class MavlinkTransport:
         from hil.transports.mavlink.peers import PlantPeers
         from hil.transports.mavlink.plant_port import MavlinkPlantPort
 
-        opts = LinkOptions.from_dict(ctx.options.get("link") or {})
         inner = ctx.options.get("prebound")  # bound early by `prebind`
-        if inner is None:
-            text = "udp:127.0.0.1:0" if ctx.address == "auto" else ctx.address
-            inner = links.listen(links.Address.parse(text).bare())
-        link = ctx.make_link(inner, False)
+        try:
+            opts = LinkOptions.from_dict(ctx.options.get("link") or {})
+            if inner is None:
+                text = "udp:127.0.0.1:0" if ctx.address == "auto" else ctx.address
+                inner = links.listen(links.Address.parse(text).bare())
+            link = ctx.make_link(inner, False)
+        except Exception:
+            if inner is not None:  # a socket bound early is this call's to close
+                inner.close()
+            raise
         try:
             mine = str(inner.local_address)
             peers = PlantPeers(opts.controller, link, inner, opts.verifier(), ctx.event)
