@@ -30,7 +30,10 @@ from testbench.log.reader import RawBatch
 
 if TYPE_CHECKING:
     from hil.transports.base import Detector
-    from testbench.audit.core import _Pass
+
+# the audit's pass (``core._Pass``): by name only, as core imports this module (no cycle,
+# not even for type checking: docs/architecture.md)
+_Pass = Any
 
 COLUMNS = (ls.TOPIC_PLANT_STATE, ls.TOPIC_STEP_TIMING)  # most of a log: taken as columns
 COLUMN_SET = frozenset(COLUMNS)
