@@ -75,9 +75,11 @@ class ShootingOCP:
         # system (G = f(s, par) + c: the NMHE's process noise), the answer is still the KKT
         # solve of the final active set (_kkt_step)
         self._red_fun: LazyCompiled | None = None
+        self._checked = False  # the KKT step's checks in its C (_kkt_function)
         self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
-            self._kkt_fun = LazyCompiled(self._kkt_function())
+            self._checked = reduced and not chained_bounds
+            self._kkt_fun = LazyCompiled(self._kkt_function(checked=self._checked))
             if reduced:
                 self._red_fun = LazyCompiled(self._reduced_function(jac))
             if chained_bounds:
@@ -136,45 +138,36 @@ class ShootingOCP:
             at_lo, at_hi = self._independent(equal, at_lo, at_hi, np.zeros(self.nw))
         reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
         same_kkt = same_red = 0  # leading inputs unchanged since this sample's last call
+        state: np.ndarray | None = None  # the states-only steps' held, target and side
         while step < self.ACTIVE_SET_STEPS:
-            held = equal | at_lo | at_hi
-            target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
-            if not exact:
-                flags = self._reduced_flags(w, par, h, g, held, target, lbw, ubw, at_lo, at_hi,
-                                            same_red)
+            if not exact:  # a states-only step: its choices applied in its C (_next_state)
+                if state is None:
+                    state = self._reduced_state(equal, at_lo, at_hi, lbw, ubw)
+                out = self._reduced_step(w, par, h, g, lbw, ubw, state, same_red)
                 same_red = 6
-                if flags is None:  # singular, or a choice within its error: the KKT's own
-                    exact = True
+                doubt = out is None or out[-1] != 0.0
+                if doubt or out[-2] == 0.0:  # (a choice within its error, or singular: the
+                    # KKT's own); no change: the KKT solve of this set is the answer
+                    exact, reduced = True, reduced and doubt
+                    at_lo, at_hi = self._reduced_sides(state)
+                    state = None
                     continue
-                below, above, wrong = flags
-                if not (below.any() or above.any() or wrong.any()):
-                    exact, reduced = True, False  # the KKT solve of this set is the answer
-                    continue
-                at_lo, at_hi = (at_lo & ~wrong) | below, (at_hi & ~wrong) | above
+                state = out[:-2].copy()
                 step += 1
                 continue
-            self.kkt_solves += 1
-            try:
-                out = self._kkt_fun(w, par, h, g, held.astype(float), target, first=same_kkt)
-                same_kkt = 4
-            except RuntimeError:  # CasADi's own evaluation of a singular system
-                out = np.full(2 * self.nw, np.nan)
-            x, mu = out[:self.nw], out[self.nw:]
-            if not np.all(np.isfinite(x)):  # singular: the next sample starts afresh
+            held = equal | at_lo | at_hi
+            target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
+            x, settled, lo, hi = self._kkt_once(w, par, h, g, lbw, ubw, equal, at_lo, at_hi,
+                                                held, target, same_kkt)
+            same_kkt = 6 if self._checked else 4
+            if x is None:  # singular: the next sample starts afresh
                 self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
                 return None
-            tol = 1e-9 * (1.0 + np.abs(x))
-            below, above = ~held & (x < lbw - tol), ~held & (x > ubw + tol)
-            wrong_lo, wrong_hi = at_lo & (mu < -1e-9), at_hi & (mu > 1e-9)
-            if not (below.any() or above.any() or wrong_lo.any() or wrong_hi.any()):
+            if settled:
                 self._active_lo, self._active_hi = at_lo, at_hi
                 x[held] = target[held]
                 return np.clip(x, lbw, ubw)
-            at_lo, at_hi = at_lo & ~wrong_lo, at_hi & ~wrong_hi
-            if self._rows is not None:
-                below, above = self._independent(equal | at_lo | at_hi, below, above,
-                                                 np.where(below, lbw - x, x - ubw))
-            at_lo, at_hi = at_lo | below, at_hi | above
+            at_lo, at_hi = lo, hi
             step += 1
             if step == 1 and reduced:  # bounds on the inputs: not the states-only system's
                 reduced = bool(np.isinf(lbw[self.i_c]).all() and np.isinf(ubw[self.i_c]).all())
@@ -182,27 +175,77 @@ class ShootingOCP:
         self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
         return None
 
-    def _reduced_flags(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
-                       held: np.ndarray, target: np.ndarray, lbw: np.ndarray,
-                       ubw: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray, first: int
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """A states-only step's choices (bounds broken below, above, held ones of the wrong
-        sign), made in its generated C; None if it is singular or a choice lies within its
-        error (``_reduced_function``)."""
+    def _kkt_once(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
+                  lbw: np.ndarray, ubw: np.ndarray, equal: np.ndarray, at_lo: np.ndarray,
+                  at_hi: np.ndarray, held: np.ndarray, target: np.ndarray, first: int
+                  ) -> tuple[np.ndarray | None, bool, np.ndarray, np.ndarray]:
+        """One KKT step: (x, None if singular; settled; the next step's at_lo, at_hi), the
+        checks made in its C when ``_checked``."""
+        self.kkt_solves += 1
+        try:
+            if self._checked:
+                out = self._kkt_fun(w, par, h, g, lbw, ubw, held.astype(float), target,
+                                    at_hi.astype(float) - at_lo, first=first)
+            else:
+                out = self._kkt_fun(w, par, h, g, held.astype(float), target, first=first)
+        except RuntimeError:  # CasADi's own evaluation of a singular system
+            out = np.full(2 * self.nw, np.nan)
+        nw = self.nw
+        x, mu = out[:nw], out[nw:2 * nw]
+        if not np.all(np.isfinite(x)):
+            return None, False, at_lo, at_hi
+        if self._checked:
+            if out[-1] != 0.0:
+                return x, True, at_lo, at_hi
+            return x, False, out[2 * nw:3 * nw] != 0.0, out[3 * nw:-1] != 0.0
+        tol = 1e-9 * (1.0 + np.abs(x))
+        below, above = ~held & (x < lbw - tol), ~held & (x > ubw + tol)
+        wrong_lo, wrong_hi = at_lo & (mu < -1e-9), at_hi & (mu > 1e-9)
+        if not (below.any() or above.any() or wrong_lo.any() or wrong_hi.any()):
+            return x, True, at_lo, at_hi
+        lo, hi = self._update(x, lbw, ubw, equal, at_lo & ~wrong_lo, at_hi & ~wrong_hi,
+                              below, above)
+        return x, False, lo, hi
+
+    def _update(self, x: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, equal: np.ndarray,
+                at_lo: np.ndarray, at_hi: np.ndarray, below: np.ndarray, above: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """The next KKT step's bounds: the held ones kept (those of the wrong sign already
+        released) and the broken ones added, those kept independent (``_independent``)."""
+        if self._rows is not None:
+            below, above = self._independent(equal | at_lo | at_hi, below, above,
+                                             np.where(below, lbw - x, x - ubw))
+        return at_lo | below, at_hi | above
+
+    def _reduced_state(self, equal: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray,
+                       lbw: np.ndarray, ubw: np.ndarray) -> np.ndarray:
+        """[held; target; side] on the states (side: -1 held at the lower bound, 1 at the
+        upper), the states-only step's input; its C returns the next (``_next_state``)."""
+        i_s = self.i_s.ravel()
+        lo, hi = at_lo[i_s], at_hi[i_s]
+        held = equal[i_s] | lo | hi
+        target = np.where(hi, ubw[i_s], np.where(held, lbw[i_s], 0.0))
+        return np.concatenate((held, target, hi.astype(float) - lo))
+
+    def _reduced_sides(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds ``state`` holds, as ``_kkt_step``'s at_lo, at_hi (the inputs have no
+        bounds on the states-only system)."""
+        side = state[2 * self.i_s.size:]
+        at_lo, at_hi = np.zeros(self.nw, dtype=bool), np.zeros(self.nw, dtype=bool)
+        at_lo[self.i_s.ravel()], at_hi[self.i_s.ravel()] = side < 0, side > 0
+        return at_lo, at_hi
+
+    def _reduced_step(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
+                      lbw: np.ndarray, ubw: np.ndarray, state: np.ndarray, first: int
+                      ) -> np.ndarray | None:
+        """A states-only step from ``state``: [next state; changed; doubt] from its generated
+        C (``_reduced_function``), None if CasADi's evaluation finds it singular."""
         assert self._red_fun is not None
         self.reduced_solves += 1
-        side = at_hi.astype(float) - at_lo
         try:
-            out = self._red_fun(w, par, h, g, lbw, ubw, held.astype(float), target, side,
-                                first=first)
+            return self._red_fun(w, par, h, g, lbw, ubw, state, first=first)
         except RuntimeError:
             return None
-        if out[-1] != 0.0:
-            return None
-        m = self.i_s.size
-        flags = np.zeros((3, self.nw), dtype=bool)
-        flags[:, self.i_s.ravel()] = out[:3 * m].reshape(3, m) != 0.0
-        return flags[0], flags[1], flags[2]
 
     def _independent(self, held: np.ndarray, below: np.ndarray, above: np.ndarray,
                      broken: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -247,11 +290,14 @@ class ShootingOCP:
             f[took] = 0.0
             alive[one] = False
 
-    def _kkt_function(self) -> ca.Function:
+    def _kkt_function(self, checked: bool = False) -> ca.Function:
         """(w, par, h, g, held, target) -> [x; mu]: the QP step with the variables
         flagged in ``held`` (0/1) fixed at ``target``, and mu = h x + g + A' lambda (the
         multiplier a held bound needs). One sparsity for every active set: a held row reads
-        x_i = target_i. Rows are ordered stage by stage so the QR stays banded."""
+        x_i = target_i. Rows are ordered stage by stage so the QR stays banded. ``checked``
+        (with ``reduced``: no bounds to keep independent): (w, par, h, g, lbw, ubw, held,
+        target, side) -> [x; mu; next at_lo; next at_hi; settled], ``_kkt_step``'s checks
+        and update in the C too (the same comparisons, so the same choices)."""
         nw = self.nw
         w = ca.MX.sym("w", nw)
         par = ca.MX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
@@ -277,44 +323,70 @@ class ShootingOCP:
         x, lam = sol[:nw], sol[nw:]
         mu = h * x + g + ca.mtimes(a_mat.T, lam)
         name = f"rti_kkt_{self.ns}x{self.nc}_n{self.n}"
-        return ca.Function(name, [w, par, h, g, held, target], [ca.vertcat(x, mu)])
+        if not checked:
+            return ca.Function(name, [w, par, h, g, held, target], [ca.vertcat(x, mu)])
+        lbw, ubw, side = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("side", nw)
+        tol = 1e-9 * (1 + ca.fabs(x))
+        below, above = free * (x < lbw - tol), free * (x > ubw + tol)
+        wrong_lo, wrong_hi = (side < 0) * (mu < -1e-9), (side > 0) * (mu > 1e-9)
+        settled = ca.mmax(below + above + wrong_lo + wrong_hi) == 0
+        at_lo = (side < 0) * (1 - wrong_lo) + below
+        at_hi = (side > 0) * (1 - wrong_hi) + above
+        return ca.Function(name, [w, par, h, g, lbw, ubw, held, target, side],
+                           [ca.vertcat(x, mu, at_lo, at_hi, settled)])
 
     def _reduced_function(self, jac: ca.SX) -> ca.Function:
-        """(w, par, h, g, lbw, ubw, held, target, side) -> ``_choices``: ``_kkt_function``'s
-        step on the states alone. Why: with G = f(s, par) + c the inputs follow from the
-        states (c = b - A_s s), and the QP in s is a banded positive definite system a third
-        the KKT's size, solved by LDL' (a held row reads s_i = target_i); mu = Q s + q is
-        the held bound's multiplier, as the KKT step's is. Only its choices are used."""
+        """(w, par, h, g, lbw, ubw, state) -> [next state; changed; doubt]: ``_kkt_function``'s
+        step on the states alone, from the held bounds in ``state`` (``_reduced_state``), and
+        the choices applied (``_next_state``). Why: with G = f(s, par) + c the inputs follow
+        from the states (c = b - A_s s), and the QP in s is a banded positive definite system
+        a third the KKT's size, solved by LDL' (a held row reads s_i = target_i); mu = Q s + q
+        is the held bound's multiplier, as the KKT step's is. Only its choices are used, and
+        a step's output is the next one's input: no Python between steps but the call."""
         i_s, i_c = self.i_s.ravel().tolist(), self.i_c.ravel().tolist()
         a_c = jac[:, i_c]
         if self.ns != self.nc or not a_c.is_constant() or \
                 not np.array_equal(np.asarray(ca.evalf(a_c)), np.eye(len(i_c))):
             raise ValueError("reduced needs G(s, c, par) = f(s, par) + c")
-        nw = self.nw
+        nw, m = self.nw, len(i_s)
         w, h, g = ca.SX.sym("w", nw), ca.SX.sym("h", nw), ca.SX.sym("g", nw)
         par = ca.SX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
-        held, target = ca.SX.sym("held", nw), ca.SX.sym("target", nw)
+        on, t_in = ca.SX.sym("held", m), ca.SX.sym("target", m)
         a_mat, b = self._lin(w, par)
         a_s, h_c = a_mat[:, i_s], h[i_c]
         q_mat = ca.diag(h[i_s]) + ca.mtimes(ca.mtimes(a_s.T, ca.diag(h_c)), a_s)
         q_vec = g[i_s] - ca.mtimes(a_s.T, h_c * b + g[i_c])
-        on, off = held[i_s], 1 - held[i_s]
-        t_s = on * target[i_s]
+        off = 1 - on
+        t_s = on * t_in
         lhs = ca.mtimes(ca.mtimes(ca.diag(off), q_mat), ca.diag(off)) + ca.diag(on)
         rhs = t_s - off * (q_vec + ca.mtimes(q_mat, t_s))
         # the system built as SX (half the cost of building it in MX), the LDL' in MX
-        system = ca.Function("system", [w, par, h, g, held, target], [lhs, rhs, q_mat, q_vec])
+        system = ca.Function("system", [w, par, h, g, on, t_in], [lhs, rhs, q_mat, q_vec])
         args = [ca.MX.sym(n, a.sparsity()) for n, a in zip(
-            ("w", "par", "h", "g", "held", "target"), (w, par, h, g, held, target), strict=True)]
-        lhs_m, rhs_m, q_m, qv_m = system(*args)
+            ("w", "par", "h", "g"), (w, par, h, g), strict=True)]
+        lbw, ubw, state = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("state", 3 * m)
+        held, side = state[:m], state[2 * m:]
+        lhs_m, rhs_m, q_m, qv_m = system(*args, held, state[m:2 * m])
         x = ca.solve(lhs_m, rhs_m, "ldl")
         mu = ca.mtimes(q_m, x) + qv_m
-        lbw, ubw, side = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("side", nw)
-        # the inputs a step changes last: a step after the first copies only those
+        lo, hi = lbw[i_s], ubw[i_s]
+        below, above, wrong, doubt = ca.vertsplit(
+            self._choices(x, mu, 1 - held, lo, hi, side), [0, m, 2 * m, 3 * m, 3 * m + 1])
         return ca.Function(f"rti_reduced_{self.ns}x{self.nc}_n{self.n}",
-                           [*args[:4], lbw, ubw, *args[4:], side],
-                           [self._choices(x, mu, 1 - args[4][i_s], lbw[i_s], ubw[i_s],
-                                          side[i_s])])
+                           [*args, lbw, ubw, state],
+                           [self._next_state(below, above, wrong, doubt, side, lo, hi)])
+
+    @staticmethod
+    def _next_state(below: ca.MX, above: ca.MX, wrong: ca.MX, doubt: ca.MX, side: ca.MX,
+                    lo: ca.MX, hi: ca.MX) -> ca.MX:
+        """[held; target; side; changed; doubt] after a states-only step: ``_kkt_step``'s
+        update (wrong-signed bounds released, broken ones added) on the states."""
+        at_lo = (side < 0) * (1 - wrong) + below
+        at_hi = (side > 0) * (1 - wrong) + above
+        held = ((lo == hi) + at_lo + at_hi) > 0
+        target = ca.if_else(at_hi, hi, ca.if_else(held, lo, 0.0))
+        changed = ca.mmax(below + above + wrong) > 0
+        return ca.vertcat(held, target, at_hi - at_lo, changed, doubt)
 
     @staticmethod
     def _choices(x: ca.MX, mu: ca.MX, free: ca.MX, lo: ca.MX, hi: ca.MX, side: ca.MX) -> ca.MX:
