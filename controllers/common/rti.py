@@ -75,13 +75,15 @@ class ShootingOCP:
         # system (G = f(s, par) + c: the NMHE's process noise), the answer is still the KKT
         # solve of the final active set (_kkt_step)
         self._red_fun: LazyCompiled | None = None
+        self._red_q: LazyCompiled | None = None  # its Q and q, once a sample
         self._checked = False  # the KKT step's checks in its C (_kkt_function)
         self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
             self._checked = reduced and not chained_bounds
             self._kkt_fun = LazyCompiled(self._kkt_function(checked=self._checked))
             if reduced:
-                self._red_fun = LazyCompiled(self._reduced_function(jac))
+                setup, step = self._reduced_function(jac)
+                self._red_q, self._red_fun = LazyCompiled(setup), LazyCompiled(step)
             if chained_bounds:
                 self._rows = np.asarray(ca.DM(jac.sparsity(), 1.0), dtype=float)
         opts: dict = {"error_on_fail": False, "N": n, "nx": [ns] * (n + 1), "nu": [nc] * n + [0],
@@ -115,8 +117,10 @@ class ShootingOCP:
         return w_new, status, iters
 
     def wait_compiled(self, timeout: float | None = None) -> bool:
-        """Block until the KKT step's generated C is built (benchmarks measure the C)."""
-        return self._kkt_fun is not None and self._kkt_fun.wait(timeout)
+        """Block until the KKT step's generated C is built, and the states-only step's
+        (benchmarks measure the C)."""
+        return self._kkt_fun is not None and self._kkt_fun.wait(timeout) and all(
+            f.wait(timeout) for f in (self._red_q, self._red_fun) if f is not None)
 
     def _kkt_step(self, w: np.ndarray, par: np.ndarray, g: np.ndarray, lbw: np.ndarray,
                   ubw: np.ndarray, hdiag: np.ndarray | None) -> np.ndarray | None:
@@ -139,12 +143,15 @@ class ShootingOCP:
         reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
         same_kkt = same_red = 0  # leading inputs unchanged since this sample's last call
         state: np.ndarray | None = None  # the states-only steps' held, target and side
+        q: np.ndarray | None = None  # their Q and q (_reduced_function)
         while step < self.ACTIVE_SET_STEPS:
             if not exact:  # a states-only step: its choices applied in its C (_next_state)
                 if state is None:
                     state = self._reduced_state(equal, at_lo, at_hi, lbw, ubw)
-                out = self._reduced_step(w, par, h, g, lbw, ubw, state, same_red)
-                same_red = 6
+                if q is None:
+                    q = self._reduced_q(w, par, h, g)
+                out = self._reduced_step(q, lbw, ubw, state, same_red)
+                same_red = 3
                 doubt = out is None or out[-1] != 0.0
                 if doubt or out[-2] == 0.0:  # (a choice within its error, or singular: the
                     # KKT's own); no change: the KKT solve of this set is the answer
@@ -235,15 +242,26 @@ class ShootingOCP:
         at_lo[self.i_s.ravel()], at_hi[self.i_s.ravel()] = side < 0, side > 0
         return at_lo, at_hi
 
-    def _reduced_step(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
-                      lbw: np.ndarray, ubw: np.ndarray, state: np.ndarray, first: int
-                      ) -> np.ndarray | None:
+    def _reduced_q(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray
+                   ) -> np.ndarray | None:
+        """The states-only system's Q (nonzeros) and q for this sample, None if CasADi's
+        evaluation fails."""
+        assert self._red_q is not None
+        try:
+            return self._red_q(w, par, h, g).copy()
+        except RuntimeError:
+            return None
+
+    def _reduced_step(self, q: np.ndarray | None, lbw: np.ndarray, ubw: np.ndarray,
+                      state: np.ndarray, first: int) -> np.ndarray | None:
         """A states-only step from ``state``: [next state; changed; doubt] from its generated
         C (``_reduced_function``), None if CasADi's evaluation finds it singular."""
         assert self._red_fun is not None
         self.reduced_solves += 1
+        if q is None:
+            return None
         try:
-            return self._red_fun(w, par, h, g, lbw, ubw, state, first=first)
+            return self._red_fun(q, lbw, ubw, state, first=first)
         except RuntimeError:
             return None
 
@@ -335,10 +353,11 @@ class ShootingOCP:
         return ca.Function(name, [w, par, h, g, lbw, ubw, held, target, side],
                            [ca.vertcat(x, mu, at_lo, at_hi, settled)])
 
-    def _reduced_function(self, jac: ca.SX) -> ca.Function:
-        """(w, par, h, g, lbw, ubw, state) -> [next state; changed; doubt]: ``_kkt_function``'s
-        step on the states alone, from the held bounds in ``state`` (``_reduced_state``), and
-        the choices applied (``_next_state``). Why: with G = f(s, par) + c the inputs follow
+    def _reduced_function(self, jac: ca.SX) -> tuple[ca.Function, ca.Function]:
+        """(w, par, h, g) -> q: Q's nonzeros and q, once a sample; (q, lbw, ubw, state) ->
+        [next state; changed; doubt]: ``_kkt_function``'s step on the states alone, from the
+        held bounds in ``state`` (``_reduced_state``), and the choices applied
+        (``_next_state``). Why: with G = f(s, par) + c the inputs follow
         from the states (c = b - A_s s), and the QP in s is a banded positive definite system
         a third the KKT's size, solved by LDL' (a held row reads s_i = target_i); mu = Q s + q
         is the held bound's multiplier, as the KKT step's is. Only its choices are used, and
@@ -351,30 +370,35 @@ class ShootingOCP:
         nw, m = self.nw, len(i_s)
         w, h, g = ca.SX.sym("w", nw), ca.SX.sym("h", nw), ca.SX.sym("g", nw)
         par = ca.SX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
-        on, t_in = ca.SX.sym("held", m), ca.SX.sym("target", m)
         a_mat, b = self._lin(w, par)
         a_s, h_c = a_mat[:, i_s], h[i_c]
         q_mat = ca.diag(h[i_s]) + ca.mtimes(ca.mtimes(a_s.T, ca.diag(h_c)), a_s)
         q_vec = g[i_s] - ca.mtimes(a_s.T, h_c * b + g[i_c])
+        q_sp = q_mat.sparsity()
+        # Q and q once a sample (they do not change between steps): [Q's nonzeros; q]
+        setup = ca.Function(f"rti_reduced_q_{self.ns}x{self.nc}_n{self.n}", [w, par, h, g],
+                            [ca.vertcat(*q_mat.nonzeros(), q_vec)])
+        q_in, on, t_in = ca.SX.sym("q", q_sp.nnz() + m), ca.SX.sym("held", m), \
+            ca.SX.sym("target", m)
+        q_s, qv_s = ca.SX(q_sp, q_in[:q_sp.nnz()]), q_in[q_sp.nnz():]
         off = 1 - on
         t_s = on * t_in
-        lhs = ca.mtimes(ca.mtimes(ca.diag(off), q_mat), ca.diag(off)) + ca.diag(on)
-        rhs = t_s - off * (q_vec + ca.mtimes(q_mat, t_s))
+        lhs = ca.mtimes(ca.mtimes(ca.diag(off), q_s), ca.diag(off)) + ca.diag(on)
+        rhs = t_s - off * (qv_s + ca.mtimes(q_s, t_s))
         # the system built as SX (half the cost of building it in MX), the LDL' in MX
-        system = ca.Function("system", [w, par, h, g, on, t_in], [lhs, rhs, q_mat, q_vec])
-        args = [ca.MX.sym(n, a.sparsity()) for n, a in zip(
-            ("w", "par", "h", "g"), (w, par, h, g), strict=True)]
+        system = ca.Function("system", [q_in, on, t_in], [lhs, rhs])
+        q_m = ca.MX.sym("q", q_sp.nnz() + m)
         lbw, ubw, state = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("state", 3 * m)
         held, side = state[:m], state[2 * m:]
-        lhs_m, rhs_m, q_m, qv_m = system(*args, held, state[m:2 * m])
+        lhs_m, rhs_m = system(q_m, held, state[m:2 * m])
         x = ca.solve(lhs_m, rhs_m, "ldl")
-        mu = ca.mtimes(q_m, x) + qv_m
+        mu = ca.mtimes(ca.MX(q_sp, q_m[:q_sp.nnz()]), x) + q_m[q_sp.nnz():]
         lo, hi = lbw[i_s], ubw[i_s]
         below, above, wrong, doubt = ca.vertsplit(
             self._choices(x, mu, 1 - held, lo, hi, side), [0, m, 2 * m, 3 * m, 3 * m + 1])
-        return ca.Function(f"rti_reduced_{self.ns}x{self.nc}_n{self.n}",
-                           [*args, lbw, ubw, state],
+        step = ca.Function(f"rti_reduced_{self.ns}x{self.nc}_n{self.n}", [q_m, lbw, ubw, state],
                            [self._next_state(below, above, wrong, doubt, side, lo, hi)])
+        return setup, step
 
     @staticmethod
     def _next_state(below: ca.MX, above: ca.MX, wrong: ca.MX, doubt: ca.MX, side: ca.MX,
