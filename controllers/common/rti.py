@@ -42,7 +42,7 @@ class ShootingOCP:
 
     def __init__(self, G: ca.Function, n: int, n_par: int, hdiag: np.ndarray,
                  ipopt: bool = False, qp: str = "kkt", chained_bounds: bool = False,
-                 compact: bool = False, reduced: bool = False) -> None:
+                 compact: bool = False, reduced: bool = False, checked: bool = False) -> None:
         if qp not in ("kkt", "hpipm"):
             raise ValueError(f"qp must be kkt or hpipm, got {qp!r}")
         self.qp_mode = qp
@@ -76,10 +76,12 @@ class ShootingOCP:
         # solve of the final active set (_kkt_step)
         self._red_fun: LazyCompiled | None = None
         self._red_q: LazyCompiled | None = None  # its Q and q, once a sample
-        self._checked = False  # the KKT step's checks in its C (_kkt_function)
+        # checked (implied by reduced): the KKT step's tolerance and sign checks and its
+        # update of the active set in its C too (_kkt_function); not with chained_bounds
+        self._checked = False
         self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
-            self._checked = reduced and not chained_bounds
+            self._checked = (checked or reduced) and not chained_bounds
             self._kkt_fun = LazyCompiled(self._kkt_function(checked=self._checked))
             if reduced:
                 setup, step = self._reduced_function(jac)
@@ -313,7 +315,7 @@ class ShootingOCP:
         flagged in ``held`` (0/1) fixed at ``target``, and mu = h x + g + A' lambda (the
         multiplier a held bound needs). One sparsity for every active set: a held row reads
         x_i = target_i. Rows are ordered stage by stage so the QR stays banded. ``checked``
-        (with ``reduced``: no bounds to keep independent): (w, par, h, g, lbw, ubw, held,
+        (no bounds to keep independent): (w, par, h, g, lbw, ubw, held,
         target, side) -> [x; mu; next at_lo; next at_hi; settled], ``_kkt_step``'s checks
         and update in the C too (the same comparisons, so the same choices)."""
         nw = self.nw

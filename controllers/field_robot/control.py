@@ -46,8 +46,9 @@ class FieldNMPC:
         for k in range(1, N + 1):
             h[i_s[k]] = 2.0 * (10.0 if k == N else 1.0)
         h[i_c] = 2.0 * 10.0
+        # checked: the KKT step's checks in its generated C (rti.py), the same choices
         self.ocp = ShootingOCP(shooting_map(DT, 2, noise=False), N, 3, h,
-                               ipopt=solver == "ipopt", qp=qp)
+                               ipopt=solver == "ipopt", qp=qp, checked=True)
         self._lbw, self._ubw = np.full(nw, -np.inf), np.full(nw, np.inf)
         self._lbw[i_c], self._ubw[i_c] = -r_max, r_max
         self._w: np.ndarray | None = None
