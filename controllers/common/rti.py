@@ -21,7 +21,10 @@ inputs are additive process noise) takes the active-set steps after the first on
 states-only system, a fifth of the KKT step's cost, and solves the active set they settle
 on once on the KKT system: the same answer to the bit, since the answer is that solve and
 the steps make the same choices (a choice within the states-only step's error is left to
-a KKT step).
+a KKT step). Its steps apply their choices in their generated C (the held set in, the next
+one out), from the states-only Q and q built once a sample, so no Python runs between
+them but the call; ``checked`` (implied by ``reduced``, used by the field robot's NMPC)
+makes the KKT step's tolerance and sign checks in its C too, the same comparisons.
 """
 
 from __future__ import annotations

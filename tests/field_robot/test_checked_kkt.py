@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.common.rti import ShootingOCP
-from controllers.field_robot.control import DT, N, FieldNMPC
+from controllers.field_robot.control import DT, FieldNMPC, N
 from controllers.field_robot.model import shooting_map
 from controllers.field_robot.path import NearestPointReference, field_path
 
