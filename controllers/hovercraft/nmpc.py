@@ -44,6 +44,7 @@ from controllers.common.rti import ShootingOCP
 from controllers.common.shooting import qp_iteration, split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
+from controllers.hovercraft.ref_ahead import ReferenceAhead
 from controllers.hovercraft.rti_buffer import BufferedRti, bufferable
 from controllers.hovercraft.warm_start import WarmStart
 
@@ -191,6 +192,7 @@ class HovercraftNMPC:
         # without a terminal set they are written in place instead of copied every sample
         self._lbw_k, self._ubw_k = lbw.copy(), ubw.copy()
         self._ref_offsets = s.h * np.arange(0, n + 1)  # the reference's times after t
+        self._ref_rows = ReferenceAhead(reference, self._ref_offsets, s.h)
         self._warm = WarmStart(self._G, self._iz, self._idu, self._nw)
 
         if s.solver == "rti":
@@ -321,7 +323,7 @@ class HovercraftNMPC:
 
     def _yref(self, t: float, psi: float) -> np.ndarray:
         """Reference at t + h .. t + Np h, heading moved to the branch of the craft's psi."""
-        rows = self.reference.at(t + self._ref_offsets)
+        rows = self._ref_rows.rows(t)  # reference.at(t + self._ref_offsets)
         shift = TWO_PI * round((psi - rows[0, 2]) / TWO_PI)
         rows[:, 2] += shift
         return rows[1:]
