@@ -74,6 +74,18 @@ class MavlinkCodec:
         m.seq = (m.seq + 1) % 256
         return frame
 
+    def encode_fields(self, cls: type, fields: tuple) -> bytes:
+        """`encode(cls(*fields))` for a class of `fast_codec`'s fixed set: the same bytes,
+        the sequence number advanced, no message object built."""
+        m = self._mav
+        if self._signed:
+            from hil.transports.mavlink.signing import stamp
+
+            stamp(m)
+        data = fast_codec.pack_fields(cls, fields, m)
+        m.seq = (m.seq + 1) % 256
+        return data
+
     def decode(self, frame: Frame) -> list:
         """The messages of one datagram. A datagram is parsed on its own: bytes left over
         from a damaged packet are counted as an error and dropped, never carried into the

@@ -27,6 +27,9 @@ from hil.transports.mavlink.peers import ControllerScreen
 
 __all__ = ["ControllerEndpoint", "Sample", "StepFn"]
 
+_NAMED_VALUE = mc.mav.MAVLink_named_value_float_message
+_ACTUATOR_CONTROLS = mc.mav.MAVLink_hil_actuator_controls_message
+
 
 @dataclass
 class Sample:
@@ -43,6 +46,7 @@ class ControllerEndpoint(_Base):
         self.messages = ControllerMessages(mm if isinstance(mm, MessageMap) else MessageMap(),
                                            self.binding.actuators)
         self._kinds = self.messages.kinds
+        self._names: dict[str, bytes] = {}
         address = links.Address.parse(link)
         self.options = opts = LinkOptions.from_address(address)
         me = opts.controller
@@ -82,7 +86,27 @@ class ControllerEndpoint(_Base):
         units, by signal name, into the binding's fields). Every frame is packed first and
         then sent as one burst (one system call where the link can): the plant waiting for
         the command wakes once for the whole answer, not once per frame."""
-        encode, t = self.codec.encode, sample.t
-        frames = [encode(mc.named_value(t, name, value)) for name, value in telemetry.items()]
-        frames += [encode(msg) for msg in self.messages.answer(t, command)]
+        t = sample.t
+        fields = self.messages.command_fields(t, command)
+        if fields is None:
+            encode = self.codec.encode
+            frames = [encode(mc.named_value(t, name, value))
+                      for name, value in telemetry.items()]
+            frames += [encode(msg) for msg in self.messages.answer(t, command)]
+            send_burst(self.link, frames)
+            return
+        # the same bytes without the message objects (`codec.named_value`, `actuator_controls`)
+        encode_fields, names = self.codec.encode_fields, self._names
+        ms = int(round(t * 1e3))
+        frames = [Frame(encode_fields(_NAMED_VALUE, (ms, names.get(name) or self._name(name),
+                                                     float(value))))
+                  for name, value in telemetry.items()]
+        frames.append(Frame(encode_fields(_ACTUATOR_CONTROLS, fields)))
         send_burst(self.link, frames)
+
+    def _name(self, name: str) -> bytes:
+        """A telemetry name as NAMED_VALUE_FLOAT carries it (10 bytes at most), kept."""
+        if len(self._names) > 256:
+            self._names.clear()
+        got = self._names[name] = name.encode()[:10]
+        return got

@@ -56,13 +56,18 @@ class _Spec:
         types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
         # wire order, as pymavlink's generated `pack` reads them: arrays element by element
         # (a short list raises as there), char arrays as their raw bytes
-        wire = []
+        wire, by_arg = [], []  # from the message; from the constructor's arguments
         for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
             if types[name] == "char":
                 wire.append(f"m._{name}_raw" if n else f"m.{name}")
+                by_arg.append(name)  # given as its bytes
             else:
-                wire += [f"m.{name}[{i}]" for i in range(n)] if n else [f"m.{name}"]
+                items = [f"{name}[{i}]" for i in range(n)] if n else [name]
+                wire += [f"m.{x}" for x in items]
+                by_arg += items
         self.values: Callable[[Any], tuple] = _compiled(f"lambda m: ({', '.join(wire)},)")
+        self.wire: Callable[..., tuple] = _compiled(
+            f"lambda {', '.join(cls.fieldnames)}: ({', '.join(by_arg)},)")
         # constructor order: each field's slot(s) in the unpacked tuple, as pymavlink's decode
         lengths = cls.lengths
         slots = []
@@ -103,7 +108,26 @@ def pack(msg: Any, m: mav.MAVLink) -> bytes | None:
     spec = _BY_CLASS.get(type(msg))
     if spec is None:
         return None
-    payload = spec.unpacker.pack(*spec.values(msg))
+    body, buf, crc, flags = _frame(spec, spec.unpacker.pack(*spec.values(msg)), m)
+    mid = spec.msg_id
+    msg._payload = body
+    msg._header = mav.MAVLink_header(mid, flags, 0, len(body), m.seq, m.srcSystem,
+                                     m.srcComponent)
+    msg._msgbuf = bytearray(buf)
+    msg._crc = crc
+    return buf
+
+
+def pack_fields(cls: type, fields: tuple, m: mav.MAVLink) -> bytes:
+    """`pack` of the message `cls(*fields)` (a class of the fixed set; char arrays as
+    bytes): the same frame, without building the message object, for a sender that keeps
+    only the bytes."""
+    spec = _BY_CLASS[cls]
+    return _frame(spec, spec.unpacker.pack(*spec.wire(*fields)), m)[1]
+
+
+def _frame(spec: _Spec, payload: bytes, m: mav.MAVLink) -> tuple[bytes, bytes, int, int]:
+    """(truncated payload, frame, CRC, incompat flags) of one payload with `m`'s state."""
     body = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 truncation, never below 1 byte
     signing = m.signing
     flags = _SIGNED if signing.sign_outgoing else 0
@@ -116,12 +140,7 @@ def pack(msg: Any, m: mav.MAVLink) -> bytes | None:
         buf += _SIGN.pack(signing.link_id, signing.timestamp)[:7]
         buf += hashlib.sha256(signing.secret_key + buf).digest()[:6]
         signing.timestamp += 1
-    msg._payload = body
-    msg._header = mav.MAVLink_header(mid, flags, 0, len(body), m.seq, m.srcSystem,
-                                     m.srcComponent)
-    msg._msgbuf = bytearray(buf)
-    msg._crc = crc
-    return buf
+    return body, buf, crc, flags
 
 
 def parse(data: bytes, m: mav.MAVLink) -> Any | None:

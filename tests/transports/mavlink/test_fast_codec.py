@@ -41,7 +41,13 @@ def _message(cls: type) -> st.SearchStrategy:
     return st.tuples(*parts).map(lambda args: cls(*args))
 
 
+def _arguments(cls: type) -> st.SearchStrategy:
+    return _message(cls).map(lambda msg: (cls, tuple(
+        getattr(msg, f"_{f}_raw", getattr(msg, f)) for f in cls.fieldnames)))
+
+
 _ANY = st.sampled_from(fast_codec.FAST_TYPES).flatmap(_message)
+_ANY_ARGS = st.sampled_from(fast_codec.FAST_TYPES).flatmap(_arguments)
 _IDENTITY = st.tuples(st.integers(0, 255), st.integers(0, 255), st.integers(0, 255))
 
 
@@ -103,6 +109,24 @@ def test_signed_frames_match_and_advance_the_timestamp_alike(msg, ident, key, st
         return
     assert fast_codec.pack(msg, ours) == expected
     assert ours.signing.timestamp == theirs.signing.timestamp == stamp + 1
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(_ANY_ARGS, _IDENTITY, st.booleans())
+def test_pack_fields_gives_the_frame_of_the_message_it_would_build(args, ident,
+                                                                    signed) -> None:
+    """The answer's path without message objects: the bytes of `cls(*fields).pack`."""
+    cls, fields = args
+    system, component, seq = ident
+    key = bytes(range(32)) if signed else None
+    ours = _sender(system, component, seq, key, 1000)
+    theirs = _sender(system, component, seq, key, 1000)
+    try:
+        expected = cls(*fields).pack(theirs)
+    except struct.error:
+        return
+    assert fast_codec.pack_fields(cls, fields, ours) == expected
+    assert ours.seq == seq and ours.signing.timestamp == theirs.signing.timestamp
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)

@@ -69,6 +69,20 @@ class ControllerMessages:
         t = msg.time_usec * 1e-6 if hasattr(msg, "time_usec") else msg.time_boot_ms * 1e-3
         return t, signals
 
+    def command_fields(self, t: float, command: dict[str, float]) -> tuple | None:
+        """The answer's one HIL_ACTUATOR_CONTROLS as its constructor's arguments (what
+        `answer` would build, for `MavlinkCodec.encode_fields`), or None when the binding's
+        answer is anything else (then `answer`)."""
+        channels = self._channels
+        if channels is None:
+            return None
+        controls = [0.0] * 16
+        for name, value in command.items():
+            got = channels.get(name)
+            if got is not None:
+                controls[got[1]] = float(got[0].to_normalised(value))
+        return mc.usec(t), controls, mc.mav.MAV_MODE_FLAG_HIL_ENABLED, 0
+
     def answer(self, t: float, command: dict[str, float]) -> list[Any]:
         """The messages answering the sample at `t`: carrier, then the command message.
         An actuator the command omits is not commanded: its field is flagged ignored (type
