@@ -91,20 +91,24 @@ def send_burst(link: Link, frames: Sequence[Frame]) -> None:
 
 
 class _Batch:
-    """The C structures of one link's bursts, built once: per burst only the frames' bytes
-    are copied in (each frame in its own slot of one buffer) and their lengths set. Building
-    the ctypes objects anew cost more CPU than the frames' encoding."""
+    """The C structures of one link's bursts, built once: per burst the frames' bytes are
+    copied in one after another (one copy of them joined) and the I/O vectors written in
+    one `struct.pack_into`. Building the ctypes objects anew, or setting each field through
+    ctypes, cost more CPU than the frames' encoding."""
 
     CAPACITY = 16
-    SLOT = 280  # the longest MAVLink 2 frame (header, 255 bytes, CRC, signature)
+    SIZE = CAPACITY * 280  # the longest MAVLink 2 frame (header, 255 bytes, CRC, signature)
 
     def __init__(self) -> None:
-        n, slot = self.CAPACITY, self.SLOT
-        self.buf = ctypes.create_string_buffer(n * slot)
-        base = ctypes.addressof(self.buf)
-        self.iovs = (_Iovec * n)(*[_Iovec(base + i * slot, 0) for i in range(n)])
+        n = self.CAPACITY
+        self.buf = ctypes.create_string_buffer(self.SIZE)
+        self.base = ctypes.addressof(self.buf)
+        self.iovs = (_Iovec * n)()
         self.msgs = (_Mmsghdr * n)()
         self.name: ctypes.Array | None = None
+        # (iov_base, iov_len) of the first k frames, as the C structs lay them out
+        self._vectors = [struct.Struct("@" + "PN" * k) for k in range(n + 1)]
+        assert self._vectors[1].size == ctypes.sizeof(_Iovec)
         for i in range(n):
             hdr = self.msgs[i].msg_hdr
             hdr.msg_iov = ctypes.pointer(self.iovs[i])
@@ -119,17 +123,20 @@ class _Batch:
                 hdr.msg_name = ctypes.cast(name, ctypes.c_void_p)
                 hdr.msg_namelen = len(name)
 
-    def fill(self, frames: Sequence[Frame]) -> int:
-        """Copy up to CAPACITY frames in; how many (0: one is too long for a slot)."""
-        base, slot = ctypes.addressof(self.buf), self.SLOT
+    def fill(self, frames: Sequence[Frame]) -> tuple[int, int]:
+        """Copy up to CAPACITY frames in: (how many, their bytes); (0, 0): too long."""
         n = min(len(frames), self.CAPACITY)
-        for i in range(n):
-            data = frames[i].data
-            if len(data) > slot:
-                return 0
-            ctypes.memmove(base + i * slot, data, len(data))
-            self.iovs[i].iov_len = len(data)
-        return n
+        datas = [f.data for f in frames[:n]]
+        joined = b"".join(datas)
+        if len(joined) > self.SIZE:
+            return 0, 0
+        ctypes.memmove(self.base, joined, len(joined))
+        vectors, at = [], self.base
+        for data in datas:
+            vectors += (at, len(data))
+            at += len(data)
+        self._vectors[n].pack_into(self.iovs, 0, *vectors)
+        return n, len(joined)
 
 
 _BATCHES: weakref.WeakKeyDictionary[UdpLink, _Batch] = weakref.WeakKeyDictionary()
@@ -148,12 +155,12 @@ def _sendmmsg(link: UdpLink, frames: Sequence[Frame]) -> int:
     if batch is None:
         batch = _BATCHES[link] = _Batch()
     batch.aim(name)
-    n = batch.fill(frames)
+    n, size = batch.fill(frames)
     if n == 0:
         return 0
     sent = _SENDMMSG(sock.fileno(), batch.msgs, n, 0)
     if sent < 0:  # as UdpLink.send says it
         raise LinkError(f"UDP send to {peer} failed: {os.strerror(ctypes.get_errno())}")
     link.frames_out += sent
-    link.bytes_out += sum(len(f.data) for f in frames[:sent])
+    link.bytes_out += size if sent == n else sum(len(f.data) for f in frames[:sent])
     return sent
