@@ -135,8 +135,10 @@ class ControllerEndpoint(ABC):
     def _testbench_left(self) -> bool:
         """Look at the lifeline at most every LIFELINE_CHECK_S (frames from others on a
         shared bus must not hide that the testbench is gone)."""
+        if self._lifeline is None:  # started by hand: no clock read per frame
+            return False
         now = time.monotonic()
-        if self._lifeline is None or now - self._lifeline_checked < LIFELINE_CHECK_S:
+        if now - self._lifeline_checked < LIFELINE_CHECK_S:
             return False
         self._lifeline_checked = now
         if lifeline_cut(self._lifeline):
@@ -144,8 +146,10 @@ class ControllerEndpoint(ABC):
         return self.testbench_gone
 
     def _maybe_announce(self) -> None:
+        if self.samples_answered:  # announced until the first answer only
+            return
         now = time.monotonic()
-        if self.samples_answered == 0 and now - self._last_announce >= self.announce_period:
+        if now - self._last_announce >= self.announce_period:
             self._announce()
             self._last_announce = now
 

@@ -55,6 +55,14 @@ _SOLVERS = ("rti", "ipopt")
 _QP_SOLVERS = ("hpipm", "kkt", "qrqp", "osqp", "qpoases")
 
 
+def _as_slice(idx: np.ndarray) -> slice:
+    """The slice of a run of consecutive indices (the same elements, a view's cost)."""
+    lo = int(idx[0])
+    if not np.array_equal(idx, np.arange(lo, lo + idx.size)):
+        raise ValueError("stage slots are not contiguous")
+    return slice(lo, lo + idx.size)
+
+
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     return a - TWO_PI * math.ceil((a - math.pi) / TWO_PI)
@@ -144,6 +152,7 @@ class HovercraftNMPC:
             dtype=float,
         )
         self._du_max = np.array(s.du_max, dtype=float)
+        self._neg_u_max, self._neg_du_max = -self._u_max, -self._du_max  # the clips' floors
 
         # --- shooting map on the augmented state ------------------------------------------
         f_disc = rk4_step(nominal_rhs(params), s.h, s.substeps)
@@ -188,6 +197,9 @@ class HovercraftNMPC:
             lbw[self._idu[k]] = -self._du_max
             ubw[self._idu[k]] = self._du_max
         self._lbw, self._ubw = lbw, ubw
+        # z0's and du0's slots are contiguous (`stage_indices`): sliced, not fancy-indexed
+        self._z0_at = _as_slice(self._iz[0])
+        self._du0_at = _as_slice(self._idu[0])
         # per-sample bounds: only the z0 slots change (and the terminal box, when set), so
         # without a terminal set they are written in place instead of copied every sample
         self._lbw_k, self._ubw_k = lbw.copy(), ubw.copy()
@@ -347,7 +359,7 @@ class HovercraftNMPC:
             self._u_prev = np.asarray(u_prev, dtype=float).copy()
         # clips as maximum then minimum: np.clip's numbers at a third of its call overhead
         u_max, du_max = self._u_max, self._du_max
-        u_last = np.minimum(np.maximum(self._u_prev, -u_max), u_max)
+        u_last = np.minimum(np.maximum(self._u_prev, self._neg_u_max), u_max)
         z0 = np.concatenate((x, u_last))
         yref = self._yref(t, float(x[2]))
         w0 = self._initial_guess(z0, shift)
@@ -355,8 +367,8 @@ class HovercraftNMPC:
             lbw, ubw = self._lbw_k, self._ubw_k
         else:
             lbw, ubw = self._lbw.copy(), self._ubw.copy()
-        lbw[self._iz[0]] = z0
-        ubw[self._iz[0]] = z0
+        lbw[self._z0_at] = z0
+        ubw[self._z0_at] = z0
         if self.settings.terminal_eps is not None:
             self._terminal_box(lbw, ubw, yref[-1])
         g = self._gmap @ yref.ravel()
@@ -370,8 +382,8 @@ class HovercraftNMPC:
         solve_cpu_ms = 1e3 * (time.thread_time() - c0)  # the same, without preemption
 
         self._w = w
-        du0 = np.minimum(np.maximum(w[self._idu[0]], -du_max), du_max)
-        u = np.minimum(np.maximum(u_last + du0, -u_max), u_max)
+        du0 = np.minimum(np.maximum(w[self._du0_at], self._neg_du_max), du_max)
+        u = np.minimum(np.maximum(u_last + du0, self._neg_u_max), u_max)
         self._u_prev = u.copy()
         # the cost is exactly 1/2 w'Hw + g'w + sum |y_ref|_W^2 (linear least squares)
         cost = float(

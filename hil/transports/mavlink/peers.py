@@ -274,6 +274,12 @@ class ControllerScreen:
                 return []
         msgs = decode(frame)
         plant = self._plant
+        if len(msgs) == 1:  # the usual datagram: one message
+            m = msgs[0]
+            if (m.get_srcSystem(), m.get_srcComponent()) == plant:
+                return msgs
+            self.counts["foreign"] += 1
+            return []
         if all((m.get_srcSystem(), m.get_srcComponent()) == plant for m in msgs):
             return msgs
         mine = [m for m in msgs if (m.get_srcSystem(), m.get_srcComponent()) == plant]

@@ -131,7 +131,8 @@ class _Batch:
         if len(joined) > self.SIZE:
             return 0, 0
         ctypes.memmove(self.base, joined, len(joined))
-        vectors, at = [], self.base
+        vectors: list[int] = []
+        at = self.base
         for data in datas:
             vectors += (at, len(data))
             at += len(data)

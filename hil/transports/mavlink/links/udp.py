@@ -95,6 +95,12 @@ class UdpLink(PeerLink):
         except OSError as exc:
             raise LinkError(f"UDP send to {addr} failed: {exc.strerror}") from exc
 
+    def recv(self, timeout: float | None = None) -> Frame | None:
+        """`Link.recv`; a poll (timeout 0) is one try, without the deadline's clock reads."""
+        if timeout == 0.0:
+            return self._recv_internal(0.0)
+        return super().recv(timeout)
+
     def _recv_internal(self, timeout: float | None) -> Frame | None:
         try:
             data, addr = self._sock.recvfrom(65536)
