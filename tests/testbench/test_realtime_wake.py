@@ -285,10 +285,10 @@ def test_no_answer_window_while_a_delayed_copy_waits_or_no_answer_can_come():
 
     now = time.monotonic()
     host = LoopHost(_loop({1.0: now - 0.002, 1.1: now}))
-    for _ in range(wk.POLL_MIN_ANSWERS):
-        host.answers.record(0.003)
+    for _ in range(wk.POLL_MIN_ANSWERS):  # answers 1 s late: both windows well ahead of now
+        host.answers.record(1.0)
     lo, hi = host.answer_window() or (0.0, 0.0)
-    assert lo == pytest.approx(now - 0.002 + 0.003 - wk.POLL_LEAD_S)  # the older sample's
+    assert lo == pytest.approx(now - 0.002 + 1.0 - wk.POLL_LEAD_S)  # the older sample's
     assert hi > time.monotonic()
     for kwargs in ({"delayed": 5.0}, {"paused": True}, {"killed": True}):
         other = LoopHost(_loop({1.1: now}, **kwargs))
