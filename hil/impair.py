@@ -77,9 +77,10 @@ class ImpairmentSpec:
                 and not self.outages)
 
 
-@dataclass
+@dataclass(slots=True)
 class Copy:
-    """One copy of a frame and its fate; `deliver_t` is None for a dropped frame."""
+    """One copy of a frame and its fate; `deliver_t` is None for a dropped frame (slots:
+    a run makes one or more per frame, and the loop reads their fields several times)."""
 
     frame: Frame
     send_t: float
@@ -126,6 +127,15 @@ class Impairment:
         self._last_deliver = -math.inf
         self.frames = 0
 
+    @property
+    def spec(self) -> ImpairmentSpec:
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: ImpairmentSpec) -> None:
+        self._spec = spec
+        self._null = spec.is_null  # asked per frame: `offer`'s shortcut
+
     def in_outage(self, t: float) -> bool:
         """[start, end), with the tolerance the loop uses for t = k h."""
         return any(start - 1e-9 <= t < end - 1e-9 for start, end in self.spec.outages)
@@ -133,7 +143,12 @@ class Impairment:
     def offer(self, frame: Frame, send_t: float, meta: dict | None = None,
               send_wall: float = 0.0) -> list[Copy]:
         """The copies this frame becomes. The fate and delay draws happen for every frame,
-        whatever its fate, so one frame's fate does not shift the draws of the next."""
+        whatever its fate, so one frame's fate does not shift the draws of the next.
+
+        A null spec draws nothing: no draw could change a fate or a time, and the generator
+        is this direction's alone, so the copies are the same (`test_null_offer_...`)."""
+        if self._null:
+            return [self._intact(frame, send_t, meta, send_wall)]
         s, rng = self.spec, self.rng
         frame_id = self.frames
         self.frames += 1
@@ -163,6 +178,20 @@ class Impairment:
             copies.append(Copy(deliver_t=self._deliver_time(send_t, extra[1]), fate="duplicated",
                                copy=1, meta=dict(meta), **base))  # its own record of its fate
         return copies
+
+    def _intact(self, frame: Frame, send_t: float, meta: dict | None,
+                send_wall: float) -> Copy:
+        """The one copy of a null spec: `_deliver_time(send_t, 0.0)` inlined (the same
+        float: send_t + 0.0, kept behind the last delivery unless reordering is allowed)."""
+        frame_id = self.frames
+        self.frames = frame_id + 1
+        t = send_t + 0.0
+        last = self._last_deliver
+        if t > last:
+            self._last_deliver = t
+        elif not self._spec.reorder:
+            t = last
+        return Copy(frame, send_t, t, "delivered", frame_id, 0, "", send_wall, meta or {})
 
     def _deliver_time(self, send_t: float, extra: float) -> float:
         s = self.spec

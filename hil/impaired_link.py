@@ -36,7 +36,12 @@ class ImpairedLink:
         self.observer = observer
         self.clock = clock
         self._lines = {"to_controller": DelayLine(), "to_plant": DelayLine()}
-        self._lock = threading.Condition()
+        self._down, self._down_line = to_controller, self._lines["to_controller"]
+        self._up, self._up_line = to_plant, self._lines["to_plant"]
+        # the condition's own lock, taken directly where no one waits or is woken (a
+        # Condition's `with` is two Python calls; the RLock's is C)
+        self._mutex = threading.RLock()
+        self._lock = threading.Condition(self._mutex)
         self._thread: threading.Thread | None = None
         self._stop = False
         self.realtime = False
@@ -66,20 +71,22 @@ class ImpairedLink:
         direction is unimpaired."""
         now = self.clock() if now is None else now
         wall = time.monotonic()
-        copies = self.imp["to_controller"].offer(frame, now, meta, wall)
+        copies = self._down.offer(frame, now, meta, wall)
         if self.wire_s_per_byte:
             self._on_wire("to_controller", copies)
         if meta.get("is_sample"):  # will the controller get this sample intact?
             self.sample_reaches = any(c.deliver_t is not None and c.fate != "corrupted"
                                       for c in copies)
-        with self._lock:
+        thread = self._thread
+        with self._mutex:
             for c in copies:
                 if c.deliver_t is None:
                     self.observer("to_controller", c)
                 else:
-                    self._lines["to_controller"].push(c)
-            self._lock.notify()
-        if self._thread is not None and self.imp["to_controller"].spec.is_null:
+                    self._down_line.push(c)
+            if thread is not None:  # only the forwarder waits on the condition
+                self._lock.notify()
+        if thread is not None and self._down.spec.is_null:
             self.pump_to_controller(now)  # realtime, unimpaired: no thread hop
 
     def _on_wire(self, direction: str, copies: list[Copy]) -> None:
@@ -101,7 +108,7 @@ class ImpairedLink:
 
     def pump_to_controller(self, now: float) -> list[Copy]:
         """Write every copy due by `now` to the transport; returns them in delivery order."""
-        with self._lock:
+        with self._mutex:
             due = self._lines["to_controller"].due(now)
         for c in due:
             self.deliver_one(c)
@@ -110,7 +117,8 @@ class ImpairedLink:
     def deliver_one(self, copy: Copy) -> None:
         """Write one copy. In realtime its delivery time is when it actually went out (the
         schedule plus what the operating system added); in lockstep, exactly when due."""
-        if not self._bus_rejects("to_controller", copy):
+        if not (self.bus_crc and copy.fate == "corrupted"
+                and self._bus_rejects("to_controller", copy)):
             with self._send_lock:
                 self.inner.send(copy.frame)
         copy.meta["deliver_wall"] = time.monotonic()
@@ -129,8 +137,11 @@ class ImpairedLink:
     def next_to_controller(self, now: float) -> Copy | None:
         """Pop the next copy due by `now` without sending it (lockstep delivers one at a
         time and waits for each answer)."""
-        with self._lock:
-            return self._lines["to_controller"].pop_due(now)
+        line = self._down_line
+        if not line:  # the common case, without the lock: nothing is waiting
+            return None
+        with self._mutex:
+            return line.pop_due(now)
 
     # --- controller -> plant -------------------------------------------------------------
 
@@ -154,14 +165,15 @@ class ImpairedLink:
                                               fate="delivered", frame_id=-1, reason="control",
                                               send_wall=send_wall, meta=meta))
             return
-        copies = self.imp["to_plant"].offer(frame, send_t, meta, send_wall)
+        copies = self._up.offer(frame, send_t, meta, send_wall)
         if self.wire_s_per_byte:
             self._on_wire("to_plant", copies)
+        line = self._up_line
         for c in copies:
             if c.deliver_t is None:
                 self.observer("to_plant", c)
             else:
-                self._lines["to_plant"].push(c)
+                line.push(c)
 
     def accept_all(self, frames: list[tuple[Frame, float]], send_t: float,
                    describe: Callable[[Frame], dict]) -> list[dict]:
@@ -176,12 +188,14 @@ class ImpairedLink:
     def due_to_plant(self, now: float) -> list[Copy]:
         """Copies due by `now`; the caller decodes, logs and applies them (in realtime at
         `now`, the plant step that takes them)."""
-        due = self._lines["to_plant"].due(now)
+        due = self._up_line.due(now)
         if not due:
             return due
         if self.realtime:
             for c in due:
                 c.deliver_t = max(c.due_t, now)
+        if not self.bus_crc or all(c.fate != "corrupted" for c in due):
+            return due  # nothing the bus would reject
         kept = []
         for c in due:
             if self._bus_rejects("to_plant", c):
@@ -234,7 +248,7 @@ class ImpairedLink:
     def abandon(self, reason: str = "in flight at end of run") -> None:
         """Report the copies still in the delay lines as dropped: they never arrived."""
         for direction, line in self._lines.items():
-            with self._lock:
+            with self._mutex:
                 left = line.due(float("inf"))
             for c in left:
                 c.deliver_t, c.fate, c.reason = None, "dropped", reason
@@ -243,7 +257,7 @@ class ImpairedLink:
     def next_due(self, direction: str) -> float | None:
         """When the next copy in a direction's delay line is due (a loop that cuts its plant
         step where a command arrives asks), None when the line is empty."""
-        with self._lock:
+        with self._mutex:
             return self._lines[direction].next_due()
 
     def pending(self, direction: str) -> int:

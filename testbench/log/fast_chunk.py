@@ -44,6 +44,7 @@ class FastChunk:
     def __init__(self, stats: Statistics) -> None:
         self.buf = bytearray()
         self.message_indices: dict[int, MessageIndex] = {}
+        self._records: dict[int, list[tuple[int, int]]] = {}  # each index's entries
         self.message_start_time = 0
         self.message_end_time = 0
         self.num_messages = 0
@@ -86,8 +87,19 @@ class FastChunk:
             st.message_end_time = log_time
         st.channel_message_counts[channel_id] += 1
         st.message_count += 1
-        self._index(channel_id, log_time)
+        # _index, inlined (a call per message)
+        if self.num_messages == 0:
+            self.message_start_time = log_time
+        elif log_time < self.message_start_time:
+            self.message_start_time = log_time
+        if log_time > self.message_end_time:
+            self.message_end_time = log_time
+        self.num_messages += 1
         buf = self.buf
+        records = self._records.get(channel_id)
+        if records is None:
+            records = self._new_index(channel_id)
+        records.append((log_time, len(buf)))
         buf += _MSG_HEAD.pack(_OP_MESSAGE, _MSG_FIXED + len(data), channel_id, sequence,
                               log_time, publish_time)
         buf += data
@@ -99,16 +111,23 @@ class FastChunk:
             self.message_start_time = log_time
         if log_time > self.message_end_time:
             self.message_end_time = log_time
-        index = self.message_indices.get(channel_id)
-        if index is None:
-            index = self.message_indices[channel_id] = FastIndex(channel_id=channel_id,
-                                                                 records=[])
-        index.records.append((log_time, len(self.buf)))
+        records = self._records.get(channel_id)
+        if records is None:
+            records = self._new_index(channel_id)
+        records.append((log_time, len(self.buf)))
         self.num_messages += 1
+
+    def _new_index(self, channel_id: int) -> list[tuple[int, int]]:
+        """The chunk's first message of a channel: its index, and that index's entries."""
+        index = self.message_indices[channel_id] = FastIndex(channel_id=channel_id,
+                                                             records=[])
+        self._records[channel_id] = index.records
+        return index.records
 
     def reset(self) -> None:
         self.message_end_time = 0
         self.message_indices.clear()
+        self._records.clear()
         self.message_start_time = 0
         self.buf.clear()
         self.num_messages = 0

@@ -266,6 +266,36 @@ class RunLogWriter:
             data = _with_wall(msg, wall_s)
         else:
             data = encode_json({**msg, "wall_s": wall_s})
+        self._add(channel_id, log_time_s, wall_s, data, now)
+
+    def write_fresh(
+        self,
+        channel_id: int,
+        log_time_s: float,
+        msg: dict[str, Any],
+        wall_s: float | None = None,
+    ) -> None:
+        """``write`` of a dict made for this one call, without a ``wall_s`` key: the field
+        is added to the dict itself, so the message is encoded once, not once plus the
+        field spliced on (the recorder's records, about a microsecond each). The same bytes
+        as ``write``; the caller must not use the dict afterwards."""
+        now = time.monotonic()
+        if wall_s is None:
+            wall_s = now - self._wall_t0
+        msg["wall_s"] = wall_s
+        if _orjson is None:
+            data = _encode_std(msg)
+        else:
+            try:
+                data = _orjson.dumps(msg, default=_default, option=_ORJSON_OPTIONS)
+            except TypeError:  # what orjson refuses: as `write` encodes it
+                del msg["wall_s"]
+                data = _with_wall(msg, wall_s)
+        self._add(channel_id, log_time_s, wall_s, data, now)
+
+    def _add(self, channel_id: int, log_time_s: float, wall_s: float, data: bytes,
+             now: float) -> None:
+        """Put one encoded message into the open chunk (flushing when due)."""
         log_ns = round(log_time_s * 1e9)
         if log_ns < 0:
             raise ValueError(f"log time must be >= 0, got {log_time_s}")

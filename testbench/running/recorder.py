@@ -8,8 +8,8 @@ time from reading the answer to applying it (the records and their `wall_s` are 
 
 from __future__ import annotations
 
-import base64
 import threading
+from binascii import b2a_base64
 import time
 from collections.abc import Callable
 from typing import Any
@@ -33,9 +33,16 @@ class Recorder:
         self._holder = 0  # the thread whose records are held (others write at once)
         self._ch = {topic: writer.channel(topic, name, fn())
                     for topic, (name, fn) in ls.STANDARD_TOPICS.items()}
+        self._link_ch: dict[str, int] = {}  # direction -> channel of its link topic
         for direction in ls.DIRECTIONS:
             topic = ls.link_topic(link_name, direction)
-            self._ch[topic] = writer.channel(topic, ls.SCHEMA_LINK_FRAME, ls.link_frame_schema())
+            self._ch[topic] = self._link_ch[direction] = writer.channel(
+                topic, ls.SCHEMA_LINK_FRAME, ls.link_frame_schema())
+        # the channels each record goes to, looked up once (a record per frame and step)
+        self._state_ch = self._ch[ls.TOPIC_PLANT_STATE]
+        self._inputs_ch = self._ch[ls.TOPIC_PLANT_INPUTS]
+        self._telemetry_ch = self._ch[ls.TOPIC_CONTROLLER_TELEMETRY]
+        self._step_ch = self._ch[ls.TOPIC_STEP_TIMING]
 
     def _wall(self) -> float:
         return time.monotonic() - self.wall_t0
@@ -51,14 +58,15 @@ class Recorder:
             write(*args, wall)
 
     def _write(self, channel: int, t: float, msg: dict) -> None:
+        """A record made for this call (`write_fresh` adds its `wall_s` to it)."""
         held = self._held
         if held is not None and threading.get_ident() == self._holder:
-            held.append((self.w.write, (channel, t, msg), self.w.wall_now()))
+            held.append((self.w.write_fresh, (channel, t, msg), self.w.wall_now()))
         else:
-            self.w.write(channel, t, msg)
+            self.w.write_fresh(channel, t, msg)
 
     def state(self, t: float, signals: dict[str, float]) -> None:
-        self._write(self._ch[ls.TOPIC_PLANT_STATE], t, {"t": t, "signals": signals})
+        self._write(self._state_ch, t, {"t": t, "signals": signals})
         if self.fox is not None:
             self.fox.state(t, signals)
 
@@ -66,7 +74,7 @@ class Recorder:
                latency_wall_ms: float, source: str = "controller") -> None:
         """A command as applied (before actuator faults): from the controller, answering
         `sample_t`, or from the failsafe."""
-        self._write(self._ch[ls.TOPIC_PLANT_INPUTS], t,
+        self._write(self._inputs_ch, t,
                     {"t": t, "sample_t": sample_t, "signals": signals,
                      "latency_wall_ms": latency_wall_ms, "source": source})
         if self.fox is not None:
@@ -97,7 +105,8 @@ class Recorder:
                "send_t": c.send_t, "deliver_t": c.deliver_t,
                "send_wall_s": c.send_wall - self.wall_t0,
                "deliver_wall_s": None if deliver_wall is None else deliver_wall - self.wall_t0,
-               "raw": base64.b64encode(c.frame.data).decode(), "fields": m.get("fields", {})}
+               "raw": b2a_base64(c.frame.data, newline=False).decode(),
+               "fields": m.get("fields", {})}
         if "rx_ok" in m:
             msg["rx_ok"] = m["rx_ok"]
         if "ignored" in m:  # the receiver's verdict on a delivered copy (the audit reads it)
@@ -107,22 +116,27 @@ class Recorder:
         if "answers" in m:
             msg["answers"] = m["answers"]
         t = c.deliver_t if c.deliver_t is not None else c.send_t
-        self.w.write(self._ch[ls.link_topic(self.link, direction)], t, msg, wall_s)
+        self.w.write_fresh(self._link_ch[direction], t, msg, wall_s)
 
     def telemetry(self, t: float, sample_t: float, name: str, value: float) -> None:
-        self._write(self._ch[ls.TOPIC_CONTROLLER_TELEMETRY], t,
+        self._write(self._telemetry_ch, t,
                     {"t": t, "sample_t": sample_t, "name": name, "value": value})
         if self.fox is not None:
             self.fox.telemetry(name, value)
 
     def step(self, k: int, t: float, step_wall_ms: float, overrun: bool,
              lateness_ms: float) -> None:
-        self._write(self._ch[ls.TOPIC_STEP_TIMING], t,
+        self._write(self._step_ch, t,
                     {"k": k, "t": t, "step_wall_ms": step_wall_ms, "overrun": overrun,
                      "lateness_ms": lateness_ms})
 
     def event(self, t: float, kind: str, message: str, level: int = ls.LOG_WARNING,
               details: dict | None = None, **more) -> None:
-        self._write(self._ch[ls.TOPIC_EVENTS], t,
-                    ls.event_message(t, level, message, "testbench", kind,
-                                     {**(details or {}), **more}, wall_s=self._wall()))
+        msg = ls.event_message(t, level, message, "testbench", kind,
+                               {**(details or {}), **more}, wall_s=self._wall())
+        channel = self._ch[ls.TOPIC_EVENTS]  # its own wall_s: through `write`
+        held = self._held
+        if held is not None and threading.get_ident() == self._holder:
+            held.append((self.w.write, (channel, t, msg), self.w.wall_now()))
+        else:
+            self.w.write(channel, t, msg)

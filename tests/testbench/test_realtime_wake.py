@@ -93,6 +93,8 @@ class _Writer:
     def write(self, channel: int, t: float, msg: dict, wall_s: float | None = None) -> None:
         self.rows.append((channel, t, msg, wall_s))
 
+    write_fresh = write  # the recorder's own dicts (the real writer adds wall_s to them)
+
 
 def _records(rec: Recorder) -> None:
     rec.telemetry(0.1, 0.1, "solve_ms", 1.5)
