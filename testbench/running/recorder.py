@@ -9,8 +9,8 @@ time from reading the answer to applying it (the records and their `wall_s` are 
 from __future__ import annotations
 
 import threading
-from binascii import b2a_base64
 import time
+from binascii import b2a_base64
 from collections.abc import Callable
 from typing import Any
 

@@ -145,3 +145,29 @@ def test_control_frames_pass_the_impairment_without_draws():
     assert up.frames == 1  # the control frame took no frame id and no draws
     assert [c.reason for c in link.due_to_plant(0.0)] == ["control"]
     assert [c.reason for c in seen] == ["loss"]
+
+
+@pytest.mark.parametrize("reorder", [False, True])
+def test_null_offer_is_the_drawn_path_without_its_draws(reorder):
+    """A null spec's shortcut gives the copies the full path gives (same ids, times, fates,
+    metas), send times that go back now and then included: FIFO keeps a copy behind the
+    last delivery unless reordering is allowed."""
+    rng = np.random.default_rng(7)
+    sends = [float(t) for t in np.cumsum(rng.uniform(-0.004, 0.01, 400))]
+    spec = ImpairmentSpec(reorder=reorder)
+    fast, drawn = (Impairment(spec, link_rng(3, "can0", "to_plant")) for _ in range(2))
+    drawn._null = False  # the general path, as every non-null spec takes it
+    assert fast._null
+    got, want = [], []
+    for k, t in enumerate(sends):
+        meta = {"seq": k} if k % 3 else None
+        got += fast.offer(FRAME, t, meta, send_wall=k * 1e-3)
+        want += drawn.offer(FRAME, t, dict(meta) if meta else None, send_wall=k * 1e-3)
+    assert got == want and fast.frames == drawn.frames == len(sends)
+    assert any(c.deliver_t != c.send_t for c in got) != reorder  # the clamp happened (or not)
+
+
+def test_a_changed_spec_is_no_longer_null():
+    imp = Impairment(ImpairmentSpec(), link_rng(0, "l", "to_plant"))
+    imp.spec = ImpairmentSpec(loss=1.0)
+    assert [c.fate for c in imp.offer(FRAME, 0.0)] == ["dropped"]

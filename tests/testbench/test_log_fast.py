@@ -116,3 +116,28 @@ def test_wall_field_appended_like_a_copied_dict() -> None:
     assert json.loads(writer_mod.encode_json(vals)) == json.loads(writer_mod._encode_std(vals))
     big = {"n": 1 << 70}  # beyond orjson: the stdlib encoder takes it
     assert json.loads(writer_mod.encode_json(big)) == big
+
+
+def test_write_fresh_gives_the_bytes_write_gives(tmp_path):
+    """The recorder's path (`write_fresh`: wall_s added to the dict) and `write` (wall_s
+    spliced onto the encoded message) store the same records, NaN, numpy values, an empty
+    message and one orjson refuses (an int beyond 64 bits) included."""
+    rng = random.Random(5)
+    msgs = [m for m in _messages(11, 400) if "wall_s" not in m[2]]
+    msgs += [(S.TOPIC_PLANT_STATE, 1.0, {}, 0.25),
+             (S.TOPIC_PLANT_STATE, 1.0, {"big": 1 << 70, "x": rng.random()}, None)]
+    files = []
+    for fresh in (False, True):
+        path = tmp_path / f"{fresh}.mcap"
+        w = RunLogWriter(path, flush_period_s=1e9, background_flush=False, wall_t0=0.0,
+                         start_unix_ns=START_NS)
+        ch = {t: w.channel(t, "s", {"type": "object"}) for t in sorted({m[0] for m in msgs})}
+        for i, (topic, t, msg, wall) in enumerate(msgs):
+            wall_s = wall if wall is not None else i * 1e-4
+            if fresh:
+                w.write_fresh(ch[topic], t, dict(msg), wall_s)
+            else:
+                w.write(ch[topic], t, msg, wall_s)
+        w.close()
+        files.append(list(iter_raw(path)))
+    assert files[0] == files[1] and len(files[0]) == len(msgs)
