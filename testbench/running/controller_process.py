@@ -319,7 +319,10 @@ class EarlyStart:
         except Exception:  # noqa: BLE001 - the run finds and reports it as it always did
             if link is not None:
                 link.close()
-            (out_dir / CONTROLLER_LOG).unlink(missing_ok=True)  # opened before a failed spawn
+            try:  # opened before a spawn that failed
+                (out_dir / CONTROLLER_LOG).unlink(missing_ok=True)
+            except OSError:  # no such folder (under a file, say): the run reports it
+                pass
             _remove_dirs(created)
             return None
         return cls(process, link, address, created)
