@@ -87,14 +87,9 @@ def _telemetry(p: _Pass, batch: RawBatch) -> None:
     tm.extend(log, pub)
     data, record = batch.table.data, p._telemetry
     for a, b in zip(start.tolist(), end.tolist(), strict=True):
-        raw = data[a:b]
-        try:
-            d = _loads(raw)
-        except orjson.JSONDecodeError:
-            d = _slow_loads(p, raw)
-            if d is None:
-                continue
-        record(d)
+        d = _decode(p, data[a:b])
+        if d is not None:
+            record(d)
 
 
 class _LinkFeed:
@@ -114,12 +109,9 @@ class _LinkFeed:
 
     def feed(self, log_ns: int, pub_ns: int, data: bytes) -> None:
         p = self.p
-        try:
-            d = _loads(data)
-        except orjson.JSONDecodeError:
-            d = _slow_loads(p, data)
-            if d is None:
-                return
+        d = _decode(p, data)
+        if d is None:
+            return
         if p.new_detector is None:
             p._choose_detectors()
         if p.legacy_mark is None:  # as _Pass._sample_t, inline (once per record)
@@ -181,9 +173,13 @@ class _LinkFeed:
             st.pub.append(pub_ns)
 
 
-def _slow_loads(p: _Pass, data: bytes) -> Any:
-    """What orjson refuses, the standard library's way (NaN, huge ints), as ``_Pass`` reads
-    it; None (counted as undecodable) when that fails too."""
+def _decode(p: _Pass, data: bytes) -> Any:
+    """A payload as ``_Pass`` reads it: orjson, else the standard library (NaN, huge ints);
+    None (counted as undecodable) when that fails too."""
+    try:
+        return _loads(data)
+    except orjson.JSONDecodeError:
+        pass
     try:
         return json.loads(data)
     except ValueError:

@@ -23,31 +23,44 @@ GUARD_S = 20e-6  # above the p99 overshoot
 P = 0.99
 
 
+class _Recent:
+    """The last WINDOW values, and their quantiles (a ring once full)."""
+
+    def __init__(self) -> None:
+        self.values: list[float] = []
+        self._next = 0
+
+    def add(self, value: float) -> None:
+        values = self.values
+        if len(values) < WINDOW:
+            values.append(value)
+        else:
+            values[self._next] = value
+            self._next = (self._next + 1) % WINDOW
+
+    def quantiles(self, *qs: float) -> list[float]:
+        ranked = sorted(self.values)
+        return [ranked[min(len(ranked) - 1, int(q * len(ranked)))] for q in qs]
+
+
 class Waker:
     """The margin a timed wait stops short of its deadline by, from measured overshoots."""
 
     def __init__(self, margin: float = MAX_MARGIN_S) -> None:
         self.margin = margin  # until measured: the old fixed spin
-        self._late: list[float] = []
-        self._next = 0  # ring position once WINDOW are kept
+        self._late = _Recent()
         self._count = 0
         self.timed_waits = 0
         self.spun_s = 0.0  # wall time spent spinning (the CPU the margin costs)
 
     def record(self, overshoot: float) -> None:
         """A timed wait that ran to its timeout returned `overshoot` s after it."""
-        late = self._late
-        if len(late) < WINDOW:
-            late.append(overshoot)
-        else:
-            late[self._next] = overshoot
-            self._next = (self._next + 1) % WINDOW
+        self._late.add(overshoot)
         self._count += 1
         self.timed_waits += 1
         if self._count >= EVERY:
             self._count = 0
-            ranked = sorted(late)
-            p = ranked[min(len(ranked) - 1, int(P * len(ranked)))]
+            (p,) = self._late.quantiles(P)
             self.margin = min(MAX_MARGIN_S, max(MIN_MARGIN_S, p + GUARD_S))
 
     def wait(self, timed: Callable[[float], bool], until: float) -> bool:
@@ -97,25 +110,18 @@ class AnswerWindow:
     """
 
     def __init__(self) -> None:
-        self._seen: list[float] = []
-        self._next = 0
+        self._seen = _Recent()
         self._count = 0
         self.opens = self.closes = 0.0  # offsets from the sample's send; closes 0: no window
 
     def record(self, latency: float) -> None:
         """A command for a sample sent `latency` s before it was applied."""
-        seen = self._seen
-        if len(seen) < WINDOW:
-            seen.append(latency)
-        else:
-            seen[self._next] = latency
-            self._next = (self._next + 1) % WINDOW
+        self._seen.add(latency)
         self._count += 1
-        if len(seen) >= POLL_MIN_ANSWERS and (self._count >= EVERY or not self.closes):
+        if len(self._seen.values) >= POLL_MIN_ANSWERS and (self._count >= EVERY
+                                                           or not self.closes):
             self._count = 0
-            ranked = sorted(seen)
-            lo = ranked[int(0.05 * len(ranked))]
-            hi = ranked[min(len(ranked) - 1, int(P * len(ranked)))]
+            lo, hi = self._seen.quantiles(0.05, P)
             self.opens = max(0.0, lo - POLL_LEAD_S)
             self.closes = min(hi + POLL_GUARD_S, self.opens + POLL_MAX_S)
 
