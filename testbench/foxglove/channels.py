@@ -46,7 +46,8 @@ class Writer(Protocol):
 
     def channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int: ...
 
-    def write(self, channel_id: int, log_time_s: float, msg: Mapping[str, Any]) -> None: ...
+    def write(self, channel_id: int, log_time_s: float, msg: Mapping[str, Any],
+              wall_s: float | None = None) -> None: ...
 
 
 class Sink(Protocol):
@@ -83,6 +84,7 @@ class FoxgloveViews:
                  vehicle: str = "", origin: Any = None, duration: float = 0.0,
                  sink: Sink | None = None) -> None:
         self.w, self.sink, self.period = writer, sink, period
+        self.wall_s: float | None = None  # set while the recorder writes a held record
         self._reference = reference
         self._tele_ref = telemetry_reference
         self._vehicle, self._origin, self._duration = vehicle, origin, duration
@@ -117,7 +119,11 @@ class FoxgloveViews:
         return self.w.channel(topic, name, sch)
 
     def _put(self, topic: str, t: float, msg: Mapping[str, Any], latched: bool = False) -> None:
-        self.w.write(self._ch[topic], t, msg)
+        wall = self.wall_s
+        if wall is None:
+            self.w.write(self._ch[topic], t, msg)
+        else:  # a record the recorder held: the wall time it was made at
+            self.w.write(self._ch[topic], t, msg, wall)
         if self.sink is not None:
             self.sink.log(topic, t, msg, latched)
 

@@ -40,6 +40,7 @@ from testbench.timing.realtime import run_realtime
 from testbench.timing.split import StepSplitter
 
 STALE_PERIODS = 50  # an answer later than this many periods is no longer waited for
+DRAIN_BATCH = 8  # lockstep: held records written between two polls of the link (~10 us)
 
 
 class LoopAbort(HilError):
@@ -168,6 +169,9 @@ class PlantLoop:
             self.link.stop_forwarder()
             self.link.abandon()
             self.port.send_poweroff(self.stats.sim_s)
+            end_defer = getattr(self.rec, "end_defer", None)
+            if end_defer is not None:
+                end_defer()  # the records still held, after the last ones of the run
             if self.p.failsafe is not None:
                 self.stats.failsafe_activations = self.p.failsafe.activations
         return self.stats
@@ -175,6 +179,11 @@ class PlantLoop:
     # --- lockstep -------------------------------------------------------------------------
 
     def _lockstep(self) -> None:
+        """Steps in simulated time; the records are written while the controller computes
+        (Recorder.defer, drained in `_await_answer`)."""
+        defer = getattr(self.rec, "defer", None)  # a stand-in recorder may lack it
+        if defer is not None:
+            defer()
         for k in range(self.n_steps):
             t = self.t(k)
             self.link.sim_now = t
@@ -269,6 +278,8 @@ class PlantLoop:
         got: list[tuple] = []
         done = self.p.sample_done
         answered = False
+        drain = getattr(self.rec, "drain", None)
+        draining = drain is not None
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -278,15 +289,24 @@ class PlantLoop:
                             f"{sample_t:.3f} s within {self.s.response_timeout} s "
                             "(controller.response_timeout)")
                 break  # the failsafe holds the plant; no more waiting until it answers
-            frames = self.link.intake(min(remaining, 0.2 if done is None else done.slice(0.2)))
-            got += [(f, w, self.port.peek(f)) for f, w in frames]
-            if self.port.answered([m for _, _, m in got], sample_t):
-                answered = True
-                break
+            # held records are written in small batches between polls, so the answer is
+            # taken within one batch of arriving; then the wait blocks as before
+            frames = self.link.intake(0.0 if draining else min(
+                remaining, 0.2 if done is None else done.slice(0.2)))
+            if frames:
+                got += [(f, w, self.port.peek(f)) for f, w in frames]
+                if self.port.answered([m for _, _, m in got], sample_t):
+                    answered = True
+                    break
             if done is not None and done.done(sample_t):  # it holds: nothing (more) to come
                 got += [(f, w, self.port.peek(f)) for f, w in self.link.intake(0.0)]
                 self._held(sample_t, base_t)
                 break
+            if draining:
+                if not frames:
+                    assert drain is not None
+                    draining = drain(DRAIN_BATCH) or self._flush_idle()
+                continue
             if not frames and not self._answering():
                 break
         self._strays = not answered
@@ -297,6 +317,14 @@ class PlantLoop:
         self._answers += 1
         for frame, wall, meta in got:
             self.link.accept(frame, send_t, wall, meta)
+
+    def _flush_idle(self) -> bool:
+        """All held records are written: a chunk flush that is due happens here, in the
+        wait, rather than in a write on the critical path. False (the drain is over)."""
+        writer = getattr(self.rec, "w", None)
+        if writer is not None and writer.flush_due():
+            writer.flush()
+        return False
 
     def _held(self, sample_t: float, t: float) -> None:
         """The controller sends no command for this sample (send-on-event): the plant holds

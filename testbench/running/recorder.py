@@ -4,6 +4,14 @@
 copies and telemetry before it, the command itself) are kept in memory with the wall time
 they happened at and written after it, so encoding and writing them is not part of the
 time from reading the answer to applying it (the records and their `wall_s` are the same).
+
+`defer` / `drain`: in lockstep the plant and the controller take turns, so the plant's core
+is idle while the controller computes. A deferring recorder keeps the loop thread's records
+(and the Foxglove views' work) the same way, in one queue in the order they were made; the
+loop writes them in small batches while it waits for an answer (`drain`), so only what the
+next sample needs is on its critical path. The queue is bounded (`HELD_MAX`: beyond it the
+oldest are written at once) so a killed run loses at most that many records more than the
+open chunk it loses anyway; `release` writes the rest and stops deferring.
 """
 
 from __future__ import annotations
@@ -11,12 +19,16 @@ from __future__ import annotations
 import threading
 import time
 from binascii import b2a_base64
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
 from hil.impair import Copy
 from testbench.log import schemas as ls
 from testbench.log.writer import RunLogWriter
+
+HELD_MAX = 1024  # deferred records kept at most (about ten samples of Case 1)
+Held = tuple[Callable[..., None], tuple, float]
 
 
 class Recorder:
@@ -29,8 +41,9 @@ class Recorder:
         self.link = link_name
         self.wall_t0 = wall_t0
         self._applied: int | None = None
-        self._held: list[tuple[Callable[..., None], tuple, float]] | None = None
+        self._held: deque[Held] | None = None
         self._holder = 0  # the thread whose records are held (others write at once)
+        self._deferring = False  # lockstep: held until drained (`defer`), not one release
         self._ch = {topic: writer.channel(topic, name, fn())
                     for topic, (name, fn) in ls.STANDARD_TOPICS.items()}
         self._link_ch: dict[str, int] = {}  # direction -> channel of its link topic
@@ -48,27 +61,66 @@ class Recorder:
         return time.monotonic() - self.wall_t0
 
     def hold(self) -> None:
-        """Keep this thread's records until `release` (see the module doc)."""
-        self._held, self._holder = [], threading.get_ident()
+        """Keep this thread's records until `release` (see the module doc); while
+        deferring, they are held already."""
+        if not self._deferring:
+            self._held, self._holder = deque(), threading.get_ident()
 
     def release(self) -> None:
-        """Write the held records, in order, each with the wall time it was made at."""
+        """Write the held records, in order, each with the wall time it was made at (while
+        deferring: only `end_defer` does)."""
+        if self._deferring:
+            return
         held, self._held = self._held, None
         for write, args, wall in held or ():
             write(*args, wall)
 
+    def defer(self) -> None:
+        """Hold this thread's records until drained (lockstep; see the module doc)."""
+        self.hold()
+        self._deferring = True
+
+    def end_defer(self) -> None:
+        """Write every deferred record and write at once from now on."""
+        self._deferring = False
+        self.release()
+
+    @property
+    def pending(self) -> int:
+        """Records held, not yet written."""
+        held = self._held
+        return 0 if held is None else len(held)
+
+    def drain(self, n: int) -> bool:
+        """Write up to `n` of the oldest held records; True if some are left."""
+        held = self._held
+        if not held:
+            return False
+        pop = held.popleft
+        for _ in range(min(n, len(held))):
+            write, args, wall = pop()
+            write(*args, wall)
+        return bool(held)
+
+    def _keep(self, item: Held) -> None:
+        """Hold one record; beyond HELD_MAX the oldest are written now (crash safety)."""
+        held = self._held
+        assert held is not None
+        held.append(item)
+        if len(held) > HELD_MAX:
+            self.drain(len(held) - HELD_MAX // 2)
+
     def _write(self, channel: int, t: float, msg: dict) -> None:
         """A record made for this call (`write_fresh` adds its `wall_s` to it)."""
-        held = self._held
-        if held is not None and threading.get_ident() == self._holder:
-            held.append((self.w.write_fresh, (channel, t, msg), self.w.wall_now()))
+        if self._held is not None and threading.get_ident() == self._holder:
+            self._keep((self.w.write_fresh, (channel, t, msg), self.w.wall_now()))
         else:
             self.w.write_fresh(channel, t, msg)
 
     def state(self, t: float, signals: dict[str, float]) -> None:
         self._write(self._state_ch, t, {"t": t, "signals": signals})
         if self.fox is not None:
-            self.fox.state(t, signals)
+            self._view(self.fox.state, t, signals)
 
     def inputs(self, t: float, sample_t: float, signals: dict[str, float],
                latency_wall_ms: float, source: str = "controller") -> None:
@@ -78,7 +130,7 @@ class Recorder:
                     {"t": t, "sample_t": sample_t, "signals": signals,
                      "latency_wall_ms": latency_wall_ms, "source": source})
         if self.fox is not None:
-            self.fox.inputs(signals)
+            self._view(self.fox.inputs, signals)
 
     def applied(self, t: float, signals: dict[str, float]) -> None:
         """What the FMU's inputs are set to each step when actuator faults change them."""
@@ -90,9 +142,8 @@ class Recorder:
     def copy(self, direction: str, c: Copy) -> None:
         """One copy of a frame and its fate, logged when the fate is decided (held: the
         message is also built later, from the copy as it is now)."""
-        held = self._held
-        if held is not None and threading.get_ident() == self._holder:
-            held.append((self._copy, (direction, c), self.w.wall_now()))
+        if self._held is not None and threading.get_ident() == self._holder:
+            self._keep((self._copy, (direction, c), self.w.wall_now()))
         else:
             self._copy(direction, c, None)
 
@@ -122,7 +173,7 @@ class Recorder:
         self._write(self._telemetry_ch, t,
                     {"t": t, "sample_t": sample_t, "name": name, "value": value})
         if self.fox is not None:
-            self.fox.telemetry(name, value)
+            self._view(self.fox.telemetry, name, value)
 
     def step(self, k: int, t: float, step_wall_ms: float, overrun: bool,
              lateness_ms: float) -> None:
@@ -135,8 +186,24 @@ class Recorder:
         msg = ls.event_message(t, level, message, "testbench", kind,
                                {**(details or {}), **more}, wall_s=self._wall())
         channel = self._ch[ls.TOPIC_EVENTS]  # its own wall_s: through `write`
-        held = self._held
-        if held is not None and threading.get_ident() == self._holder:
-            held.append((self.w.write, (channel, t, msg), self.w.wall_now()))
+        if self._held is not None and threading.get_ident() == self._holder:
+            self._keep((self.w.write, (channel, t, msg), self.w.wall_now()))
         else:
             self.w.write(channel, t, msg)
+
+    def _view(self, handle: Callable[..., None], *args: Any) -> None:
+        """Hand a record to the Foxglove views; held with the others (their conversions
+        are off the critical path too) and written with the wall time it was made at."""
+        if self._held is not None and threading.get_ident() == self._holder:
+            self._keep((self._view_at, (handle, *args), self.w.wall_now()))
+        else:
+            handle(*args)
+
+    def _view_at(self, handle: Callable[..., None], *rest: Any) -> None:
+        *args, wall = rest
+        fox = self.fox
+        fox.wall_s = wall
+        try:
+            handle(*args)
+        finally:
+            fox.wall_s = None
