@@ -200,8 +200,9 @@ class PlantLoop:
                 self._check_missed(t)
                 self._check_stall(t, t)
                 self._sample(t, t)
-            self._deliver_to_controller(t, wait=True)
-            self._take_delivered(t)
+            if (self._deliver_to_controller(t, wait=True) or self._strays
+                    or self.p.controller is None):
+                self._take_delivered(t)  # an answer, or strays: nothing new otherwise
             if self._split is None:
                 self._step(k, t)
             else:
@@ -215,9 +216,12 @@ class PlantLoop:
             self.port.accept(self.link.intake(0.0), t)  # strays, e.g. late answers
         self.port.deliver(t, lambda item: self._handle(t, item))
 
-    def _deliver_to_controller(self, t: float, wait: bool) -> None:
-        """One copy at a time; after a new sample, wait for its answer (PX4 lockstep)."""
+    def _deliver_to_controller(self, t: float, wait: bool) -> bool:
+        """One copy at a time; after a new sample, wait for its answer (PX4 lockstep).
+        True if it delivered any."""
+        delivered = False
         while (copy := self.link.next_to_controller(t)) is not None:
+            delivered = True
             self.link.deliver_one(copy)
             self._strays = True  # until an answer wait below completes
             if not wait or not copy.meta.get("is_sample") or copy.fate == "corrupted":
@@ -232,6 +236,7 @@ class PlantLoop:
                 # a copy on the delay line is scheduled: only dropped copies have no deliver_t
                 assert copy.deliver_t is not None
                 self._await_answer(copy, copy.deliver_t)
+        return delivered
 
     def _answering(self) -> bool:
         ctl = self.p.controller
@@ -298,14 +303,15 @@ class PlantLoop:
                 if self.port.answered([m for _, _, m in got], sample_t):
                     answered = True
                     break
+            if draining and not frames:  # (a "nothing to send" is read once drained)
+                assert drain is not None
+                draining = drain(DRAIN_BATCH) or self._flush_idle()
+                continue
             if done is not None and done.done(sample_t):  # it holds: nothing (more) to come
                 got += [(f, w, self.port.peek(f)) for f, w in self.link.intake(0.0)]
                 self._held(sample_t, base_t)
                 break
             if draining:
-                if not frames:
-                    assert drain is not None
-                    draining = drain(DRAIN_BATCH) or self._flush_idle()
                 continue
             if not frames and not self._answering():
                 break

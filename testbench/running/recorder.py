@@ -118,9 +118,19 @@ class Recorder:
             self.w.write_fresh(channel, t, msg)
 
     def state(self, t: float, signals: dict[str, float]) -> None:
-        self._write(self._state_ch, t, {"t": t, "signals": signals})
+        """A plant state (each step: held as one item with its Foxglove view's turn)."""
+        if self._held is not None and threading.get_ident() == self._holder:
+            self._keep((self._state, (t, signals), self.w.wall_now()))
+        else:
+            self._state(t, signals, None)
+
+    def _state(self, t: float, signals: dict[str, float], wall: float | None) -> None:
+        self.w.write_fresh(self._state_ch, t, {"t": t, "signals": signals}, wall)
         if self.fox is not None:
-            self._view(self.fox.state, t, signals)
+            if wall is None:
+                self.fox.state(t, signals)
+            else:
+                self._view_at(self.fox.state, t, signals, wall)
 
     def inputs(self, t: float, sample_t: float, signals: dict[str, float],
                latency_wall_ms: float, source: str = "controller") -> None:
@@ -177,9 +187,18 @@ class Recorder:
 
     def step(self, k: int, t: float, step_wall_ms: float, overrun: bool,
              lateness_ms: float) -> None:
-        self._write(self._step_ch, t,
-                    {"k": k, "t": t, "step_wall_ms": step_wall_ms, "overrun": overrun,
-                     "lateness_ms": lateness_ms})
+        """A step's timing (held as its values: the message is made when written)."""
+        args = (k, t, step_wall_ms, overrun, lateness_ms)
+        if self._held is not None and threading.get_ident() == self._holder:
+            self._keep((self._step, args, self.w.wall_now()))
+        else:
+            self._step(*args, None)
+
+    def _step(self, k: int, t: float, step_wall_ms: float, overrun: bool,
+              lateness_ms: float, wall: float | None) -> None:
+        self.w.write_fresh(self._step_ch, t,
+                           {"k": k, "t": t, "step_wall_ms": step_wall_ms, "overrun": overrun,
+                            "lateness_ms": lateness_ms}, wall)
 
     def event(self, t: float, kind: str, message: str, level: int = ls.LOG_WARNING,
               details: dict | None = None, **more) -> None:
