@@ -215,6 +215,7 @@ class DelayLine:
 
     def __init__(self) -> None:
         self._heap: list[tuple[float, int, Copy]] = []
+        self.heap = self._heap  # the same list, read only: "anything waiting?" without a call
         self._n = 0
 
     def push(self, copy: Copy) -> None:

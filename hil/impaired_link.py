@@ -138,7 +138,7 @@ class ImpairedLink:
         """Pop the next copy due by `now` without sending it (lockstep delivers one at a
         time and waits for each answer)."""
         line = self._down_line
-        if not line:  # the common case, without the lock: nothing is waiting
+        if not line.heap:  # the common case, without the lock: nothing is waiting
             return None
         with self._mutex:
             return line.pop_due(now)

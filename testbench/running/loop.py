@@ -136,9 +136,8 @@ class PlantLoop:
         self._stalled = False  # a stall was counted; cleared by the next answer
         self._progress = parts.progress
         self._applies = 0  # commands (or parts) applied, for the splitter's faults
-        # lockstep: frames may be waiting on the link outside an answer wait (a late answer,
-        # a paused or external controller); False only right after a complete answer, when
-        # the controller has sent all it will until the next sample reaches it
+        # lockstep: frames may be waiting outside an answer wait (a late answer, a paused or
+        # external controller); False right after a complete answer, until the next sample
         self._strays = True
         regular_step = getattr(plant, "set_regular_step", None)  # a stand-in may lack it
         if regular_step is not None:
@@ -169,9 +168,7 @@ class PlantLoop:
             self.link.stop_forwarder()
             self.link.abandon()
             self.port.send_poweroff(self.stats.sim_s)
-            end_defer = getattr(self.rec, "end_defer", None)
-            if end_defer is not None:
-                end_defer()  # the records still held, after the last ones of the run
+            self.rec.end_defer()  # the records still held, after the last ones of the run
             if self.p.failsafe is not None:
                 self.stats.failsafe_activations = self.p.failsafe.activations
         return self.stats
@@ -179,36 +176,41 @@ class PlantLoop:
     # --- lockstep -------------------------------------------------------------------------
 
     def _lockstep(self) -> None:
-        """Steps in simulated time; the records are written while the controller computes
-        (Recorder.defer, drained in `_await_answer`)."""
-        defer = getattr(self.rec, "defer", None)  # a stand-in recorder may lack it
-        if defer is not None:
-            defer()
+        """Steps in simulated time; records are written in the answer waits (Recorder.defer)."""
+        self.rec.defer()
+        # looked up once (the plant's share of the critical path); fault sets are fixed
+        step, every, link, plant, parts = self.s.step, self.every, self.link, self.plant, self.p
+        faults, failsafe, split = bool(parts.faults), parts.failsafe, self._split
         for k in range(self.n_steps):
-            t = self.t(k)
-            self.link.sim_now = t
+            t = k * step  # = self.t(k)
+            link.sim_now = t
             w0 = time.monotonic()
-            self._controller_faults(t)
+            if self._schedule:
+                self._controller_faults(t)
             if self._owed is not None and not self._paused:
                 # resumed: it answers the newest sample queued while it was stopped, before
                 # it sees anything newer, so the answer is the same in every run
                 owed, self._owed = self._owed, None
                 self._await_answer(owed, t)
-            self._parameters(t)
+            if faults:
+                self._parameters(t)
             self._take_delivered(t)  # what is due now applies before this step's sample
-            if k % self.every == 0:
+            if k % every == 0:
                 self._check_missed(t)
                 self._check_stall(t, t)
                 self._sample(t, t)
             if (self._deliver_to_controller(t, wait=True) or self._strays
-                    or self.p.controller is None):
+                    or parts.controller is None):
                 self._take_delivered(t)  # an answer, or strays: nothing new otherwise
-            if self._split is None:
-                self._step(k, t)
+            if failsafe is not None:  # = self._begin_step(t), its calls only when needed
+                self._failsafe(t)
+            if faults:
+                self._fault_actuators(t, step)
+            if split is None:
+                plant.do_step(t, step)
             else:
-                self._begin_step(t)
-                self._split.lockstep(LoopHost(self), t, self.t(k + 1))
-                self._end_step(k)
+                split.lockstep(LoopHost(self), t, self.t(k + 1))
+            self._end_step(k)
             self.rec.step(k, t, (time.monotonic() - w0) * 1e3, False, 0.0)
 
     def _take_delivered(self, t: float) -> None:
@@ -217,8 +219,7 @@ class PlantLoop:
         self.port.deliver(t, lambda item: self._handle(t, item))
 
     def _deliver_to_controller(self, t: float, wait: bool) -> bool:
-        """One copy at a time; after a new sample, wait for its answer (PX4 lockstep).
-        True if it delivered any."""
+        """One copy at a time, a new sample's answer awaited (PX4 lockstep); True if any."""
         delivered = False
         while (copy := self.link.next_to_controller(t)) is not None:
             delivered = True
@@ -282,9 +283,7 @@ class PlantLoop:
         deadline = time.monotonic() + self.s.response_timeout
         got: list[tuple] = []
         done = self.p.sample_done
-        answered = False
-        drain = getattr(self.rec, "drain", None)
-        draining = drain is not None
+        answered, draining = False, True
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -294,26 +293,21 @@ class PlantLoop:
                             f"{sample_t:.3f} s within {self.s.response_timeout} s "
                             "(controller.response_timeout)")
                 break  # the failsafe holds the plant; no more waiting until it answers
-            # held records are written in small batches between polls, so the answer is
-            # taken within one batch of arriving; then the wait blocks as before
+            # held records go out in batches between polls; then the wait blocks as before
             frames = self.link.intake(0.0 if draining else min(
                 remaining, 0.2 if done is None else done.slice(0.2)))
-            if frames:
-                got += [(f, w, self.port.peek(f)) for f, w in frames]
-                if self.port.answered([m for _, _, m in got], sample_t):
-                    answered = True
-                    break
+            got += [(f, w, self.port.peek(f)) for f, w in frames]
+            if self.port.answered([m for _, _, m in got], sample_t):
+                answered = True
+                break
             if draining and not frames:  # (a "nothing to send" is read once drained)
-                assert drain is not None
-                draining = drain(DRAIN_BATCH) or self._flush_idle()
+                draining = self.rec.drain(DRAIN_BATCH)
                 continue
             if done is not None and done.done(sample_t):  # it holds: nothing (more) to come
                 got += [(f, w, self.port.peek(f)) for f, w in self.link.intake(0.0)]
                 self._held(sample_t, base_t)
                 break
-            if draining:
-                continue
-            if not frames and not self._answering():
+            if not draining and not frames and not self._answering():
                 break
         self._strays = not answered
         send_t = base_t
@@ -323,14 +317,6 @@ class PlantLoop:
         self._answers += 1
         for frame, wall, meta in got:
             self.link.accept(frame, send_t, wall, meta)
-
-    def _flush_idle(self) -> bool:
-        """All held records are written: a chunk flush that is due happens here, in the
-        wait, rather than in a write on the critical path. False (the drain is over)."""
-        writer = getattr(self.rec, "w", None)
-        if writer is not None and writer.flush_due():
-            writer.flush()
-        return False
 
     def _held(self, sample_t: float, t: float) -> None:
         """The controller sends no command for this sample (send-on-event): the plant holds
@@ -493,7 +479,7 @@ class PlantLoop:
             self.rec.applied(t, applied)
 
     def _end_step(self, k: int) -> None:
-        t_next = self.t(k + 1)
+        t_next = (k + 1) * self.s.step  # = self.t(k + 1)
         self.stats.steps = k + 1
         self.stats.sim_s = t_next
         if self._progress is not None:  # stores into shared memory (a supervisor's)

@@ -92,15 +92,20 @@ class Recorder:
         return 0 if held is None else len(held)
 
     def drain(self, n: int) -> bool:
-        """Write up to `n` of the oldest held records; True if some are left."""
+        """Write up to `n` of the oldest held records; True if some are left. Once none
+        are, a chunk flush that is due happens now (in the answer wait, not in a write on
+        the critical path)."""
         held = self._held
-        if not held:
-            return False
-        pop = held.popleft
-        for _ in range(min(n, len(held))):
-            write, args, wall = pop()
-            write(*args, wall)
-        return bool(held)
+        if held:
+            pop = held.popleft
+            for _ in range(min(n, len(held))):
+                write, args, wall = pop()
+                write(*args, wall)
+            if held:
+                return True
+        if self.w.flush_due():
+            self.w.flush()
+        return False
 
     def _keep(self, item: Held) -> None:
         """Hold one record; beyond HELD_MAX the oldest are written now (crash safety)."""

@@ -84,6 +84,15 @@ class FakeRecorder:
     def event(self, t, kind, message, level=0, details=None, **more) -> None:
         self.events.append((t, kind, message))
 
+    def defer(self) -> None:  # lockstep's deferral (Recorder.defer): everything at once here
+        pass
+
+    def drain(self, n: int) -> bool:
+        return False
+
+    def end_defer(self) -> None:
+        pass
+
 
 class DropWhen(Impairment):
     """Deterministic loss: drops the frames whose meta the predicate picks."""

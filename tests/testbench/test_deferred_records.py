@@ -32,6 +32,9 @@ class _Writer:
 
     write_fresh = write
 
+    def flush_due(self) -> bool:
+        return False
+
 
 class _Views:
     """Stands in for the Foxglove views: what they were handed, and the wall it carried."""
