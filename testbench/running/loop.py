@@ -40,7 +40,7 @@ from testbench.timing.realtime import run_realtime
 from testbench.timing.split import StepSplitter
 
 STALE_PERIODS = 50  # an answer later than this many periods is no longer waited for
-DRAIN_BATCH = 8  # lockstep: held records written between two polls of the link (~10 us)
+DRAIN_BATCH = 4  # lockstep: held records written between two polls of the link (~25 us)
 
 
 class LoopAbort(HilError):
