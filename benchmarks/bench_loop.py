@@ -172,6 +172,38 @@ def controller_overhead_ms(log_path: Path) -> dict:
             "solve_p50": float(np.percentile(list(solve.values()), 50))}
 
 
+def plant_turn_ms(log_path: Path, link: str = "mav0") -> dict:
+    """The plant's share of a lockstep sample, from the log (wall ms, p50/p99): `turn`, from
+    applying sample n's command (`/plant/inputs` wall_s) to stamping sample n + 1 (its link
+    record's send_wall_s: the steps between, what the next sample needs); `answer_to_applied`,
+    from reading the answer's command frame to applying it. Why: the loop's critical path
+    without the controller, which the machine's load moves far less than the RTF."""
+    sent: dict[int, float] = {}
+    applied: dict[int, float] = {}
+    read: dict[int, float] = {}
+    topics = ["/plant/inputs", f"/link/{link}/to_controller", f"/link/{link}/to_plant"]
+    for m in read_log(log_path, topics):
+        d = m.data
+        if m.topic == "/plant/inputs":
+            if d.get("source", "controller") == "controller":
+                applied.setdefault(round(d["sample_t"] * 1e6), d["wall_s"])
+        elif "sample_t" in d:
+            sent.setdefault(round(d["sample_t"] * 1e6), d["send_wall_s"])
+        elif "answers" in d:
+            read.setdefault(round(d["answers"] * 1e6), d["send_wall_s"])
+    keys = sorted(sent)
+    turn = [sent[b] - applied[a] for a, b in zip(keys, keys[1:], strict=False) if a in applied]
+    answer = [applied[k] - read[k] for k in applied if k in read]
+
+    def pct(xs: list[float]) -> dict:
+        if not xs:
+            return {"p50": None, "p99": None}
+        p50, p99 = np.percentile(xs, [50, 99]) * 1e3
+        return {"p50": float(p50), "p99": float(p99)}
+
+    return {"samples": len(turn), "turn": pct(turn), "answer_to_applied": pct(answer)}
+
+
 def physical_limit(result: dict, log_path: Path, fmu_step_s: float, round_trip_s: float,
                    fmu_note: str = "") -> dict:
     """What a perfect loop could not avoid: every FMU step (the C calls alone), every solve
@@ -216,7 +248,8 @@ def case1_targets(summary: dict, result: dict, tmp: Path) -> dict:
                            "FMI 2.0 C calls p50 (benchmarks.bench_fmu), h = 0.005 s")
     over = controller_overhead_ms(log)
     whole = whole_run_s(SCENARIOS["case1"], tmp / "whole")
-    summary.update(physical_limit=limit, controller_overhead_ms=over, whole_run=whole)
+    summary.update(physical_limit=limit, controller_overhead_ms=over, whole_run=whole,
+                   plant_turn_ms=plant_turn_ms(log))
     rtf = summary["realtime_factor"]
     run_limit = limit["wall_s"]
     return {

@@ -108,6 +108,10 @@ def test_case1_limit_and_overhead_from_a_short_log(tmp_path):
     assert lim["round_trips_s"] == pytest.approx(20 * 20e-6)
     assert lim["wall_s"] == pytest.approx(lim["fmu_s"] + lim["solve_s"] + lim["round_trips_s"])
     assert lim["realtime_factor"] == pytest.approx(2.0 / lim["wall_s"])
+    turn = bench_loop.plant_turn_ms(log)
+    assert turn["samples"] == 19  # every sample after an applied command
+    assert 0 < turn["turn"]["p50"] <= turn["turn"]["p99"]
+    assert 0 < turn["answer_to_applied"]["p50"] <= turn["answer_to_applied"]["p99"]
     assert 0 < bench_loop.udp_round_trip_s(n=50) < 1.0
 
 
