@@ -32,7 +32,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from controllers.common.active_set import independent, reduced_sides, reduced_state
 from controllers.common.compiled import LazyCompiled
+from controllers.common.kkt_functions import kkt_function, mapped_lin, reduced_functions
 from controllers.common.shooting import qp_iteration, split, stage_indices
 
 
@@ -68,26 +70,30 @@ class ShootingOCP:
         self.hdiag = np.asarray(hdiag, dtype=float)
         self._H = ca.DM(ca.Sparsity.diag(self.nw), self.hdiag)
         # chained_bounds: bounded states that integrate bounded inputs (the hovercraft's u);
-        # the KKT step then holds no set of bounds the dynamics make dependent (_independent)
+        # the KKT step then holds no set of bounds the dynamics make dependent
+        # (active_set.independent)
         self._rows: np.ndarray | None = None  # gap rows x w, 1 where a gap depends on w_i
         # compact: the KKT step's C linearises one stage in a loop over the horizon instead
         # of the whole horizon unrolled (the hovercraft's Np = 20: 0.75 MB of code, which a
         # controller sharing its caches with a plant runs from memory every sample)
-        self._lin_kkt = self._mapped_lin(G, n_par, jac.sparsity()) if compact else self._lin
+        self._lin_kkt = mapped_lin(G, n, n_par, self.i_s, self.i_c, jac.sparsity()) \
+            if compact else self._lin
         # reduced: the active-set steps after the first find their way on the states-only
         # system (G = f(s, par) + c: the NMHE's process noise), the answer is still the KKT
         # solve of the final active set (_kkt_step)
         self._red_fun: LazyCompiled | None = None
         self._red_q: LazyCompiled | None = None  # its Q and q, once a sample
         # checked (implied by reduced): the KKT step's tolerance and sign checks and its
-        # update of the active set in its C too (_kkt_function); not with chained_bounds
+        # update of the active set in its C too (``kkt_functions.kkt_function``); not with
+        # chained_bounds
         self._checked = False
         self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
             self._checked = (checked or reduced) and not chained_bounds
-            self._kkt_fun = LazyCompiled(self._kkt_function(checked=self._checked))
+            self._kkt_fun = LazyCompiled(kkt_function(self._lin_kkt, n, ns, nc, self.i_s,
+                                                      self.i_c, checked=self._checked))
             if reduced:
-                setup, step = self._reduced_function(jac)
+                setup, step = reduced_functions(self._lin, jac, n, ns, nc, self.i_s, self.i_c)
                 self._red_q, self._red_fun = LazyCompiled(setup), LazyCompiled(step)
             if chained_bounds:
                 self._rows = np.asarray(ca.DM(jac.sparsity(), 1.0), dtype=float)
@@ -144,15 +150,15 @@ class ShootingOCP:
         at_lo = self._active_lo & ~equal & np.isfinite(lbw)
         at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
         if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
-            at_lo, at_hi = self._independent(equal, at_lo, at_hi, np.zeros(self.nw))
+            at_lo, at_hi = independent(self._rows, equal, at_lo, at_hi, np.zeros(self.nw))
         reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
         same_kkt = same_red = 0  # leading inputs unchanged since this sample's last call
         state: np.ndarray | None = None  # the states-only steps' held, target and side
-        q: np.ndarray | None = None  # their Q and q (_reduced_function)
+        q: np.ndarray | None = None  # their Q and q (``kkt_functions.reduced_functions``)
         while step < self.ACTIVE_SET_STEPS:
-            if not exact:  # a states-only step: its choices applied in its C (_next_state)
+            if not exact:  # a states-only step: its choices applied in its C (next_state)
                 if state is None:
-                    state = self._reduced_state(equal, at_lo, at_hi, lbw, ubw)
+                    state = reduced_state(self.i_s, equal, at_lo, at_hi, lbw, ubw)
                 if q is None:
                     q = self._reduced_q(w, par, h, g)
                 out = self._reduced_step(q, lbw, ubw, state, same_red)
@@ -161,7 +167,7 @@ class ShootingOCP:
                 if doubt or out[-2] == 0.0:  # (a choice within its error, or singular: the
                     # KKT's own); no change: the KKT solve of this set is the answer
                     exact, reduced = True, reduced and doubt
-                    at_lo, at_hi = self._reduced_sides(state)
+                    at_lo, at_hi = reduced_sides(self.i_s, self.nw, state)
                     state = None
                     continue
                 state = out[:-2].copy()
@@ -223,29 +229,11 @@ class ShootingOCP:
                 at_lo: np.ndarray, at_hi: np.ndarray, below: np.ndarray, above: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
         """The next KKT step's bounds: the held ones kept (those of the wrong sign already
-        released) and the broken ones added, those kept independent (``_independent``)."""
+        released) and the broken ones added, those kept independent (``active_set.independent``)."""
         if self._rows is not None:
-            below, above = self._independent(equal | at_lo | at_hi, below, above,
-                                             np.where(below, lbw - x, x - ubw))
+            below, above = independent(self._rows, equal | at_lo | at_hi, below, above,
+                                       np.where(below, lbw - x, x - ubw))
         return at_lo | below, at_hi | above
-
-    def _reduced_state(self, equal: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray,
-                       lbw: np.ndarray, ubw: np.ndarray) -> np.ndarray:
-        """[held; target; side] on the states (side: -1 held at the lower bound, 1 at the
-        upper), the states-only step's input; its C returns the next (``_next_state``)."""
-        i_s = self.i_s.ravel()
-        lo, hi = at_lo[i_s], at_hi[i_s]
-        held = equal[i_s] | lo | hi
-        target = np.where(hi, ubw[i_s], np.where(held, lbw[i_s], 0.0))
-        return np.concatenate((held, target, hi.astype(float) - lo))
-
-    def _reduced_sides(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The bounds ``state`` holds, as ``_kkt_step``'s at_lo, at_hi (the inputs have no
-        bounds on the states-only system)."""
-        side = state[2 * self.i_s.size:]
-        at_lo, at_hi = np.zeros(self.nw, dtype=bool), np.zeros(self.nw, dtype=bool)
-        at_lo[self.i_s.ravel()], at_hi[self.i_s.ravel()] = side < 0, side > 0
-        return at_lo, at_hi
 
     def _reduced_q(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray
                    ) -> np.ndarray | None:
@@ -260,7 +248,7 @@ class ShootingOCP:
     def _reduced_step(self, q: np.ndarray | None, lbw: np.ndarray, ubw: np.ndarray,
                       state: np.ndarray, first: int) -> np.ndarray | None:
         """A states-only step from ``state``: [next state; changed; doubt] from its generated
-        C (``_reduced_function``), None if CasADi's evaluation finds it singular."""
+        C (``kkt_functions.reduced_functions``), None if CasADi's evaluation finds it singular."""
         assert self._red_fun is not None
         self.reduced_solves += 1
         if q is None:
@@ -269,194 +257,6 @@ class ShootingOCP:
             return self._red_fun(q, lbw, ubw, state, first=first)
         except RuntimeError:
             return None
-
-    def _independent(self, held: np.ndarray, below: np.ndarray, above: np.ndarray,
-                     broken: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The bounds to add: all of them, or, when together with ``held`` they would leave
-        a dynamics row without a free variable of its own, those kept one by one (most
-        broken first) that do not. Why: bounds broken together can follow from each other
-        through the dynamics (the hovercraft's u_k+1 = u_k + du_k: u_k, du_k and u_k+1 at
-        their limits, or u_k, du_k, du_k+1 and u_k+2), which is infeasible, and holding
-        them all makes the KKT matrix singular."""
-        new = below | above
-        if self._unmatched(~(held | new)) is None:
-            return below, above
-        keep = held.copy()
-        for i in np.argsort(-np.where(new, broken, -np.inf), kind="stable")[:np.count_nonzero(new)]:
-            keep[i] = True
-            if self._unmatched(~keep) is not None:
-                keep[i] = False
-        return below & keep, above & keep
-
-    def _unmatched(self, free: np.ndarray) -> np.ndarray | None:
-        """Rows that get no free variable of their own when each row with a single free
-        one takes it, in turn (None: all do, as far as that tells); enough for gaps that
-        chain a few variables, like an input integrated into the state."""
-        assert self._rows is not None
-        f = free.astype(float)
-        alive = np.ones(self._rows.shape[0], dtype=bool)
-        while True:
-            count = self._rows @ f
-            dead = alive & (count == 0.0)
-            if dead.any():
-                return dead
-            one = np.flatnonzero(alive & (count == 1.0))
-            if one.size == 0:
-                return None
-            took = (self._rows[one] * f).argmax(axis=1)
-            first = np.unique(took, return_index=True)[1]
-            if first.size < took.size:  # two rows with the same single variable
-                shared = np.isin(took, took[np.delete(np.arange(took.size), first)])
-                out = np.zeros_like(alive)
-                out[one[shared]] = True
-                return out
-            f[took] = 0.0
-            alive[one] = False
-
-    def _kkt_function(self, checked: bool = False) -> ca.Function:
-        """(w, par, h, g, held, target) -> [x; mu]: the QP step with the variables
-        flagged in ``held`` (0/1) fixed at ``target``, and mu = h x + g + A' lambda (the
-        multiplier a held bound needs). One sparsity for every active set: a held row reads
-        x_i = target_i. Rows are ordered stage by stage so the QR stays banded. ``checked``
-        (no bounds to keep independent): (w, par, h, g, lbw, ubw, held,
-        target, side) -> [x; mu; next at_lo; next at_hi; settled], ``_kkt_step``'s checks
-        and update in the C too (the same comparisons, so the same choices)."""
-        nw = self.nw
-        w = ca.MX.sym("w", nw)
-        par = ca.MX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
-        h, g = ca.MX.sym("h", nw), ca.MX.sym("g", nw)
-        held, target = ca.MX.sym("held", nw), ca.MX.sym("target", nw)
-        a_mat, b = self._lin_kkt(w, par)
-        ng = a_mat.size1()
-        free = 1 - held
-        kkt = ca.blockcat([[ca.diag(free * h + held), ca.mtimes(ca.diag(free), a_mat.T)],
-                           [a_mat, ca.MX(ng, ng)]])
-        rhs = ca.vertcat(held * target - free * g, b)
-        stage = np.empty(nw, dtype=int)
-        for k in range(self.n + 1):
-            stage[self.i_s[k]] = k
-        for k in range(self.n):
-            stage[self.i_c[k]] = k
-        keys = np.concatenate((2 * stage, 2 * np.repeat(np.arange(self.n), self.ns) + 1))
-        perm = np.argsort(keys, kind="stable").tolist()
-        sol_p = ca.solve(kkt[perm, perm], rhs[perm], "qr")
-        inv = np.empty(len(perm), dtype=int)
-        inv[perm] = np.arange(len(perm))
-        sol = sol_p[inv.tolist()]
-        x, lam = sol[:nw], sol[nw:]
-        mu = h * x + g + ca.mtimes(a_mat.T, lam)
-        name = f"rti_kkt_{self.ns}x{self.nc}_n{self.n}"
-        if not checked:
-            return ca.Function(name, [w, par, h, g, held, target], [ca.vertcat(x, mu)])
-        lbw, ubw, side = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("side", nw)
-        tol = 1e-9 * (1 + ca.fabs(x))
-        below, above = free * (x < lbw - tol), free * (x > ubw + tol)
-        wrong_lo, wrong_hi = (side < 0) * (mu < -1e-9), (side > 0) * (mu > 1e-9)
-        settled = ca.mmax(below + above + wrong_lo + wrong_hi) == 0
-        at_lo = (side < 0) * (1 - wrong_lo) + below
-        at_hi = (side > 0) * (1 - wrong_hi) + above
-        return ca.Function(name, [w, par, h, g, lbw, ubw, held, target, side],
-                           [ca.vertcat(x, mu, at_lo, at_hi, settled)])
-
-    def _reduced_function(self, jac: ca.SX) -> tuple[ca.Function, ca.Function]:
-        """(w, par, h, g) -> q: Q's nonzeros and q, once a sample; (q, lbw, ubw, state) ->
-        [next state; changed; doubt]: ``_kkt_function``'s step on the states alone, from the
-        held bounds in ``state`` (``_reduced_state``), and the choices applied
-        (``_next_state``). Why: with G = f(s, par) + c the inputs follow
-        from the states (c = b - A_s s), and the QP in s is a banded positive definite system
-        a third the KKT's size, solved by LDL' (a held row reads s_i = target_i); mu = Q s + q
-        is the held bound's multiplier, as the KKT step's is. Only its choices are used, and
-        a step's output is the next one's input: no Python between steps but the call."""
-        i_s, i_c = self.i_s.ravel().tolist(), self.i_c.ravel().tolist()
-        a_c = jac[:, i_c]
-        if self.ns != self.nc or not a_c.is_constant() or \
-                not np.array_equal(np.asarray(ca.evalf(a_c)), np.eye(len(i_c))):
-            raise ValueError("reduced needs G(s, c, par) = f(s, par) + c")
-        nw, m = self.nw, len(i_s)
-        w, h, g = ca.SX.sym("w", nw), ca.SX.sym("h", nw), ca.SX.sym("g", nw)
-        par = ca.SX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
-        a_mat, b = self._lin(w, par)
-        a_s, h_c = a_mat[:, i_s], h[i_c]
-        q_mat = ca.diag(h[i_s]) + ca.mtimes(ca.mtimes(a_s.T, ca.diag(h_c)), a_s)
-        q_vec = g[i_s] - ca.mtimes(a_s.T, h_c * b + g[i_c])
-        q_sp = q_mat.sparsity()
-        # Q and q once a sample (they do not change between steps): [Q's nonzeros; q]
-        setup = ca.Function(f"rti_reduced_q_{self.ns}x{self.nc}_n{self.n}", [w, par, h, g],
-                            [ca.vertcat(*q_mat.nonzeros(), q_vec)])
-        q_in, on, t_in = ca.SX.sym("q", q_sp.nnz() + m), ca.SX.sym("held", m), \
-            ca.SX.sym("target", m)
-        q_s, qv_s = ca.SX(q_sp, q_in[:q_sp.nnz()]), q_in[q_sp.nnz():]
-        off = 1 - on
-        t_s = on * t_in
-        lhs = ca.mtimes(ca.mtimes(ca.diag(off), q_s), ca.diag(off)) + ca.diag(on)
-        rhs = t_s - off * (qv_s + ca.mtimes(q_s, t_s))
-        # the system built as SX (half the cost of building it in MX), the LDL' in MX
-        system = ca.Function("system", [q_in, on, t_in], [lhs, rhs])
-        q_m = ca.MX.sym("q", q_sp.nnz() + m)
-        lbw, ubw, state = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("state", 3 * m)
-        held, side = state[:m], state[2 * m:]
-        lhs_m, rhs_m = system(q_m, held, state[m:2 * m])
-        x = ca.solve(lhs_m, rhs_m, "ldl")
-        mu = ca.mtimes(ca.MX(q_sp, q_m[:q_sp.nnz()]), x) + q_m[q_sp.nnz():]
-        lo, hi = lbw[i_s], ubw[i_s]
-        below, above, wrong, doubt = ca.vertsplit(
-            self._choices(x, mu, 1 - held, lo, hi, side), [0, m, 2 * m, 3 * m, 3 * m + 1])
-        step = ca.Function(f"rti_reduced_{self.ns}x{self.nc}_n{self.n}", [q_m, lbw, ubw, state],
-                           [self._next_state(below, above, wrong, doubt, side, lo, hi)])
-        return setup, step
-
-    @staticmethod
-    def _next_state(below: ca.MX, above: ca.MX, wrong: ca.MX, doubt: ca.MX, side: ca.MX,
-                    lo: ca.MX, hi: ca.MX) -> ca.MX:
-        """[held; target; side; changed; doubt] after a states-only step: ``_kkt_step``'s
-        update (wrong-signed bounds released, broken ones added) on the states."""
-        at_lo = (side < 0) * (1 - wrong) + below
-        at_hi = (side > 0) * (1 - wrong) + above
-        held = ((lo == hi) + at_lo + at_hi) > 0
-        target = ca.if_else(at_hi, hi, ca.if_else(held, lo, 0.0))
-        changed = ca.mmax(below + above + wrong) > 0
-        return ca.vertcat(held, target, at_hi - at_lo, changed, doubt)
-
-    @staticmethod
-    def _choices(x: ca.MX, mu: ca.MX, free: ca.MX, lo: ca.MX, hi: ca.MX, side: ca.MX) -> ca.MX:
-        """[below; above; wrong sign; doubt]: ``_kkt_step``'s choices on a states-only step
-        (side: -1 held at the lower bound, 1 at the upper), and 1 in doubt when x is not
-        finite or a choice lies within the step's error. Measured against the KKT step on
-        the field robot's NMHE: up to 8e-6 on multipliers of up to 90 (Q x + q cancels,
-        Q ~ 1e5), 7e-11 on x; the margins are 100 and 10 times that. A bound of zero
-        multiplier (alpha at 1 while the robot grips) is decided by the KKT step's own
-        rounding, which only it can repeat."""
-        tol = 1e-9 * (1 + ca.fabs(x))
-        below, above = free * (x < lo - tol), free * (x > hi + tol)
-        wrong = (side < 0) * (mu < -1e-9) + (side > 0) * (mu > 1e-9)
-        m = ca.fabs(mu)
-        bound = side != 0
-        small = ca.mmin(m + (1 - bound) * 1e300) < 1e-5 * (1 + ca.mmax(bound * m))
-        near = free * ((ca.fabs(x - (lo - tol)) < tol) + (ca.fabs(x - (hi + tol)) < tol))
-        bad = ca.mmin(ca.fabs(x) < 1e300) < 1
-        return ca.vertcat(below, above, wrong, (small + ca.mmax(near) + bad) > 0)
-
-    def _mapped_lin(self, G: ca.Function, n_par: int, a_sp: ca.Sparsity) -> ca.Function:
-        """``_lin`` (A, b of A w = b) from one stage's Jacobians mapped over the horizon;
-        A gets the same sparsity as the unrolled Jacobian's."""
-        n, ns, nc = self.n, self.ns, self.nc
-        s, c, p = ca.SX.sym("s", ns), ca.SX.sym("c", nc), ca.SX.sym("p", n_par)
-        gk = G(s, c) if G.n_in() == 2 else G(s, c, p)
-        js, jc = ca.jacobian(gk, s), ca.jacobian(gk, c)
-        stage = ca.Function("stage", [s, c, p], [js, jc, ca.mtimes(js, s) + ca.mtimes(jc, c)
-                                                 - gk]).map(n, "serial")
-        w, par = ca.MX.sym("w", self.nw), ca.MX.sym("par", n_par, n)
-        states = ca.reshape(w[self.i_s[:n].ravel().tolist()], ns, n)
-        inputs = ca.reshape(w[self.i_c.ravel().tolist()], nc, n)
-        j_s, j_c, b = stage(states, inputs, par)
-        stride = ns + nc
-        rows = [ca.horzcat(ca.MX(ns, k * stride), j_s[:, k * ns:(k + 1) * ns],
-                           j_c[:, k * nc:(k + 1) * nc], -ca.MX.eye(ns),
-                           ca.MX(ns, self.nw - (k + 1) * stride - ns)) for k in range(n)]
-        a_mat = ca.vertcat(*rows)
-        if a_mat.sparsity() != a_sp:
-            raise ValueError("mapped linearisation: sparsity differs from the Jacobian's")
-        return ca.Function("lin_mapped", [w, par], [a_mat, ca.vec(b)])
 
     def solve_ipopt(self, w: np.ndarray, par: np.ndarray, g: np.ndarray, lbw: np.ndarray,
                     ubw: np.ndarray, hdiag: np.ndarray | None = None
