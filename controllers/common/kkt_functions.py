@@ -165,3 +165,112 @@ def mapped_lin(G: ca.Function, n: int, n_par: int, i_s: np.ndarray, i_c: np.ndar
     if a_mat.sparsity() != a_sp:
         raise ValueError("mapped linearisation: sparsity differs from the Jacobian's")
     return ca.Function("lin_mapped", [w, par], [a_mat, ca.vec(b)])
+
+
+def _riccati_stage(ns: int, nc: int) -> ca.Function:
+    """One backward Riccati step with held inputs: (P, p, A, B, e, hs, gs, hc, gc, free, th)
+    -> (P_k, p_k, K, k) for s_{k+1} = A s + B c + e, stage cost 1/2 s'diag(hs)s + gs's +
+    1/2 c'diag(hc)c + gc'c, the inputs flagged 0 in ``free`` fixed at ``th`` (their B
+    columns moved into e). P and p are V_{k+1}'s, flattened; held inputs get K and k rows
+    of zeros, to the bit (their M rows are the identity's)."""
+    p_mat, p_vec = ca.SX.sym("P", ns * ns), ca.SX.sym("p", ns)
+    a, b, e = ca.SX.sym("A", ns, ns), ca.SX.sym("B", ns, nc), ca.SX.sym("e", ns)
+    hs, gs, hc, gc = (ca.SX.sym(k, m) for k, m in (("hs", ns), ("gs", ns), ("hc", nc),
+                                                    ("gc", nc)))
+    free, th = ca.SX.sym("free", nc), ca.SX.sym("th", nc)
+    pm = ca.reshape(p_mat, ns, ns)
+    b_free = ca.mtimes(b, ca.diag(free))
+    e_all = e + ca.mtimes(b, th)
+    s_mat = ca.mtimes(b_free.T, pm)
+    m_mat = ca.diag(free * hc + (1 - free)) + ca.mtimes(s_mat, b_free)
+    gain = -ca.solve(m_mat, ca.horzcat(ca.mtimes(s_mat, a),
+                                       ca.mtimes(s_mat, e_all) + ca.mtimes(b_free.T, p_vec)
+                                       + free * gc))
+    k_mat, k_vec = gain[:, :ns], gain[:, ns]
+    closed = ca.mtimes(ca.mtimes(a.T, pm), a + ca.mtimes(b_free, k_mat))
+    p_next = ca.diag(hs) + 0.5 * (closed + closed.T)
+    p_vec_next = gs + ca.mtimes(a.T, p_vec + ca.mtimes(pm, ca.mtimes(b_free, k_vec) + e_all))
+    return ca.Function("riccati_stage", [p_mat, p_vec, a, b, e, hs, gs, hc, gc, free, th],
+                       [ca.vec(p_next), p_vec_next, ca.vec(k_mat), k_vec])
+
+
+def _forward_stage(ns: int, nc: int) -> ca.Function:
+    """(s, K, k, th, A, B, e) -> (s_{k+1}, c): the plan one stage on, c = K s + k + th."""
+    s, k_mat, k_vec = ca.SX.sym("s", ns), ca.SX.sym("K", nc * ns), ca.SX.sym("k", nc)
+    th, a, b, e = ca.SX.sym("th", nc), ca.SX.sym("A", ns, ns), ca.SX.sym("B", ns, nc), \
+        ca.SX.sym("e", ns)
+    c = ca.mtimes(ca.reshape(k_mat, nc, ns), s) + k_vec + th
+    return ca.Function("forward_stage", [s, k_mat, k_vec, th, a, b, e],
+                       [ca.mtimes(a, s) + ca.mtimes(b, c) + e, c])
+
+
+def riccati_function(G: ca.Function, n: int, n_par: int, i_s: np.ndarray,
+                     i_c: np.ndarray) -> ca.Function:
+    """``kkt_function``'s step, (w, par, h, g, held, target) -> [x; mu], by a Riccati
+    recursion over the stages instead of a sparse QR of the whole KKT matrix, for the
+    active sets it covers: every state of stage 0 held, no later state held (inputs held
+    or free). Why: the KKT matrix is block-banded; the QR of the hovercraft's at Np = 20
+    (368 rows) is ~165 us of generated C, the recursion (one stage's dense 8 x 8 algebra
+    looped, ``mapaccum``) a fraction of that. The same QP's answer in other rounding:
+    x = [s_0, c_0, ..., s_N] from the forward pass, lambda_k = P_{k+1} s_{k+1} + p_{k+1}
+    (the cost-to-go's gradient), mu = h x + g + A' lambda as the QR step's."""
+    ns, nc = G.size1_in(0), G.size1_in(1)
+    nw = n * (ns + nc) + ns
+    s, c, p = ca.SX.sym("s", ns), ca.SX.sym("c", nc), ca.SX.sym("p", n_par)
+    gk = G(s, c) if G.n_in() == 2 else G(s, c, p)
+    js, jc = ca.jacobian(gk, s), ca.jacobian(gk, c)
+    lin = ca.Function("stage_lin", [s, c, p], [js, jc, gk - ca.mtimes(js, s)
+                                               - ca.mtimes(jc, c)]).map(n, "serial")
+    w, par = ca.MX.sym("w", nw), ca.MX.sym("par", n_par, n)
+    h, g = ca.MX.sym("h", nw), ca.MX.sym("g", nw)
+    held, target = ca.MX.sym("held", nw), ca.MX.sym("target", nw)
+    cols_s, cols_c = i_s.ravel().tolist(), i_c.ravel().tolist()  # stage by stage
+
+    def grid(v: ca.MX, idx: list[int], rows: int) -> ca.MX:
+        return ca.reshape(v[idx], rows, len(idx) // rows)
+
+    states, inputs = grid(w, cols_s[:n * ns], ns), grid(w, cols_c, nc)
+    j_s, j_c, e = lin(states, inputs, par)  # s_{k+1} = A_k s_k + B_k c_k + e_k
+    h_s, g_s = grid(h, cols_s, ns), grid(g, cols_s, ns)
+    h_c, g_c = grid(h, cols_c, nc), grid(g, cols_c, nc)
+    free_c = 1 - grid(held, cols_c, nc)
+    th = grid(target, cols_c, nc) * (1 - free_c)
+    rev = list(range(n - 1, -1, -1))
+
+    def blocks(m: ca.MX, width: int, order: list[int]) -> ca.MX:
+        return ca.horzcat(*[m[:, k * width:(k + 1) * width] for k in order])
+
+    back = _riccati_stage(ns, nc).mapaccum("riccati", n, 2)
+    p_n = ca.vec(ca.diag(h_s[:, n]))
+    ps, pv, ks, kv = back(p_n, g_s[:, n], blocks(j_s, ns, rev), blocks(j_c, nc, rev),
+                          e[:, rev], h_s[:, rev], g_s[:, rev], h_c[:, rev], g_c[:, rev],
+                          free_c[:, rev], th[:, rev])
+    # ps[:, j] is P_{n-1-j}: P_1..P_n in stage order is ps[:, n-2..0] then P_n
+    later = list(range(n - 2, -1, -1))
+    p_later, pv_later = ca.horzcat(ps[:, later], p_n), ca.horzcat(pv[:, later], g_s[:, n])
+    fwd = _forward_stage(ns, nc).mapaccum("forward", n, 1)
+    s0 = target[cols_s[:ns]]
+    s_next, cs = fwd(s0, ks[:, rev], kv[:, rev], th, j_s, j_c, e)
+    s_all = ca.horzcat(s0, s_next)
+    lam = _costate(ns).map(n, "serial")(p_later, pv_later, s_next)
+    x = ca.vertcat(ca.vec(ca.vertcat(s_all[:, :n], cs)), s_all[:, n])
+    adj = _adjoint_stage(ns, nc).map(n, "serial")
+    at_s, at_c = adj(j_s, j_c, lam)  # J_s' lambda_k, J_c' lambda_k
+    prev = ca.horzcat(ca.MX(ns, 1), lam)  # lambda_{k-1}, none before stage 0
+    a_lam = ca.vertcat(ca.vec(ca.vertcat(at_s - prev[:, :n], at_c)), -prev[:, n])
+    mu = h * x + g + a_lam
+    return ca.Function(f"rti_riccati_{ns}x{nc}_n{n}", [w, par, h, g, held, target],
+                       [ca.vertcat(x, mu)])
+
+
+def _adjoint_stage(ns: int, nc: int) -> ca.Function:
+    """(A, B, lambda) -> (A' lambda, B' lambda): one stage's share of A_mat' lambda."""
+    a, b, lam = ca.SX.sym("A", ns, ns), ca.SX.sym("B", ns, nc), ca.SX.sym("lam", ns)
+    return ca.Function("adjoint_stage", [a, b, lam], [ca.mtimes(a.T, lam), ca.mtimes(b.T, lam)])
+
+
+def _costate(ns: int) -> ca.Function:
+    """(P, p, s) -> P s + p: the gap's multiplier, V_{k+1}'s gradient at s_{k+1}."""
+    p_mat, p_vec, s = ca.SX.sym("P", ns * ns), ca.SX.sym("p", ns), ca.SX.sym("s", ns)
+    return ca.Function("costate", [p_mat, p_vec, s],
+                       [ca.mtimes(ca.reshape(p_mat, ns, ns), s) + p_vec])

@@ -34,7 +34,12 @@ import numpy as np
 
 from controllers.common.active_set import independent, reduced_sides, reduced_state
 from controllers.common.compiled import LazyCompiled
-from controllers.common.kkt_functions import kkt_function, mapped_lin, reduced_functions
+from controllers.common.kkt_functions import (
+    kkt_function,
+    mapped_lin,
+    reduced_functions,
+    riccati_function,
+)
 from controllers.common.shooting import qp_iteration, split, stage_indices
 
 
@@ -47,7 +52,8 @@ class ShootingOCP:
 
     def __init__(self, G: ca.Function, n: int, n_par: int, hdiag: np.ndarray,
                  ipopt: bool = False, qp: str = "kkt", chained_bounds: bool = False,
-                 compact: bool = False, reduced: bool = False, checked: bool = False) -> None:
+                 compact: bool = False, reduced: bool = False, checked: bool = False,
+                 riccati: bool | None = None) -> None:
         if qp not in ("kkt", "hpipm"):
             raise ValueError(f"qp must be kkt or hpipm, got {qp!r}")
         self.qp_mode = qp
@@ -87,6 +93,12 @@ class ShootingOCP:
         # update of the active set in its C too (``kkt_functions.kkt_function``); not with
         # chained_bounds
         self._checked = False
+        # riccati (default: compact, the hovercraft): active sets that hold stage 0's states
+        # and no later one are solved by the stage recursion (kkt_functions.riccati_function)
+        self._ric_fun: LazyCompiled | None = None
+        self._s0, self._s_later = self.i_s[0], self.i_s[1:].ravel()
+        self.riccati_solves = 0  # KKT steps taken by the recursion
+        self._warm_steps: set[LazyCompiled] = set()
         self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
             self._checked = (checked or reduced) and not chained_bounds
@@ -95,6 +107,8 @@ class ShootingOCP:
             if reduced:
                 setup, step = reduced_functions(self._lin, jac, n, ns, nc, self.i_s, self.i_c)
                 self._red_q, self._red_fun = LazyCompiled(setup), LazyCompiled(step)
+            if (compact if riccati is None else riccati) and not self._checked:
+                self._ric_fun = LazyCompiled(riccati_function(G, n, n_par, self.i_s, self.i_c))
             if chained_bounds:
                 self._rows = np.asarray(ca.DM(jac.sparsity(), 1.0), dtype=float)
         opts: dict = {"error_on_fail": False, "N": n, "nx": [ns] * (n + 1), "nu": [nc] * n + [0],
@@ -131,7 +145,8 @@ class ShootingOCP:
         """Block until the KKT step's generated C is built, and the states-only step's
         (benchmarks measure the C)."""
         return self._kkt_fun is not None and self._kkt_fun.wait(timeout) and all(
-            f.wait(timeout) for f in (self._red_q, self._red_fun) if f is not None)
+            f.wait(timeout) for f in (self._red_q, self._red_fun, self._ric_fun)
+            if f is not None)
 
     def _kkt_step(self, w: np.ndarray, par: np.ndarray, g: np.ndarray, lbw: np.ndarray,
                   ubw: np.ndarray, hdiag: np.ndarray | None) -> np.ndarray | None:
@@ -152,7 +167,8 @@ class ShootingOCP:
         if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
             at_lo, at_hi = independent(self._rows, equal, at_lo, at_hi, np.zeros(self.nw))
         reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
-        same_kkt = same_red = 0  # leading inputs unchanged since this sample's last call
+        same_red = 0  # leading inputs unchanged since this sample's last call
+        self._warm_steps = set()  # the KKT step Functions called this sample (_kkt_once)
         state: np.ndarray | None = None  # the states-only steps' held, target and side
         q: np.ndarray | None = None  # their Q and q (``kkt_functions.reduced_functions``)
         while step < self.ACTIVE_SET_STEPS:
@@ -176,8 +192,7 @@ class ShootingOCP:
             held = equal | at_lo | at_hi
             target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
             x, settled, lo, hi = self._kkt_once(w, par, h, g, lbw, ubw, equal, at_lo, at_hi,
-                                                held, target, same_kkt)
-            same_kkt = 6 if self._checked else 4
+                                                held, target)
             if x is None:  # singular: the next sample starts afresh
                 self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
                 return None
@@ -195,17 +210,27 @@ class ShootingOCP:
 
     def _kkt_once(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
                   lbw: np.ndarray, ubw: np.ndarray, equal: np.ndarray, at_lo: np.ndarray,
-                  at_hi: np.ndarray, held: np.ndarray, target: np.ndarray, first: int
+                  at_hi: np.ndarray, held: np.ndarray, target: np.ndarray
                   ) -> tuple[np.ndarray | None, bool, np.ndarray, np.ndarray]:
         """One KKT step: (x, None if singular; settled; the next step's at_lo, at_hi), the
-        checks made in its C when ``_checked``."""
+        checks made in its C when ``_checked``; by the Riccati recursion when it covers the
+        held set (``riccati``: stage 0's states held, no later state), else by the QR."""
+        assert self._kkt_fun is not None
         self.kkt_solves += 1
+        fun = self._kkt_fun
+        if self._ric_fun is not None and held[self._s0].all() and \
+                not held[self._s_later].any():
+            fun = self._ric_fun
+            self.riccati_solves += 1
+        # w, par, h, g are this sample's: after a first call they stay in the C's buffers
+        first = (6 if self._checked else 4) if fun in self._warm_steps else 0
+        self._warm_steps.add(fun)
         try:
             if self._checked:
-                out = self._kkt_fun(w, par, h, g, lbw, ubw, held.astype(float), target,
-                                    at_hi.astype(float) - at_lo, first=first)
+                out = fun(w, par, h, g, lbw, ubw, held.astype(float), target,
+                          at_hi.astype(float) - at_lo, first=first)
             else:
-                out = self._kkt_fun(w, par, h, g, held.astype(float), target, first=first)
+                out = fun(w, par, h, g, held.astype(float), target, first=first)
         except RuntimeError:  # CasADi's own evaluation of a singular system
             out = np.full(2 * self.nw, np.nan)
         nw = self.nw
