@@ -206,14 +206,19 @@ def _forward_stage(ns: int, nc: int) -> ca.Function:
 
 def riccati_function(G: ca.Function, n: int, n_par: int, i_s: np.ndarray,
                      i_c: np.ndarray) -> ca.Function:
-    """``kkt_function``'s step, (w, par, h, g, held, target) -> [x; mu], by a Riccati
+    """``kkt_function``'s step, (w, par, h, g, lbw, ubw, held, target, side) -> [x; mu;
+    answer; settled], by a Riccati
     recursion over the stages instead of a sparse QR of the whole KKT matrix, for the
     active sets it covers: every state of stage 0 held, no later state held (inputs held
     or free). Why: the KKT matrix is block-banded; the QR of the hovercraft's at Np = 20
     (368 rows) is ~165 us of generated C, the recursion (one stage's dense 8 x 8 algebra
     looped, ``mapaccum``) a fraction of that. The same QP's answer in other rounding:
     x = [s_0, c_0, ..., s_N] from the forward pass, lambda_k = P_{k+1} s_{k+1} + p_{k+1}
-    (the cost-to-go's gradient), mu = h x + g + A' lambda as the QR step's."""
+    (the cost-to-go's gradient), mu = h x + g + A' lambda as the QR step's. ``settled``:
+    the active-set step's optimality checks, the same comparisons as ``ShootingOCP``'s
+    (side: -1 held at the lower bound, 1 at the upper, 0 free), and ``answer`` x with the
+    held variables at their targets and clipped to the bounds, so a step that settles
+    needs no Python but the call."""
     ns, nc = G.size1_in(0), G.size1_in(1)
     nw = n * (ns + nc) + ns
     s, c, p = ca.SX.sym("s", ns), ca.SX.sym("c", nc), ca.SX.sym("p", n_par)
@@ -259,8 +264,16 @@ def riccati_function(G: ca.Function, n: int, n_par: int, i_s: np.ndarray,
     prev = ca.horzcat(ca.MX(ns, 1), lam)  # lambda_{k-1}, none before stage 0
     a_lam = ca.vertcat(ca.vec(ca.vertcat(at_s - prev[:, :n], at_c)), -prev[:, n])
     mu = h * x + g + a_lam
-    return ca.Function(f"rti_riccati_{ns}x{nc}_n{n}", [w, par, h, g, held, target],
-                       [ca.vertcat(x, mu)])
+    lbw, ubw, side = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("side", nw)
+    tol = 1e-9 * (1 + ca.fabs(x))
+    free = 1 - held
+    below, above = free * (x < lbw - tol), free * (x > ubw + tol)
+    wrong = (side < 0) * (mu < -1e-9) + (side > 0) * (mu > 1e-9)
+    settled = ca.mmax(below + above + wrong) == 0
+    answer = ca.fmin(ca.fmax(ca.if_else(held, target, x), lbw), ubw)
+    return ca.Function(f"rti_riccati_{ns}x{nc}_n{n}",
+                       [w, par, h, g, lbw, ubw, held, target, side],
+                       [ca.vertcat(x, mu, answer, settled)])
 
 
 def _adjoint_stage(ns: int, nc: int) -> ca.Function:

@@ -196,10 +196,9 @@ class ShootingOCP:
             if x is None:  # singular: the next sample starts afresh
                 self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
                 return None
-            if settled:
+            if settled:  # x: the answer, held variables at their bounds
                 self._active_lo, self._active_hi = at_lo, at_hi
-                x[held] = target[held]
-                return np.clip(x, lbw, ubw)
+                return x
             at_lo, at_hi = lo, hi
             step += 1
             if step == 1 and reduced:  # bounds on the inputs: not the states-only system's
@@ -223,32 +222,44 @@ class ShootingOCP:
             fun = self._ric_fun
             self.riccati_solves += 1
         # w, par, h, g are this sample's: after a first call they stay in the C's buffers
-        first = (6 if self._checked else 4) if fun in self._warm_steps else 0
+        # (and lbw, ubw: the checked steps' and the recursion's fifth and sixth inputs)
+        checked = self._checked or fun is self._ric_fun
+        first = (6 if checked else 4) if fun in self._warm_steps else 0
         self._warm_steps.add(fun)
         try:
-            if self._checked:
+            if checked:
                 out = fun(w, par, h, g, lbw, ubw, held.astype(float), target,
                           at_hi.astype(float) - at_lo, first=first)
             else:
                 out = fun(w, par, h, g, held.astype(float), target, first=first)
         except RuntimeError:  # CasADi's own evaluation of a singular system
-            out = np.full(2 * self.nw, np.nan)
+            out = np.full(3 * self.nw + 1, np.nan)
         nw = self.nw
         x, mu = out[:nw], out[nw:2 * nw]
         if not np.all(np.isfinite(x)):
             return None, False, at_lo, at_hi
+        if fun is self._ric_fun and out[-1] != 0.0:  # its C checked and clipped it
+            return out[2 * nw:3 * nw].copy(), True, at_lo, at_hi
         if self._checked:
             if out[-1] != 0.0:
-                return x, True, at_lo, at_hi
+                return self._final(x, held, target, lbw, ubw), True, at_lo, at_hi
             return x, False, out[2 * nw:3 * nw] != 0.0, out[3 * nw:-1] != 0.0
         tol = 1e-9 * (1.0 + np.abs(x))
         below, above = ~held & (x < lbw - tol), ~held & (x > ubw + tol)
         wrong_lo, wrong_hi = at_lo & (mu < -1e-9), at_hi & (mu > 1e-9)
         if not (below.any() or above.any() or wrong_lo.any() or wrong_hi.any()):
-            return x, True, at_lo, at_hi
+            return self._final(x, held, target, lbw, ubw), True, at_lo, at_hi
         lo, hi = self._update(x, lbw, ubw, equal, at_lo & ~wrong_lo, at_hi & ~wrong_hi,
                               below, above)
         return x, False, lo, hi
+
+    @staticmethod
+    def _final(x: np.ndarray, held: np.ndarray, target: np.ndarray, lbw: np.ndarray,
+               ubw: np.ndarray) -> np.ndarray:
+        """A settled step's answer: the held variables at their bounds to the bit, the rest
+        clipped to theirs (a new array: x is the C's output buffer)."""
+        x[held] = target[held]
+        return np.clip(x, lbw, ubw)
 
     def _update(self, x: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, equal: np.ndarray,
                 at_lo: np.ndarray, at_hi: np.ndarray, below: np.ndarray, above: np.ndarray

@@ -39,13 +39,22 @@ def test_riccati_step_is_the_qr_steps_answer(hover: HovercraftNMPC, n_held: int)
     held = np.zeros(ocp.nw)
     held[ocp.i_s[0]] = 1.0
     held[rng.choice(ocp.i_c.ravel(), size=n_held, replace=False)] = 1.0
-    args = (0.3 * rng.normal(size=ocp.nw), np.zeros((0, ocp.n)), ocp.hdiag,
-            rng.normal(size=ocp.nw), held, rng.normal(size=ocp.nw))
-    qr = np.asarray(ocp._kkt_fun.fn(*args)).ravel()
-    out = np.asarray(ric(*args)).ravel()
+    w, target = 0.3 * rng.normal(size=ocp.nw), rng.normal(size=ocp.nw)
+    args = (w, np.zeros((0, ocp.n)), ocp.hdiag, rng.normal(size=ocp.nw))
+    qr = np.asarray(ocp._kkt_fun.fn(*args, held, target)).ravel()
+    lbw, ubw = np.full(ocp.nw, -np.inf), np.full(ocp.nw, np.inf)
+    side = np.zeros(ocp.nw)
+    out = np.asarray(ric(*args, lbw, ubw, held, target, side)).ravel()
+    nw = ocp.nw
     scale = 1.0 + np.max(np.abs(qr))
-    assert np.max(np.abs(out - qr)) < 1e-10 * scale
-    assert np.all(out[:ocp.nw][held == 1.0] == args[5][held == 1.0])  # held: the target
+    assert np.max(np.abs(out[:2 * nw] - qr)) < 1e-10 * scale
+    assert np.all(out[:nw][held == 1.0] == target[held == 1.0])  # held: the target
+    # no bound to break, no held bound's sign to check (side 0): settled, x the answer
+    assert out[-1] == 1.0 and np.array_equal(out[2 * nw:3 * nw], out[:nw])
+    # a bound the plan breaks: not settled
+    lbw[ocp.i_c[5, 0]] = out[ocp.i_c[5, 0]] + 1.0
+    out = np.asarray(ric(*args, lbw, ubw, held, target, side)).ravel()
+    assert out[-1] == (1.0 if held[ocp.i_c[5, 0]] else 0.0)
 
 
 def test_held_later_states_go_to_the_qr_and_the_loop_agrees() -> None:
