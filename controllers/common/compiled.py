@@ -57,7 +57,10 @@ class CompiledFunction:
         inputs are the previous call's and stay in their buffers (an active-set step
         changes only the held bounds)."""
         for buf, val in zip(self.ins[first:], args[first:], strict=True):
-            buf[:] = np.asarray(val, dtype=float).ravel(order="F")
+            if type(val) is np.ndarray and val.ndim == 1:  # as it is (bools as 0.0 / 1.0)
+                buf[:] = val
+            else:
+                buf[:] = np.asarray(val, dtype=float).ravel(order="F")
         if self._f(self._arg, self._res, self._iw_p, self._w_p, 0) != 0:
             raise RuntimeError(f"{self._f.__name__}: generated code returned an error")
         return [o.copy() for o in self.outs] if self._copy else self.outs

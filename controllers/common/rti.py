@@ -99,6 +99,10 @@ class ShootingOCP:
         self._s0, self._s_later = self.i_s[0], self.i_s[1:].ravel()
         self.riccati_solves = 0  # KKT steps taken by the recursion
         self._warm_steps: set[LazyCompiled] = set()
+        self._none = np.zeros(self.nw, dtype=bool)  # no bound held (read only)
+        self._none.flags.writeable = False
+        self._side0 = np.zeros(self.nw)  # its sides, -1 lower, 1 upper (read only)
+        self._side0.flags.writeable = False
         self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
             self._checked = (checked or reduced) and not chained_bounds
@@ -162,10 +166,13 @@ class ShootingOCP:
         lbw, ubw = np.asarray(lbw, dtype=float), np.asarray(ubw, dtype=float)
         h = self.hdiag if hdiag is None else hdiag
         equal = lbw == ubw
-        at_lo = self._active_lo & ~equal & np.isfinite(lbw)
-        at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
-        if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
-            at_lo, at_hi = independent(self._rows, equal, at_lo, at_hi, np.zeros(self.nw))
+        if self._active_lo.any() or self._active_hi.any():
+            at_lo = self._active_lo & ~equal & np.isfinite(lbw)
+            at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
+            if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's
+                at_lo, at_hi = independent(self._rows, equal, at_lo, at_hi, np.zeros(self.nw))
+        else:  # no bound held from the warm start (most samples): the same, in fewer calls
+            at_lo = at_hi = self._none
         reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
         same_red = 0  # leading inputs unchanged since this sample's last call
         self._warm_steps = set()  # the KKT step Functions called this sample (_kkt_once)
@@ -189,8 +196,11 @@ class ShootingOCP:
                 state = out[:-2].copy()
                 step += 1
                 continue
-            held = equal | at_lo | at_hi
-            target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
+            if at_lo is self._none and at_hi is self._none:  # the same arrays, fewer calls
+                held, target = equal, np.where(equal, lbw, 0.0)
+            else:
+                held = equal | at_lo | at_hi
+                target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
             x, settled, lo, hi = self._kkt_once(w, par, h, g, lbw, ubw, equal, at_lo, at_hi,
                                                 held, target)
             if x is None:  # singular: the next sample starts afresh
@@ -228,8 +238,10 @@ class ShootingOCP:
         self._warm_steps.add(fun)
         try:
             if checked:
-                out = fun(w, par, h, g, lbw, ubw, held.astype(float), target,
-                          at_hi.astype(float) - at_lo, first=first)
+                side = self._side0 if at_lo is self._none and at_hi is self._none else \
+                    at_hi.astype(float) - at_lo
+                out = fun(w, par, h, g, lbw, ubw, held.astype(float), target, side,
+                          first=first)
             else:
                 out = fun(w, par, h, g, held.astype(float), target, first=first)
         except RuntimeError:  # CasADi's own evaluation of a singular system
