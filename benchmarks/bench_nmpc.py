@@ -99,6 +99,7 @@ def run_np20(n_samples: int, x0: np.ndarray, wait_build: bool = True) -> dict:
     stats = {name: {**_stats(r["ms"][1:]), **_stats(r["cpu_ms"][1:], "cpu_")}
              for name, r in rec.items()}
     kkt, ipopt = stats["kkt"], stats["ipopt"]
+    ocp = ctrls["kkt"]._ocp  # the shared shooting OCP (controllers/common/rti.py)
     ok = {"kkt": "success", "hpipm": "success", "ipopt": "Solve_Succeeded"}
     return {
         "Np": NP20,
@@ -109,6 +110,9 @@ def run_np20(n_samples: int, x0: np.ndarray, wait_build: bool = True) -> dict:
         "ipopt_over_rti_cpu_p99": ipopt["cpu_p99_ms"] / kkt["cpu_p99_ms"],
         "hpipm_over_kkt_p99": stats["hpipm"]["p99_ms"] / kkt["p99_ms"],
         "kkt_qp_steps": ctrls["kkt"].qp_steps,  # "hpipm": the fallbacks
+        # KKT systems solved, and how many by the Riccati step (the rest by the sparse QR)
+        "kkt_solves": ocp.kkt_solves if ocp is not None else 0,
+        "kkt_riccati_solves": ocp.riccati_solves if ocp is not None else 0,
         "max_abs_u_kkt_minus_hpipm": float(np.max(np.abs(rec["kkt"]["u"] - rec["hpipm"]["u"]))),
         "failures": {name: int(sum(s != ok[name] for s in r["status"]))
                      for name, r in rec.items()},

@@ -16,9 +16,12 @@ block-banded structure), which ``qp="hpipm"`` uses every time. ``solve_ipopt`` s
 same NLP to convergence, for the benchmark's comparison. The hovercraft NMPC's ``qp_solver="kkt"``
 is this OCP too (its augmented state [x; u_prev] and move du as s_k and c_k, no parameters:
 ``G(s, c)``); it builds its own warm start, so it names the bounds to hold with
-``hold_bounds_at`` instead of ``shift``. ``reduced=True`` (the field robot's NMHE, whose
-inputs are additive process noise) takes the active-set steps after the first on the
-states-only system, a fifth of the KKT step's cost, and solves the active set they settle
+``hold_bounds_at`` instead of ``shift``; its active sets that hold stage 0's states and no
+later state are solved by a Riccati recursion over the stages instead of the QR (``riccati``,
+on with ``compact``: ``kkt_functions.riccati_function``, a fifth of the QR step's C), the
+same answer in other rounding, its checks and clipped answer in its C. ``reduced=True``
+(the field robot's NMHE, whose inputs are additive process noise) takes the active-set
+steps after the first on the states-only system, a fifth of the KKT step's cost, and solves the active set they settle
 on once on the KKT system: the same answer to the bit, since the answer is that solve and
 the steps make the same choices (a choice within the states-only step's error is left to
 a KKT step). Its steps apply their choices in their generated C (the held set in, the next
