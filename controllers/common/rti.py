@@ -21,8 +21,8 @@ later state are solved by a Riccati recursion over the stages instead of the QR 
 on with ``compact``: ``kkt_functions.riccati_function``, a fifth of the QR step's C), the
 same answer in other rounding, its checks and clipped answer in its C. ``reduced=True``
 (the field robot's NMHE, whose inputs are additive process noise) takes the active-set
-steps after the first on the states-only system, a fifth of the KKT step's cost, and solves the active set they settle
-on once on the KKT system: the same answer to the bit, since the answer is that solve and
+steps after the first on the states-only system, a fifth of the KKT step's cost, and
+solves the active set they settle on once on the KKT system: the same answer to the bit, since the answer is that solve and
 the steps make the same choices (a choice within the states-only step's error is left to
 a KKT step). Its steps apply their choices in their generated C (the held set in, the next
 one out), from the states-only Q and q built once a sample, so no Python runs between
