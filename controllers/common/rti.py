@@ -1,33 +1,33 @@
 """A least-squares OCP on a multiple-shooting grid, solved by real-time iterations.
 
 Both the tricopter NMPC and its NMHE are this problem: stage variables s_k (the shooting
-states) and c_k (inputs for the NMPC, process noise for the NMHE), dynamics
-s_{k+1} = G(s_k, c_k, par_k), simple bounds, and a cost that is linear least squares in
-the decision vector w = [s_0, c_0, ..., s_N], so the Gauss-Newton Hessian is a constant
-diagonal and only the dynamics are linearised each sample. One RTI is one QP. Its bounds
-(tilt, thrust, yaw rate, parameter limits) are mostly inactive, so the default step
-(``qp="kkt"``) solves the QP as a linear system: the KKT matrix of the equality constraints
-plus the bounds held active (those of the previous sample first), one sparse QR compiled
-together with the linearisation into one CasADi call. A few active-set steps add the bounds
-the point breaks and release those whose multipliers have the wrong sign; when they settle
-the point meets the QP's optimality conditions exactly, and when ten do not (or the
-factorisation fails) the same QP goes to HPIPM (the Riccati interior-point solver for this
-block-banded structure), which ``qp="hpipm"`` uses every time. ``solve_ipopt`` solves the
-same NLP to convergence, for the benchmark's comparison. The hovercraft NMPC's ``qp_solver="kkt"``
-is this OCP too (its augmented state [x; u_prev] and move du as s_k and c_k, no parameters:
-``G(s, c)``); it builds its own warm start, so it names the bounds to hold with
-``hold_bounds_at`` instead of ``shift``; its active sets that hold stage 0's states and no
-later state are solved by a Riccati recursion over the stages instead of the QR (``riccati``,
-on with ``compact``: ``kkt_functions.riccati_function``, a fifth of the QR step's C), the
-same answer in other rounding, its checks and clipped answer in its C. ``reduced=True``
-(the field robot's NMHE, whose inputs are additive process noise) takes the active-set
-steps after the first on the states-only system, a fifth of the KKT step's cost, and
-solves the active set they settle on once on the KKT system: the same answer to the bit, since the answer is that solve and
-the steps make the same choices (a choice within the states-only step's error is left to
-a KKT step). Its steps apply their choices in their generated C (the held set in, the next
-one out), from the states-only Q and q built once a sample, so no Python runs between
-them but the call; ``checked`` (implied by ``reduced``, used by the field robot's NMPC)
-makes the KKT step's tolerance and sign checks in its C too, the same comparisons.
+states) and c_k (inputs for the NMPC, process noise for the NMHE), dynamics s_{k+1} = G(s_k,
+c_k, par_k), simple bounds, and a cost that is linear least squares in the decision vector w
+= [s_0, c_0, ..., s_N], so the Gauss-Newton Hessian is a constant diagonal and only the
+dynamics are linearised each sample. One RTI is one QP. Its bounds (tilt, thrust, yaw rate,
+parameter limits) are mostly inactive, so the default step (``qp="kkt"``) solves the QP as a
+linear system: the KKT matrix of the equality constraints plus the bounds held active (those
+of the previous sample first), one sparse QR compiled together with the linearisation into
+one CasADi call. A few active-set steps add the bounds the point breaks and release those
+whose multipliers have the wrong sign; when they settle the point meets the QP's optimality
+conditions exactly, and when ten do not (or the factorisation fails) the same QP goes to
+HPIPM (the Riccati interior-point solver for this block-banded structure), which
+``qp="hpipm"`` uses every time. ``solve_ipopt`` solves the same NLP to convergence, for the
+benchmark's comparison. The hovercraft NMPC's ``qp_solver="kkt"`` is this OCP too (its
+augmented state [x; u_prev] and move du as s_k and c_k, no parameters: ``G(s, c)``); it
+builds its own warm start, so it names the bounds to hold with ``hold_bounds_at`` instead of
+``shift``; its active sets that hold stage 0's states and no later state are solved by a
+Riccati recursion over the stages instead of the QR (``riccati``, on with ``compact``:
+``kkt_functions.riccati_function``, a fifth of the QR step's C), the same answer in other
+rounding, its checks and clipped answer in its C. ``reduced=True`` (the field robot's NMHE,
+whose inputs are additive process noise) takes the active-set steps after the first on the
+states-only system, a fifth of the KKT step's cost, and solves the active set they settle on
+once on the KKT system: the same answer to the bit, since the answer is that solve and the
+steps make the same choices (a choice within the states-only step's error is left to a KKT
+step). Its steps apply their choices in their generated C (the held set in, the next one
+out), from the states-only Q and q built once a sample, so no Python runs between them but
+the call; ``checked`` (implied by ``reduced``, used by the field robot's NMPC) makes the KKT
+step's tolerance and sign checks in its C too, the same comparisons.
 """
 
 from __future__ import annotations
