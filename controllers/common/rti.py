@@ -333,11 +333,14 @@ class ShootingOCP:
         """Start the next KKT step holding the bounds ``w`` sits on exactly: a caller that
         shifts its own warm start (any number of intervals, another horizon's plan) names
         the active set by it. A KKT step leaves its held variables at their bounds to the
-        bit, so the shifted plan carries last sample's active set."""
+        bit, so the shifted plan carries last sample's active set. Fixed variables (lbw =
+        ubw: the measured z0) are held by every step anyway and are left out, so a plan on
+        no other bound starts the step with nothing held (its short way, ``_kkt_step``)."""
         tol = self.HOLD_TOL * (1.0 + np.abs(w))
+        movable = lbw != ubw
         with np.errstate(invalid="ignore"):  # inf - inf: no bound on that side
-            self._active_lo = np.asarray(np.abs(w - lbw) <= tol)
-            self._active_hi = np.asarray(np.abs(w - ubw) <= tol) & ~self._active_lo
+            self._active_lo = (np.abs(w - lbw) <= tol) & movable
+            self._active_hi = (np.abs(w - ubw) <= tol) & movable & ~self._active_lo
 
     def _shifted(self, w: np.ndarray) -> np.ndarray:
         out = w.copy()
