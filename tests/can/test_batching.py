@@ -1,6 +1,6 @@
 """Batch datagrams on the host-local udp_multicast bus: the same frames in the same order in
 fewer datagrams, only to a peer whose bus reads them, and own datagrams dropped before
-they are unpacked."""
+they are unpacked (by the kernel's socket filter, or in user space where there is none)."""
 
 from __future__ import annotations
 
@@ -29,19 +29,67 @@ def test_a_burst_to_a_peer_that_reads_batches_is_one_datagram(protocol: CanProto
         assert tx.tag.endswith(BATCH_TAG_SUFFIX) and rx.tag.endswith(BATCH_TAG_SUFFIX)
         _introduce(tx, rx, protocol)
         before = tx.stats()["datagrams_sent"]
-        frames = _frames(protocol, 20)  # more than one batch holds: two datagrams
+        frames = _frames(protocol, 20)  # a msgpack array 16 (more than a fixarray's 15)
         for f in frames:
             tx.send(f)
         assert rx.recv(0.2) is None  # they wait in tx until it receives, flushes or closes
         tx.flush()
         got = [rx.recv(5.0) for _ in frames]
         assert [(g.can_id, g.data) for g in got if g] == [(f.can_id, f.data) for f in frames]
-        assert tx.stats()["datagrams_sent"] - before == 2
-        assert tx.sent == 21 and rx.received == 21 and rx.rejections.total == 0
+        assert tx.stats()["datagrams_sent"] - before == 1
+        frames = _frames(protocol, 70)  # more than one batch holds: two datagrams
+        for f in frames:
+            tx.send(f)
+        tx.flush()
+        got = [rx.recv(5.0) for _ in frames]
+        assert [(g.can_id, g.data) for g in got if g] == [(f.can_id, f.data) for f in frames]
+        assert tx.stats()["datagrams_sent"] - before == 3
+        assert tx.sent == 91 and rx.received == 91 and rx.rejections.total == 0
         assert rx.recv(0.2) is None  # nothing twice
-        # the sender's own datagrams came back and were dropped before unpacking
-        tx.recv(0.2)
-        assert tx.stats()["own_datagrams_dropped"] == 3 and tx.rejections.total == 0
+        # the sender's own datagrams never reached its socket: the kernel dropped them
+        assert tx.recv(0.2) is None
+        stats = tx.stats()
+        assert stats["own_datagrams_filtered"] and stats["datagrams_received"] == 1
+        assert stats["own_datagrams_dropped"] == 0 and tx.rejections.total == 0
+
+
+def test_a_poll_leaves_the_batch_waiting(protocol: CanProtocol) -> None:
+    """A receive that does not wait (timeout 0) does not flush: what was batched leaves
+    with what is sent after it, at the next receive that may wait."""
+    address = CanAddress.fresh()
+    with CanLink(address, batch=True) as tx, CanLink(address) as rx:
+        _introduce(tx, rx, protocol)
+        before = tx.stats()["datagrams_sent"]
+        first, second = _frames(protocol, 3), _frames(protocol, 2)
+        for f in first:
+            tx.send(f)
+        assert tx.recv(0.0) is None  # a poll
+        assert rx.recv(0.2) is None  # still waiting in tx
+        for f in second:
+            tx.send(f)
+        assert tx.recv(0.05) is None  # may wait: both bursts leave, as one datagram
+        got = [rx.recv(5.0) for _ in first + second]
+        assert [(g.can_id, g.data) for g in got if g] == [(f.can_id, f.data)
+                                                          for f in first + second]
+        assert tx.stats()["datagrams_sent"] - before == 1
+
+
+def test_own_datagrams_dropped_in_user_space_without_the_kernel_filter() -> None:
+    """Where the kernel takes no socket filter, the bus sends from its one socket and drops
+    its own datagrams, byte for byte, before unpacking them; a peer gets them all."""
+    address = CanAddress.fresh()
+    assert address.port is not None
+    with HostLocalMulticastBus(address.channel, address.port, kernel_filter=False) as plain, \
+            HostLocalMulticastBus(address.channel, address.port) as peer:
+        assert not plain.own_filtered and peer.own_filtered
+        plain.send_packed([plain.pack(0x100 + k, bytes([k]), "plain") for k in range(3)])
+        got = [peer.recv_raw(5.0) for _ in range(3)]
+        assert got == [(0x100 + k, bytes([k]), "plain") for k in range(3)]
+        assert plain.recv_raw(0.2) is None
+        assert plain.datagrams_received == 1 and plain.own_dropped == 1
+        peer.send_packed([peer.pack(0x200, b"\x01", "peer")])
+        assert plain.recv_raw(5.0) == (0x200, b"\x01", "peer")
+        assert peer.recv_raw(0.2) is None and peer.datagrams_received == 1
 
 
 def test_no_batch_to_a_peer_that_does_not_say_it_reads_them(protocol: CanProtocol) -> None:
@@ -59,8 +107,8 @@ def test_no_batch_to_a_peer_that_does_not_say_it_reads_them(protocol: CanProtoco
         got = [plain.recv(5.0) for _ in frames]
         assert [(m.arbitration_id, bytes(m.data)) for m in got if m] == [
             (f.can_id, f.data) for f in frames]
-        assert plain.datagrams_received == 5  # its own SYNC came back and was dropped
-        assert plain.own_dropped == 1
+        assert plain.datagrams_received == 4  # its own SYNC never came back to its socket
+        assert plain.own_filtered and plain.own_dropped == 0
 
 
 def test_batching_asked_per_send(protocol: CanProtocol) -> None:

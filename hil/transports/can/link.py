@@ -160,8 +160,9 @@ class CanLink(Link):
 
     `batch` (bool, or a callable asked at each send): on an address marked `?batch`, frames
     for a peer whose bus reads batches (its tag says so) wait and leave as one datagram at the
-    next receive, `flush` or close: the same frames, order and accounting in fewer datagrams,
-    for a node that waits right after it sends; a send error surfaces there.
+    next receive that may wait (not a poll), `flush` or close: the same frames, order and
+    accounting in fewer datagrams, for a node that waits right after it sends; a send error
+    surfaces there.
     """
 
     def __init__(self, address: CanAddress | str, *, expected: Mapping[int, int] | None = None,
@@ -275,8 +276,13 @@ class CanLink(Link):
     # -- receiving
 
     def _recv_internal(self, timeout: float | None) -> Frame | None:
-        """Next acceptable frame; rejected ones are counted and skipped within the timeout."""
-        self.flush()
+        """Next acceptable frame; rejected ones are counted and skipped within the timeout.
+        Batched frames leave first, unless this is a poll (timeout 0): it does not wait, so
+        nothing can wait on what they ask; the lockstep plant polls between its steps, and
+        its status frames then leave with the next sample's frames, one datagram, one
+        wake-up of the controller instead of two."""
+        if timeout != 0.0:
+            self.flush()
         deadline = None if timeout is None else time.monotonic() + timeout
         recv = self._bus.recv_raw if self._local_bus else self._bus.recv  # type: ignore[attr-defined]
         while True:
@@ -393,7 +399,8 @@ class CanLink(Link):
         """Counts, rejections and the bus load, for the run's result and log."""
         bus = self._bus
         datagrams = {"datagrams_sent": bus.datagrams_sent, "datagrams_received":
-                     bus.datagrams_received, "own_datagrams_dropped": bus.own_dropped} \
+                     bus.datagrams_received, "own_datagrams_dropped": bus.own_dropped,
+                     "own_datagrams_filtered": bus.own_filtered} \
             if isinstance(bus, HostLocalMulticastBus) else {}
         return {"address": str(self.address), "host_local": self.address.host_local,
                 "sent": self.sent, "received": self.received, **datagrams,

@@ -14,14 +14,21 @@ the bytes, were the cost of a lockstep sample. This bus reads both forms; python
 `udp_multicast` reads only single frames, so `CanLink` sends a batch only to a peer whose
 tag says its bus reads them (`BATCH_TAG_SUFFIX`).
 
-Multicast loops every datagram back to its sender: this bus drops its own (byte for byte a
-datagram it sent and has not seen back yet) before unpacking them, so what reaches the
-caller is what other nodes sent; a frame in the sender's name that it never sent still
-arrives (the caller refuses it, `CanLink`'s `impersonated`).
+Multicast loops every datagram back to every socket on the group, the sender's own too (the
+peer on this host needs the loop, so `IPV6_MULTICAST_LOOP` stays on). Where Linux lets it,
+this bus sends from a socket of its own (an ephemeral port, a drop-all filter so nothing
+queues on it) and its receiving socket carries a classic BPF filter that drops datagrams
+from that port in the kernel: its own datagrams are never read, unpacked or woken for.
+Elsewhere it drops its own in user space (byte for byte a datagram it sent and has not
+seen back yet) before unpacking them. Either way what reaches the caller is what other
+nodes sent; a frame in the sender's name that it never sent still arrives (from another
+port: the caller refuses it, `CanLink`'s `impersonated`). A python-can peer reads the
+datagrams whatever their source port (it reads the payload only).
 """
 
 from __future__ import annotations
 
+import ctypes
 import socket
 import struct
 import threading
@@ -37,9 +44,10 @@ from can.interfaces.udp_multicast.utils import pack_message
 from hil.errors import LinkError
 
 IPV6_ROUTES = Path("/proc/net/ipv6_route")
-MAX_DATAGRAM = 4096
-BATCH_BYTES = 3072  # a batch datagram stays below this (the receive buffer is MAX_DATAGRAM)
-BATCH_MAX = 15  # frames per batch datagram (a msgpack fixarray holds up to 15)
+MAX_DATAGRAM = 16384
+BATCH_BYTES = 8192  # a batch datagram stays below this (the receive buffer is MAX_DATAGRAM);
+# a packed frame is about 180 bytes: a lockstep sample's frames (up to ~20) fit one datagram
+BATCH_MAX = 64  # frames per batch datagram (a msgpack fixarray to 15, then an array 16)
 BATCH_TAG_SUFFIX = ".b"  # a link tag ending so: its bus reads batch datagrams
 OWN_WINDOW = 4096  # datagrams sent and not yet looped back (more: the kernel lost some)
 STANDARD_ID_MAX = 0x7FF
@@ -75,6 +83,26 @@ def _message(item: tuple[int, bytes, str], timestamp: float) -> can.Message:
                        is_extended_id=False, channel=channel, check=True)
 
 
+SO_ATTACH_FILTER = getattr(socket, "SO_ATTACH_FILTER", 26)  # Linux; not in Python's socket
+_BPF_LDH_ABS, _BPF_JEQ_K, _BPF_RET_K = 0x28, 0x15, 0x06  # ldh [k]; jeq #k; ret #k
+
+
+def _attach_filter(sock: socket.socket, program: list[tuple[int, int, int, int]]) -> None:
+    """A classic BPF socket filter (code, jt, jf, k per instruction); OSError if refused."""
+    insns = (ctypes.c_uint64 * len(program))(
+        *[struct.unpack("=Q", struct.pack("=HBBI", *insn))[0] for insn in program])
+    fprog = struct.pack("HL", len(program), ctypes.addressof(insns))
+    sock.setsockopt(socket.SOL_SOCKET, SO_ATTACH_FILTER, fprog)  # the kernel copies it
+
+
+def _drop_from_port(port: int) -> list[tuple[int, int, int, int]]:
+    """Drop a UDP datagram whose source port is `port` (a UDP socket's filter sees the UDP
+    header at offset 0), keep every other one whole."""
+    return [(_BPF_LDH_ABS, 0, 0, 0), (_BPF_JEQ_K, 0, 1, port), (_BPF_RET_K, 0, 0, 0),
+            (_BPF_RET_K, 0, 0, 0xFFFFFFFF)]
+
+
+_DROP_ALL = [(_BPF_RET_K, 0, 0, 0)]
 _DATA_KEY = msgpack.packb("data") + b"\xc4"  # then a bin 8 of the data (at most 8 bytes)
 _TAIL = b"".join(msgpack.packb(k) + msgpack.packb(False) for k in _KEYS[-3:])
 
@@ -99,10 +127,12 @@ def multicast_interface(routes: Path = IPV6_ROUTES) -> int:
 
 
 class HostLocalMulticastBus(can.BusABC):
-    """A python-can bus on an interface-local IPv6 group, bound to the group itself."""
+    """A python-can bus on an interface-local IPv6 group, bound to the group itself.
+    `kernel_filter=False`: no socket filter, own datagrams dropped in user space (as where
+    the kernel refuses one; for tests and comparison)."""
 
     def __init__(self, channel: str, port: int, hop_limit: int = 1,
-                 interface_index: int | None = None) -> None:
+                 interface_index: int | None = None, kernel_filter: bool = True) -> None:
         self.group, self.port = channel, port
         self.index = multicast_interface() if interface_index is None else interface_index
         self._dest = (channel, port, 0, self.index)
@@ -121,6 +151,8 @@ class HostLocalMulticastBus(can.BusABC):
             raise can.CanInitializationError(
                 f"[{channel}]:{port} on interface {self.index}: {exc.strerror}") from exc
         self._sock = sock
+        self._tx = self._own_sender(hop_limit) if kernel_filter else sock
+        self.own_filtered = self._tx is not sock  # own datagrams dropped by the kernel
         self._pending: deque[RawFrame] = deque()  # the rest of a batch datagram
         self._heads: dict[tuple[int, str], bytes] = {}  # packed map up to "dlc", by id, tag
         self._own: deque[bytes] = deque(maxlen=OWN_WINDOW)  # sent, not yet looped back
@@ -128,6 +160,23 @@ class HostLocalMulticastBus(can.BusABC):
         self.datagrams_sent = self.datagrams_received = self.own_dropped = 0
         self.channel_info = f"host-local udp_multicast [{channel}]:{port}"
         super().__init__(channel=channel)
+
+    def _own_sender(self, hop_limit: int) -> socket.socket:
+        """A socket to send from whose port the receiving socket's filter drops; the
+        receiving socket itself where the kernel refuses a filter (then own datagrams are
+        dropped in user space, `_is_own`)."""
+        tx = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+        try:
+            _attach_filter(tx, _DROP_ALL)  # it only sends: nothing may queue on it
+            tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_IF, self.index)
+            tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, hop_limit)
+            tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_LOOP, 1)
+            tx.bind(("::", 0))
+            _attach_filter(self._sock, _drop_from_port(tx.getsockname()[1]))
+        except OSError:
+            tx.close()
+            return self._sock
+        return tx
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         raw = self.recv_raw(timeout)
@@ -145,7 +194,7 @@ class HostLocalMulticastBus(can.BusABC):
         if data is None:
             return None
         try:
-            if data[:1] and 0x91 <= data[0] <= 0x9F:  # a msgpack fixarray: a batch
+            if data[:1] and (0x91 <= data[0] <= 0x9F or data[0] == 0xDC):  # an array: a batch
                 items = msgpack.unpackb(data, raw=False)
             else:
                 items = [msgpack.unpackb(data, raw=False)]
@@ -170,7 +219,7 @@ class HostLocalMulticastBus(can.BusABC):
             except (TimeoutError, BlockingIOError):
                 return None
             self.datagrams_received += 1
-            if not self._is_own(data):
+            if self.own_filtered or not self._is_own(data):
                 return data
             self.own_dropped += 1
 
@@ -226,12 +275,21 @@ class HostLocalMulticastBus(can.BusABC):
             self._send_chunk(chunk)
 
     def _send_chunk(self, chunk: list[bytes]) -> None:
-        if len(chunk) == 1:
+        n = len(chunk)
+        if n == 1:
             self._sendto(chunk[0])
-        else:
-            self._sendto(bytes([0x90 | len(chunk)]) + b"".join(chunk))
+        else:  # a msgpack array of the packed maps: fixarray to 15, else array 16
+            head = bytes([0x90 | n]) if n <= 15 else b"\xdc" + n.to_bytes(2, "big")
+            self._sendto(head + b"".join(chunk))
 
     def _sendto(self, data: bytes) -> None:
+        if self.own_filtered:  # the kernel drops its loop-back: nothing to remember
+            try:
+                self._tx.sendto(data, self._dest)
+            except OSError as exc:
+                raise can.CanOperationError(f"send failed: {exc.strerror}") from exc
+            self.datagrams_sent += 1
+            return
         with self._own_lock:
             self._own.append(data)
         try:
@@ -247,4 +305,6 @@ class HostLocalMulticastBus(can.BusABC):
 
     def shutdown(self) -> None:
         super().shutdown()
+        if self._tx is not self._sock:
+            self._tx.close()
         self._sock.close()
