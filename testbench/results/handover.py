@@ -29,6 +29,8 @@ except ImportError:  # pragma: no cover - orjson is a dependency; the reader fal
 MAX_MESSAGES = 400_000  # kept messages beyond which the log is read back
 MAX_BYTES = 64 << 20  # kept JSON bytes beyond which the log is read back
 SLICE = 4096  # messages decoded at a time: the decoded objects are ~20x their JSON
+CHECK_EVERY = 1024  # kept messages between two checks of the caps (a realtime run's
+# ~1 s of messages: beyond MAX_BYTES by at most ~1024 messages' bytes)
 
 
 class Handed(NamedTuple):
@@ -42,7 +44,7 @@ class MessageTap:
     """Keeps the bytes of the messages `testbench.results.metrics` reads, as they are written.
 
     Install it on a new `RunLogWriter`, before any channel is registered. What it adds to a
-    write is one call, one set lookup and one append (about 0.5 us, in the loop)."""
+    write is one call, one set lookup and one append (the caps are counted per 1024 kept)."""
 
     def __init__(self, writer: Any, max_messages: int = MAX_MESSAGES,
                  max_bytes: int = MAX_BYTES) -> None:
@@ -51,6 +53,8 @@ class MessageTap:
         self._kept: list[tuple[int, bytes]] = []
         self._max = max_messages
         self._max_bytes = max_bytes
+        self._bytes = self._counted = 0  # bytes of kept[:_counted]
+        self._check_at = [min(CHECK_EVERY, max_messages + 1)]  # len(kept) of the next check
         self.active = False
         if not writer.hook_records(self._tapped):
             return  # the library's write path: nothing to tap, the log is read back
@@ -71,31 +75,44 @@ class MessageTap:
         writer.channel = tapped_channel
 
     def _tapped(self, add: AddRecord) -> AddRecord:
-        """The writer's record adder, keeping the wanted topics' bytes as they pass."""
-        wanted, kept, cap = self._wanted, self._kept, self._max
+        """The writer's record adder, keeping the wanted topics' bytes as they pass. The
+        caps are checked a slice of kept messages at a time (`_check_caps`), not per
+        message: per message it is one set lookup and one append."""
+        wanted, kept = self._wanted, self._kept
         keep = kept.append
-        budget = [self._max_bytes]  # bytes still allowed (a cell the closure can lower)
+        check_at = self._check_at
 
         def tapped_add(channel_id: int, sequence: int, log_time: int, publish_time: int,
                        data: bytes) -> None:
             add(channel_id, sequence, log_time, publish_time, data)
             if channel_id in wanted:
                 keep((channel_id, data))
-                budget[0] -= len(data)
-                if len(kept) > cap or budget[0] < 0:
-                    self.drop()
+                if len(kept) >= check_at[0]:
+                    self._check_caps()
 
         return tapped_add
+
+    def _check_caps(self) -> None:
+        """The bytes kept since the last check counted at once; over a cap: `drop`."""
+        kept = self._kept
+        self._bytes += sum(len(raw) for _, raw in kept[self._counted:])
+        self._counted = len(kept)
+        self._check_at[0] = min(len(kept) + CHECK_EVERY, self._max + 1)
+        if len(kept) > self._max or self._bytes > self._max_bytes:
+            self.drop()
 
     def drop(self) -> None:
         """Stop keeping (and free what was kept): the metrics will read the log back."""
         self.active = False
         self._wanted.clear()
         self._kept.clear()
+        self._check_at[0] = 1 << 62  # nothing is kept any more
 
     def messages(self) -> Iterator[Handed] | None:
         """The kept messages decoded, in write order; None when the tap gave up (or never
         started), so the caller reads the log back."""
+        if self.active:
+            self._check_caps()  # what was kept since the last check counts too
         if not self.active:
             return None
         return self._decoded()

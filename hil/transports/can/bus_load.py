@@ -82,21 +82,32 @@ class BusLoad:
         self.last: float | None = None
 
     def add(self, t: float, frame: Frame) -> int:
-        """Account one frame seen at time t; returns its bits."""
-        extended = (frame.can_id or 0) > STANDARD_ID_MAX
+        """Account one frame seen at time t; returns its bits. Inline (a call per frame on
+        both nodes): the same sums, window and peak as `_expire` then `load()`."""
+        can_id = frame.can_id or 0
+        data = frame.data
+        extended = can_id > STANDARD_ID_MAX
         if self.exact:
-            n = frame_bits(len(frame.data), extended, frame.data, frame.can_id or 0)
+            n = frame_bits(len(data), extended, data, can_id)
         else:  # the worst case depends on the length and the ID format only
-            n = _WORST_BITS.get((len(frame.data), extended)) or frame_bits(len(frame.data),
-                                                                           extended)
+            n = _WORST_BITS.get((len(data), extended)) or frame_bits(len(data), extended)
         self.frames += 1
         self.bits += n
-        self.first = t if self.first is None else self.first
+        if self.first is None:
+            self.first = t
         self.last = t
-        self._recent.append((t, n))
-        self._in_window += n
-        self._expire(t)
-        self.peak = max(self.peak, self.load())
+        recent = self._recent
+        recent.append((t, n))
+        in_window = self._in_window + n
+        edge = t - self.window
+        while recent[0][0] <= edge:
+            in_window -= recent.popleft()[1]
+            if not recent:
+                break
+        self._in_window = in_window
+        load = in_window / (self.bitrate * self.window)
+        if load > self.peak:
+            self.peak = load
         return n
 
     def _expire(self, now: float) -> None:

@@ -49,6 +49,7 @@ REJECTED = "REJECTED"
 # it echoes the newest SYNC sent and goes to its node; else ignored, for one of the others
 CURRENT, STALE, OUT_OF_ORDER, UNMATCHED = "current", "stale", "out_of_order", "unmatched"
 SETPOINT_VERDICTS = (CURRENT, STALE, OUT_OF_ORDER, UNMATCHED)
+PEEKED_MAX = 1024  # peeked decodes kept for their delivered copies (a few samples' worth)
 STALE_WINDOW = 128  # an echo of one of the last 127 SYNCs is late; from further back (or
 # ahead of the newest: mod 256 the two look alike) it is unmatched
 
@@ -76,6 +77,9 @@ class CanPlantPort:
                         else load_session_binding(binding))
         self.proto = SessionProtocol(self.session, out_of_range)
         self._rx = CanCodec(self.session.can.dbc)  # the receiver's decoder (delivered copies)
+        # what peek decoded, by (ID, bytes): a delivered copy with those very bytes decodes
+        # to the same, so the receiver takes it instead of decoding the frame again
+        self._peeked: dict[tuple[int | None, bytes], Decoded] = {}
         b = self.session.can
         self._actuators = list(b.actuators.values())
         self._keys = {s.name: (actuators or {}).get(s.name, s) for s in self._actuators}
@@ -154,6 +158,10 @@ class CanPlantPort:
                 or "undecodable"
             return {"msg_type": REJECTED, "msg_id": -1 if frame.can_id is None else frame.can_id,
                     "seq": -1, "fields": {}, "reason": reason}
+        peeked = self._peeked
+        if len(peeked) >= PEEKED_MAX:  # copies lost on the way never claim theirs
+            peeked.clear()
+        peeked[(frame.can_id, bytes(frame.data))] = d
         counter = self.proto.counter_of(d)
         meta = {"msg_type": d.message, "msg_id": d.can_id, "seq": _seq(counter),
                 "fields": d.signals}
@@ -224,9 +232,13 @@ class CanPlantPort:
         return count
 
     def _receive(self, copy) -> Decoded | None:
-        """Decode one delivered copy as the plant's nodes would (the caller logs it)."""
+        """Decode one delivered copy as the plant's nodes would (the caller logs it): the
+        bytes peek decoded give what it decoded (a corrupted copy's differ: decoded here)."""
         copy.meta["deliver_wall"] = time.monotonic()
-        d = self._rx.decode(copy.frame)
+        frame = copy.frame
+        d = self._peeked.pop((frame.can_id, bytes(frame.data)), None)
+        if d is None:
+            d = self._rx.decode(frame)
         copy.meta["rx_ok"] = d is not None
         return d
 
