@@ -203,3 +203,24 @@ def test_own_and_rejected_frames_do_not_hide_what_is_queued_behind_them() -> Non
         got = plant.recv(0.0)  # one non-blocking read
         assert got is not None and got.can_id == 0x101 and len(got.data) == 8
         assert plant.rejections.counts["wrong_length"] == 1
+
+
+def test_bus_load_inline_sums_match_a_plain_sliding_window() -> None:
+    """`BusLoad.add` keeps its window inline: the same bits, window load and peak as summing
+    the frames of the last `window` seconds at every frame (seeded random traffic)."""
+    import random
+
+    rng = random.Random(15)
+    load = BusLoad(bitrate=250_000, window=0.05)
+    seen: list[tuple[float, int]] = []
+    t, peak = 0.0, 0.0
+    for _ in range(2000):
+        t += rng.choice((0.0, 1e-4, 1e-3, 0.02))
+        frame = Frame(bytes(rng.randrange(9)), rng.choice((0x10, 0x7FF, 0x800, 0x1FFFFFFF)))
+        n = load.add(t, frame)
+        assert n == frame_bits(len(frame.data), (frame.can_id or 0) > 0x7FF)
+        seen.append((t, n))
+        in_window = sum(b for s, b in seen if s > t - 0.05)
+        assert load.load() == in_window / (250_000 * 0.05)
+        peak = max(peak, in_window / (250_000 * 0.05))
+    assert load.peak == peak and load.bits == sum(b for _, b in seen)

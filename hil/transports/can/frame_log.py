@@ -24,6 +24,7 @@ class FrameLog:
         self.paths = [Path(p) for p in paths]
         self.flush_period = flush_period
         self._writers: list[can.io.generic.MessageWriter] = []
+        self._heads: dict[tuple[str, int], str] = {}  # " CHANNEL ID#" by (channel, ID)
         try:
             for path in self.paths:
                 self._writers.append(can.Logger(path))
@@ -45,7 +46,7 @@ class FrameLog:
         msg = None
         for w in self._writers:
             if type(w) is CanutilsLogWriter:
-                _candump_line(w, t, can_id, data, is_rx, channel)
+                _candump_line(w, t, can_id, data, is_rx, channel, self._heads)
                 continue
             if msg is None:
                 msg = can.Message(timestamp=t, arbitration_id=can_id, data=data,
@@ -71,13 +72,17 @@ class FrameLog:
 
 
 def _candump_line(w: CanutilsLogWriter, t: float, can_id: int, data: bytes, is_rx: bool,
-                  channel: str) -> None:
-    """`CanutilsLogWriter.on_message_received` for a classic data frame, step by step."""
+                  channel: str, heads: dict[tuple[str, int], str] | None = None) -> None:
+    """`CanutilsLogWriter.on_message_received` for a classic data frame, step by step; the
+    line's channel and ID part made once per (channel, ID) in `heads`."""
     if w.last_timestamp is None:
         w.last_timestamp = t or 0.0
     timestamp = w.last_timestamp if t < w.last_timestamp else t
-    if channel.isdigit():
-        channel = f"can{channel}"
-    ident = f"{can_id:08X}" if can_id > 0x7FF else f"{can_id:03X}"
-    w.file.write(f"({timestamp:f}) {channel} {ident}#{data.hex().upper()}"
-                 f"{' R' if is_rx else ' T'}\n")
+    head = None if heads is None else heads.get((channel, can_id))
+    if head is None:
+        name = f"can{channel}" if channel.isdigit() else channel
+        ident = f"{can_id:08X}" if can_id > 0x7FF else f"{can_id:03X}"
+        head = f" {name} {ident}#"
+        if heads is not None and len(heads) < 4096:
+            heads[(channel, can_id)] = head
+    w.file.write(f"({timestamp:f}){head}{data.hex().upper()}{' R' if is_rx else ' T'}\n")

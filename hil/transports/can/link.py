@@ -275,13 +275,32 @@ class CanLink(Link):
 
     # -- receiving
 
+    def recv(self, timeout: float | None = None) -> Frame | None:
+        """`Link.recv`; a frame of a batch datagram already read is taken at once (no clock,
+        no flush: nothing waits), as most of a sample's frames are."""
+        if self._local_bus:
+            pending = self._bus.pending  # type: ignore[attr-defined]
+            while pending:
+                frame = self._take(pending.popleft())
+                if frame is not None:
+                    return frame
+        return super().recv(timeout)
+
+    def _take(self, msg: tuple[int, bytes, str] | can.Message) -> Frame | None:
+        """The frame if acceptable (counted and accounted), else None (refused or own)."""
+        frame = self._accept_plain(*msg) if type(msg) is tuple else self._accept(msg)  # type: ignore[arg-type]
+        if frame is not None:
+            self.received += 1
+            self._seen(frame, is_rx=True)
+        return frame
+
     def _recv_internal(self, timeout: float | None) -> Frame | None:
         """Next acceptable frame; rejected ones are counted and skipped within the timeout.
         Batched frames leave first, unless this is a poll (timeout 0): it does not wait, so
         nothing can wait on what they ask; the lockstep plant polls between its steps, and
         its status frames then leave with the next sample's frames, one datagram, one
         wake-up of the controller instead of two."""
-        if timeout != 0.0:
+        if self._out and timeout != 0.0:
             self.flush()
         deadline = None if timeout is None else time.monotonic() + timeout
         recv = self._bus.recv_raw if self._local_bus else self._bus.recv  # type: ignore[attr-defined]
@@ -295,10 +314,8 @@ class CanLink(Link):
                 if deadline is None:
                     continue
             if msg is not None:
-                frame = self._accept_plain(*msg) if type(msg) is tuple else self._accept(msg)
+                frame = self._take(msg)
                 if frame is not None:
-                    self.received += 1
-                    self._seen(frame, is_rx=True)
                     return frame
                 continue  # our own or a rejected frame: what is queued behind it still counts
             if deadline is not None and time.monotonic() >= deadline:
@@ -381,7 +398,9 @@ class CanLink(Link):
                 is_extended_id=(frame.can_id or 0) > STANDARD_ID_MAX, is_rx=is_rx,
                 channel=self.log_channel))
         if self._frame_log is not None:
-            self._frame_log.write_frame(t, frame.can_id or 0, bytes(frame.data), is_rx,
+            data = frame.data
+            self._frame_log.write_frame(t, frame.can_id or 0,
+                                        data if type(data) is bytes else bytes(data), is_rx,
                                         self.log_channel)
 
     @property

@@ -153,7 +153,8 @@ class HostLocalMulticastBus(can.BusABC):
         self._sock = sock
         self._tx = self._own_sender(hop_limit) if kernel_filter else sock
         self.own_filtered = self._tx is not sock  # own datagrams dropped by the kernel
-        self._pending: deque[RawFrame] = deque()  # the rest of a batch datagram
+        self.pending: deque[RawFrame] = deque()  # the rest of a batch datagram (CanLink
+        # takes these directly)
         self._heads: dict[tuple[int, str], bytes] = {}  # packed map up to "dlc", by id, tag
         self._own: deque[bytes] = deque(maxlen=OWN_WINDOW)  # sent, not yet looped back
         self._own_lock = threading.Lock()  # realtime: a forwarder thread sends too
@@ -188,8 +189,8 @@ class HostLocalMulticastBus(can.BusABC):
         """The next frame another node sent, as (id, data, sender tag) when it is a plain
         classic data frame (no can.Message made), else as python-can's Message; an
         undecodable datagram raises CanOperationError, as python-can's bus does."""
-        if self._pending:
-            return self._pending.popleft()
+        if self.pending:
+            return self.pending.popleft()
         data = self._recv_datagram(timeout)
         if data is None:
             return None
@@ -205,7 +206,7 @@ class HostLocalMulticastBus(can.BusABC):
                               can.Message(check=True, **{**item, "timestamp": time.time()}))
         except Exception as exc:  # noqa: BLE001 - any undecodable datagram is one error
             raise can.CanOperationError("could not unpack received message") from exc
-        self._pending.extend(frames[1:])
+        self.pending.extend(frames[1:])
         return frames[0]
 
     def _recv_datagram(self, timeout: float | None) -> bytes | None:
