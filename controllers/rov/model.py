@@ -158,6 +158,9 @@ def horizontal_rhs(p: dict[str, float], lag: bool = False) -> ca.Function:
     return ca.Function("fh", [xh, uh], [xdot], ["x", "u"], ["xdot"])
 
 
+_DIAG = np.arange(4)
+
+
 def body_reference(
     p: dict[str, float], pos: np.ndarray, vel: np.ndarray, acc: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -176,16 +179,20 @@ def body_reference(
          -s * acc[:, 0] + c * acc[:, 1] - dpsi * (c * vel[:, 0] + s * vel[:, 1]),
          acc[:, 2], acc[:, 3]], axis=1)
     mdiag = mass_diag(p)
-    # C(nu_i) + D(nu_i) per row as `coriolis` and `damping` make them (the same numbers),
-    # with the parameters read once for the rows instead of once a row
+    # C(nu_i) + D(nu_i) of every row as `coriolis` and `damping` make them (the same
+    # numbers, the parameters read once), stacked, and one stacked product with the rows:
+    # the same bits as a product per row (tests/rov_controllers), a quarter of the time
     m11, m22 = mdiag[0], mdiag[1]
     lin = np.array([p["Xu"], p["Yv"], p["Zw"], p["Nr"]])
     quad = np.array([p["Xuu"], p["Yvv"], p["Zww"], p["Nrr"]])
-    tau = np.empty((len(nu), 4))
-    for i in range(len(nu)):
-        row = nu[i]
-        u, v = row[0], row[1]
-        c_mat = np.array([[0.0, 0.0, 0.0, -m22 * v], [0.0, 0.0, 0.0, m11 * u], [0.0] * 4,
-                          [m22 * v, -m11 * u, 0.0, 0.0]])
-        tau[i] = mdiag * dnu[i] + (c_mat + np.diag(lin + quad * np.abs(row))) @ row
+    n = len(nu)
+    u, v = nu[:, 0], nu[:, 1]
+    c_mats = np.zeros((n, 4, 4))
+    c_mats[:, 0, 3] = -m22 * v
+    c_mats[:, 1, 3] = m11 * u
+    c_mats[:, 3, 0] = m22 * v
+    c_mats[:, 3, 1] = -m11 * u
+    d_mats = np.zeros((n, 4, 4))
+    d_mats[:, _DIAG, _DIAG] = lin + quad * np.abs(nu)
+    tau = mdiag * dnu + np.matmul(c_mats + d_mats, nu[:, :, None])[:, :, 0]
     return nu, dnu, tau

@@ -112,13 +112,17 @@ def test_settings_validation_names_the_field(cls, field: str, value: object) -> 
 
 def test_body_reference_tau_is_the_per_row_model_bit_for_bit() -> None:
     """tau_d rows are M nu' + (C(nu) + D(nu)) nu with the model's own C and D, bit for bit
-    (body_reference reads the parameters once for all rows)."""
+    (body_reference reads the parameters once for all rows and multiplies all rows in one
+    stacked product): horizons of 1..40 rows, velocities from 1e-8 to 10."""
     from controllers.rov.model import body_reference, coriolis, damping, load_params, mass_diag
 
     p = load_params()
     rng = np.random.default_rng(4)
-    pos, vel, acc = (rng.normal(size=(7, 4)) for _ in range(3))
-    nu, dnu, tau = body_reference(p, pos, vel, acc)
-    want = np.array([mass_diag(p) * dnu[i] + (coriolis(p, nu[i]) + damping(p, nu[i])) @ nu[i]
-                     for i in range(len(nu))])
-    assert tau.tobytes() == want.tobytes()
+    for _ in range(300):
+        n, scale = int(rng.integers(1, 41)), 10.0 ** rng.uniform(-8, 1)
+        pos, vel, acc = (rng.normal(size=(n, 4)) * scale for _ in range(3))
+        nu, dnu, tau = body_reference(p, pos, vel, acc)
+        want = np.array([mass_diag(p) * dnu[i]
+                         + (coriolis(p, nu[i]) + damping(p, nu[i])) @ nu[i]
+                         for i in range(len(nu))])
+        assert tau.tobytes() == want.tobytes()
