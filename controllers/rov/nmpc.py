@@ -195,6 +195,14 @@ class RovNMPC:
                               "tol": s.ipopt_tol, "sb": "yes"},
                     "print_time": False, "error_on_fail": False}
             self._nlp = ca.nlpsol("nlp", "ipopt", nlp, opts)
+        # made once: the per-sample set-up's constant arrays (the same values each sample)
+        self._dyn = np.ones(self._ng, dtype=bool)  # the dynamics rows (not the contraction)
+        self._dyn[self._row_lyap] = False
+        self._ref_dt = s.delta * np.arange(s.N + 1)  # reference stages' offsets from t
+        self._box_ks = np.arange(1, s.N + 1)
+        self._box_dt = s.delta * self._box_ks
+        self._kp = np.array([s.Gp[0], s.Gp[1], 1.0, s.Gp[2]])
+        self._kd = np.array([s.Gd[0], s.Gd[1], 1.0, s.Gd[2]])
         self.reset()
 
     # ------------------------------------------------------------------------------------
@@ -206,8 +214,7 @@ class RovNMPC:
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """xi_d at t + k delta (k = 0..N, rows) and u_d = Theta_h^+ tau_d (same rows)."""
-        s = self.settings
-        ts = t + s.delta * np.arange(s.N + 1)
+        ts = t + self._ref_dt
         pos, vel, acc, _ = self.trajectory.sample(ts)
         nu, _, tau = body_reference(self.params, pos, vel, acc)
         xi_d = np.column_stack([pos[:, [0, 1, 3]], nu[:, [0, 1, 3]]])
@@ -226,12 +233,11 @@ class RovNMPC:
         """
         s = self.settings
         plan = self.trajectory.plan
-        ks = np.arange(1, s.N + 1)
-        ts = t + s.delta * ks
+        ts = t + self._box_dt
         j = np.clip(np.searchsorted(plan.curve.breaks, ts, side="right") - 1, 0,
                     len(plan.boxes) - 1)
         b = plan.boxes[j][:, [0, 1, 3], :]  # (N, 3, 2)
-        drift = pos0[None, :] + rate0[None, :] * (s.delta * ks)[:, None]
+        drift = pos0[None, :] + rate0[None, :] * self._box_dt[:, None]
         lo = np.minimum(b[:, :, 0], np.minimum(drift, pos0[None, :])) - s.corridor_margin
         hi = np.maximum(b[:, :, 1], np.maximum(drift, pos0[None, :])) + s.corridor_margin
         return lo, hi
@@ -240,11 +246,9 @@ class RovNMPC:
         self, xh: np.ndarray, x8: np.ndarray, t: float
     ) -> tuple[np.ndarray, float, bool, bool]:
         """(c_row, upper bound, relaxed, clipped) of the contraction constraint."""
-        s = self.settings
         pos, vel, acc, _ = self.trajectory.sample(t)
-        kp = np.array([s.Gp[0], s.Gp[1], 1.0, s.Gp[2]])
-        kd = np.array([s.Gd[0], s.Gd[1], 1.0, s.Gd[2]])
-        tau_l = backstepping_tau(self.params, x8, (pos[0], vel[0], acc[0]), kp, kd)
+        tau_l = backstepping_tau(self.params, x8, (pos[0], vel[0], acc[0]), self._kp,
+                                 self._kd)
         l_h = self._th_pinv @ tau_l[[0, 1, 3]]
         clipped = bool(np.any(np.abs(l_h) > self.umax))
         l_sat = np.clip(l_h, -self.umax, self.umax)
@@ -348,8 +352,7 @@ class RovNMPC:
             a_mat, b = self._lin(w, row)
             b = np.asarray(b).ravel()
             lo, hi = lba.copy(), uba.copy()
-            dyn = np.ones(self._ng, dtype=bool)
-            dyn[self._row_lyap] = False
+            dyn = self._dyn
             lo[dyn] = b[dyn]
             hi[dyn] = b[dyn]
             w, status, n, step = qp_iteration(self._qp, w, h=self._H, g=gvec, a=a_mat,
