@@ -189,7 +189,18 @@ def named_value(sample_t: float, name: str, value: float):
 
 
 def log_fields(msg) -> dict:
-    """Decoded fields for the log: JSON-safe (NaN -> None, names as text)."""
+    """Decoded fields for the log: JSON-safe (NaN -> None, names as text). The loop's own
+    messages (`fast_codec`'s set) through one compiled dict display per type: the same
+    dict, without the loop over field names (each frame the plant logs is described on the
+    round trip's path)."""
+    fast = fast_codec.LOG_FIELDS.get(type(msg))
+    if fast is not None:
+        return fast(msg)
+    return log_fields_generic(msg)
+
+
+def log_fields_generic(msg) -> dict:
+    """`log_fields` for any message: the reference the compiled ones are tested against."""
     out = {}
     for name in msg.get_fieldnames():
         val = getattr(msg, name)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import struct
 from collections.abc import Callable
+from math import isfinite
 from typing import Any
 
 from fastcrc.crc16 import mcrf4xx
@@ -94,6 +95,37 @@ def _compiled(source: str) -> Callable:
 
 _BY_CLASS: dict[type, _Spec] = {cls: _Spec(cls) for cls in FAST_TYPES}
 _BY_ID: dict[int, _Spec] = {s.msg_id: s for s in _BY_CLASS.values()}
+
+
+def _log_value(val: Any) -> Any:
+    """One field as `codec.log_fields` writes it: NaN and infinities None, bytes as text.
+    A list whose sum is finite has no NaN or infinity in it (either would carry into the
+    sum), so it is copied as it is: the same list the element-by-element check builds."""
+    if isinstance(val, float):
+        return val if isfinite(val) else None
+    if isinstance(val, list):
+        try:
+            if isfinite(sum(val)):
+                return list(val)
+        except (TypeError, OverflowError):
+            pass
+        return [v if not isinstance(v, float) or isfinite(v) else None for v in val]
+    if isinstance(val, bytes):
+        return val.decode(errors="replace").rstrip("\x00")
+    return val
+
+
+def _log_fields_of(cls: Any) -> Callable[[Any], dict]:
+    """The log's fields of a message of `cls`: one dict display over its field names (in
+    `get_fieldnames()` order), each value through `_log_value`."""
+    items = ", ".join(f"{name!r}: v(m.{name})" for name in cls.fieldnames)
+    fn: Callable = eval(compile(f"lambda m: {{{items}}}", "<fast_codec>", "eval"),
+                        {"__builtins__": {}, "v": _log_value})
+    return fn
+
+
+# type -> its fields for the log (`codec.log_fields`), for the fixed set
+LOG_FIELDS: dict[type, Callable[[Any], dict]] = {cls: _log_fields_of(cls) for cls in FAST_TYPES}
 
 
 def handles(msg: Any) -> bool:
