@@ -4,7 +4,9 @@ Why: on a shared 2-core machine the wall-clock overhead outside the solve is mos
 scheduler's, so the code's own cost is measured here as CPU (`thread_time`) of each piece of
 one sample: the controller's receive + decode, its NMPC set-up outside the solve, the solve
 (`solve_cpu_ms`), its answer (three NAMED_VALUE_FLOAT and the command in one burst); the
-plant's pack of ODOMETRY and its peek and delivery decode of the answer frames. Not a
+plant's pack of ODOMETRY (its description without the fields), the fields read when the
+copy is logged (after the datagram went out), its peek and delivery decode of the answer
+frames. Not a
 section of `python -m benchmarks` (run it on its own, alternating trees, to compare):
 
     python -m benchmarks.bench_sample_cpu [--samples 600]
@@ -45,8 +47,8 @@ def run(n_samples: int = 600, seed: int = 1) -> dict:
     rng = np.random.default_rng(seed)
     state = dict(x=0.0, y=0.0, psi=0.78, u=0.3, v=0.0, r=0.0)
     pieces: dict[str, list[float]] = {k: [] for k in (
-        "recv_decode", "setup", "solve", "answer", "plant_pack", "plant_peek",
-        "plant_redecode")}
+        "recv_decode", "setup", "solve", "answer", "plant_pack", "plant_fields_logged",
+        "plant_peek", "plant_redecode")}
     try:
         for k in range(n_samples):
             for key in state:
@@ -54,8 +56,11 @@ def run(n_samples: int = 600, seed: int = 1) -> dict:
             c0 = time.thread_time()
             msg = mc.odometry(0.1 * k, state)
             frame = codec.encode(msg)
-            describe(msg)
+            meta = describe(msg, fields=False)  # as the port sends: fields when logged
             pieces["plant_pack"].append(time.thread_time() - c0)
+            c0 = time.thread_time()
+            mc.log_fields(meta["_msg"])
+            pieces["plant_fields_logged"].append(time.thread_time() - c0)
             plant.sendto(frame.data, to_ctrl)
             time.sleep(0.0005)  # the datagram is there before the clock starts
             c0 = time.thread_time()

@@ -1,7 +1,8 @@
 """The plant side of a MAVLink link: samples out, commands and telemetry in.
 
-Frames go through an `ImpairedLink`. What the plant sends is described (message type, seq,
-fields) when it is encoded; what the controller sends is described when it arrives (`peek`),
+Frames go through an `ImpairedLink`. What the plant sends is described (message type, seq)
+when it is encoded and its fields are read when a copy is logged (in lockstep after the
+sample has gone out, off the round trip's path); what the controller sends is described when it arrives (`peek`),
 before any impairment touches it. When it is delivered, a copy whose bytes are still the ones
 peeked takes the messages decoded then (decoding the same bytes again can only give the same
 messages); any other copy (corrupted, or a second copy of a duplicated frame) is decoded as
@@ -14,6 +15,7 @@ import time
 from collections.abc import Callable
 
 from hil.binding_types import Binding
+from hil.impair import Copy
 from hil.impaired_link import ImpairedLink
 from hil.link import Frame
 from hil.plant_port import Command, Handler, Telemetry
@@ -26,15 +28,20 @@ from hil.transports.mavlink.peers import Identity, PlantPeers
 
 _DEFAULT_ROLES = PlantMessages(MessageMap(), {})
 _PEEKED_MAX = 256  # frames peeked and not yet delivered (more only when copies are dropped)
+_MSG = "_msg"  # a description's message whose fields are read when its copy is logged
 
 
-def describe(msg, roles: PlantMessages | None = None) -> dict:
+def describe(msg, roles: PlantMessages | None = None, fields: bool = True) -> dict:
     """What the log records of a message, and what the loop matches answers by: the binding's
     message map (`roles`; default ODOMETRY and HIL_ACTUATOR_CONTROLS) says which message
-    marks a sample and which answers one."""
+    marks a sample and which answers one. `fields=False`: the message itself instead of its
+    fields (`_MSG`), which the port's observer turns into them when the copy is logged."""
     roles = roles or _DEFAULT_ROLES
-    meta = {"msg_type": msg.get_type(), "msg_id": msg.get_msgId(), "seq": msg.get_seq(),
-            "fields": mc.log_fields(msg)}
+    meta = {"msg_type": msg.get_type(), "msg_id": msg.get_msgId(), "seq": msg.get_seq()}
+    if fields:
+        meta["fields"] = mc.log_fields(msg)
+    else:
+        meta[_MSG] = msg
     if roles.marks_sample(meta["msg_type"]):
         meta["sample_t"], meta["is_sample"] = roles.exact(msg), True
     elif roles.is_command(meta["msg_type"]):
@@ -50,6 +57,7 @@ class MavlinkPlantPort:
         `plant`: the plant's own identity; `signing_key`: sign every frame sent; `ground`:
         makes the ground-station side (`ground.py`) from the message map."""
         self.link = link
+        link.observer = self._fields_then(link.observer)
         self.binding = binding
         me = plant or Identity(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
         self.codec = mc.MavlinkCodec(me.system, me.component, signing_key)
@@ -75,9 +83,25 @@ class MavlinkPlantPort:
         """Delivered frames the plant's decoder rejected (CRC or length)."""
         return self.codec.receive_errors
 
+    @staticmethod
+    def _fields_then(observer: Callable[[str, Copy], None]) -> Callable[[str, Copy], None]:
+        """The link's observer, after a description made without its fields gets them.
+        Why: the plant's own frames are logged once their fate is decided, in lockstep after
+        a sample's datagram has gone out, so reading its fields then keeps it off the round
+        trip's path (the controller is computing meanwhile). Every copy of a frame, a
+        duplicate's own dict too, holds the message: the same fields as at the send."""
+        def observe(direction: str, copy: Copy) -> None:
+            meta = copy.meta
+            if "fields" not in meta:
+                msg = meta.get(_MSG)
+                if msg is not None:
+                    meta["fields"] = mc.log_fields(msg)
+            observer(direction, copy)
+        return observe
+
     def _send(self, msg, t: float) -> None:
         frame = self.codec.encode(msg)
-        self.link.send(frame, describe(msg, self.messages), t)
+        self.link.send(frame, describe(msg, self.messages, fields=False), t)
         self.peers.tee(frame)  # watchers get the plant's frames as sent, unimpaired
 
     def send_sample(self, t: float, state: dict[str, float]) -> None:
@@ -98,7 +122,7 @@ class MavlinkPlantPort:
         msg = mc.heartbeat(self.binding.vehicle)
         msg.system_status = mc.mav.MAV_STATE_POWEROFF
         frame = self.codec.encode(msg)
-        self.link.send_direct(frame, describe(msg), t)
+        self.link.send_direct(frame, describe(msg, fields=False), t)
         self.peers.tee(frame)
 
     def peek(self, frame: Frame) -> dict:
