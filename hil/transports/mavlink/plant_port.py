@@ -2,11 +2,12 @@
 
 Frames go through an `ImpairedLink`. What the plant sends is described (message type, seq)
 when it is encoded and its fields are read when a copy is logged (in lockstep after the
-sample has gone out, off the round trip's path); what the controller sends is described when it arrives (`peek`),
-before any impairment touches it. When it is delivered, a copy whose bytes are still the ones
-peeked takes the messages decoded then (decoding the same bytes again can only give the same
-messages); any other copy (corrupted, or a second copy of a duplicated frame) is decoded as
-received, so a corrupted copy fails the receiver's CRC exactly as it would on a wire.
+sample has gone out, off the round trip's path); what the controller sends is described
+when it arrives (`peek`), before any impairment touches it. When it is delivered, a copy
+whose bytes are still the ones peeked takes the messages decoded then (decoding the same
+bytes again can only give the same messages); any other copy (corrupted, or a second copy
+of a duplicated frame) is decoded as received, so a corrupted copy fails the receiver's CRC
+exactly as it would on a wire.
 """
 
 from __future__ import annotations
