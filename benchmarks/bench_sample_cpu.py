@@ -11,12 +11,14 @@ section of `python -m benchmarks` (run it on its own, alternating trees, to comp
 
     python -m benchmarks.bench_sample_cpu [--samples 600]
     python -m benchmarks.bench_sample_cpu --timeline   # the round trip across two processes
+    python -m benchmarks.bench_sample_cpu --run        # the plant's steps in a Case 1 run
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import time
 from pathlib import Path
@@ -186,11 +188,118 @@ def timeline(n_samples: int = 600, plant_work_us: float = 1000.0, seed: int = 1)
                    round(float(np.percentile(v, 90)) / 1e3, 1)] for k, v in gaps.items()}}
 
 
+RUN_STAMPS = ("sample stamped", "sample described", "sample's datagram sent",
+              "sample's copy logged", "first answer frame read", "intake returned",
+              "answer complete (peeked, accepted)", "delivery starts", "command applied")
+
+
+def _stamping(orig: dict, cur: dict, rows: list) -> dict:
+    """The wrappers `run_stamps` puts in place of the loop's and the link's methods: each
+    calls the original and stamps one point of the sample's path (`RUN_STAMPS`)."""
+    now = time.monotonic
+
+    def sample(self, t, n):
+        cur.clear()
+        cur[0] = now()
+        orig["_sample"](self, t, n)
+        cur[1] = now()
+
+    def deliver_one(self, copy):
+        if not copy.meta.get("is_sample"):
+            return orig["deliver_one"](self, copy)
+        observer = self.observer
+
+        def observe(direction, c):
+            cur[2] = now()
+            observer(direction, c)
+        self.observer = observe
+        try:
+            orig["deliver_one"](self, copy)
+        finally:
+            self.observer = observer
+        cur[3] = now()
+
+    def intake(self, timeout):
+        got = orig["intake"](self, timeout)
+        if got and 3 in cur and 4 not in cur:
+            cur[4], cur[5] = got[0][1], now()
+        return got
+
+    def await_answer(self, sample, base_t):
+        orig["_await_answer"](self, sample, base_t)
+        cur[6] = now()
+
+    def deliver(self, t, handle):
+        cur.setdefault(7, now())
+        return orig["deliver"](self, t, handle)
+
+    def apply(self, t, cmd):
+        cur[8] = now()
+        orig["_apply"](self, t, cmd)
+        if len(cur) == len(RUN_STAMPS):
+            rows.append([cur[i] for i in range(len(RUN_STAMPS))])
+        cur.clear()
+
+    return {"_sample": sample, "_await_answer": await_answer, "_apply": apply,
+            "deliver_one": deliver_one, "intake": intake, "deliver": deliver}
+
+
+def run_stamps(scenario: Path | None = None) -> dict:
+    """Where the log's latency goes in a real lockstep run (Case 1 by default, in process,
+    the controller its own process): the plant loop's own steps stamped (CLOCK_MONOTONIC)
+    from the sample's latency stamp (`pending`, before `send_sample`) to the command's
+    (`_apply`), by wrapping the loop's and the link's methods for this run only. Between the
+    copy logged and the first answer frame read is the controller (wake, decode, set-up,
+    solve, answer); everything else is the plant's, on the path. Medians / p90, us."""
+    import contextlib
+    import sys
+    import tempfile
+
+    from benchmarks.bench_loop import SCENARIOS, controller_overhead_ms
+    from hil.impaired_link import ImpairedLink
+    from hil.transports.mavlink.plant_port import MavlinkPlantPort
+    from testbench.running import loop as lp
+    from testbench.running.run import run_scenario
+    from testbench.scenario.schema import load_scenario
+
+    cur: dict[int, float] = {}
+    rows: list[list[float]] = []
+    saved = {(cls, name): getattr(cls, name) for cls, name in (
+        (lp.PlantLoop, "_sample"), (lp.PlantLoop, "_await_answer"), (lp.PlantLoop, "_apply"),
+        (ImpairedLink, "deliver_one"), (ImpairedLink, "intake"),
+        (MavlinkPlantPort, "deliver"))}
+    wrapped = _stamping({name: fn for (_, name), fn in saved.items()}, cur, rows)
+    for cls, name in saved:
+        setattr(cls, name, wrapped[name])
+    try:
+        with tempfile.TemporaryDirectory(prefix="hilbench-stamps-") as tmp, \
+                contextlib.redirect_stdout(sys.stderr):
+            path = scenario or SCENARIOS["case1"]
+            result = run_scenario(load_scenario(path), Path(tmp) / "run",
+                                  say=lambda *a: None).result
+            over = controller_overhead_ms(Path(result["log"]))
+    finally:
+        for (cls, name), fn in saved.items():
+            setattr(cls, name, fn)
+    a = 1e6 * np.diff(np.array(rows[20:]), axis=1)
+    gaps = {f"{RUN_STAMPS[i]} -> {RUN_STAMPS[i + 1]}":
+            [round(float(np.median(a[:, i])), 1), round(float(np.percentile(a[:, i], 90)), 1)]
+            for i in range(a.shape[1])}
+    return {"samples": len(rows), "unit": "us (CLOCK_MONOTONIC, median / p90)",
+            "controller_overhead_ms": over, "loadavg_1min": os.getloadavg()[0], **gaps}
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(prog="benchmarks.bench_sample_cpu", description=__doc__)
     ap.add_argument("--samples", type=int, default=600)
     ap.add_argument("--timeline", action="store_true",
                     help="the round trip's timeline across two processes instead")
     ap.add_argument("--plant-work-us", type=float, default=1000.0)
+    ap.add_argument("--run", action="store_true",
+                    help="the plant's steps of a real Case 1 run's latency instead")
     a = ap.parse_args()
-    print(json.dumps(timeline(a.samples, a.plant_work_us) if a.timeline else run(a.samples)))
+    if a.run:
+        print(json.dumps(run_stamps()))
+    else:
+        print(json.dumps(timeline(a.samples, a.plant_work_us) if a.timeline
+                         else run(a.samples)))
