@@ -146,11 +146,13 @@ class RawBatch:
             log, pub, seq = t.log_ns[idx], t.pub_ns[idx], t.sequence[idx]
             st, en = t.start[idx], t.end[idx]
         d = t.data
-        c = code.tolist()
         data = ([d[a:b] for a, b in zip(st.tolist(), en.tolist(), strict=True)]
                 if payloads else [])
-        return (list(map(self.names.__getitem__, c)), list(map(self.schemas.__getitem__, c)),
-                log.tolist(), pub.tolist(), seq.tolist(), data)
+        # the names by the codes as object arrays: one C loop, not a map call per message
+        names = np.array(self.names, dtype=object)[code].tolist()
+        schemas = (np.array(self.schemas, dtype=object)[code].tolist()
+                   if len(set(self.schemas)) > 1 else [self.schemas[0]] * len(names))
+        return names, schemas, log.tolist(), pub.tolist(), seq.tolist(), data
 
     def column(self, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(log_time_ns, publish_time_ns, payload start, payload end) of one topic's
@@ -204,13 +206,19 @@ def raw_batches(path: Path | str, summary: ReadSummary | None = None,
 
 def _batch(w: _Walker, table: MessageTable, wanted: frozenset[str] | None,
            counts: dict[str, int]) -> RawBatch | None:
-    """The table's messages of known, wanted channels (counted), or None: none."""
-    ids, first, inverse, n_of = np.unique(table.channel, return_index=True,
-                                          return_inverse=True, return_counts=True)
+    """The table's messages of known, wanted channels (counted), or None: none.
+
+    Why ``bincount`` and a lookup table, not ``np.unique``: channel ids are u16 and a chunk
+    holds a few of them, so counting beats sorting the chunk's ids (a tenth of the walk)."""
+    ch = table.channel
+    n_of = np.bincount(ch)
+    ids = np.flatnonzero(n_of)
+    if ids.size > 1:  # in order of first appearance
+        ids = ids[np.argsort([int((ch == i).argmax()) for i in ids.tolist()], kind="stable")]
     codes: dict[tuple[str, str], int] = {}  # (topic, schema) -> its index in the batch
-    code_of = np.full(ids.size, -1, dtype=np.int64)
-    for i in np.argsort(first, kind="stable").tolist():  # in order of first appearance
-        cid, n = int(ids[i]), int(n_of[i])
+    lut = np.full(n_of.size, -1, dtype=np.int64)
+    for cid in ids.tolist():
+        n = int(n_of[cid])
         info = w.topic_of(cid)
         if info is None:
             w.unknown_channel_msgs[cid] += n - 1  # topic_of counted one of them
@@ -218,12 +226,12 @@ def _batch(w: _Walker, table: MessageTable, wanted: frozenset[str] | None,
         if wanted is not None and info[0] not in wanted:
             continue
         counts[info[0]] = counts.get(info[0], 0) + n
-        code_of[i] = codes.setdefault(info, len(codes))
+        lut[cid] = codes.setdefault(info, len(codes))
     if not codes:
         return None
     names = [k[0] for k in codes]
     schemas = [k[1] for k in codes]
-    code = code_of[inverse.ravel()]
+    code = lut[ch]
     if (code < 0).any():
         sel = np.flatnonzero(code >= 0)
         return RawBatch(table, code[sel], names, schemas, sel)
@@ -283,8 +291,11 @@ def read_log(
 # their chunks are decoded in place; another writer's payloads are each decoded alone
 OUR_LIBRARY = "hilbench; "
 _SUB = 64  # payloads per orjson call: few enough dicts alive at once to stay in cache
-_OPEN, _CLOSE, _COMMA, _NEWLINE, _LBRACKET, _RBRACKET = b"{},\n[]"
-_HEADER_BYTES = np.arange(1, 32)  # a Message record's 31 bytes before its payload, backwards
+_OPEN, _CLOSE, _COMMA, _LBRACKET, _RBRACKET = b"{},[]"
+# a Message record's 31 bytes before its payload as four 8-byte words (from st - 31, st - 23,
+# st - 15, st - 8), and eight newlines in one word
+_HEADER_WORDS = np.array([31, 23, 15, 8])
+_NEWLINES = np.uint64(int.from_bytes(b"\n" * 8, "little"))
 
 
 def _texts(batch: RawBatch) -> tuple[list[memoryview], list[int]] | None:
@@ -314,7 +325,10 @@ def _texts(batch: RawBatch) -> tuple[list[memoryview], list[int]] | None:
         return None
     buf = np.empty(a.size + 1, np.uint8)
     buf[:-1] = a
-    buf[(st[:, None] - _HEADER_BYTES).ravel()] = _NEWLINE
+    # each header's 31 bytes as four (overlapping, unaligned) 8-byte words: a view whose
+    # element i is the 8 bytes from byte i, so four writes a message instead of 31
+    words = np.ndarray((a.size - 7,), "<u8", buf.data, 0, (1,))
+    words[(st[:, None] - _HEADER_WORDS).ravel()] = _NEWLINES
     buf[st[1:] - 1] = _COMMA
     first = st[::_SUB]  # each array opens before its first payload, the one before closes
     buf[first - 1] = _LBRACKET
