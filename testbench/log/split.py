@@ -59,17 +59,25 @@ _MSG_FIELDS = np.dtype([("cid", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", 
 _OP_MESSAGE = int(Opcode.MESSAGE)
 
 
-def _message_table(data: bytes) -> MessageTable | None:
+def _message_table(data: bytes, hint: np.ndarray | None = None) -> MessageTable | None:
     """A chunk made of Message records only, split with array operations; None: anything
     else (Schema/Channel records, a short record, damage), which ``_split_chunk`` walks.
 
     Why it is exact: every byte 0x05 is a candidate record start, each candidate's length
     gives its successor, and the candidates kept must form the chain 0 -> ... -> end with
-    every successor the next kept candidate: the one way the framing walk can go."""
+    every successor the next kept candidate: the one way the framing walk can go.
+
+    ``hint``: where the chunk's message indexes say its records start (sorted); when they
+    form that chain themselves (``_chained``) no byte of the chunk is scanned, else the
+    scan decides (an index is a hint, never trusted)."""
     n = len(data)
     if n < 31:
         return None
     a = np.frombuffer(data, np.uint8)
+    if hint is not None:
+        table = _chained(data, a, hint)
+        if table is not None:
+            return table
     cand = np.flatnonzero(a[: n - 30] == _OP_MESSAGE)
     if cand.size == 0 or cand[0] != 0:
         return None
@@ -86,6 +94,26 @@ def _message_table(data: bytes) -> MessageTable | None:
     if s.size == 0 or s[0] != 0 or nxt[-1] != n or not np.array_equal(nxt[:-1], s[1:]):
         return None
     if int(lens.min()) < 22:  # a record too short for its fields: the walk decides
+        return None
+    f = np.ndarray((n - 30,), _MSG_FIELDS, data, 9, (1,))[s]
+    return MessageTable(data, f["cid"].astype(np.int64), f["seq"].astype(np.int64),
+                        f["log"], f["pub"], s + 31, nxt)
+
+
+def _chained(data: bytes, a: np.ndarray, s: np.ndarray) -> MessageTable | None:
+    """The table of records starting at ``s`` when they are the framing walk's whole chain:
+    the first at 0, each a Message record long enough for its fields whose length leads to
+    the next, the last to the end; None: they are not."""
+    n = len(data)
+    if not s.size or s[0] != 0 or s[-1] > n - 31:  # (sorted: every start in the chunk)
+        return None
+    if not (a[s] == _OP_MESSAGE).all():
+        return None
+    lens = np.ndarray((n - 30,), "<u8", data, 1, (1,))[s]
+    if int(lens.max()) > n or int(lens.min()) < 22:  # (also keeps the sum from wrapping)
+        return None
+    nxt = s + 9 + lens.astype(np.int64)
+    if nxt[-1] != n or not np.array_equal(nxt[:-1], s[1:]):
         return None
     f = np.ndarray((n - 30,), _MSG_FIELDS, data, 9, (1,))[s]
     return MessageTable(data, f["cid"].astype(np.int64), f["seq"].astype(np.int64),

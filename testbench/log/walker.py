@@ -150,6 +150,7 @@ class _Walker:
         self.unknown_channel_msgs: dict[int, int] = {}
         self.topic_cache: dict[int, tuple[str, str]] = {}
         self.tables = False  # chunks' messages as one MessageTable (see record_lists)
+        self.hint: np.ndarray | None = None  # the next chunk's indexed record starts
 
     # -- public ---------------------------------------------------------------------------
     def records(self) -> Iterator[McapRecord]:
@@ -237,11 +238,42 @@ class _Walker:
         if opcode == Opcode.MESSAGE_INDEX:  # one entry per message, and nobody reads them
             return [], end, False
         body = self._read_at(pos + 9, length)
+        if opcode == Opcode.CHUNK:
+            self.hint = self._indexed_starts(end)
         try:
             recs = self._parse(opcode, body, pos)
         except _Corrupt as e:
             return [], self._skip_corrupt(pos, opcode, length, e), False
         return recs, end, opcode == Opcode.FOOTER
+
+    def _indexed_starts(self, pos: int) -> np.ndarray | None:
+        """Where the message indexes right after a chunk (ending at ``pos``) say its
+        records start, sorted; None: no index there. Only a hint for the chunk's split
+        (``split._message_table`` checks it): a damaged index costs the scan, nothing else.
+
+        Why: the indexes hold each message's offset, so the split follows them instead of
+        scanning every byte of the chunk for record starts (a third of the split)."""
+        offsets = []
+        while True:
+            hdr = self._read_at(pos, 9)
+            if len(hdr) < 9:
+                break
+            opcode, length = _HDR.unpack(hdr)
+            if opcode != Opcode.MESSAGE_INDEX or not 6 <= length <= self.size - pos - 9:
+                break
+            body = self._read_at(pos + 9, length)
+            k = struct.unpack_from("<I", body, 2)[0]  # bytes of (log time, offset) pairs
+            if k % 16 == 0 and 6 + k <= length:
+                offsets.append(np.frombuffer(body, "<u8", k // 8, 6)[1::2])
+            pos += 9 + length
+        if not offsets:
+            return None
+        starts = np.concatenate(offsets)
+        if starts.size and int(starts.max()) >= 1 << 62:
+            return None  # no chunk is that long (and the cast below stays positive)
+        starts = starts.astype(np.int64)
+        starts.sort()
+        return starts
 
     def _skip_bad_header(self, pos: int, opcode: int, length: int) -> int | None:
         """Past an unknown opcode or a length beyond the file: the next valid record."""
@@ -350,7 +382,7 @@ class _Walker:
             raise _Corrupt(f"implausible uncompressed size {chunk.uncompressed_size}")
         try:
             data = _chunk_data(chunk)
-            table = _message_table(data)
+            table = _message_table(data, self.hint)
             if table is not None:  # messages only (the usual chunk): nothing to define
                 self.s.chunks += 1
                 return [table] if self.tables else table.rows()

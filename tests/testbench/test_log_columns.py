@@ -57,6 +57,58 @@ def test_array_split_is_the_walk_or_nothing(seed: int) -> None:
         assert _rows(table) == walked == table.rows()
 
 
+def _starts(data: bytes) -> list[int]:
+    out, pos = [], 0
+    while pos < len(data):
+        out.append(pos)
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    return out
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_a_hint_of_record_starts_is_checked_not_trusted(seed: int) -> None:
+    """The message indexes' offsets (``hint``) give the walk's split when they are the
+    record starts, and otherwise (a start missing, added, moved, repeated, out of the
+    chunk) the split is still the walk's or nothing."""
+    rng = random.Random(seed)
+    data = _chunk(rng, rng.randrange(1, 120), binary=seed % 2 == 1)
+    walked = _split_chunk(data)
+    true = _starts(data)
+    hints = [true]
+    if len(true) > 1:
+        hints += [true[:-1], true[1:], sorted(true + [rng.randrange(len(data))]),
+                  sorted(true + [true[-1]]), [s + (i == len(true) // 2) for i, s in
+                                              enumerate(true)]]
+    hints += [true + [len(data) + 40], sorted(rng.sample(range(len(data)), min(5, len(data))))]
+    for hint in hints:
+        table = _message_table(data, np.array(hint, dtype=np.int64))
+        if table is not None:
+            assert _rows(table) == walked
+    assert _rows(_message_table(data, np.array(true, dtype=np.int64))) == walked
+
+
+def test_a_log_with_damaged_message_indexes_reads_the_same(log: Path, tmp_path: Path) -> None:
+    """Every message index's offsets scrambled (the CRC covers chunks, not indexes): the
+    reader scans those chunks instead, and reads the same messages."""
+    blob = bytearray(log.read_bytes())
+    pos, hit = 8, 0
+    rng = random.Random(5)
+    while pos + 9 <= len(blob):
+        op, length = struct.unpack_from("<BQ", blob, pos)
+        if op == 0x02:  # footer
+            break
+        if op == 0x07 and length > 6:
+            for i in range(pos + 9 + 6 + 8, pos + 9 + length, 16):  # each entry's offset
+                struct.pack_into("<Q", blob, i, rng.randrange(1 << 20))
+            hit += 1
+        pos += 9 + length
+    assert hit >= 5
+    bad = tmp_path / "bad_index.mcap"
+    bad.write_bytes(bytes(blob))
+    assert list(iter_raw(bad)) == list(iter_raw(log))
+    assert list(read_log(bad)) == list(read_log(log))
+
+
 def test_a_record_hidden_in_a_payload_is_refused() -> None:
     """A payload holding 0x05 + a length that lands exactly on the next record: the
     candidate chain is not the walk's, so the array split refuses and the walk decides."""
