@@ -108,43 +108,58 @@ class _LinkFeed:
         self.ages: array | None = None
 
     def feed(self, log_ns: int, pub_ns: int, data: bytes) -> None:
+        """``_Pass._link`` of one record, in one frame (a call per record, not four: the
+        link records are most of the audit's Python)."""
         p = self.p
         d = _decode(p, data)
         if d is None:
             return
         if p.new_detector is None:
             p._choose_detectors()
+        get = d.get
         if p.legacy_mark is None:  # as _Pass._sample_t, inline (once per record)
-            v = d.get("sample_t")
+            v = get("sample_t")
             sample_t = float(v) if isinstance(v, int | float) else None
         else:
             sample_t = p.legacy_mark(d)
-        if sample_t is not None and self.to_controller and d.get("copy", 0) == 0:
-            p.samples.sample(int(round(sample_t * 1e6)), d.get("send_t", log_ns / 1e9),
-                             d.get("send_wall_s", 0.0))
-        fate = d.get("fate")
+        if sample_t is not None and self.to_controller and get("copy", 0) == 0:
+            p.samples.sample(int(round(sample_t * 1e6)), get("send_t", log_ns / 1e9),
+                             get("send_wall_s", 0.0))
+        fate = get("fate")
         if fate == "rejected":
             p._refused(self.topic, d)
             return
-        deliver_t = d.get("deliver_t")
+        deliver_t = get("deliver_t")
         if deliver_t is None and fate == "sent":  # legacy: no impairment layer
-            deliver_t = d.get("send_t")
+            deliver_t = get("send_t")
         if deliver_t is None:
             p.undelivered[self.topic] = p.undelivered.get(self.topic, 0) + 1
             return
-        self._deliver(log_ns, pub_ns, d, deliver_t, sample_t is not None)
-
-    def _deliver(self, log_ns: int, pub_ns: int, d: dict[str, Any], deliver_t: float,
-                 is_sample: bool) -> None:
-        """A delivered frame: its arrival times, then its bytes to the direction's detector."""
-        p = self.p
-        self._times(log_ns, pub_ns, d.get("msg_type", "?"), is_sample)
+        # a delivered frame: its arrival times (the direction's, its type's, its samples'),
+        # then its bytes to the direction's detector
+        self.log(log_ns)
+        self.pub(pub_ns)
+        by_type = self.by_type
+        if by_type is None:
+            by_type = self.by_type = p.link_types.setdefault(self.topic, {})
+        kind = get("msg_type", "?")
+        mt = by_type.get(kind)
+        if mt is None:
+            mt = by_type[kind] = Times()
+        mt.log.append(log_ns)
+        mt.pub.append(pub_ns)
+        if sample_t is not None:
+            st = self.marked
+            if st is None:
+                st = self.marked = p.sample_times.setdefault(self.topic, Times())
+            st.log.append(log_ns)
+            st.pub.append(pub_ns)
         det = self.det
         if det is None:
             assert p.new_detector is not None  # chosen above
             det = self.det = p.detectors[self.topic] = p.new_detector()
         try:
-            raw = a2b_base64(d.get("raw") or "")
+            raw = a2b_base64(get("raw") or "")
         except (ValueError, TypeError):
             raw = b""
         sampled = det.feed(deliver_t, raw, d)
@@ -152,25 +167,6 @@ class _LinkFeed:
             if self.ages is None:
                 self.ages = p.ages.setdefault(self.topic, array("d"))
             self.ages.append((deliver_t - sampled) * 1e3)
-
-    def _times(self, log_ns: int, pub_ns: int, kind: Any, is_sample: bool) -> None:
-        """Arrival times of a delivered frame: the direction's, its type's, its samples'."""
-        self.log(log_ns)
-        self.pub(pub_ns)
-        by_type = self.by_type
-        if by_type is None:
-            by_type = self.by_type = self.p.link_types.setdefault(self.topic, {})
-        mt = by_type.get(kind)
-        if mt is None:
-            mt = by_type[kind] = Times()
-        mt.log.append(log_ns)
-        mt.pub.append(pub_ns)
-        if is_sample:
-            st = self.marked
-            if st is None:
-                st = self.marked = self.p.sample_times.setdefault(self.topic, Times())
-            st.log.append(log_ns)
-            st.pub.append(pub_ns)
 
 
 def _decode(p: _Pass, data: bytes) -> Any:
