@@ -108,8 +108,8 @@ class _LinkFeed:
         self.ages: array | None = None
 
     def feed(self, log_ns: int, pub_ns: int, data: bytes) -> None:
-        """``_Pass._link`` of one record, in one frame (a call per record, not four: the
-        link records are most of the audit's Python)."""
+        """``_Pass._link`` of one record, in two calls (not four: the link records are
+        most of the audit's Python)."""
         p = self.p
         d = _decode(p, data)
         if d is None:
@@ -135,8 +135,14 @@ class _LinkFeed:
         if deliver_t is None:
             p.undelivered[self.topic] = p.undelivered.get(self.topic, 0) + 1
             return
-        # a delivered frame: its arrival times (the direction's, its type's, its samples'),
-        # then its bytes to the direction's detector
+        self._deliver(log_ns, pub_ns, d, deliver_t, sample_t is not None)
+
+    def _deliver(self, log_ns: int, pub_ns: int, d: dict[str, Any], deliver_t: float,
+                 is_sample: bool) -> None:
+        """A delivered frame: its arrival times (the direction's, its type's, its
+        samples'), then its bytes to the direction's detector."""
+        p = self.p
+        get = d.get
         self.log(log_ns)
         self.pub(pub_ns)
         by_type = self.by_type
@@ -148,7 +154,7 @@ class _LinkFeed:
             mt = by_type[kind] = Times()
         mt.log.append(log_ns)
         mt.pub.append(pub_ns)
-        if sample_t is not None:
+        if is_sample:
             st = self.marked
             if st is None:
                 st = self.marked = p.sample_times.setdefault(self.topic, Times())
