@@ -100,6 +100,29 @@ def _message_table(data: bytes, hint: np.ndarray | None = None) -> MessageTable 
                         f["log"], f["pub"], s + 31, nxt)
 
 
+def indexed_starts(bodies: list[bytes]) -> np.ndarray | None:
+    """Where a chunk's records start, sorted, as its MessageIndex records (``bodies``) say;
+    None: they say nothing.
+
+    Why: the indexes hold each message's offset, so the split (``_message_table``) follows
+    them instead of scanning every byte of the chunk for record starts."""
+    offsets = []
+    for body in bodies:
+        if len(body) < 6:
+            continue
+        k = struct.unpack_from("<I", body, 2)[0]  # bytes of (log time, offset) pairs
+        if k % 16 == 0 and 6 + k <= len(body):
+            offsets.append(np.frombuffer(body, "<u8", k // 8, 6)[1::2])
+    if not offsets:
+        return None
+    starts = np.concatenate(offsets)
+    if starts.size and int(starts.max()) >= 1 << 62:
+        return None  # no chunk is that long (and the cast below stays positive)
+    starts = starts.astype(np.int64)
+    starts.sort()
+    return starts
+
+
 def _chained(data: bytes, a: np.ndarray, s: np.ndarray) -> MessageTable | None:
     """The table of records starting at ``s`` when they are the framing walk's whole chain:
     the first at 0, each a Message record long enough for its fields whose length leads to

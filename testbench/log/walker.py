@@ -49,6 +49,7 @@ from testbench.log.split import (
     _message_table,
     _split_chunk,
     _table_of,
+    indexed_starts,
 )
 
 try:
@@ -247,33 +248,20 @@ class _Walker:
         return recs, end, opcode == Opcode.FOOTER
 
     def _indexed_starts(self, pos: int) -> np.ndarray | None:
-        """Where the message indexes right after a chunk (ending at ``pos``) say its
-        records start, sorted; None: no index there. Only a hint for the chunk's split
-        (``split._message_table`` checks it): a damaged index costs the scan, nothing else.
-
-        Why: the indexes hold each message's offset, so the split follows them instead of
-        scanning every byte of the chunk for record starts (a third of the split)."""
-        offsets = []
+        """The record starts the message indexes right after a chunk (ending at ``pos``)
+        give (``split.indexed_starts``): only a hint for the chunk's split, which checks it;
+        a damaged index costs the byte scan, nothing else."""
+        bodies = []
         while True:
             hdr = self._read_at(pos, 9)
             if len(hdr) < 9:
                 break
             opcode, length = _HDR.unpack(hdr)
-            if opcode != Opcode.MESSAGE_INDEX or not 6 <= length <= self.size - pos - 9:
+            if opcode != Opcode.MESSAGE_INDEX or length > self.size - pos - 9:
                 break
-            body = self._read_at(pos + 9, length)
-            k = struct.unpack_from("<I", body, 2)[0]  # bytes of (log time, offset) pairs
-            if k % 16 == 0 and 6 + k <= length:
-                offsets.append(np.frombuffer(body, "<u8", k // 8, 6)[1::2])
+            bodies.append(self._read_at(pos + 9, length))
             pos += 9 + length
-        if not offsets:
-            return None
-        starts = np.concatenate(offsets)
-        if starts.size and int(starts.max()) >= 1 << 62:
-            return None  # no chunk is that long (and the cast below stays positive)
-        starts = starts.astype(np.int64)
-        starts.sort()
-        return starts
+        return indexed_starts(bodies)
 
     def _skip_bad_header(self, pos: int, opcode: int, length: int) -> int | None:
         """Past an unknown opcode or a length beyond the file: the next valid record."""
