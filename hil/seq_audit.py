@@ -86,7 +86,9 @@ class LinkEvents:
     n: dict[str, array] = field(default_factory=dict)
 
     def add(self, kind: str, t: float, count: int) -> None:
-        if kind not in self.t:
-            self.t[kind], self.n[kind] = array("d"), array("i")
-        self.t[kind].append(t)
+        times = self.t.get(kind)  # (a call per detection: a lossy link has one per frame)
+        if times is None:
+            times = self.t[kind] = array("d")
+            self.n[kind] = array("i")
+        times.append(t)
         self.n[kind].append(count)
