@@ -54,8 +54,8 @@ class MessageTable:
                         self.pub_ns.tolist(), payloads, strict=True))
 
 
-# a Message record's fixed part after its opcode and length, packed as in the file
-_MSG_FIELDS = np.dtype([("cid", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
+# a Message record: opcode (byte 0), length (1-8), channel id u16 (9), sequence u32 (11),
+# log time u64 (15), publish time u64 (23), payload (31 on): see _fields
 _OP_MESSAGE = int(Opcode.MESSAGE)
 
 
@@ -95,9 +95,7 @@ def _message_table(data: bytes, hint: np.ndarray | None = None) -> MessageTable 
         return None
     if int(lens.min()) < 22:  # a record too short for its fields: the walk decides
         return None
-    f = np.ndarray((n - 30,), _MSG_FIELDS, data, 9, (1,))[s]
-    return MessageTable(data, f["cid"].astype(np.int64), f["seq"].astype(np.int64),
-                        f["log"], f["pub"], s + 31, nxt)
+    return _fields(data, s, nxt)
 
 
 def indexed_starts(bodies: list[bytes]) -> np.ndarray | None:
@@ -138,9 +136,22 @@ def _chained(data: bytes, a: np.ndarray, s: np.ndarray) -> MessageTable | None:
     nxt = s + 9 + lens.astype(np.int64)
     if nxt[-1] != n or not np.array_equal(nxt[:-1], s[1:]):
         return None
-    f = np.ndarray((n - 30,), _MSG_FIELDS, data, 9, (1,))[s]
-    return MessageTable(data, f["cid"].astype(np.int64), f["seq"].astype(np.int64),
-                        f["log"], f["pub"], s + 31, nxt)
+    return _fields(data, s, nxt)
+
+
+def _fields(data: bytes, s: np.ndarray, nxt: np.ndarray) -> MessageTable:
+    """The table of the Message records starting at ``s`` (ending at ``nxt``), in the dtypes
+    of ``_table_of``'s columns. Why a view per field (element i: the field of a record
+    starting at byte i) and not one of the packed struct: four plain gathers cost less than
+    one of a structured dtype and the casts of its fields."""
+    return MessageTable(data, _col(data, "<u2", 9, s).astype(np.int64),
+                        _col(data, "<u4", 11, s).astype(np.int64), _col(data, "<u8", 15, s),
+                        _col(data, "<u8", 23, s), s + 31, nxt)
+
+
+def _col(data: bytes, dtype: str, at: int, s: np.ndarray) -> np.ndarray:
+    """One field (``dtype`` at byte ``at`` of a record) of the records starting at ``s``."""
+    return np.ndarray((len(data) - 30,), dtype, data, at, (1,))[s]
 
 
 def _table_of(data: bytes, recs: list[Any]) -> MessageTable:
