@@ -1,30 +1,33 @@
 """A least-squares OCP on a multiple-shooting grid, solved by real-time iterations.
 
 Both the tricopter NMPC and its NMHE are this problem: stage variables s_k (the shooting
-states) and c_k (inputs for the NMPC, process noise for the NMHE), dynamics
-s_{k+1} = G(s_k, c_k, par_k), simple bounds, and a cost that is linear least squares in
-the decision vector w = [s_0, c_0, ..., s_N], so the Gauss-Newton Hessian is a constant
-diagonal and only the dynamics are linearised each sample. One RTI is one QP. Its bounds
-(tilt, thrust, yaw rate, parameter limits) are mostly inactive, so the default step
-(``qp="kkt"``) solves the QP as a linear system: the KKT matrix of the equality constraints
-plus the bounds held active (those of the previous sample first), one sparse QR compiled
-together with the linearisation into one CasADi call. A few active-set steps add the bounds
-the point breaks and release those whose multipliers have the wrong sign; when they settle
-the point meets the QP's optimality conditions exactly, and when ten do not (or the
-factorisation fails) the same QP goes to HPIPM (the Riccati interior-point solver for this
-block-banded structure), which ``qp="hpipm"`` uses every time. ``solve_ipopt`` solves the
-same NLP to convergence, for the benchmark's comparison. The hovercraft NMPC's ``qp_solver="kkt"``
-is this OCP too (its augmented state [x; u_prev] and move du as s_k and c_k, no parameters:
-``G(s, c)``); it builds its own warm start, so it names the bounds to hold with
-``hold_bounds_at`` instead of ``shift``. ``reduced=True`` (the field robot's NMHE, whose
-inputs are additive process noise) takes the active-set steps after the first on the
-states-only system, a fifth of the KKT step's cost, and solves the active set they settle
-on once on the KKT system: the same answer to the bit, since the answer is that solve and
-the steps make the same choices (a choice within the states-only step's error is left to
-a KKT step). Its steps apply their choices in their generated C (the held set in, the next
-one out), from the states-only Q and q built once a sample, so no Python runs between
-them but the call; ``checked`` (implied by ``reduced``, used by the field robot's NMPC)
-makes the KKT step's tolerance and sign checks in its C too, the same comparisons.
+states) and c_k (inputs for the NMPC, process noise for the NMHE), dynamics s_{k+1} = G(s_k,
+c_k, par_k), simple bounds, and a cost that is linear least squares in the decision vector w
+= [s_0, c_0, ..., s_N], so the Gauss-Newton Hessian is a constant diagonal and only the
+dynamics are linearised each sample. One RTI is one QP. Its bounds (tilt, thrust, yaw rate,
+parameter limits) are mostly inactive, so the default step (``qp="kkt"``) solves the QP as a
+linear system: the KKT matrix of the equality constraints plus the bounds held active (those
+of the previous sample first), one sparse QR compiled together with the linearisation into
+one CasADi call. A few active-set steps add the bounds the point breaks and release those
+whose multipliers have the wrong sign; when they settle the point meets the QP's optimality
+conditions exactly, and when ten do not (or the factorisation fails) the same QP goes to
+HPIPM (the Riccati interior-point solver for this block-banded structure), which
+``qp="hpipm"`` uses every time. ``solve_ipopt`` solves the same NLP to convergence, for the
+benchmark's comparison. The hovercraft NMPC's ``qp_solver="kkt"`` is this OCP too (its
+augmented state [x; u_prev] and move du as s_k and c_k, no parameters: ``G(s, c)``); it
+builds its own warm start, so it names the bounds to hold with ``hold_bounds_at`` instead of
+``shift``; its active sets that hold stage 0's states and no later state are solved by a
+Riccati recursion over the stages instead of the QR (``riccati``, on with ``compact``:
+``kkt_functions.riccati_function``, a fifth of the QR step's C), the same answer in other
+rounding, its checks and clipped answer in its C. ``reduced=True`` (the field robot's NMHE,
+whose inputs are additive process noise) takes the active-set steps after the first on the
+states-only system, a fifth of the KKT step's cost, and solves the active set they settle on
+once on the KKT system: the same answer to the bit, since the answer is that solve and the
+steps make the same choices (a choice within the states-only step's error is left to a KKT
+step). Its steps apply their choices in their generated C (the held set in, the next one
+out), from the states-only Q and q built once a sample, so no Python runs between them but
+the call; ``checked`` (implied by ``reduced``, used by the field robot's NMPC) makes the KKT
+step's tolerance and sign checks in its C too, the same comparisons.
 """
 
 from __future__ import annotations
@@ -32,7 +35,14 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from controllers.common.active_set import independent, reduced_sides, reduced_state
 from controllers.common.compiled import LazyCompiled
+from controllers.common.kkt_functions import (
+    kkt_function,
+    mapped_lin,
+    reduced_functions,
+    riccati_function,
+)
 from controllers.common.shooting import qp_iteration, split, stage_indices
 
 
@@ -45,7 +55,8 @@ class ShootingOCP:
 
     def __init__(self, G: ca.Function, n: int, n_par: int, hdiag: np.ndarray,
                  ipopt: bool = False, qp: str = "kkt", chained_bounds: bool = False,
-                 compact: bool = False, reduced: bool = False, checked: bool = False) -> None:
+                 compact: bool = False, reduced: bool = False, checked: bool = False,
+                 riccati: bool | None = None) -> None:
         if qp not in ("kkt", "hpipm"):
             raise ValueError(f"qp must be kkt or hpipm, got {qp!r}")
         self.qp_mode = qp
@@ -68,27 +79,43 @@ class ShootingOCP:
         self.hdiag = np.asarray(hdiag, dtype=float)
         self._H = ca.DM(ca.Sparsity.diag(self.nw), self.hdiag)
         # chained_bounds: bounded states that integrate bounded inputs (the hovercraft's u);
-        # the KKT step then holds no set of bounds the dynamics make dependent (_independent)
+        # the KKT step then holds no set of bounds the dynamics make dependent
+        # (active_set.independent)
         self._rows: np.ndarray | None = None  # gap rows x w, 1 where a gap depends on w_i
         # compact: the KKT step's C linearises one stage in a loop over the horizon instead
         # of the whole horizon unrolled (the hovercraft's Np = 20: 0.75 MB of code, which a
         # controller sharing its caches with a plant runs from memory every sample)
-        self._lin_kkt = self._mapped_lin(G, n_par, jac.sparsity()) if compact else self._lin
+        self._lin_kkt = mapped_lin(G, n, n_par, self.i_s, self.i_c, jac.sparsity()) \
+            if compact else self._lin
         # reduced: the active-set steps after the first find their way on the states-only
         # system (G = f(s, par) + c: the NMHE's process noise), the answer is still the KKT
         # solve of the final active set (_kkt_step)
         self._red_fun: LazyCompiled | None = None
         self._red_q: LazyCompiled | None = None  # its Q and q, once a sample
         # checked (implied by reduced): the KKT step's tolerance and sign checks and its
-        # update of the active set in its C too (_kkt_function); not with chained_bounds
+        # update of the active set in its C too (``kkt_functions.kkt_function``); not with
+        # chained_bounds
         self._checked = False
+        # riccati (default: compact, the hovercraft): active sets that hold stage 0's states
+        # and no later one are solved by the stage recursion (kkt_functions.riccati_function)
+        self._ric_fun: LazyCompiled | None = None
+        self._s0, self._s_later = self.i_s[0], self.i_s[1:].ravel()
+        self.riccati_solves = 0  # KKT steps taken by the recursion
+        self._warm_steps: set[LazyCompiled] = set()
+        self._none = np.zeros(self.nw, dtype=bool)  # no bound held (read only)
+        self._none.flags.writeable = False
+        self._side0 = np.zeros(self.nw)  # its sides, -1 lower, 1 upper (read only)
+        self._side0.flags.writeable = False
         self.reduced_solves = 0  # reduced: steps taken on the states-only system
         if qp == "kkt":
             self._checked = (checked or reduced) and not chained_bounds
-            self._kkt_fun = LazyCompiled(self._kkt_function(checked=self._checked))
+            self._kkt_fun = LazyCompiled(kkt_function(self._lin_kkt, n, ns, nc, self.i_s,
+                                                      self.i_c, checked=self._checked))
             if reduced:
-                setup, step = self._reduced_function(jac)
+                setup, step = reduced_functions(self._lin, jac, n, ns, nc, self.i_s, self.i_c)
                 self._red_q, self._red_fun = LazyCompiled(setup), LazyCompiled(step)
+            if (compact if riccati is None else riccati) and not self._checked:
+                self._ric_fun = LazyCompiled(riccati_function(G, n, n_par, self.i_s, self.i_c))
             if chained_bounds:
                 self._rows = np.asarray(ca.DM(jac.sparsity(), 1.0), dtype=float)
         opts: dict = {"error_on_fail": False, "N": n, "nx": [ns] * (n + 1), "nu": [nc] * n + [0],
@@ -125,7 +152,8 @@ class ShootingOCP:
         """Block until the KKT step's generated C is built, and the states-only step's
         (benchmarks measure the C)."""
         return self._kkt_fun is not None and self._kkt_fun.wait(timeout) and all(
-            f.wait(timeout) for f in (self._red_q, self._red_fun) if f is not None)
+            f.wait(timeout) for f in (self._red_q, self._red_fun, self._ric_fun)
+            if f is not None)
 
     def _kkt_step(self, w: np.ndarray, par: np.ndarray, g: np.ndarray, lbw: np.ndarray,
                   ubw: np.ndarray, hdiag: np.ndarray | None) -> np.ndarray | None:
@@ -141,18 +169,22 @@ class ShootingOCP:
         lbw, ubw = np.asarray(lbw, dtype=float), np.asarray(ubw, dtype=float)
         h = self.hdiag if hdiag is None else hdiag
         equal = lbw == ubw
-        at_lo = self._active_lo & ~equal & np.isfinite(lbw)
-        at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
-        if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's too
-            at_lo, at_hi = self._independent(equal, at_lo, at_hi, np.zeros(self.nw))
+        if self._active_lo.any() or self._active_hi.any():
+            at_lo = self._active_lo & ~equal & np.isfinite(lbw)
+            at_hi = self._active_hi & ~equal & np.isfinite(ubw) & ~at_lo
+            if self._rows is not None and (at_lo.any() or at_hi.any()):  # the warm start's
+                at_lo, at_hi = independent(self._rows, equal, at_lo, at_hi, np.zeros(self.nw))
+        else:  # no bound held from the warm start (most samples): the same, in fewer calls
+            at_lo = at_hi = self._none
         reduced, exact, step = self._red_fun is not None and self._rows is None, True, 0
-        same_kkt = same_red = 0  # leading inputs unchanged since this sample's last call
+        same_red = 0  # leading inputs unchanged since this sample's last call
+        self._warm_steps = set()  # the KKT step Functions called this sample (_kkt_once)
         state: np.ndarray | None = None  # the states-only steps' held, target and side
-        q: np.ndarray | None = None  # their Q and q (_reduced_function)
+        q: np.ndarray | None = None  # their Q and q (``kkt_functions.reduced_functions``)
         while step < self.ACTIVE_SET_STEPS:
-            if not exact:  # a states-only step: its choices applied in its C (_next_state)
+            if not exact:  # a states-only step: its choices applied in its C (next_state)
                 if state is None:
-                    state = self._reduced_state(equal, at_lo, at_hi, lbw, ubw)
+                    state = reduced_state(self.i_s, equal, at_lo, at_hi, lbw, ubw)
                 if q is None:
                     q = self._reduced_q(w, par, h, g)
                 out = self._reduced_step(q, lbw, ubw, state, same_red)
@@ -161,24 +193,25 @@ class ShootingOCP:
                 if doubt or out[-2] == 0.0:  # (a choice within its error, or singular: the
                     # KKT's own); no change: the KKT solve of this set is the answer
                     exact, reduced = True, reduced and doubt
-                    at_lo, at_hi = self._reduced_sides(state)
+                    at_lo, at_hi = reduced_sides(self.i_s, self.nw, state)
                     state = None
                     continue
                 state = out[:-2].copy()
                 step += 1
                 continue
-            held = equal | at_lo | at_hi
-            target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
+            if at_lo is self._none and at_hi is self._none:  # the same arrays, fewer calls
+                held, target = equal, np.where(equal, lbw, 0.0)
+            else:
+                held = equal | at_lo | at_hi
+                target = np.where(at_hi, ubw, np.where(held, lbw, 0.0))
             x, settled, lo, hi = self._kkt_once(w, par, h, g, lbw, ubw, equal, at_lo, at_hi,
-                                                held, target, same_kkt)
-            same_kkt = 6 if self._checked else 4
+                                                held, target)
             if x is None:  # singular: the next sample starts afresh
                 self._active_lo = self._active_hi = np.zeros(self.nw, dtype=bool)
                 return None
-            if settled:
+            if settled:  # x: the answer, held variables at their bounds
                 self._active_lo, self._active_hi = at_lo, at_hi
-                x[held] = target[held]
-                return np.clip(x, lbw, ubw)
+                return x
             at_lo, at_hi = lo, hi
             step += 1
             if step == 1 and reduced:  # bounds on the inputs: not the states-only system's
@@ -189,63 +222,69 @@ class ShootingOCP:
 
     def _kkt_once(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray,
                   lbw: np.ndarray, ubw: np.ndarray, equal: np.ndarray, at_lo: np.ndarray,
-                  at_hi: np.ndarray, held: np.ndarray, target: np.ndarray, first: int
+                  at_hi: np.ndarray, held: np.ndarray, target: np.ndarray
                   ) -> tuple[np.ndarray | None, bool, np.ndarray, np.ndarray]:
         """One KKT step: (x, None if singular; settled; the next step's at_lo, at_hi), the
-        checks made in its C when ``_checked``."""
+        checks made in its C when ``_checked``; by the Riccati recursion when it covers the
+        held set (``riccati``: stage 0's states held, no later state), else by the QR."""
+        assert self._kkt_fun is not None
         self.kkt_solves += 1
+        fun = self._kkt_fun
+        if self._ric_fun is not None and held[self._s0].all() and \
+                not held[self._s_later].any():
+            fun = self._ric_fun
+            self.riccati_solves += 1
+        # w, par, h, g are this sample's: after a first call they stay in the C's buffers
+        # (and lbw, ubw: the checked steps' and the recursion's fifth and sixth inputs)
+        checked = self._checked or fun is self._ric_fun
+        first = (6 if checked else 4) if fun in self._warm_steps else 0
+        self._warm_steps.add(fun)
         try:
-            if self._checked:
-                out = self._kkt_fun(w, par, h, g, lbw, ubw, held.astype(float), target,
-                                    at_hi.astype(float) - at_lo, first=first)
+            if checked:
+                side = self._side0 if at_lo is self._none and at_hi is self._none else \
+                    at_hi.astype(float) - at_lo
+                out = fun(w, par, h, g, lbw, ubw, held.astype(float), target, side,
+                          first=first)
             else:
-                out = self._kkt_fun(w, par, h, g, held.astype(float), target, first=first)
+                out = fun(w, par, h, g, held.astype(float), target, first=first)
         except RuntimeError:  # CasADi's own evaluation of a singular system
-            out = np.full(2 * self.nw, np.nan)
+            out = np.full(3 * self.nw + 1, np.nan)
         nw = self.nw
         x, mu = out[:nw], out[nw:2 * nw]
         if not np.all(np.isfinite(x)):
             return None, False, at_lo, at_hi
+        if fun is self._ric_fun and out[-1] != 0.0:  # its C checked and clipped it
+            return out[2 * nw:3 * nw].copy(), True, at_lo, at_hi
         if self._checked:
             if out[-1] != 0.0:
-                return x, True, at_lo, at_hi
+                return self._final(x, held, target, lbw, ubw), True, at_lo, at_hi
             return x, False, out[2 * nw:3 * nw] != 0.0, out[3 * nw:-1] != 0.0
         tol = 1e-9 * (1.0 + np.abs(x))
         below, above = ~held & (x < lbw - tol), ~held & (x > ubw + tol)
         wrong_lo, wrong_hi = at_lo & (mu < -1e-9), at_hi & (mu > 1e-9)
         if not (below.any() or above.any() or wrong_lo.any() or wrong_hi.any()):
-            return x, True, at_lo, at_hi
+            return self._final(x, held, target, lbw, ubw), True, at_lo, at_hi
         lo, hi = self._update(x, lbw, ubw, equal, at_lo & ~wrong_lo, at_hi & ~wrong_hi,
                               below, above)
         return x, False, lo, hi
+
+    @staticmethod
+    def _final(x: np.ndarray, held: np.ndarray, target: np.ndarray, lbw: np.ndarray,
+               ubw: np.ndarray) -> np.ndarray:
+        """A settled step's answer: the held variables at their bounds to the bit, the rest
+        clipped to theirs (a new array: x is the C's output buffer)."""
+        x[held] = target[held]
+        return np.clip(x, lbw, ubw)
 
     def _update(self, x: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, equal: np.ndarray,
                 at_lo: np.ndarray, at_hi: np.ndarray, below: np.ndarray, above: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
         """The next KKT step's bounds: the held ones kept (those of the wrong sign already
-        released) and the broken ones added, those kept independent (``_independent``)."""
+        released) and the broken ones added, those kept independent (``active_set.independent``)."""
         if self._rows is not None:
-            below, above = self._independent(equal | at_lo | at_hi, below, above,
-                                             np.where(below, lbw - x, x - ubw))
+            below, above = independent(self._rows, equal | at_lo | at_hi, below, above,
+                                       np.where(below, lbw - x, x - ubw))
         return at_lo | below, at_hi | above
-
-    def _reduced_state(self, equal: np.ndarray, at_lo: np.ndarray, at_hi: np.ndarray,
-                       lbw: np.ndarray, ubw: np.ndarray) -> np.ndarray:
-        """[held; target; side] on the states (side: -1 held at the lower bound, 1 at the
-        upper), the states-only step's input; its C returns the next (``_next_state``)."""
-        i_s = self.i_s.ravel()
-        lo, hi = at_lo[i_s], at_hi[i_s]
-        held = equal[i_s] | lo | hi
-        target = np.where(hi, ubw[i_s], np.where(held, lbw[i_s], 0.0))
-        return np.concatenate((held, target, hi.astype(float) - lo))
-
-    def _reduced_sides(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The bounds ``state`` holds, as ``_kkt_step``'s at_lo, at_hi (the inputs have no
-        bounds on the states-only system)."""
-        side = state[2 * self.i_s.size:]
-        at_lo, at_hi = np.zeros(self.nw, dtype=bool), np.zeros(self.nw, dtype=bool)
-        at_lo[self.i_s.ravel()], at_hi[self.i_s.ravel()] = side < 0, side > 0
-        return at_lo, at_hi
 
     def _reduced_q(self, w: np.ndarray, par: np.ndarray, h: np.ndarray, g: np.ndarray
                    ) -> np.ndarray | None:
@@ -260,7 +299,7 @@ class ShootingOCP:
     def _reduced_step(self, q: np.ndarray | None, lbw: np.ndarray, ubw: np.ndarray,
                       state: np.ndarray, first: int) -> np.ndarray | None:
         """A states-only step from ``state``: [next state; changed; doubt] from its generated
-        C (``_reduced_function``), None if CasADi's evaluation finds it singular."""
+        C (``kkt_functions.reduced_functions``), None if CasADi's evaluation finds it singular."""
         assert self._red_fun is not None
         self.reduced_solves += 1
         if q is None:
@@ -269,194 +308,6 @@ class ShootingOCP:
             return self._red_fun(q, lbw, ubw, state, first=first)
         except RuntimeError:
             return None
-
-    def _independent(self, held: np.ndarray, below: np.ndarray, above: np.ndarray,
-                     broken: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The bounds to add: all of them, or, when together with ``held`` they would leave
-        a dynamics row without a free variable of its own, those kept one by one (most
-        broken first) that do not. Why: bounds broken together can follow from each other
-        through the dynamics (the hovercraft's u_k+1 = u_k + du_k: u_k, du_k and u_k+1 at
-        their limits, or u_k, du_k, du_k+1 and u_k+2), which is infeasible, and holding
-        them all makes the KKT matrix singular."""
-        new = below | above
-        if self._unmatched(~(held | new)) is None:
-            return below, above
-        keep = held.copy()
-        for i in np.argsort(-np.where(new, broken, -np.inf), kind="stable")[:np.count_nonzero(new)]:
-            keep[i] = True
-            if self._unmatched(~keep) is not None:
-                keep[i] = False
-        return below & keep, above & keep
-
-    def _unmatched(self, free: np.ndarray) -> np.ndarray | None:
-        """Rows that get no free variable of their own when each row with a single free
-        one takes it, in turn (None: all do, as far as that tells); enough for gaps that
-        chain a few variables, like an input integrated into the state."""
-        assert self._rows is not None
-        f = free.astype(float)
-        alive = np.ones(self._rows.shape[0], dtype=bool)
-        while True:
-            count = self._rows @ f
-            dead = alive & (count == 0.0)
-            if dead.any():
-                return dead
-            one = np.flatnonzero(alive & (count == 1.0))
-            if one.size == 0:
-                return None
-            took = (self._rows[one] * f).argmax(axis=1)
-            first = np.unique(took, return_index=True)[1]
-            if first.size < took.size:  # two rows with the same single variable
-                shared = np.isin(took, took[np.delete(np.arange(took.size), first)])
-                out = np.zeros_like(alive)
-                out[one[shared]] = True
-                return out
-            f[took] = 0.0
-            alive[one] = False
-
-    def _kkt_function(self, checked: bool = False) -> ca.Function:
-        """(w, par, h, g, held, target) -> [x; mu]: the QP step with the variables
-        flagged in ``held`` (0/1) fixed at ``target``, and mu = h x + g + A' lambda (the
-        multiplier a held bound needs). One sparsity for every active set: a held row reads
-        x_i = target_i. Rows are ordered stage by stage so the QR stays banded. ``checked``
-        (no bounds to keep independent): (w, par, h, g, lbw, ubw, held,
-        target, side) -> [x; mu; next at_lo; next at_hi; settled], ``_kkt_step``'s checks
-        and update in the C too (the same comparisons, so the same choices)."""
-        nw = self.nw
-        w = ca.MX.sym("w", nw)
-        par = ca.MX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
-        h, g = ca.MX.sym("h", nw), ca.MX.sym("g", nw)
-        held, target = ca.MX.sym("held", nw), ca.MX.sym("target", nw)
-        a_mat, b = self._lin_kkt(w, par)
-        ng = a_mat.size1()
-        free = 1 - held
-        kkt = ca.blockcat([[ca.diag(free * h + held), ca.mtimes(ca.diag(free), a_mat.T)],
-                           [a_mat, ca.MX(ng, ng)]])
-        rhs = ca.vertcat(held * target - free * g, b)
-        stage = np.empty(nw, dtype=int)
-        for k in range(self.n + 1):
-            stage[self.i_s[k]] = k
-        for k in range(self.n):
-            stage[self.i_c[k]] = k
-        keys = np.concatenate((2 * stage, 2 * np.repeat(np.arange(self.n), self.ns) + 1))
-        perm = np.argsort(keys, kind="stable").tolist()
-        sol_p = ca.solve(kkt[perm, perm], rhs[perm], "qr")
-        inv = np.empty(len(perm), dtype=int)
-        inv[perm] = np.arange(len(perm))
-        sol = sol_p[inv.tolist()]
-        x, lam = sol[:nw], sol[nw:]
-        mu = h * x + g + ca.mtimes(a_mat.T, lam)
-        name = f"rti_kkt_{self.ns}x{self.nc}_n{self.n}"
-        if not checked:
-            return ca.Function(name, [w, par, h, g, held, target], [ca.vertcat(x, mu)])
-        lbw, ubw, side = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("side", nw)
-        tol = 1e-9 * (1 + ca.fabs(x))
-        below, above = free * (x < lbw - tol), free * (x > ubw + tol)
-        wrong_lo, wrong_hi = (side < 0) * (mu < -1e-9), (side > 0) * (mu > 1e-9)
-        settled = ca.mmax(below + above + wrong_lo + wrong_hi) == 0
-        at_lo = (side < 0) * (1 - wrong_lo) + below
-        at_hi = (side > 0) * (1 - wrong_hi) + above
-        return ca.Function(name, [w, par, h, g, lbw, ubw, held, target, side],
-                           [ca.vertcat(x, mu, at_lo, at_hi, settled)])
-
-    def _reduced_function(self, jac: ca.SX) -> tuple[ca.Function, ca.Function]:
-        """(w, par, h, g) -> q: Q's nonzeros and q, once a sample; (q, lbw, ubw, state) ->
-        [next state; changed; doubt]: ``_kkt_function``'s step on the states alone, from the
-        held bounds in ``state`` (``_reduced_state``), and the choices applied
-        (``_next_state``). Why: with G = f(s, par) + c the inputs follow
-        from the states (c = b - A_s s), and the QP in s is a banded positive definite system
-        a third the KKT's size, solved by LDL' (a held row reads s_i = target_i); mu = Q s + q
-        is the held bound's multiplier, as the KKT step's is. Only its choices are used, and
-        a step's output is the next one's input: no Python between steps but the call."""
-        i_s, i_c = self.i_s.ravel().tolist(), self.i_c.ravel().tolist()
-        a_c = jac[:, i_c]
-        if self.ns != self.nc or not a_c.is_constant() or \
-                not np.array_equal(np.asarray(ca.evalf(a_c)), np.eye(len(i_c))):
-            raise ValueError("reduced needs G(s, c, par) = f(s, par) + c")
-        nw, m = self.nw, len(i_s)
-        w, h, g = ca.SX.sym("w", nw), ca.SX.sym("h", nw), ca.SX.sym("g", nw)
-        par = ca.SX.sym("par", self._lin.size1_in(1), self._lin.size2_in(1))
-        a_mat, b = self._lin(w, par)
-        a_s, h_c = a_mat[:, i_s], h[i_c]
-        q_mat = ca.diag(h[i_s]) + ca.mtimes(ca.mtimes(a_s.T, ca.diag(h_c)), a_s)
-        q_vec = g[i_s] - ca.mtimes(a_s.T, h_c * b + g[i_c])
-        q_sp = q_mat.sparsity()
-        # Q and q once a sample (they do not change between steps): [Q's nonzeros; q]
-        setup = ca.Function(f"rti_reduced_q_{self.ns}x{self.nc}_n{self.n}", [w, par, h, g],
-                            [ca.vertcat(*q_mat.nonzeros(), q_vec)])
-        q_in, on, t_in = ca.SX.sym("q", q_sp.nnz() + m), ca.SX.sym("held", m), \
-            ca.SX.sym("target", m)
-        q_s, qv_s = ca.SX(q_sp, q_in[:q_sp.nnz()]), q_in[q_sp.nnz():]
-        off = 1 - on
-        t_s = on * t_in
-        lhs = ca.mtimes(ca.mtimes(ca.diag(off), q_s), ca.diag(off)) + ca.diag(on)
-        rhs = t_s - off * (qv_s + ca.mtimes(q_s, t_s))
-        # the system built as SX (half the cost of building it in MX), the LDL' in MX
-        system = ca.Function("system", [q_in, on, t_in], [lhs, rhs])
-        q_m = ca.MX.sym("q", q_sp.nnz() + m)
-        lbw, ubw, state = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw), ca.MX.sym("state", 3 * m)
-        held, side = state[:m], state[2 * m:]
-        lhs_m, rhs_m = system(q_m, held, state[m:2 * m])
-        x = ca.solve(lhs_m, rhs_m, "ldl")
-        mu = ca.mtimes(ca.MX(q_sp, q_m[:q_sp.nnz()]), x) + q_m[q_sp.nnz():]
-        lo, hi = lbw[i_s], ubw[i_s]
-        below, above, wrong, doubt = ca.vertsplit(
-            self._choices(x, mu, 1 - held, lo, hi, side), [0, m, 2 * m, 3 * m, 3 * m + 1])
-        step = ca.Function(f"rti_reduced_{self.ns}x{self.nc}_n{self.n}", [q_m, lbw, ubw, state],
-                           [self._next_state(below, above, wrong, doubt, side, lo, hi)])
-        return setup, step
-
-    @staticmethod
-    def _next_state(below: ca.MX, above: ca.MX, wrong: ca.MX, doubt: ca.MX, side: ca.MX,
-                    lo: ca.MX, hi: ca.MX) -> ca.MX:
-        """[held; target; side; changed; doubt] after a states-only step: ``_kkt_step``'s
-        update (wrong-signed bounds released, broken ones added) on the states."""
-        at_lo = (side < 0) * (1 - wrong) + below
-        at_hi = (side > 0) * (1 - wrong) + above
-        held = ((lo == hi) + at_lo + at_hi) > 0
-        target = ca.if_else(at_hi, hi, ca.if_else(held, lo, 0.0))
-        changed = ca.mmax(below + above + wrong) > 0
-        return ca.vertcat(held, target, at_hi - at_lo, changed, doubt)
-
-    @staticmethod
-    def _choices(x: ca.MX, mu: ca.MX, free: ca.MX, lo: ca.MX, hi: ca.MX, side: ca.MX) -> ca.MX:
-        """[below; above; wrong sign; doubt]: ``_kkt_step``'s choices on a states-only step
-        (side: -1 held at the lower bound, 1 at the upper), and 1 in doubt when x is not
-        finite or a choice lies within the step's error. Measured against the KKT step on
-        the field robot's NMHE: up to 8e-6 on multipliers of up to 90 (Q x + q cancels,
-        Q ~ 1e5), 7e-11 on x; the margins are 100 and 10 times that. A bound of zero
-        multiplier (alpha at 1 while the robot grips) is decided by the KKT step's own
-        rounding, which only it can repeat."""
-        tol = 1e-9 * (1 + ca.fabs(x))
-        below, above = free * (x < lo - tol), free * (x > hi + tol)
-        wrong = (side < 0) * (mu < -1e-9) + (side > 0) * (mu > 1e-9)
-        m = ca.fabs(mu)
-        bound = side != 0
-        small = ca.mmin(m + (1 - bound) * 1e300) < 1e-5 * (1 + ca.mmax(bound * m))
-        near = free * ((ca.fabs(x - (lo - tol)) < tol) + (ca.fabs(x - (hi + tol)) < tol))
-        bad = ca.mmin(ca.fabs(x) < 1e300) < 1
-        return ca.vertcat(below, above, wrong, (small + ca.mmax(near) + bad) > 0)
-
-    def _mapped_lin(self, G: ca.Function, n_par: int, a_sp: ca.Sparsity) -> ca.Function:
-        """``_lin`` (A, b of A w = b) from one stage's Jacobians mapped over the horizon;
-        A gets the same sparsity as the unrolled Jacobian's."""
-        n, ns, nc = self.n, self.ns, self.nc
-        s, c, p = ca.SX.sym("s", ns), ca.SX.sym("c", nc), ca.SX.sym("p", n_par)
-        gk = G(s, c) if G.n_in() == 2 else G(s, c, p)
-        js, jc = ca.jacobian(gk, s), ca.jacobian(gk, c)
-        stage = ca.Function("stage", [s, c, p], [js, jc, ca.mtimes(js, s) + ca.mtimes(jc, c)
-                                                 - gk]).map(n, "serial")
-        w, par = ca.MX.sym("w", self.nw), ca.MX.sym("par", n_par, n)
-        states = ca.reshape(w[self.i_s[:n].ravel().tolist()], ns, n)
-        inputs = ca.reshape(w[self.i_c.ravel().tolist()], nc, n)
-        j_s, j_c, b = stage(states, inputs, par)
-        stride = ns + nc
-        rows = [ca.horzcat(ca.MX(ns, k * stride), j_s[:, k * ns:(k + 1) * ns],
-                           j_c[:, k * nc:(k + 1) * nc], -ca.MX.eye(ns),
-                           ca.MX(ns, self.nw - (k + 1) * stride - ns)) for k in range(n)]
-        a_mat = ca.vertcat(*rows)
-        if a_mat.sparsity() != a_sp:
-            raise ValueError("mapped linearisation: sparsity differs from the Jacobian's")
-        return ca.Function("lin_mapped", [w, par], [a_mat, ca.vec(b)])
 
     def solve_ipopt(self, w: np.ndarray, par: np.ndarray, g: np.ndarray, lbw: np.ndarray,
                     ubw: np.ndarray, hdiag: np.ndarray | None = None
@@ -482,11 +333,14 @@ class ShootingOCP:
         """Start the next KKT step holding the bounds ``w`` sits on exactly: a caller that
         shifts its own warm start (any number of intervals, another horizon's plan) names
         the active set by it. A KKT step leaves its held variables at their bounds to the
-        bit, so the shifted plan carries last sample's active set."""
+        bit, so the shifted plan carries last sample's active set. Fixed variables (lbw =
+        ubw: the measured z0) are held by every step anyway and are left out, so a plan on
+        no other bound starts the step with nothing held (its short way, ``_kkt_step``)."""
         tol = self.HOLD_TOL * (1.0 + np.abs(w))
+        movable = lbw != ubw
         with np.errstate(invalid="ignore"):  # inf - inf: no bound on that side
-            self._active_lo = np.asarray(np.abs(w - lbw) <= tol)
-            self._active_hi = np.asarray(np.abs(w - ubw) <= tol) & ~self._active_lo
+            self._active_lo = (np.abs(w - lbw) <= tol) & movable
+            self._active_hi = (np.abs(w - ubw) <= tol) & movable & ~self._active_lo
 
     def _shifted(self, w: np.ndarray) -> np.ndarray:
         out = w.copy()

@@ -54,22 +54,30 @@ class MessageTable:
                         self.pub_ns.tolist(), payloads, strict=True))
 
 
-# a Message record's fixed part after its opcode and length, packed as in the file
-_MSG_FIELDS = np.dtype([("cid", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
+# a Message record: opcode (byte 0), length (1-8), channel id u16 (9), sequence u32 (11),
+# log time u64 (15), publish time u64 (23), payload (31 on): see _fields
 _OP_MESSAGE = int(Opcode.MESSAGE)
 
 
-def _message_table(data: bytes) -> MessageTable | None:
+def _message_table(data: bytes, hint: np.ndarray | None = None) -> MessageTable | None:
     """A chunk made of Message records only, split with array operations; None: anything
     else (Schema/Channel records, a short record, damage), which ``_split_chunk`` walks.
 
     Why it is exact: every byte 0x05 is a candidate record start, each candidate's length
     gives its successor, and the candidates kept must form the chain 0 -> ... -> end with
-    every successor the next kept candidate: the one way the framing walk can go."""
+    every successor the next kept candidate: the one way the framing walk can go.
+
+    ``hint``: where the chunk's message indexes say its records start (sorted); when they
+    form that chain themselves (``_chained``) no byte of the chunk is scanned, else the
+    scan decides (an index is a hint, never trusted)."""
     n = len(data)
     if n < 31:
         return None
     a = np.frombuffer(data, np.uint8)
+    if hint is not None:
+        table = _chained(data, a, hint)
+        if table is not None:
+            return table
     cand = np.flatnonzero(a[: n - 30] == _OP_MESSAGE)
     if cand.size == 0 or cand[0] != 0:
         return None
@@ -87,9 +95,63 @@ def _message_table(data: bytes) -> MessageTable | None:
         return None
     if int(lens.min()) < 22:  # a record too short for its fields: the walk decides
         return None
-    f = np.ndarray((n - 30,), _MSG_FIELDS, data, 9, (1,))[s]
-    return MessageTable(data, f["cid"].astype(np.int64), f["seq"].astype(np.int64),
-                        f["log"], f["pub"], s + 31, nxt)
+    return _fields(data, s, nxt)
+
+
+def indexed_starts(bodies: list[bytes]) -> np.ndarray | None:
+    """Where a chunk's records start, sorted, as its MessageIndex records (``bodies``) say;
+    None: they say nothing.
+
+    Why: the indexes hold each message's offset, so the split (``_message_table``) follows
+    them instead of scanning every byte of the chunk for record starts."""
+    offsets = []
+    for body in bodies:
+        if len(body) < 6:
+            continue
+        k = struct.unpack_from("<I", body, 2)[0]  # bytes of (log time, offset) pairs
+        if k % 16 == 0 and 6 + k <= len(body):
+            offsets.append(np.frombuffer(body, "<u8", k // 8, 6)[1::2])
+    if not offsets:
+        return None
+    starts = np.concatenate(offsets)
+    if starts.size and int(starts.max()) >= 1 << 62:
+        return None  # no chunk is that long (and the cast below stays positive)
+    starts = starts.astype(np.int64)
+    starts.sort()
+    return starts
+
+
+def _chained(data: bytes, a: np.ndarray, s: np.ndarray) -> MessageTable | None:
+    """The table of records starting at ``s`` when they are the framing walk's whole chain:
+    the first at 0, each a Message record long enough for its fields whose length leads to
+    the next, the last to the end; None: they are not."""
+    n = len(data)
+    if not s.size or s[0] != 0 or s[-1] > n - 31:  # (sorted: every start in the chunk)
+        return None
+    if not (a[s] == _OP_MESSAGE).all():
+        return None
+    lens = np.ndarray((n - 30,), "<u8", data, 1, (1,))[s]
+    if int(lens.max()) > n or int(lens.min()) < 22:  # (also keeps the sum from wrapping)
+        return None
+    nxt = s + 9 + lens.astype(np.int64)
+    if nxt[-1] != n or not np.array_equal(nxt[:-1], s[1:]):
+        return None
+    return _fields(data, s, nxt)
+
+
+def _fields(data: bytes, s: np.ndarray, nxt: np.ndarray) -> MessageTable:
+    """The table of the Message records starting at ``s`` (ending at ``nxt``), in the dtypes
+    of ``_table_of``'s columns. Why a view per field (element i: the field of a record
+    starting at byte i) and not one of the packed struct: four plain gathers cost less than
+    one of a structured dtype and the casts of its fields."""
+    return MessageTable(data, _col(data, "<u2", 9, s).astype(np.int64),
+                        _col(data, "<u4", 11, s).astype(np.int64), _col(data, "<u8", 15, s),
+                        _col(data, "<u8", 23, s), s + 31, nxt)
+
+
+def _col(data: bytes, dtype: str, at: int, s: np.ndarray) -> np.ndarray:
+    """One field (``dtype`` at byte ``at`` of a record) of the records starting at ``s``."""
+    return np.ndarray((len(data) - 30,), dtype, data, at, (1,))[s]
 
 
 def _table_of(data: bytes, recs: list[Any]) -> MessageTable:

@@ -49,6 +49,7 @@ from testbench.log.split import (
     _message_table,
     _split_chunk,
     _table_of,
+    indexed_starts,
 )
 
 try:
@@ -150,6 +151,7 @@ class _Walker:
         self.unknown_channel_msgs: dict[int, int] = {}
         self.topic_cache: dict[int, tuple[str, str]] = {}
         self.tables = False  # chunks' messages as one MessageTable (see record_lists)
+        self.hint: np.ndarray | None = None  # the next chunk's indexed record starts
 
     # -- public ---------------------------------------------------------------------------
     def records(self) -> Iterator[McapRecord]:
@@ -237,11 +239,29 @@ class _Walker:
         if opcode == Opcode.MESSAGE_INDEX:  # one entry per message, and nobody reads them
             return [], end, False
         body = self._read_at(pos + 9, length)
+        if opcode == Opcode.CHUNK:
+            self.hint = self._indexed_starts(end)
         try:
             recs = self._parse(opcode, body, pos)
         except _Corrupt as e:
             return [], self._skip_corrupt(pos, opcode, length, e), False
         return recs, end, opcode == Opcode.FOOTER
+
+    def _indexed_starts(self, pos: int) -> np.ndarray | None:
+        """The record starts the message indexes right after a chunk (ending at ``pos``)
+        give (``split.indexed_starts``): only a hint for the chunk's split, which checks it;
+        a damaged index costs the byte scan, nothing else."""
+        bodies = []
+        while True:
+            hdr = self._read_at(pos, 9)
+            if len(hdr) < 9:
+                break
+            opcode, length = _HDR.unpack(hdr)
+            if opcode != Opcode.MESSAGE_INDEX or length > self.size - pos - 9:
+                break
+            bodies.append(self._read_at(pos + 9, length))
+            pos += 9 + length
+        return indexed_starts(bodies)
 
     def _skip_bad_header(self, pos: int, opcode: int, length: int) -> int | None:
         """Past an unknown opcode or a length beyond the file: the next valid record."""
@@ -350,7 +370,7 @@ class _Walker:
             raise _Corrupt(f"implausible uncompressed size {chunk.uncompressed_size}")
         try:
             data = _chunk_data(chunk)
-            table = _message_table(data)
+            table = _message_table(data, self.hint)
             if table is not None:  # messages only (the usual chunk): nothing to define
                 self.s.chunks += 1
                 return [table] if self.tables else table.rows()
