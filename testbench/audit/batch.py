@@ -132,7 +132,7 @@ class _LinkFeed:
         deliver_t = get("deliver_t")
         if deliver_t is None and fate == "sent":  # legacy: no impairment layer
             deliver_t = get("send_t")
-        if deliver_t is None:
+        if not isinstance(deliver_t, int | float):  # missing (dropped) or not a time
             p.undelivered[self.topic] = p.undelivered.get(self.topic, 0) + 1
             return
         self._deliver(log_ns, pub_ns, d, deliver_t, sample_t is not None)
@@ -149,6 +149,8 @@ class _LinkFeed:
         if by_type is None:
             by_type = self.by_type = p.link_types.setdefault(self.topic, {})
         kind = get("msg_type", "?")
+        if type(kind) is not str:
+            kind = "?"
         mt = by_type.get(kind)
         if mt is None:
             mt = by_type[kind] = Times()
@@ -176,14 +178,16 @@ class _LinkFeed:
 
 
 def _decode(p: _Pass, data: bytes) -> Any:
-    """A payload as ``_Pass`` reads it: orjson, else the standard library (NaN, huge ints);
-    None (counted as undecodable) when that fails too."""
+    """A payload as ``_Pass._object`` reads it: orjson, else the standard library (NaN,
+    huge ints); None (counted as undecodable) when that fails too or is not an object."""
     try:
-        return _loads(data)
+        d = _loads(data)
     except orjson.JSONDecodeError:
-        pass
-    try:
-        return json.loads(data)
-    except ValueError:
+        try:
+            d = json.loads(data)
+        except ValueError:
+            d = None
+    if type(d) is not dict:  # broken, or JSON that is not an object (``_Pass._object``)
         p.bad_json += 1
         return None
+    return d

@@ -163,10 +163,8 @@ class _Pass:
             tm.add(log_ns, pub_ns)
             if topic not in _DECODED:
                 return
-            try:
-                d = self.loads(data)
-            except ValueError:
-                self.bad_json += 1
+            d = self._object(data)
+            if d is None:
                 return
             if topic == ls.TOPIC_PLANT_INPUTS:
                 self._inputs(d)
@@ -193,6 +191,8 @@ class _Pass:
         if by_type is None:
             by_type = self.link_types[topic] = {}
         kind = d.get("msg_type", "?")
+        if type(kind) is not str:
+            kind = "?"
         mt = by_type.get(kind)
         if mt is None:
             mt = by_type[kind] = Times()
@@ -211,11 +211,21 @@ class _Pass:
         kind = str(d.get("reason", "")).partition(":")[0] or "unknown"
         by[kind] = by.get(kind, 0) + 1
 
-    def _link(self, topic: str, tm: Times, log_ns: int, pub_ns: int, data: bytes) -> None:
+    def _object(self, data: bytes) -> dict[str, Any] | None:
+        """A payload's JSON object; None, counted as undecodable, for broken JSON or JSON
+        that is not an object (another writer's or a damaged log: no traceback)."""
         try:
             d = self.loads(data)
         except ValueError:
+            d = None
+        if type(d) is not dict:
             self.bad_json += 1
+            return None
+        return d
+
+    def _link(self, topic: str, tm: Times, log_ns: int, pub_ns: int, data: bytes) -> None:
+        d = self._object(data)
+        if d is None:
             return
         new_detector = self.new_detector
         if new_detector is None:
@@ -234,7 +244,7 @@ class _Pass:
         deliver_t = d.get("deliver_t")
         if deliver_t is None and d.get("fate") == "sent":  # legacy: no impairment layer
             deliver_t = d.get("send_t")
-        if deliver_t is None:
+        if not isinstance(deliver_t, int | float):  # missing (dropped) or not a time
             self.undelivered[topic] = self.undelivered.get(topic, 0) + 1
             return
         self._times(topic, tm, log_ns, pub_ns, d, sample_t is not None)

@@ -139,3 +139,40 @@ def test_a_topic_on_two_channels_is_counted_on_both(tmp_path) -> None:
     fast, ref = audit_log(path).report, audit_log(path, reference=True).report
     assert fast["channels"]["/controller/telemetry"]["count"] == 400
     assert fast == ref
+
+
+def test_link_records_that_are_not_what_a_writer_makes_are_counted_not_raised(tmp_path) -> None:
+    """Another writer's or a damaged log: JSON that is not an object is undecodable, a
+    message type that is not a name is '?', a delivery time that is not a number is no
+    delivery; both passes say so alike and neither raises."""
+    import orjson
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "odd_links.mcap"
+    odd = [b"[1,2]", b"3", b'"x"',
+           orjson.dumps({"msg_type": [1], "fate": "delivered", "deliver_t": 1.0}),
+           orjson.dumps({"msg_type": "HEARTBEAT", "fate": "delivered", "deliver_t": "soon"})]
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=4096, compression=CompressionType.ZSTD)
+        w.start()
+        link = w.register_channel("/link/mavlink/to_controller", "json",
+                                  w.register_schema("link_frame", "jsonschema", b"{}"))
+        tel = w.register_channel("/controller/telemetry", "json",
+                                 w.register_schema("telemetry", "jsonschema", b"{}"))
+        for i in range(200):
+            data = orjson.dumps({"t": i * 0.1, "msg_type": "HEARTBEAT", "fate": "delivered",
+                                 "deliver_t": i * 0.1, "send_t": i * 0.1, "raw": ""})
+            if i % 40 == 7:
+                data = odd[i // 40]
+            w.add_message(link, log_time=i * 10**8, publish_time=i, data=data, sequence=2 * i)
+            t = b"[0]" if i == 5 else orjson.dumps({"t": i * 0.1, "sample_t": i * 0.1,
+                                                   "name": "solve_ms", "value": 1.0})
+            w.add_message(tel, log_time=i * 10**8, publish_time=i, data=t, sequence=2 * i + 1)
+        w.finish()
+    fast, ref = audit_log(path).report, audit_log(path, reference=True).report
+    assert json.dumps(fast, sort_keys=True) == json.dumps(ref, sort_keys=True)
+    assert fast["log"]["undecodable_json"] == 4  # three link payloads, one telemetry
+    link = fast["link"]["/link/mavlink/to_controller"]
+    assert link["received"] == 196
+    assert link["msg_types"]["?"]["count"] == 1 and link["msg_types"]["HEARTBEAT"]["count"] == 195
+    assert link["records_without_delivery"] == 1
