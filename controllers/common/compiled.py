@@ -113,7 +113,7 @@ def compile_function(fn: ca.Function, build_dir: Path = BUILD_DIR,
         return None  # not writable, gcc failed, or the library does not load: CasADi
 
 
-POLL_CALLS = 500  # calls between looks for a library another process is building
+POLL_S = 1.0  # seconds between looks for a library another process is building
 STALE_LOCK_S = 1800.0  # a build lock older than this is a dead process's
 
 
@@ -160,7 +160,8 @@ class LazyCompiled:
         self.fn = fn
         self._c: CompiledFunction | None = None
         self._so: Path | None = None
-        self._calls = 0
+        self._calls = 0  # calls through CasADi
+        self._next_poll = 0.0  # monotonic time of the next look for the built library
         self._c_warm = False  # the C has been called: its input buffers hold the last call's
         if shutil.which("gcc") is None or os.environ.get("HILBENCH_NO_CODEGEN"):
             return
@@ -185,32 +186,56 @@ class LazyCompiled:
     def compiled(self) -> bool:
         return self._c is not None
 
-    def wait(self, timeout: float | None = None) -> bool:
-        """Block until the build ends (a benchmark measures the C); True if compiled."""
-        end = time.monotonic() + (timeout if timeout is not None else STALE_LOCK_S)
+    def poll(self) -> bool:
+        """True if the C is in use, looking for a library that has landed at most once every
+        ``POLL_S``: one clock compare a call otherwise. Why by time, not by a count of calls:
+        a Function called only now and then (the QR step behind the Riccati step) would run
+        through CasADi long after its C was built; and a caller that routes away from this
+        Function while it is not compiled (``ShootingOCP._kkt_once``) still sees it land."""
+        if self._c is not None:
+            return True
         so = self._so
-        while self._c is None and so is not None and time.monotonic() < end:
+        if so is None:
+            return False
+        now = time.monotonic()
+        if now < self._next_poll:
+            return False
+        self._next_poll = now + POLL_S
+        if so.exists():
+            try:
+                self._c = CompiledFunction(self.fn, so)  # the build has landed
+            except OSError:
+                self._so = None  # a library that does not load: CasADi for good
+        return self._c is not None
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the build ends or ``timeout`` passes (a benchmark measures the C);
+        True if compiled. A library already built is taken even with a timeout of 0."""
+        end = time.monotonic() + (timeout if timeout is not None else STALE_LOCK_S)
+        while self._c is None and self._so is not None:
+            so = self._so
             if so.exists():
-                self._c = CompiledFunction(self.fn, so)
-            elif not _lock(so).exists():
+                try:
+                    self._c = CompiledFunction(self.fn, so)
+                except OSError:
+                    self._so = None  # a library that does not load: CasADi's evaluation
+            elif not _lock(so).exists() and not so.exists():  # (it may land in between)
                 break  # nobody builds it (that build failed): CasADi's evaluation stays
+            elif time.monotonic() >= end:
+                break
             else:
-                time.sleep(0.5)
+                time.sleep(max(0.0, min(0.5, end - time.monotonic())))
         return self._c is not None
 
     def __call__(self, *args: object, first: int = 0) -> np.ndarray:
         """``first`` as in `CompiledFunction`: leading inputs the same as the previous call's
         (ignored on the first call through the C, whose buffers hold nothing yet)."""
         c = self._c
+        if c is None and self._so is not None and self.poll():
+            c = self._c  # the build has landed: this call through the C already
         if c is not None:
             out = c(*args, first=first if self._c_warm else 0)[0]
             self._c_warm = True
             return out
         self._calls += 1
-        so = self._so
-        if so is not None and self._calls % POLL_CALLS == 0 and so.exists():
-            try:
-                self._c = CompiledFunction(self.fn, so)  # the build has landed
-            except OSError:
-                self._so = None
         return self.fn(*args).full().ravel(order="F")

@@ -32,6 +32,8 @@ step's tolerance and sign checks in its C too, the same comparisons.
 
 from __future__ import annotations
 
+import time
+
 import casadi as ca
 import numpy as np
 
@@ -149,11 +151,29 @@ class ShootingOCP:
         return w_new, status, iters
 
     def wait_compiled(self, timeout: float | None = None) -> bool:
-        """Block until the KKT step's generated C is built, and the states-only step's
-        (benchmarks measure the C)."""
-        return self._kkt_fun is not None and self._kkt_fun.wait(timeout) and all(
-            f.wait(timeout) for f in (self._red_q, self._red_fun, self._ric_fun)
-            if f is not None)
+        """Block until the KKT step's generated C is built, and the states-only step's and
+        the Riccati step's (benchmarks measure the C), ``timeout`` for all of them together.
+        True if the KKT step runs as C: the Riccati step's C is not needed for that (the QR's
+        covers its sets; ``riccati_compiled``)."""
+        if self._kkt_fun is None:
+            return False
+        end = None if timeout is None else time.monotonic() + timeout
+
+        def left() -> float | None:
+            return None if end is None else max(0.0, end - time.monotonic())
+
+        ok = self._kkt_fun.wait(left())
+        for f in (self._red_q, self._red_fun):
+            if f is not None:
+                ok = f.wait(left()) and ok
+        if self._ric_fun is not None:
+            self._ric_fun.wait(left())
+        return ok
+
+    @property
+    def riccati_compiled(self) -> bool:
+        """The Riccati step runs as C (False without it)."""
+        return self._ric_fun is not None and self._ric_fun.compiled
 
     def _kkt_step(self, w: np.ndarray, par: np.ndarray, g: np.ndarray, lbw: np.ndarray,
                   ubw: np.ndarray, hdiag: np.ndarray | None) -> np.ndarray | None:
@@ -230,9 +250,13 @@ class ShootingOCP:
         assert self._kkt_fun is not None
         self.kkt_solves += 1
         fun = self._kkt_fun
-        if self._ric_fun is not None and held[self._s0].all() and \
-                not held[self._s_later].any():
-            fun = self._ric_fun
+        ric = self._ric_fun
+        # the recursion when it covers the held set and runs as C, or the QR does not either
+        # (through CasADi the recursion costs more than the QR's C: a fresh build's first
+        # runs); the same answer either way to rounding (~1e-12)
+        if ric is not None and held[self._s0].all() and not held[self._s_later].any() and \
+                (ric.poll() or not fun.poll()):
+            fun = ric
             self.riccati_solves += 1
         # w, par, h, g are this sample's: after a first call they stay in the C's buffers
         # (and lbw, ubw: the checked steps' and the recursion's fifth and sixth inputs)
