@@ -110,6 +110,35 @@ def test_one_build_per_library_the_others_pick_it_up(tmp_path) -> None:
     assert lazy.wait(timeout=30) and lazy.compiled
 
 
+def test_a_function_called_now_and_then_picks_up_its_library(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The look for a library another process builds goes by the clock, not by a count of
+    calls (the QR step, called only for the rare held later state, kept CasADi for good):
+    the first call after the look is due takes the C, and wait(0) a library already there."""
+    import shutil
+
+    import casadi as ca
+
+    from controllers.common import compiled as cc
+
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("fourfold", [x], [4 * x])
+    if cc.compile_function(f, build_dir=tmp_path / "elsewhere") is None:
+        pytest.skip("no gcc: nothing to pick up")
+    so_built = next((tmp_path / "elsewhere").glob("fourfold_*.so"))
+    so = tmp_path / so_built.name  # the same content hash
+    cc._lock(so).touch()  # "another process is building it"
+    monkeypatch.setattr(cc, "POLL_S", 3600.0)
+    lazy, waiting = cc.LazyCompiled(f, build_dir=tmp_path), cc.LazyCompiled(f, tmp_path)
+    assert list(lazy(np.array([1.0, 2.0]))) == [4.0, 8.0] and not lazy.compiled
+    shutil.copy(so_built, so)  # it lands
+    assert list(lazy(np.array([1.0, 2.0]))) == [4.0, 8.0] and not lazy.compiled  # not due
+    lazy._next_poll = 0.0  # (the look is due: an hour on)
+    assert list(lazy(np.array([3.0, 2.0]))) == [12.0, 8.0] and lazy.compiled
+    assert lazy._calls == 2  # the third call already through the C
+    assert not waiting.compiled and waiting.wait(timeout=0.0) and waiting.compiled
+
+
 def test_a_build_lands_after_the_process_that_asked_for_it_exits(tmp_path) -> None:
     """A controller shorter than gcc (a short run, a killed controller) leaves neither a
     stale lock nor a half-built folder: the build finishes on its own and the next process
