@@ -104,6 +104,7 @@ def run_np20(n_samples: int, x0: np.ndarray, wait_build: bool = True) -> dict:
     return {
         "Np": NP20,
         "kkt_compiled": bool(compiled), "kkt_build_wait_s": wait_s,
+        "kkt_riccati_compiled": ocp is not None and ocp.riccati_compiled,
         "rti_kkt": kkt, "rti_hpipm": stats["hpipm"], "ipopt": ipopt,
         "ipopt_over_rti_p99": ipopt["p99_ms"] / kkt["p99_ms"],
         "ipopt_over_rti_p50": ipopt["p50_ms"] / kkt["p50_ms"],

@@ -19,7 +19,8 @@ builds its own warm start, so it names the bounds to hold with ``hold_bounds_at`
 ``shift``; its active sets that hold stage 0's states and no later state are solved by a
 Riccati recursion over the stages instead of the QR (``riccati``, on with ``compact``:
 ``kkt_functions.riccati_function``, a fifth of the QR step's C), the same answer in other
-rounding, its checks and clipped answer in its C. ``reduced=True`` (the field robot's NMHE,
+rounding, its checks and clipped answer in its C; while its C is not built and the QR's is,
+those sets go to the QR's C. ``reduced=True`` (the field robot's NMHE,
 whose inputs are additive process noise) takes the active-set steps after the first on the
 states-only system, a fifth of the KKT step's cost, and solves the active set they settle on
 once on the KKT system: the same answer to the bit, since the answer is that solve and the

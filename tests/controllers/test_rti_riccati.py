@@ -178,6 +178,9 @@ def test_the_qr_c_runs_until_the_recursions_c_lands(tmp_path: Path,
     ocp._ric_fun = cc.LazyCompiled(ocp._ric_fun.fn, build_dir=tmp_path)
     monkeypatch.setattr(cc, "POLL_S", 0.0)  # a look at every step (once a second in use)
     assert not ocp._ric_fun.compiled and not list(tmp_path.glob("*.so"))
+    # the KKT step runs as C (the QR's) with the recursion's not there (what the benchmark
+    # reports as kkt_compiled)
+    assert ctrl.wait_compiled(timeout=0.0) and not ocp.riccati_compiled
     res = closed_loop(HovercraftNMPC(NmpcSettings(Np=20), params, ref), ref, 1.0, params,
                       x0=FAR_OFF)
     for k in range(5):
