@@ -57,6 +57,7 @@ class MessageTable:
 # a Message record: opcode (byte 0), length (1-8), channel id u16 (9), sequence u32 (11),
 # log time u64 (15), publish time u64 (23), payload (31 on): see _fields
 _OP_MESSAGE = int(Opcode.MESSAGE)
+_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
 
 
 def _message_table(data: bytes, hint: np.ndarray | None = None) -> MessageTable | None:
@@ -119,6 +120,24 @@ def indexed_starts(bodies: list[bytes]) -> np.ndarray | None:
     starts = starts.astype(np.int64)
     starts.sort()
     return starts
+
+
+def index_records(blk: bytes, pos: int, size: int) -> tuple[list[bytes], int, int]:
+    """The MessageIndex records at the head of ``blk`` (a file of ``size`` bytes from byte
+    ``pos`` on): their bodies, where they end, and the bytes to read from there when the
+    next record may be one the block cut (0: the run of indexes ends there), each record
+    taken as the framing walk takes it (its length within the file)."""
+    bodies: list[bytes] = []
+    at, n = 0, len(blk)
+    while at + 9 <= n:
+        opcode, length = _HDR.unpack_from(blk, at)
+        if opcode != _OP_MESSAGE_INDEX or length > size - (pos + at) - 9:
+            return bodies, pos + at, 0
+        if at + 9 + length > n:
+            return bodies, pos + at, 9 + length
+        bodies.append(blk[at + 9 : at + 9 + length])
+        at += 9 + length
+    return bodies, pos + at, 9 if pos + at + 9 <= size else 0
 
 
 def _chained(data: bytes, a: np.ndarray, s: np.ndarray) -> MessageTable | None:

@@ -49,6 +49,7 @@ from testbench.log.split import (
     _message_table,
     _split_chunk,
     _table_of,
+    index_records,
     indexed_starts,
 )
 
@@ -69,6 +70,7 @@ MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _HDR = struct.Struct("<BQ")
 _MAX_UNCOMPRESSED = 1 << 30  # refuse absurd sizes from a damaged chunk header
 _RESYNC_WINDOW = 1 << 20
+_INDEX_BLOCK = 1 << 16  # bytes read at once after a chunk for its message indexes
 
 # keyed by the raw opcode byte (Opcode is an IntEnum: its members hash and compare as ints)
 _PARSERS: dict[int, Callable[[ReadDataStream], McapRecord]] = {
@@ -131,23 +133,21 @@ class ReadSummary:
 
 
 class _Corrupt(Exception):
-    pass
+    """A record whose body does not parse or check (the walk skips it with a note)."""
 
 
 class _Walker:
     """Walks the top-level records of one MCAP file, tolerating truncation and damage."""
 
-    def __init__(
-        self, f: IO[bytes], size: int, summary: ReadSummary, want_chunks: bool = True
-    ) -> None:
+    def __init__(self, f: IO[bytes], size: int, summary: ReadSummary,
+                 want_chunks: bool = True) -> None:
         self.f = f
         self.size = size
         self.s = summary
         self.want_chunks = want_chunks
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
-        self.fallback_channels: dict[int, Channel] = {}
-        self.fallback_schemas: dict[int, Schema] = {}
+        self._fallback: tuple[dict[int, Channel], dict[int, Schema]] | None = None
         self.unknown_channel_msgs: dict[int, int] = {}
         self.topic_cache: dict[int, tuple[str, str]] = {}
         self.tables = False  # chunks' messages as one MessageTable (see record_lists)
@@ -166,7 +166,6 @@ class _Walker:
         the end of its list (after the chunk's Schema and Channel records)."""
         if not self._starts_with_magic():
             return
-        self._load_summary_channels()
         pos: int | None = len(MAGIC)
         while pos is not None:
             recs, pos, footer = self._next_record(pos)
@@ -190,11 +189,18 @@ class _Walker:
         return info
 
     def channel(self, channel_id: int) -> tuple[Channel | None, Schema | None]:
-        ch = self.channels.get(channel_id) or self.fallback_channels.get(channel_id)
+        ch = self.channels.get(channel_id) or self.fallback()[0].get(channel_id)
         if ch is None:
             return None, None
-        sc = self.schemas.get(ch.schema_id) or self.fallback_schemas.get(ch.schema_id)
+        sc = self.schemas.get(ch.schema_id) or self.fallback()[1].get(ch.schema_id)
         return ch, sc
+
+    def fallback(self) -> tuple[dict[int, Channel], dict[int, Schema]]:
+        """A closed file's summary's channels and schemas, read when first needed (never in
+        an intact log: parsing them cost ~3 % of a read)."""
+        if self._fallback is None:
+            self._fallback = self._load_summary_channels()
+        return self._fallback
 
     def finish(self) -> None:
         for cid, n in sorted(self.unknown_channel_msgs.items()):
@@ -236,32 +242,28 @@ class _Walker:
         if opcode == Opcode.CHUNK and not self.want_chunks:
             self.s.chunks += 1
             return [], end, False
-        if opcode == Opcode.MESSAGE_INDEX:  # one entry per message, and nobody reads them
+        if opcode == Opcode.MESSAGE_INDEX:  # (after a chunk read: skipped with it, below)
             return [], end, False
         body = self._read_at(pos + 9, length)
-        if opcode == Opcode.CHUNK:
-            self.hint = self._indexed_starts(end)
+        if opcode == Opcode.CHUNK:  # its message indexes: each one the walk would skip
+            self.hint, after = self._indexed_starts(end)
         try:
             recs = self._parse(opcode, body, pos)
         except _Corrupt as e:
             return [], self._skip_corrupt(pos, opcode, length, e), False
-        return recs, end, opcode == Opcode.FOOTER
+        return recs, after if opcode == Opcode.CHUNK else end, opcode == Opcode.FOOTER
 
-    def _indexed_starts(self, pos: int) -> np.ndarray | None:
-        """The record starts the message indexes right after a chunk (ending at ``pos``)
-        give (``split.indexed_starts``): only a hint for the chunk's split, which checks it;
-        a damaged index costs the byte scan, nothing else."""
-        bodies = []
-        while True:
-            hdr = self._read_at(pos, 9)
-            if len(hdr) < 9:
-                break
-            opcode, length = _HDR.unpack(hdr)
-            if opcode != Opcode.MESSAGE_INDEX or length > self.size - pos - 9:
-                break
-            bodies.append(self._read_at(pos + 9, length))
-            pos += 9 + length
-        return indexed_starts(bodies)
+    def _indexed_starts(self, pos: int) -> tuple[np.ndarray | None, int]:
+        """The record starts the message indexes after a chunk (ending at ``pos``) give,
+        read a block at a time (``split.index_records``), and where they end: only a hint
+        for the chunk's split, which checks it (a damaged index costs the byte scan)."""
+        bodies: list[bytes] = []
+        need = _INDEX_BLOCK
+        while need:
+            blk = self._read_at(pos, max(need, _INDEX_BLOCK))
+            got, pos, need = index_records(blk, pos, self.size)
+            bodies += got
+        return indexed_starts(bodies), pos
 
     def _skip_bad_header(self, pos: int, opcode: int, length: int) -> int | None:
         """Past an unknown opcode or a length beyond the file: the next valid record."""
@@ -317,20 +319,20 @@ class _Walker:
             + f" ({self.size - pos} bytes dropped)"
         )
 
-    def _load_summary_channels(self) -> None:
+    def _load_summary_channels(self) -> tuple[dict[int, Channel], dict[int, Schema]]:
         """Channel table of a closed file's summary, for channels whose chunk is lost."""
         if self.size < 2 * len(MAGIC) + 29 or self._read_at(self.size - 8, 8) != MAGIC:
-            return
+            return {}, {}
         try:
             self.f.seek(0)
             summ = make_reader(self.f).get_summary()
         except Exception:  # noqa: BLE001 - damaged footer/summary: just no fallback
-            return
+            return {}, {}
         finally:
             self.f.seek(0)
-        if summ is not None:
-            self.fallback_channels = dict(summ.channels)
-            self.fallback_schemas = dict(summ.schemas)
+        if summ is None:
+            return {}, {}
+        return dict(summ.channels), dict(summ.schemas)
 
     def _parse(self, opcode: int, body: bytes, pos: int) -> list[Any]:
         stream = ReadDataStream(io.BytesIO(body))
@@ -395,7 +397,7 @@ class _Walker:
         elif isinstance(rec, Channel):
             self.channels[rec.id] = rec
             self.topic_cache.pop(rec.id, None)
-            sc = self.schemas.get(rec.schema_id) or self.fallback_schemas.get(rec.schema_id)
+            sc = self.schemas.get(rec.schema_id) or self.fallback()[1].get(rec.schema_id)
             self.s.channels[rec.topic] = sc.name if sc is not None else ""
 
     def _valid_at(self, pos: int) -> bool:

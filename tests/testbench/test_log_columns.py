@@ -15,7 +15,7 @@ from mcap.records import Channel
 
 from testbench.log import schemas as S
 from testbench.log.reader import ReadSummary, iter_raw, raw_batches, read_log
-from testbench.log.split import _message_table, _split_chunk
+from testbench.log.split import _message_table, _split_chunk, indexed_starts
 from testbench.log.writer import RunLogWriter
 
 _HEAD = struct.Struct("<BQHIQQ")
@@ -187,3 +187,46 @@ def test_a_message_orjson_refuses_reads_as_before(tmp_path: Path) -> None:
         w.finish()
     got = [m.data["a"] for m in read_log(path)]
     assert got[0] == 1 and np.isnan(got[1]) and got[2] == 3
+
+
+def _indexes_one_by_one(blob: bytes, pos: int) -> tuple[list[bytes], int]:
+    """The message indexes from ``pos`` as the walk took them before: two reads a record."""
+    bodies = []
+    while pos + 9 <= len(blob):
+        op, length = struct.unpack_from("<BQ", blob, pos)
+        if op != 0x07 or length > len(blob) - pos - 9:
+            break
+        bodies.append(blob[pos + 9 : pos + 9 + length])
+        pos += 9 + length
+    return bodies, pos
+
+
+@pytest.mark.parametrize("seed", range(30))
+@pytest.mark.parametrize("block", [1, 9, 40, 1 << 16])
+def test_message_indexes_read_a_block_at_a_time(seed: int, block: int, monkeypatch) -> None:
+    """A run of message indexes (some longer than the block, ending in another record, a
+    cut record, a length past the file or the file's end) reads the same bodies and ends at
+    the same byte as read record by record."""
+    import io
+
+    from testbench.log import walker
+
+    rng = random.Random(seed)
+    recs = []
+    for _ in range(rng.randrange(6)):  # (channel id, bytes of entries, (log time, offset)s)
+        m = rng.choice((0, 1, 5, 4500))
+        body = struct.pack("<HI", rng.randrange(9), 16 * m) + rng.randbytes(16 * m)
+        recs.append(struct.pack("<BQ", 0x07, len(body)) + body)
+    tail = rng.choice((b"", struct.pack("<BQ", 0x06, 4) + b"abcd", b"\x07\x05",
+                       struct.pack("<BQ", 0x07, 1 << 40) + b"xy"))
+    head = b"x" * rng.randrange(20)
+    blob = head + b"".join(recs) + tail
+    monkeypatch.setattr(walker, "_INDEX_BLOCK", block)
+    w = walker._Walker(io.BytesIO(blob), len(blob), ReadSummary())
+    bodies, end = _indexes_one_by_one(blob, len(head))
+    hint, got_end = w._indexed_starts(len(head))
+    assert got_end == end
+    want = indexed_starts(bodies)
+    assert (hint is None) == (want is None)
+    if want is not None:
+        assert hint is not None and np.array_equal(hint, want)
