@@ -213,8 +213,10 @@ def _batch(w: _Walker, table: MessageTable, wanted: frozenset[str] | None,
     ch = table.channel
     n_of = np.bincount(ch)
     ids = np.flatnonzero(n_of)
-    if ids.size > 1:  # in order of first appearance
+    if 1 < ids.size <= 8:  # in order of first appearance (a few: a pass over the ids each)
         ids = ids[np.argsort([int((ch == i).argmax()) for i in ids.tolist()], kind="stable")]
+    elif ids.size > 8:  # many (another writer's log): one sort, not a pass per channel
+        ids = ids[np.argsort(np.unique(ch, return_index=True)[1], kind="stable")]
     codes: dict[tuple[str, str], int] = {}  # (topic, schema) -> its index in the batch
     lut = np.full(n_of.size, -1, dtype=np.int64)
     for cid in ids.tolist():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import struct
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -120,6 +121,31 @@ def indexed_starts(bodies: list[bytes]) -> np.ndarray | None:
     starts = starts.astype(np.int64)
     starts.sort()
     return starts
+
+
+def index_budget(chunk_body: bytes) -> int:
+    """The most message-index bytes a chunk's messages can have (16 bytes a message of at
+    least 31, and a channel's own few per index): more is not an index of this chunk, and
+    is not read (a huge or hostile index would otherwise be held in memory)."""
+    size = int.from_bytes(chunk_body[16:24], "little") if len(chunk_body) >= 24 else 0
+    return 16 * (size // 31 + 1) + (1 << 20)
+
+
+def indexed_run(read_at: Callable[[int, int], bytes], pos: int, size: int, chunk_body: bytes,
+                block: int) -> tuple[np.ndarray | None, int]:
+    """The record starts the message indexes after a chunk (ending at ``pos``) give, read
+    ``block`` bytes at a time (``index_records``; past ``index_budget`` bytes of them, none:
+    the walk skips the rest unread), and where they end: only a hint for the chunk's split,
+    which checks it (a damaged index costs the byte scan)."""
+    bodies: list[bytes] = []
+    need, start, budget = block, pos, index_budget(chunk_body)
+    while need:
+        if pos - start + need > budget:
+            return None, pos
+        blk = read_at(pos, max(need, block))
+        got, pos, need = index_records(blk, pos, size)
+        bodies += got
+    return indexed_starts(bodies), pos
 
 
 def index_records(blk: bytes, pos: int, size: int) -> tuple[list[bytes], int, int]:

@@ -49,8 +49,7 @@ from testbench.log.split import (
     _message_table,
     _split_chunk,
     _table_of,
-    index_records,
-    indexed_starts,
+    indexed_run,
 )
 
 try:
@@ -246,24 +245,12 @@ class _Walker:
             return [], end, False
         body = self._read_at(pos + 9, length)
         if opcode == Opcode.CHUNK:  # its message indexes: each one the walk would skip
-            self.hint, after = self._indexed_starts(end)
+            self.hint, after = indexed_run(self._read_at, end, self.size, body, _INDEX_BLOCK)
         try:
             recs = self._parse(opcode, body, pos)
         except _Corrupt as e:
             return [], self._skip_corrupt(pos, opcode, length, e), False
         return recs, after if opcode == Opcode.CHUNK else end, opcode == Opcode.FOOTER
-
-    def _indexed_starts(self, pos: int) -> tuple[np.ndarray | None, int]:
-        """The record starts the message indexes after a chunk (ending at ``pos``) give,
-        read a block at a time (``split.index_records``), and where they end: only a hint
-        for the chunk's split, which checks it (a damaged index costs the byte scan)."""
-        bodies: list[bytes] = []
-        need = _INDEX_BLOCK
-        while need:
-            blk = self._read_at(pos, max(need, _INDEX_BLOCK))
-            got, pos, need = index_records(blk, pos, self.size)
-            bodies += got
-        return indexed_starts(bodies), pos
 
     def _skip_bad_header(self, pos: int, opcode: int, length: int) -> int | None:
         """Past an unknown opcode or a length beyond the file: the next valid record."""

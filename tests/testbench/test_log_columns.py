@@ -14,8 +14,9 @@ from mcap.data_stream import RecordBuilder
 from mcap.records import Channel
 
 from testbench.log import schemas as S
+from testbench.log import split
 from testbench.log.reader import ReadSummary, iter_raw, raw_batches, read_log
-from testbench.log.split import _message_table, _split_chunk, indexed_starts
+from testbench.log.split import _message_table, _split_chunk, indexed_run, indexed_starts
 from testbench.log.writer import RunLogWriter
 
 _HEAD = struct.Struct("<BQHIQQ")
@@ -203,7 +204,7 @@ def _indexes_one_by_one(blob: bytes, pos: int) -> tuple[list[bytes], int]:
 
 @pytest.mark.parametrize("seed", range(30))
 @pytest.mark.parametrize("block", [1, 9, 40, 1 << 16])
-def test_message_indexes_read_a_block_at_a_time(seed: int, block: int, monkeypatch) -> None:
+def test_message_indexes_read_a_block_at_a_time(seed: int, block: int) -> None:
     """A run of message indexes (some longer than the block, ending in another record, a
     cut record, a length past the file or the file's end) reads the same bodies and ends at
     the same byte as read record by record."""
@@ -221,12 +222,71 @@ def test_message_indexes_read_a_block_at_a_time(seed: int, block: int, monkeypat
                        struct.pack("<BQ", 0x07, 1 << 40) + b"xy"))
     head = b"x" * rng.randrange(20)
     blob = head + b"".join(recs) + tail
-    monkeypatch.setattr(walker, "_INDEX_BLOCK", block)
     w = walker._Walker(io.BytesIO(blob), len(blob), ReadSummary())
     bodies, end = _indexes_one_by_one(blob, len(head))
-    hint, got_end = w._indexed_starts(len(head))
+    hint, got_end = indexed_run(w._read_at, len(head), len(blob), _chunk_body(1 << 40), block)
     assert got_end == end
     want = indexed_starts(bodies)
     assert (hint is None) == (want is None)
     if want is not None:
         assert hint is not None and np.array_equal(hint, want)
+
+
+def _chunk_body(uncompressed_size: int) -> bytes:
+    """A Chunk record's body up to its uncompressed size (what ``index_budget`` reads)."""
+    return struct.pack("<QQQ", 0, 0, uncompressed_size)
+
+
+def test_more_index_than_a_chunk_could_have_is_not_read() -> None:
+    """An index larger than a chunk's messages could need (a hostile or broken log) is not
+    read into memory: no hint, and the walk goes on where the readable run ended."""
+    small = struct.pack("<HI", 1, 16) + bytes(16)
+    big = struct.pack("<HI", 1, 16 * 200_000) + bytes(16 * 200_000)  # 3.2 MB
+    blob = b"".join(struct.pack("<BQ", 0x07, len(b)) + b for b in (small, big))
+    asked: list[int] = []
+
+    def read_at(pos: int, n: int) -> bytes:
+        asked.append(n)
+        return blob[pos : pos + n]
+
+    hint, end = indexed_run(read_at, 0, len(blob), _chunk_body(3100), 1 << 16)
+    assert hint is None and end == 9 + len(small)  # the big one is left to the walk
+    assert max(asked) <= 1 << 16
+    hint, end = indexed_run(read_at, 0, len(blob), _chunk_body(31 * 200_001), 1 << 16)
+    assert end == len(blob)  # a chunk that size may have that index: read
+
+
+def test_a_hilbench_logs_indexes_give_its_chunks_records(log: Path, monkeypatch) -> None:
+    """The hint is used, not only checked: in our own log every chunk of messages alone is
+    split along its indexes' record starts, the walk's own chain."""
+    from testbench.log import walker
+
+    seen: list[tuple[bytes, np.ndarray | None]] = []
+
+    def table(data: bytes, hint: np.ndarray | None = None):
+        seen.append((data, hint))
+        return _message_table(data, hint)
+
+    monkeypatch.setattr(walker, "_message_table", table)
+    assert sum(1 for _ in iter_raw(log)) == 3000
+    chained = [split._chained(d, np.frombuffer(d, np.uint8), h) is not None
+               for d, h in seen if h is not None]
+    assert len(seen) >= 3 and sum(chained) >= len(seen) - 1  # the first holds the channels
+
+
+def test_a_chunk_of_many_channels_reads_in_log_order(tmp_path: Path) -> None:
+    """Past a few channels in a chunk the batch orders them by one sort: the messages still
+    come as the walk gives them."""
+    path = tmp_path / "many.mcap"
+    rng = random.Random(5)
+    w = RunLogWriter(path, chunk_size=1 << 20, background_flush=False, wall_t0=0.0)
+    chans = [w.channel(f"/t{i}", f"s{i}", {"type": "object"}) for i in range(40)]
+    for i in range(2000):
+        w.write(rng.choice(chans[rng.randrange(1, 40):]), i * 0.001, {"i": i})
+    w.close()
+    s1, s2 = ReadSummary(), ReadSummary()
+    walk = [topic for topic, *_ in iter_raw(path, summary=s2)]
+    got = [(m.topic, m.data) for m in read_log(path, summary=s1)]
+    assert [t for t, _ in got] == walk and len(set(walk)) > 8
+    assert [d["i"] for _, d in got] == list(range(2000))
+    assert s1 == s2 and list(s1.message_counts) == list(s2.message_counts)  # (first seen)
