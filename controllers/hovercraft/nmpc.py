@@ -63,6 +63,13 @@ def _as_slice(idx: np.ndarray) -> slice:
     return slice(lo, lo + idx.size)
 
 
+def _clip(v: float, lo: float, hi: float) -> float:
+    """np.minimum(np.maximum(v, lo), hi) on one float, bit for bit: with lo < hi both
+    nonzero, a tie is one value, and a NaN v stays v (max and min keep their first
+    argument unless the other compares greater or less, which nothing does with NaN)."""
+    return min(max(v, lo), hi)
+
+
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     return a - TWO_PI * math.ceil((a - math.pi) / TWO_PI)
@@ -153,6 +160,9 @@ class HovercraftNMPC:
         )
         self._du_max = np.array(s.du_max, dtype=float)
         self._neg_u_max, self._neg_du_max = -self._u_max, -self._du_max  # the clips' floors
+        # (floors, ceilings) of u and du as Python floats, for `_clip`
+        self._limits = ((self._neg_u_max.tolist(), self._u_max.tolist()),
+                        (self._neg_du_max.tolist(), self._du_max.tolist()))
 
         # --- shooting map on the augmented state ------------------------------------------
         f_disc = rk4_step(nominal_rhs(params), s.h, s.substeps)
@@ -186,6 +196,7 @@ class HovercraftNMPC:
             hdiag[self._idu[0]] += 1e-9
         self._hdiag = hdiag
         self._wy = np.array([q + (p if k == n else 0.0) for k in range(1, n + 1)])
+        self._ww, self._wyy = np.empty(self._nw), np.empty((n, NY))  # the cost's products
 
         # --- bounds (z0 slots are overwritten each step) ------------------------------------
         lbw = np.full(self._nw, -np.inf)
@@ -357,9 +368,11 @@ class HovercraftNMPC:
         self._psi_prev = float(x[2])
         if u_prev is not None:
             self._u_prev = np.asarray(u_prev, dtype=float).copy()
-        # clips as maximum then minimum: np.clip's numbers at a third of its call overhead
-        u_max, du_max = self._u_max, self._du_max
-        u_last = np.minimum(np.maximum(self._u_prev, self._neg_u_max), u_max)
+        # the clips as Python floats: np.minimum(np.maximum(v, -m), m)'s numbers (`_clip`)
+        # without a ufunc call per step on two numbers
+        lim = self._limits
+        u_last = [_clip(v, lo, hi)
+                  for v, lo, hi in zip(self._u_prev.tolist(), *lim[0], strict=True)]
         z0 = np.concatenate((x, u_last))
         yref = self._yref(t, float(x[2]))
         w0 = self._initial_guess(z0, shift)
@@ -382,13 +395,21 @@ class HovercraftNMPC:
         solve_cpu_ms = 1e3 * (time.thread_time() - c0)  # the same, without preemption
 
         self._w = w
-        du0 = np.minimum(np.maximum(w[self._du0_at], self._neg_du_max), du_max)
-        u = np.minimum(np.maximum(u_last + du0, self._neg_u_max), u_max)
-        self._u_prev = u.copy()
-        # the cost is exactly 1/2 w'Hw + g'w + sum |y_ref|_W^2 (linear least squares)
-        cost = float(
-            0.5 * np.dot(self._hdiag, w * w) + np.dot(g, w) + np.sum(self._wy * yref * yref)
-        )
+        du0 = [_clip(v, lo, hi)
+               for v, lo, hi in zip(w[self._du0_at].tolist(), *lim[1], strict=True)]
+        u_new = [_clip(a + b, lo, hi)
+                 for a, b, lo, hi in zip(u_last, du0, *lim[0], strict=True)]
+        u = np.array(u_new)
+        self._u_prev = np.array(u_new)
+        # the cost is exactly 1/2 w'Hw + g'w + sum |y_ref|_W^2 (linear least squares): the
+        # same dot products and sum as numpy's expression, into buffers of this object's,
+        # the scalars added as Python floats (the same IEEE additions)
+        ww, wyy = self._ww, self._wyy
+        np.multiply(w, w, out=ww)
+        np.multiply(self._wy, yref, out=wyy)
+        np.multiply(wyy, yref, out=wyy)
+        cost = (0.5 * float(np.dot(self._hdiag, ww)) + float(np.dot(g, w))
+                + float(np.add.reduce(wyy, axis=None)))
         return u, {"solve_ms": solve_ms, "solve_cpu_ms": solve_cpu_ms, "status": status,
                    "iters": iters, "cost": cost}
 

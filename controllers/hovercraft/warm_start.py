@@ -1,17 +1,28 @@
 """The NMPC's warm start: the previous solution moved `shift` intervals, the new tail
 predicted with the shooting map at zero move.
 
-Why its own object: the shift is a fixed permutation of the decision vector per `shift`,
-computed once here as flat index arrays (one gather instead of a fancy index per block),
-and the tail's shooting-map call goes through a casadi `FunctionBuffer` (the same
-evaluation, bit for bit, without converting numpy to DM and back: about 2 us instead of
-40-50 us per call on this machine).
+Why its own object: the shift is a fixed permutation of the decision vector per `shift`.
+With the stages laid out one after another (`stage_indices`: z0, du0, z1, du1, ...) it is
+one slice copy, the zeroed moves and each predicted state a slice too, the shooting map
+reading and writing them through a casadi `FunctionBuffer` (the same evaluation, bit for
+bit, without converting numpy to DM and back). Another layout takes flat index arrays,
+computed once per `shift`. Either way every number is a copy of one the old code copied.
 """
 
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+
+
+def _run(idx: np.ndarray) -> slice | None:
+    """The slice of a run of consecutive indices, or None."""
+    flat = idx.ravel()
+    if flat.size == 0:
+        return None
+    lo = int(flat[0])
+    return slice(lo, lo + flat.size) if np.array_equal(flat, np.arange(lo, lo + flat.size)) \
+        else None
 
 
 class WarmStart:
@@ -21,7 +32,7 @@ class WarmStart:
                  nw: int) -> None:
         self._iz, self._idu, self._nw = iz, idu, nw
         self._n = len(idu)
-        self._plans: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._plans: dict[int, tuple] = {}
         nz, nu = shooting.nnz_in(0), shooting.nnz_in(1)
         self._z = np.zeros(nz)
         self._du = np.zeros(nu)  # the tail is predicted at zero move
@@ -31,6 +42,14 @@ class WarmStart:
         self._buffer.set_arg(1, memoryview(self._du))
         self._buffer.set_res(0, memoryview(self._zf))
         self._keep = shooting  # the buffer evaluates it: keep it alive with the buffer
+        stride = nz + nu
+        # stages back to back, z_N last: the shift is a slice copy (`_sliced`)
+        self._stride = stride if (
+            nw == self._n * stride + nz
+            and all(_run(iz[k]) == slice(k * stride, k * stride + nz) for k in range(len(iz)))
+            and all(_run(idu[k]) == slice(k * stride + nz, (k + 1) * stride)
+                    for k in range(self._n))) else 0
+        self._z_at = [slice(k * stride, k * stride + nz) for k in range(len(iz))]
 
     def predict(self, z: np.ndarray) -> np.ndarray:
         """The shooting map from z at zero move (a fresh array)."""
@@ -38,7 +57,7 @@ class WarmStart:
         self._eval()
         return self._zf.copy()
 
-    def _plan(self, s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _plan(self, s: int) -> tuple:
         """(destination, source, zeroed) indices of w for a shift of s intervals."""
         plan = self._plans.get(s)
         if plan is None:
@@ -54,6 +73,8 @@ class WarmStart:
         if old is None:
             w[iz] = z0
             w[self._idu] = 0.0
+        elif self._stride:
+            self._sliced(w, old, min(max(shift, 1), n))
         else:
             s = min(max(shift, 1), n)
             dst, src, zeroed = self._plan(s)
@@ -61,5 +82,19 @@ class WarmStart:
             w[zeroed] = 0.0
             for k in range(n + 1 - s, n + 1):
                 w[iz[k]] = self.predict(w[iz[k - 1]])
-        w[iz[0]] = z0
+        w[self._z_at[0] if self._stride else iz[0]] = z0
         return w
+
+    def _sliced(self, w: np.ndarray, old: np.ndarray, s: int) -> None:
+        """The shift on back-to-back stages: stages s.. of `old` become 0.., the last s
+        moves zero (their states then overwritten by the predictions), z_{N-s+1}.. each
+        the shooting map from the state before it (written straight from its result)."""
+        n, stride, nz = self._n, self._stride, self._z.size
+        cut = s * stride
+        w[: self._nw - cut] = old[cut:]
+        w[self._nw - cut:] = 0.0  # the zeroed moves; the states are written below
+        z, zf, ev, at = self._z, self._zf, self._eval, self._z_at
+        for k in range(n + 1 - s, n + 1):
+            z[:] = w[at[k - 1]]
+            ev()
+            w[at[k]] = zf[:nz]
