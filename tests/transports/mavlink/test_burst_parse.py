@@ -34,6 +34,31 @@ def test_a_burst_arrives_as_its_datagrams_in_order(host: str) -> None:
         server.close()
 
 
+def test_bursts_of_kept_and_changed_lengths_and_a_new_peer_arrive_whole() -> None:
+    """The batch keeps its I/O vectors while the frames' lengths repeat and its peer's
+    address while the peer stays: a burst after a change of either is still exact."""
+    first, second = UdpLink(("127.0.0.1", 0)), UdpLink(("127.0.0.1", 0))
+    client = UdpLink.connect(Address("udp", "127.0.0.1", first.local_address.port))
+    try:
+        rng = random.Random(16)
+        shapes = [(30, 30, 30, 80), (30, 30, 30, 80), (31, 29, 30, 80), (5, 250),
+                  (30, 30, 30, 80), (30, 30, 30, 80, 12)]
+        for k, lens in enumerate(shapes):
+            if k == 4:  # another peer: the batch readdresses its messages
+                client.peer = ("127.0.0.1", second.local_address.port)
+            to = first if k < 4 else second
+            frames = [Frame(bytes(rng.randrange(256) for _ in range(n))) for n in lens]
+            burst.send_burst(client, frames)
+            got = [to.recv(2.0) for _ in frames]
+            assert [g.data if g else None for g in got] == [f.data for f in frames], k
+            assert to.recv(0.02) is None
+        assert first.recv(0.02) is None  # nothing went to the old peer after the change
+    finally:
+        client.close()
+        first.close()
+        second.close()
+
+
 def test_sendmmsg_is_the_path_on_linux() -> None:
     import sys
 

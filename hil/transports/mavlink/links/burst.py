@@ -16,7 +16,6 @@ import os
 import socket
 import struct
 import sys
-import weakref
 from collections.abc import Sequence
 from typing import Any
 
@@ -106,6 +105,8 @@ class _Batch:
         self.iovs = (_Iovec * n)()
         self.msgs = (_Mmsghdr * n)()
         self.name: ctypes.Array | None = None
+        self.peer: tuple | None = None  # the address `name` was made from
+        self._lens: tuple[int, ...] = ()  # the frame lengths the I/O vectors hold
         # (iov_base, iov_len) of the first k frames, as the C structs lay them out
         self._vectors = [struct.Struct("@" + "PN" * k) for k in range(n + 1)]
         assert self._vectors[1].size == ctypes.sizeof(_Iovec)
@@ -113,6 +114,11 @@ class _Batch:
             hdr = self.msgs[i].msg_hdr
             hdr.msg_iov = ctypes.pointer(self.iovs[i])
             hdr.msg_iovlen = 1
+        # byte views of the frames' buffer and the I/O vectors, taken once: a ctypes
+        # array's buffer export (its PEP 3118 format built anew), `ctypes.memmove` through
+        # libffi, cost more per burst than the copies themselves
+        self._bytes = memoryview(self.buf).cast("B")
+        self._iov_bytes = memoryview(self.iovs).cast("B")
 
     def aim(self, name: ctypes.Array) -> None:
         """Address every message to `name` (once per peer, not per burst)."""
@@ -130,32 +136,37 @@ class _Batch:
         joined = b"".join(datas)
         if len(joined) > self.SIZE:
             return 0, 0
-        ctypes.memmove(self.base, joined, len(joined))
-        vectors: list[int] = []
-        at = self.base
-        for data in datas:
-            vectors += (at, len(data))
-            at += len(data)
-        self._vectors[n].pack_into(self.iovs, 0, *vectors)
-        return n, len(joined)
-
-
-_BATCHES: weakref.WeakKeyDictionary[UdpLink, _Batch] = weakref.WeakKeyDictionary()
+        size = len(joined)
+        self._bytes[:size] = joined
+        lens = tuple(map(len, datas))
+        if lens != self._lens:  # a lockstep answer's frames keep their lengths: written once
+            vectors: list[int] = []
+            at = self.base
+            for length in lens:
+                vectors += (at, length)
+                at += length
+            self._vectors[n].pack_into(self._iov_bytes, 0, *vectors)
+            self._lens = lens
+        return n, size
 
 
 def _sendmmsg(link: UdpLink, frames: Sequence[Frame]) -> int:
-    """How many of `frames` one ``sendmmsg`` sent (0: send them the ordinary way)."""
+    """How many of `frames` one ``sendmmsg`` sent (0: send them the ordinary way). The
+    link keeps its batch (`UdpLink.burst`) and the batch its peer's C address: per burst
+    no weak-dictionary look-up, no `socket.family` (an enum built per read)."""
     sock = link._sock
     peer = link.peer
     if peer is None:
         return 0
-    name = _sockaddr(sock.family, peer)
-    if name is None:
-        return 0
-    batch = _BATCHES.get(link)
-    if batch is None:
-        batch = _BATCHES[link] = _Batch()
-    batch.aim(name)
+    batch = link.burst
+    if not isinstance(batch, _Batch):
+        batch = link.burst = _Batch()
+    if peer is not batch.peer:
+        name = _sockaddr(sock.family, peer)
+        if name is None:
+            return 0
+        batch.aim(name)
+        batch.peer = peer
     n, size = batch.fill(frames)
     if n == 0:
         return 0

@@ -33,6 +33,7 @@ class UdpLink(PeerLink):
         self.peer = peer
         self.learn_peer = learn_peer
         self._names: dict[tuple, str] = {}  # socket address -> source text
+        self.burst: object | None = None  # `links.burst`'s C structures, from the first burst
         self._addrs: dict[str, tuple] = {}
 
     @classmethod
