@@ -50,6 +50,7 @@ from controllers.hovercraft.warm_start import WarmStart
 
 TWO_PI = 2.0 * math.pi
 NZ = NX + NU  # augmented state [x; u_prev]
+assert NU == 2, "make_step's input clips are written out for (tau_u, tau_r)"
 NY = 3  # tracked outputs (x, y, psi)
 _SOLVERS = ("rti", "ipopt")
 _QP_SOLVERS = ("hpipm", "kkt", "qrqp", "osqp", "qpoases")
@@ -369,10 +370,10 @@ class HovercraftNMPC:
         if u_prev is not None:
             self._u_prev = np.asarray(u_prev, dtype=float).copy()
         # the clips as Python floats: np.minimum(np.maximum(v, -m), m)'s numbers (`_clip`)
-        # without a ufunc call per step on two numbers
-        lim = self._limits
-        u_last = [_clip(v, lo, hi)
-                  for v, lo, hi in zip(self._u_prev.tolist(), *lim[0], strict=True)]
+        # without a ufunc call per step on two numbers (NU = 2: unrolled)
+        (ulo0, ulo1), (uhi0, uhi1) = self._limits[0]
+        p0, p1 = self._u_prev.tolist()
+        u_last = [min(max(p0, ulo0), uhi0), min(max(p1, ulo1), uhi1)]  # `_clip`, unrolled
         z0 = np.concatenate((x, u_last))
         yref = self._yref(t, float(x[2]))
         w0 = self._initial_guess(z0, shift)
@@ -395,10 +396,10 @@ class HovercraftNMPC:
         solve_cpu_ms = 1e3 * (time.thread_time() - c0)  # the same, without preemption
 
         self._w = w
-        du0 = [_clip(v, lo, hi)
-               for v, lo, hi in zip(w[self._du0_at].tolist(), *lim[1], strict=True)]
-        u_new = [_clip(a + b, lo, hi)
-                 for a, b, lo, hi in zip(u_last, du0, *lim[0], strict=True)]
+        (dlo0, dlo1), (dhi0, dhi1) = self._limits[1]
+        d0, d1 = w[self._du0_at].tolist()
+        u_new = [min(max(u_last[0] + min(max(d0, dlo0), dhi0), ulo0), uhi0),
+                 min(max(u_last[1] + min(max(d1, dlo1), dhi1), ulo1), uhi1)]
         u = np.array(u_new)
         self._u_prev = np.array(u_new)
         # the cost is exactly 1/2 w'Hw + g'w + sum |y_ref|_W^2 (linear least squares): the
