@@ -50,6 +50,7 @@ from controllers.hovercraft.warm_start import WarmStart
 
 TWO_PI = 2.0 * math.pi
 NZ = NX + NU  # augmented state [x; u_prev]
+assert NU == 2, "make_step's input clips are written out for (tau_u, tau_r)"
 NY = 3  # tracked outputs (x, y, psi)
 _SOLVERS = ("rti", "ipopt")
 _QP_SOLVERS = ("hpipm", "kkt", "qrqp", "osqp", "qpoases")
@@ -61,6 +62,13 @@ def _as_slice(idx: np.ndarray) -> slice:
     if not np.array_equal(idx, np.arange(lo, lo + idx.size)):
         raise ValueError("stage slots are not contiguous")
     return slice(lo, lo + idx.size)
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    """np.minimum(np.maximum(v, lo), hi) on one float, bit for bit: with lo < hi both
+    nonzero, a tie is one value, and a NaN v stays v (max and min keep their first
+    argument unless the other compares greater or less, which nothing does with NaN)."""
+    return min(max(v, lo), hi)
 
 
 def wrap_angle(a: float) -> float:
@@ -153,6 +161,9 @@ class HovercraftNMPC:
         )
         self._du_max = np.array(s.du_max, dtype=float)
         self._neg_u_max, self._neg_du_max = -self._u_max, -self._du_max  # the clips' floors
+        # (floors, ceilings) of u and du as Python floats, for `_clip`
+        self._limits = ((self._neg_u_max.tolist(), self._u_max.tolist()),
+                        (self._neg_du_max.tolist(), self._du_max.tolist()))
 
         # --- shooting map on the augmented state ------------------------------------------
         f_disc = rk4_step(nominal_rhs(params), s.h, s.substeps)
@@ -186,6 +197,7 @@ class HovercraftNMPC:
             hdiag[self._idu[0]] += 1e-9
         self._hdiag = hdiag
         self._wy = np.array([q + (p if k == n else 0.0) for k in range(1, n + 1)])
+        self._ww, self._wyy = np.empty(self._nw), np.empty((n, NY))  # the cost's products
 
         # --- bounds (z0 slots are overwritten each step) ------------------------------------
         lbw = np.full(self._nw, -np.inf)
@@ -357,9 +369,11 @@ class HovercraftNMPC:
         self._psi_prev = float(x[2])
         if u_prev is not None:
             self._u_prev = np.asarray(u_prev, dtype=float).copy()
-        # clips as maximum then minimum: np.clip's numbers at a third of its call overhead
-        u_max, du_max = self._u_max, self._du_max
-        u_last = np.minimum(np.maximum(self._u_prev, self._neg_u_max), u_max)
+        # the clips as Python floats: np.minimum(np.maximum(v, -m), m)'s numbers (`_clip`)
+        # without a ufunc call per step on two numbers (NU = 2: unrolled)
+        (ulo0, ulo1), (uhi0, uhi1) = self._limits[0]
+        p0, p1 = self._u_prev.tolist()
+        u_last = [min(max(p0, ulo0), uhi0), min(max(p1, ulo1), uhi1)]  # `_clip`, unrolled
         z0 = np.concatenate((x, u_last))
         yref = self._yref(t, float(x[2]))
         w0 = self._initial_guess(z0, shift)
@@ -382,13 +396,21 @@ class HovercraftNMPC:
         solve_cpu_ms = 1e3 * (time.thread_time() - c0)  # the same, without preemption
 
         self._w = w
-        du0 = np.minimum(np.maximum(w[self._du0_at], self._neg_du_max), du_max)
-        u = np.minimum(np.maximum(u_last + du0, self._neg_u_max), u_max)
-        self._u_prev = u.copy()
-        # the cost is exactly 1/2 w'Hw + g'w + sum |y_ref|_W^2 (linear least squares)
-        cost = float(
-            0.5 * np.dot(self._hdiag, w * w) + np.dot(g, w) + np.sum(self._wy * yref * yref)
-        )
+        (dlo0, dlo1), (dhi0, dhi1) = self._limits[1]
+        d0, d1 = w[self._du0_at].tolist()
+        u_new = [min(max(u_last[0] + min(max(d0, dlo0), dhi0), ulo0), uhi0),
+                 min(max(u_last[1] + min(max(d1, dlo1), dhi1), ulo1), uhi1)]
+        u = np.array(u_new)
+        self._u_prev = np.array(u_new)
+        # the cost is exactly 1/2 w'Hw + g'w + sum |y_ref|_W^2 (linear least squares): the
+        # same dot products and sum as numpy's expression, into buffers of this object's,
+        # the scalars added as Python floats (the same IEEE additions)
+        ww, wyy = self._ww, self._wyy
+        np.multiply(w, w, out=ww)
+        np.multiply(self._wy, yref, out=wyy)
+        np.multiply(wyy, yref, out=wyy)
+        cost = (0.5 * float(np.dot(self._hdiag, ww)) + float(np.dot(g, w))
+                + float(np.add.reduce(wyy, axis=None)))
         return u, {"solve_ms": solve_ms, "solve_cpu_ms": solve_cpu_ms, "status": status,
                    "iters": iters, "cost": cost}
 
