@@ -5,6 +5,7 @@ they are unpacked (by the kernel's socket filter, or in user space where there i
 from __future__ import annotations
 
 import can
+import msgpack
 
 from hil.link import Frame
 from hil.transports.can.codec import CanProtocol
@@ -53,25 +54,54 @@ def test_a_burst_to_a_peer_that_reads_batches_is_one_datagram(protocol: CanProto
         assert stats["own_datagrams_dropped"] == 0 and tx.rejections.total == 0
 
 
-def test_a_poll_leaves_the_batch_waiting(protocol: CanProtocol) -> None:
-    """A receive that does not wait (timeout 0) does not flush: what was batched leaves
-    with what is sent after it, at the next receive that may wait."""
+def test_a_poll_flushes_the_batch(protocol: CanProtocol) -> None:
+    """A receive that does not wait (timeout 0) flushes too: a lockstep plant whose
+    controller stalled or died only polls, and its frames must still leave."""
     address = CanAddress.fresh()
     with CanLink(address, batch=True) as tx, CanLink(address) as rx:
         _introduce(tx, rx, protocol)
         before = tx.stats()["datagrams_sent"]
-        first, second = _frames(protocol, 3), _frames(protocol, 2)
+        first = _frames(protocol, 3)
         for f in first:
             tx.send(f)
-        assert tx.recv(0.0) is None  # a poll
-        assert rx.recv(0.2) is None  # still waiting in tx
-        for f in second:
-            tx.send(f)
-        assert tx.recv(0.05) is None  # may wait: both bursts leave, as one datagram
-        got = [rx.recv(5.0) for _ in first + second]
-        assert [(g.can_id, g.data) for g in got if g] == [(f.can_id, f.data)
-                                                          for f in first + second]
-        assert tx.stats()["datagrams_sent"] - before == 1
+        assert rx.recv(0.2) is None  # batched: still waiting in tx
+        assert tx.recv(0.0) is None  # a poll: they leave, as one datagram
+        got = [rx.recv(5.0) for _ in first]
+        assert [(g.can_id, g.data) for g in got if g] == [(f.can_id, f.data) for f in first]
+        assert tx.stats()["datagrams_sent"] - before == 1 and not tx._out
+
+
+def _old_node(address: CanAddress, protocol: CanProtocol, tag: str) -> HostLocalMulticastBus:
+    """A bus that says `tag` to `address` (a node of an older version, by its tag)."""
+    assert address.port is not None
+    node = HostLocalMulticastBus(address.channel, address.port)
+    node.send(can.Message(arbitration_id=0x080, data=protocol.sync_frame(0, 0.0).data,
+                          is_extended_id=False, channel=tag))
+    return node
+
+
+def test_a_peer_of_the_first_batch_format_gets_batches_it_reads(protocol: CanProtocol) -> None:
+    """A peer whose tag ends `.b` (it reads fixarrays of at most 15 frames in 4 kB
+    datagrams) gets batches of that form; a `.b2` peer gets array-16 batches up to 8 kB."""
+    frames = _frames(protocol, 40)
+    for tag, form in (("old.b", [15, 15, 10]), ("new" + BATCH_TAG_SUFFIX, [40])):
+        address = CanAddress.fresh()
+        with CanLink(address, batch=True) as tx, _old_node(address, protocol, tag) as node:
+            assert tx.recv(5.0) is not None and tx.peer == tag and tx._batching()
+            for f in frames:
+                tx.send(f)
+            tx.flush()
+            counts, got = [], []
+            for _ in form:
+                data = node._recv_datagram(5.0)
+                assert data is not None
+                if tag == "old.b":  # what the first format's reader takes
+                    assert 0x91 <= data[0] <= 0x9F and len(data) <= 4096
+                items = msgpack.unpackb(data, raw=False)
+                counts.append(len(items))
+                got.extend((m["arbitration_id"], m["data"]) for m in items)
+            assert counts == form and node._recv_datagram(0.2) is None
+            assert got == [(f.can_id, f.data) for f in frames]
 
 
 def test_own_datagrams_dropped_in_user_space_without_the_kernel_filter() -> None:

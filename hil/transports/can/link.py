@@ -36,7 +36,11 @@ from hil.errors import LinkError
 from hil.link import Frame, Link
 from hil.transports.can.bus_load import DEFAULT_BITRATE, STANDARD_ID_MAX, BusLoad, frame_bits
 from hil.transports.can.frame_log import FrameLog
-from hil.transports.can.local_bus import BATCH_TAG_SUFFIX, HostLocalMulticastBus
+from hil.transports.can.local_bus import (
+    BATCH_TAG_SUFFIX,
+    LEGACY_BATCH_TAG_SUFFIX,
+    HostLocalMulticastBus,
+)
 
 # BusLoad and frame_bits live in bus_load.py; importable from here as before
 __all__ = ["BusLoad", "CanAddress", "CanLink", "Rejections", "frame_bits"]
@@ -160,9 +164,10 @@ class CanLink(Link):
 
     `batch` (bool, or a callable asked at each send): on an address marked `?batch`, frames
     for a peer whose bus reads batches (its tag says so) wait and leave as one datagram at the
-    next receive that may wait (not a poll), `flush` or close: the same frames, order and
-    accounting in fewer datagrams, for a node that waits right after it sends; a send error
-    surfaces there.
+    next receive (a poll too), `flush` or close: the same frames, order and accounting in
+    fewer datagrams, for a node that waits right after it sends; a send error surfaces there.
+    A peer whose tag ends `.b2` reads this bus's batches (up to 64 frames, 8 kB); an older
+    one ending `.b` reads at most 15 frames, 4 kB: it gets batches of that size.
     """
 
     def __init__(self, address: CanAddress | str, *, expected: Mapping[int, int] | None = None,
@@ -257,9 +262,9 @@ class CanLink(Link):
             raise LinkError(f"{self.address}: send failed: {exc}") from exc
 
     def _batching(self) -> bool:
-        """Batch this send: asked for, and the peer's bus reads batches."""
+        """Batch this send: asked for, and the peer's bus reads batches (of either format)."""
         reads = (self._local_bus and self.address.batch and self.peer is not None
-                 and self.peer.endswith(BATCH_TAG_SUFFIX))
+                 and self.peer.endswith((BATCH_TAG_SUFFIX, LEGACY_BATCH_TAG_SUFFIX)))
         return bool(self._batch) and reads and (not callable(self._batch) or self._batch())
 
     def flush(self) -> None:
@@ -268,7 +273,8 @@ class CanLink(Link):
             return
         out, self._out = self._out, []
         try:
-            self._bus.send_packed(out)  # type: ignore[attr-defined]  # the host-local bus
+            self._bus.send_packed(  # type: ignore[attr-defined]  # the host-local bus
+                out, legacy=self.peer is not None and self.peer.endswith(LEGACY_BATCH_TAG_SUFFIX))
         except can.CanError as exc:
             raise LinkError(f"{self.address}: send of {len(out)} batched frame(s) failed: "
                             f"{exc}") from exc
@@ -296,11 +302,12 @@ class CanLink(Link):
 
     def _recv_internal(self, timeout: float | None) -> Frame | None:
         """Next acceptable frame; rejected ones are counted and skipped within the timeout.
-        Batched frames leave first, unless this is a poll (timeout 0): it does not wait, so
-        nothing can wait on what they ask; the lockstep plant polls between its steps, and
-        its status frames then leave with the next sample's frames, one datagram, one
-        wake-up of the controller instead of two."""
-        if self._out and timeout != 0.0:
+        Batched frames leave first, a poll (timeout 0) included: a caller that only polls
+        (a lockstep plant whose controller stalled, paused or died: it no longer waits for
+        answers) would otherwise hold its frames until close, and the controller would
+        never hear them again (a poll that kept them saved one datagram per sample, no
+        measurable CPU)."""
+        if self._out:
             self.flush()
         deadline = None if timeout is None else time.monotonic() + timeout
         recv = self._bus.recv_raw if self._local_bus else self._bus.recv  # type: ignore[attr-defined]

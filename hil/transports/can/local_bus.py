@@ -12,7 +12,8 @@ maps (the frames of one burst, in order). Why: each datagram wakes the peer and 
 sender's own socket (multicast loops back); on a loaded 2-core machine the wake-ups, not
 the bytes, were the cost of a lockstep sample. This bus reads both forms; python-can's own
 `udp_multicast` reads only single frames, so `CanLink` sends a batch only to a peer whose
-tag says its bus reads them (`BATCH_TAG_SUFFIX`).
+tag says its bus reads them (`BATCH_TAG_SUFFIX`, `.b2`; a tag ending `.b`, the first
+format, reads fixarrays of at most 15 frames in 4 kB datagrams: `send_packed(legacy=True)`).
 
 Multicast loops every datagram back to every socket on the group, the sender's own too (the
 peer on this host needs the loop, so `IPV6_MULTICAST_LOOP` stays on). Where Linux lets it,
@@ -48,7 +49,17 @@ MAX_DATAGRAM = 16384
 BATCH_BYTES = 8192  # a batch datagram stays below this (the receive buffer is MAX_DATAGRAM);
 # a packed frame is about 180 bytes: a lockstep sample's frames (up to ~20) fit one datagram
 BATCH_MAX = 64  # frames per batch datagram (a msgpack fixarray to 15, then an array 16)
-BATCH_TAG_SUFFIX = ".b"  # a link tag ending so: its bus reads batch datagrams
+BATCH_TAG_SUFFIX = ".b2"  # a link tag ending so: its bus reads these batch datagrams
+# the first batch format (before array 16 and 8 kB): a node whose tag ends ".b" reads
+# fixarrays of at most 15 frames in datagrams of at most 4 kB; it gets batches of that size
+LEGACY_BATCH_TAG_SUFFIX = ".b"
+LEGACY_BATCH_BYTES = 3072
+LEGACY_BATCH_MAX = 15
+# asked of the kernel for the receiving socket: it caps it at net.core.rmem_max (no root
+# needed below that; 4 MB on common distributions, 208 kB on some) and doubles it for its
+# bookkeeping. The default (~208 kB) holds ~13 batch datagrams of 8 kB: a lockstep
+# controller that paused for seconds finds ~65 at resume and lost the rest
+RCVBUF_BYTES = 4 << 20
 OWN_WINDOW = 4096  # datagrams sent and not yet looped back (more: the kernel lost some)
 STANDARD_ID_MAX = 0x7FF
 # python-can's map keys, in pack_message's order; a received map with exactly these keys and
@@ -140,6 +151,7 @@ class HostLocalMulticastBus(can.BusABC):
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
             sock.bind(self._dest)
             request = socket.inet_pton(socket.AF_INET6, channel) + struct.pack("@I", self.index)
             sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_JOIN_GROUP, request)
@@ -151,7 +163,12 @@ class HostLocalMulticastBus(can.BusABC):
             raise can.CanInitializationError(
                 f"[{channel}]:{port} on interface {self.index}: {exc.strerror}") from exc
         self._sock = sock
-        self._tx = self._own_sender(hop_limit) if kernel_filter else sock
+        try:
+            self._tx = self._own_sender(hop_limit) if kernel_filter else sock
+        except OSError as exc:  # no socket to send from (e.g. out of file descriptors)
+            sock.close()
+            raise can.CanInitializationError(
+                f"[{channel}]:{port}: cannot open its send socket: {exc.strerror}") from exc
         self.own_filtered = self._tx is not sock  # own datagrams dropped by the kernel
         self.pending: deque[RawFrame] = deque()  # the rest of a batch datagram (CanLink
         # takes these directly)
@@ -165,14 +182,16 @@ class HostLocalMulticastBus(can.BusABC):
     def _own_sender(self, hop_limit: int) -> socket.socket:
         """A socket to send from whose port the receiving socket's filter drops; the
         receiving socket itself where the kernel refuses a filter (then own datagrams are
-        dropped in user space, `_is_own`)."""
+        dropped in user space, `_is_own`). Bound to the group on its interface, as the
+        receiving socket is: no address of the LAN, no IPv4 (OSError if it cannot be
+        created: the caller closes the receiving socket)."""
         tx = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
         try:
             _attach_filter(tx, _DROP_ALL)  # it only sends: nothing may queue on it
             tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_IF, self.index)
             tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, hop_limit)
             tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_LOOP, 1)
-            tx.bind(("::", 0))
+            tx.bind((self.group, 0, 0, self.index))
             _attach_filter(self._sock, _drop_from_port(tx.getsockname()[1]))
         except OSError:
             tx.close()
@@ -255,19 +274,25 @@ class HostLocalMulticastBus(can.BusABC):
         return b"".join((head, bytes((len(data),)), _DATA_KEY, bytes((len(data),)), data,
                          _TAIL))
 
-    def send_packed(self, packed: Sequence[bytes]) -> None:
-        """Frames packed by `pack`, in as few datagrams as fit (see `send_batch`)."""
-        self._send_packed(packed)
+    def send_packed(self, packed: Sequence[bytes], legacy: bool = False) -> None:
+        """Frames packed by `pack`, in as few datagrams as fit (see `send_batch`); `legacy`:
+        in the first batch format (fixarrays of at most 15 frames, 4 kB), for a peer whose
+        tag ends `.b`."""
+        if legacy:
+            self._send_packed(packed, LEGACY_BATCH_MAX, LEGACY_BATCH_BYTES)
+        else:
+            self._send_packed(packed)
 
     def send_batch(self, msgs: Sequence[can.Message]) -> None:
         """Several frames in as few datagrams as fit (each one a msgpack array of them)."""
         self._send_packed([pack_message(m) for m in msgs])
 
-    def _send_packed(self, packed_frames: Sequence[bytes]) -> None:
+    def _send_packed(self, packed_frames: Sequence[bytes], most: int = BATCH_MAX,
+                     limit: int = BATCH_BYTES) -> None:
         chunk: list[bytes] = []
         size = 0
         for packed in packed_frames:
-            if chunk and (len(chunk) == BATCH_MAX or size + len(packed) > BATCH_BYTES):
+            if chunk and (len(chunk) == most or size + len(packed) > limit):
                 self._send_chunk(chunk)
                 chunk, size = [], 0
             chunk.append(packed)
