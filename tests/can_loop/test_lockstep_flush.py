@@ -18,10 +18,10 @@ ROOT = Path(__file__).resolve().parents[2]
 FAILSAFE = '[failsafe]\ntimeout = 0.3\naction = "hold"\n\n'
 
 
-def _scenario(tmp_path: Path, extra: str) -> Path:
+def _scenario(tmp_path: Path, extra: str, duration: float = 4.0) -> Path:
     text = (ROOT / "scenarios" / "rov" / "rov_docking_bsc.toml").read_text()
     text = text.replace('"../../fmus', f'"{ROOT}/fmus').replace("duration = 60.0",
-                                                               "duration = 4.0")
+                                                               f"duration = {duration}")
     text = text.replace("period = 0.01\n", "period = 0.01\nresponse_timeout = 0.5\n")
     assert "response_timeout = 0.5" in text
     path = tmp_path / "scenario.toml"
@@ -65,14 +65,16 @@ def _commands_after(log: Path, t: float) -> int:
 def test_commands_come_back_after_an_outage_longer_than_the_response_timeout(
         tmp_path: Path, held: dict) -> None:
     """to_plant cut for 1 s (response timeout 0.5 s): the loop stalls and stops waiting;
-    its frames still reach the controller, whose commands come back after the outage
-    (frames held until close: 50 of 400, none after it; before batching: 253-277; now 229-300)."""
+    its frames still reach the controller, whose commands come back after the outage (with
+    the frames held until close: 50 commands, all before it). How many come back is the
+    wall clock's: the stalled loop runs free until the first answer arrives (4 s runs:
+    60-300 of 400 at loads 7-12)."""
     extra = "[link.impair.to_plant]\noutages = [[0.5, 1.5]]\n\n"
     out = tmp_path / "out"
-    r = run_scenario(load_scenario(_scenario(tmp_path, extra)), out, say=lambda *_: None).result
-    assert r["samples"] == 400
-    assert r["commands"] > 120, r["reasons"]  # (how many: wall-clock stalls decide)
-    assert _commands_after(out / "log.mcap", 2.0) > 100
+    scenario = load_scenario(_scenario(tmp_path, extra, duration=6.0))
+    r = run_scenario(scenario, out, say=lambda *_: None).result
+    assert r["samples"] == 600 and r["metrics"]["controller"]["stalls"] == 1
+    assert r["commands"] > 50 and _commands_after(out / "log.mcap", 1.5) > 0, r["reasons"]
     assert held["stale"] == [] and held["at_close"] <= 1
 
 
