@@ -5,8 +5,9 @@ like any other ending: the loop stops, the controller is stopped, the MCAP write
 (indexed) and result.json says which signal. Two things keep that safe:
 
 - the exception is never raised inside the log writer (ours or the mcap package's): a
-  half-added record would leave an inconsistent index. A signal landing there is re-tried
-  a few milliseconds later (SIGALRM), by when the writer has returned;
+  half-added record would leave an inconsistent index; nor while a recorder writes its
+  held records (`Recorder._write_held`: none lost, no view cut part-way). A signal
+  landing there is re-tried a few milliseconds later (SIGALRM), by when it has returned;
 - only the first signal raises, and only while the run is `armed` (the steps that may be
   cut short); later signals and signals during the clean-up are noted, not raised, so a
   second Ctrl-C cannot interrupt the closing of the log. SIGKILL is the way to force it.
@@ -20,6 +21,7 @@ from types import FrameType, TracebackType
 
 RETRY_S = 0.005
 _WRITER_FILE = "testbench/log/writer.py"
+_RECORDER_FILE = "testbench/running/recorder.py"
 
 
 class RunInterrupted(BaseException):
@@ -31,9 +33,13 @@ class RunInterrupted(BaseException):
 
 
 def _in_writer(frame: FrameType | None) -> bool:
+    """In the log writer, or writing a recorder's held records (one is taken off its queue
+    only once written, a Foxglove view's several messages go as one)."""
     while frame is not None:
-        name = frame.f_code.co_filename.replace("\\", "/")
-        if name.endswith(_WRITER_FILE) or "/mcap/" in name:
+        code = frame.f_code
+        name = code.co_filename.replace("\\", "/")
+        if name.endswith(_WRITER_FILE) or "/mcap/" in name or (
+                code.co_name == "_write_held" and name.endswith(_RECORDER_FILE)):
             return True
         frame = frame.f_back
     return False

@@ -120,13 +120,10 @@ class PlantLoop:
         self.stats = LoopStats()
         self.n_steps = int(round(settings.duration / settings.step))
         self.every = int(round(settings.period / settings.step))
-        self._next_heartbeat = 0.0
-        self._last_applied = -1.0
-        self._last_applied_wall = 0.0
+        self._next_heartbeat, self._last_applied, self._last_applied_wall = 0.0, -1.0, 0.0
         self._newest_delivered = -1.0
         self._owed: Copy | None = None  # newest sample delivered while the controller paused
-        self._paused = False
-        self._killed = False
+        self._paused = self._killed = False
         self._answers = 0
         self._nominal: dict = {}  # actuator Signal -> commanded value
         self._schedule = list(parts.controller_schedule)
@@ -163,14 +160,16 @@ class PlantLoop:
             self.rec.event(self.stats.sim_s, "abort", str(exc), level=ls.LOG_ERROR)
         finally:
             self.stats.wall_s = time.monotonic() - wall0
-            if self._paused and self.p.controller is not None:
-                self.p.controller.resume()
-            self.link.stop_forwarder()
-            self.link.abandon()
-            self.port.send_poweroff(self.stats.sim_s)
-            self.rec.end_defer()  # the records still held, after the last ones of the run
             if self.p.failsafe is not None:
                 self.stats.failsafe_activations = self.p.failsafe.activations
+            try:
+                if self._paused and self.p.controller is not None:
+                    self.p.controller.resume()
+                self.link.stop_forwarder()
+                self.link.abandon()
+                self.port.send_poweroff(self.stats.sim_s)
+            finally:  # the records still held (after the poweroff's copy), even if one raised
+                self.rec.end_defer()
         return self.stats
 
     # --- lockstep -------------------------------------------------------------------------

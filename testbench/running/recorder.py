@@ -28,6 +28,10 @@ from testbench.log import schemas as ls
 from testbench.log.writer import RunLogWriter
 
 HELD_MAX = 1024  # deferred records kept at most (about ten samples of Case 1)
+# lockstep steps with no answer wait (controller paused, killed, stalled under a failsafe):
+# beyond IDLE_FROM held, each step's end writes IDLE_BATCH, more than one step makes, so
+# the queue stays there instead of filling to HELD_MAX and being written at once in a step
+IDLE_FROM, IDLE_BATCH = 256, 16
 Held = tuple[Callable[..., None], tuple, float]
 
 
@@ -71,9 +75,9 @@ class Recorder:
         deferring: only `end_defer` does)."""
         if self._deferring:
             return
-        held, self._held = self._held, None
-        for write, args, wall in held or ():
-            write(*args, wall)
+        if self._held:
+            self._write_held(len(self._held))
+        self._held = None
 
     def defer(self) -> None:
         """Hold this thread's records until drained (lockstep; see the module doc)."""
@@ -81,7 +85,8 @@ class Recorder:
         self._deferring = True
 
     def end_defer(self) -> None:
-        """Write every deferred record and write at once from now on."""
+        """Write every deferred record and write at once from now on (again: nothing; after
+        an interrupted one: the rest)."""
         self._deferring = False
         self.release()
 
@@ -97,15 +102,24 @@ class Recorder:
         the critical path)."""
         held = self._held
         if held:
-            pop = held.popleft
-            for _ in range(min(n, len(held))):
-                write, args, wall = pop()
-                write(*args, wall)
+            self._write_held(n)
             if held:
                 return True
         if self.w.flush_due():
             self.w.flush()
         return False
+
+    def _write_held(self, n: int) -> None:
+        """Write up to `n` of the oldest held records. Each leaves the queue only once it is
+        written, and a stop signal waits while this runs (`interrupt._in_writer` knows this
+        frame): an interrupted run loses no record, nor half a view, and a later
+        `end_defer` writes the rest."""
+        held = self._held
+        assert held is not None
+        for _ in range(min(n, len(held))):
+            write, args, wall = held[0]
+            write(*args, wall)
+            held.popleft()
 
     def _keep(self, item: Held) -> None:
         """Hold one record; beyond HELD_MAX the oldest are written now (crash safety)."""
@@ -194,8 +208,11 @@ class Recorder:
              lateness_ms: float) -> None:
         """A step's timing (held as its values: the message is made when written)."""
         args = (k, t, step_wall_ms, overrun, lateness_ms)
-        if self._held is not None and threading.get_ident() == self._holder:
+        held = self._held
+        if held is not None and threading.get_ident() == self._holder:
             self._keep((self._step, args, self.w.wall_now()))
+            if self._deferring and len(held) > IDLE_FROM:  # no answer wait drains them:
+                self._write_held(IDLE_BATCH)  # a few at each step's end, outside its timing
         else:
             self._step(*args, None)
 

@@ -277,6 +277,7 @@ def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State,
             st.error = str(exc)
             recorder.event(0.0, "abort", str(exc), level=ls.LOG_ERROR)
         finally:
+            recorder.end_defer()  # held records (e.g. the loop's clean-up raised) written now
             _reap(p, st, late=False)
     st.transport_stats = tr.stats
 
