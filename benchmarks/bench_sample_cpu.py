@@ -37,8 +37,10 @@ BINDING = Path(__file__).resolve().parent.parent / "fmus" / "hovercraft" / "bind
 STATE = ("x", "y", "psi", "u", "v", "r")
 
 
-def run(n_samples: int = 600, seed: int = 1) -> dict:
-    """Medians (us) of each piece over the samples after the first 50 (warm-up)."""
+def rig(seed: int) -> tuple:
+    """A plant socket, the real controller endpoint bound to it over loopback UDP, the NMPC,
+    the plant's codec, the endpoint's address and a seeded generator (this module's and
+    `callgrind_sample`'s drivers)."""
     plant = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     plant.bind(("127.0.0.1", 0))
     ep = ControllerEndpoint(f"udp:127.0.0.1:{plant.getsockname()[1]}", BINDING)
@@ -46,7 +48,12 @@ def run(n_samples: int = 600, seed: int = 1) -> dict:
     nmpc = HovercraftNMPC(NmpcSettings(), load_params(), parse_reference("case1"))
     codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
     to_ctrl = ep.link._sock.getsockname()  # type: ignore[attr-defined]
-    rng = np.random.default_rng(seed)
+    return plant, ep, nmpc, codec, to_ctrl, np.random.default_rng(seed)
+
+
+def run(n_samples: int = 600, seed: int = 1) -> dict:
+    """Medians (us) of each piece over the samples after the first 50 (warm-up)."""
+    plant, ep, nmpc, codec, to_ctrl, rng = rig(seed)
     state = dict(x=0.0, y=0.0, psi=0.78, u=0.3, v=0.0, r=0.0)
     pieces: dict[str, list[float]] = {k: [] for k in (
         "recv_decode", "setup", "solve", "answer", "plant_pack", "plant_fields_logged",

@@ -87,17 +87,10 @@ def make_step_phases(n: int) -> None:
 
 
 def sample_phases(n: int) -> None:
+    from benchmarks.bench_sample_cpu import rig
     from hil.transports.mavlink import codec as mc
-    from hil.transports.mavlink.endpoint import ControllerEndpoint
 
-    plant = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    plant.bind(("127.0.0.1", 0))
-    ep = ControllerEndpoint(f"udp:127.0.0.1:{plant.getsockname()[1]}", BINDING)
-    ep._maybe_announce = lambda: None  # type: ignore[method-assign]  # no BOOT in the way
-    nmpc = HovercraftNMPC(NmpcSettings(), load_params(), parse_reference("case1"))
-    codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
-    to_ctrl = ep.link._sock.getsockname()  # type: ignore[attr-defined]
-    rng = np.random.default_rng(1)
+    plant, ep, nmpc, codec, to_ctrl, rng = rig(1)
     state = dict(x=0.0, y=0.0, psi=0.78, u=0.3, v=0.0, r=0.0)
     datas = []
     for k in range(2 * n + 60):

@@ -11,26 +11,11 @@ from mcap.reader import make_reader
 from testbench.log.reader import read_log
 from testbench.log.writer import RunLogWriter
 from testbench.running.recorder import HELD_MAX, Recorder
+from tests.testbench.collecting_writer import CollectingWriter
 
 
-class _Writer:
-    """Collects what the recorder writes (the channels only need ids)."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple[int, float, dict, float | None]] = []
-        self.n = 0
-
-    def channel(self, topic: str, name: str, schema: dict) -> int:
-        self.n += 1
-        return self.n
-
-    def wall_now(self) -> float:
-        return time.monotonic()
-
-    def write(self, channel: int, t: float, msg: dict, wall_s: float | None = None) -> None:
-        self.rows.append((channel, t, msg, wall_s))
-
-    write_fresh = write
+class _Writer(CollectingWriter):
+    """A collecting writer whose chunk is never due (the drain's flush step)."""
 
     def flush_due(self) -> bool:
         return False

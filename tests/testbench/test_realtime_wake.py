@@ -19,6 +19,7 @@ from testbench.timing import waker as wk
 from testbench.timing.priority import timer_slack
 from testbench.timing.split import wait_until
 from testbench.timing.waker import Waker
+from tests.testbench.collecting_writer import CollectingWriter
 from tests.testbench.test_timing import _run, scenario
 
 
@@ -76,26 +77,6 @@ def test_timer_slack_is_set_and_restored():
     assert timer_slack(before) == 1
 
 
-class _Writer:
-    """Collects what the recorder writes (the channels only need ids)."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple[int, float, dict, float | None]] = []
-        self.n = 0
-
-    def channel(self, topic: str, name: str, schema: dict) -> int:
-        self.n += 1
-        return self.n
-
-    def wall_now(self) -> float:
-        return time.monotonic()
-
-    def write(self, channel: int, t: float, msg: dict, wall_s: float | None = None) -> None:
-        self.rows.append((channel, t, msg, wall_s))
-
-    write_fresh = write  # the recorder's own dicts (the real writer adds wall_s to them)
-
-
 def _records(rec: Recorder) -> None:
     rec.telemetry(0.1, 0.1, "solve_ms", 1.5)
     rec.inputs(0.1003, 0.1, {"tau_u": 1.0}, 2.5)
@@ -103,7 +84,7 @@ def _records(rec: Recorder) -> None:
 
 
 def test_held_records_are_written_on_release_unchanged_in_order_with_their_wall_times():
-    direct, held = _Writer(), _Writer()
+    direct, held = CollectingWriter(), CollectingWriter()
     _records(Recorder(direct, "mav0", 0.0))  # type: ignore[arg-type]
     rec = Recorder(held, "mav0", 0.0)  # type: ignore[arg-type]
     rec.hold()
