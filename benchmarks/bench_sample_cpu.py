@@ -3,7 +3,9 @@
 Why: on a shared 2-core machine the wall-clock overhead outside the solve is mostly the
 scheduler's, so the code's own cost is measured here as CPU (`thread_time`) of each piece of
 one sample: the controller's receive + decode, its NMPC set-up outside the solve, the solve
-(`solve_cpu_ms`), its answer (three NAMED_VALUE_FLOAT and the command in one burst); the
+(`solve_cpu_ms`), its answer (three NAMED_VALUE_FLOAT and the command in one burst), then
+its preparation of the next sample (`HovercraftNMPC.prepare`, after the answer, as the serve
+loop runs it; 0 on a tree without it: not on the arrival -> answer path); the
 plant's pack of ODOMETRY (its description without the fields), the fields read when the
 copy is logged (after the datagram went out), its peek and delivery decode of the answer
 frames. Not a
@@ -54,9 +56,11 @@ def rig(seed: int) -> tuple:
 def run(n_samples: int = 600, seed: int = 1) -> dict:
     """Medians (us) of each piece over the samples after the first 50 (warm-up)."""
     plant, ep, nmpc, codec, to_ctrl, rng = rig(seed)
+    prepare = getattr(nmpc, "prepare", None)
     state = dict(x=0.0, y=0.0, psi=0.78, u=0.3, v=0.0, r=0.0)
     pieces: dict[str, list[float]] = {k: [] for k in (
-        "recv_decode", "setup", "solve", "answer", "plant_pack", "plant_fields_logged",
+        "recv_decode", "setup", "solve", "answer", "prepare", "plant_pack",
+        "plant_fields_logged",
         "plant_peek", "plant_redecode")}
     try:
         for k in range(n_samples):
@@ -81,6 +85,9 @@ def run(n_samples: int = 600, seed: int = 1) -> dict:
             c2 = time.thread_time()
             ep.answer(sample, {"tau_u": float(u[0]), "tau_r": float(u[1])}, telemetry)
             c3 = time.thread_time()
+            if prepare is not None:
+                prepare()
+            pieces["prepare"].append(time.thread_time() - c3)
             solve = info["solve_cpu_ms"] * 1e-3
             pieces["recv_decode"].append(c1 - c0)
             pieces["setup"].append(c2 - c1 - solve)
@@ -112,6 +119,7 @@ def _controller_side(port: int, n_samples: int, conn) -> None:
     ep = ControllerEndpoint(f"udp:127.0.0.1:{port}", BINDING)
     ep._maybe_announce = lambda: None  # type: ignore[method-assign]
     nmpc = HovercraftNMPC(NmpcSettings(), load_params(), parse_reference("case1"))
+    prepare = getattr(nmpc, "prepare", None)
     recv, now = ep.link.recv, time.monotonic_ns
     woke = [0]
 
@@ -134,6 +142,8 @@ def _controller_side(port: int, n_samples: int, conn) -> None:
                   {"solve_ms": info["solve_ms"], "status": 0.0, "iters": float(info["iters"])})
         rows.append((woke[0], decoded, solve_start, solve_end, now()))
         woke[0] = 0
+        if prepare is not None:  # after the answer, as the serve loop does
+            prepare()
     conn.send(rows)
     ep.link.close()
 

@@ -13,6 +13,13 @@ datagram sent, `next_sample`, `make_step`, `answer`, the answer drained); .2 the
 samples' solves replayed on their recorded inputs; .3 the driver's own send and drain.
 Outside the solve = (.1 - .2 - .3) / N. `make_step`: .1 N steps, .2 their solves
 replayed, .3 the reference rows alone; the set-up outside the solve = (.1 - .2) / N.
+`arrival`: .1 only the path from the sample's arrival to its answer (`next_sample`,
+`make_step`, `answer`; collection switched on and off around it each sample), the
+controller's preparation (`HovercraftNMPC.prepare`, where the tree has it) run after each
+answer with collection off, as the serve loop runs it in the idle time. `prepare`: .1 the
+preparations alone, the arrival path off. Arrival path = .1 / N (both include the two
+`callgrind_control` switches' few instructions). Run this file by path with another tree
+on PYTHONPATH to count that tree (a tree without `prepare` runs none).
 """
 
 from __future__ import annotations
@@ -134,7 +141,64 @@ def sample_phases(n: int) -> None:
         plant.close()
 
 
+def split_phases(n: int, count_prepare: bool) -> None:
+    """The arrival path (or, `count_prepare`, the preparations) of n samples over loopback
+    UDP, collection switched per sample (the module docstring's `arrival` / `prepare`)."""
+    from benchmarks.bench_sample_cpu import rig
+    from hil.transports.mavlink import codec as mc
+
+    plant, ep, nmpc, codec, to_ctrl, rng = rig(1)
+    prepare = getattr(nmpc, "prepare", None)
+    state = dict(x=0.0, y=0.0, psi=0.78, u=0.3, v=0.0, r=0.0)
+    datas = []
+    for k in range(n + 40):
+        for key in state:
+            state[key] += float(rng.normal(0.0, 0.01))
+        datas.append(codec.encode(mc.odometry(0.1 * k, state)).data)
+
+    def drain() -> None:
+        while True:
+            try:
+                plant.recv(2048, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return
+
+    def switch(flag: bool, state: str) -> None:
+        if flag:
+            _callgrind("-i", state)
+
+    def one(data: bytes, counted: bool) -> None:
+        plant.sendto(data, to_ctrl)
+        time.sleep(0.0002)
+        arrival, prep = counted and not count_prepare, counted and count_prepare
+        switch(arrival, "on")
+        sample = ep.next_sample(1.0)
+        u, info = nmpc.make_step(sample.t, np.array([sample.signals[s] for s in STATE]))
+        ep.answer(sample, {"tau_u": float(u[0]), "tau_r": float(u[1])},
+                  {"solve_ms": info["solve_ms"], "status": 0.0, "iters": float(info["iters"])})
+        switch(arrival, "off")
+        if prepare is not None:
+            switch(prep, "on")
+            prepare()
+            switch(prep, "off")
+        drain()
+
+    try:
+        for data in datas[:40]:
+            one(data, False)
+        _callgrind("-z")
+        for data in datas[40:]:
+            one(data, True)
+        _callgrind("--dump=prepare" if count_prepare else "--dump=arrival")
+    finally:
+        ep.link.close()
+        plant.close()
+
+
 if __name__ == "__main__":
     mode = sys.argv[1] if len(sys.argv) > 1 else "sample"
     count = int(sys.argv[2]) if len(sys.argv) > 2 else 150
-    (make_step_phases if mode == "make_step" else sample_phases)(count)
+    if mode in ("arrival", "prepare"):
+        split_phases(count, mode == "prepare")
+    else:
+        (make_step_phases if mode == "make_step" else sample_phases)(count)

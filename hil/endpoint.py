@@ -11,6 +11,11 @@ lifeline, not a shorter idle timeout, is what ends a controller whose plant is g
 plant may send nothing for a long time (a scheduled link outage, a slow lockstep step), and
 only the testbench's death is proof that it will not come back. A transport implements
 only the hooks: `_on_frame` (decode), `_announce`, `_heartbeat`, `_send_answer` and `_goodbye`.
+
+A step with a `prepare()` method (an RTI's preparation phase) has it called right after each
+answer, in the time the controller would wait for the next sample, and only when no frame is
+already waiting on a link that can tell (one with `fileno()`): the next sample's datagram
+must not queue behind work it does not need.
 """
 
 from __future__ import annotations
@@ -199,9 +204,20 @@ class ControllerEndpoint(ABC):
                 self._done_fd = None  # the testbench is gone: the lifeline will say so
         self.samples_answered += 1
 
+    def _idle_now(self) -> bool:
+        """No frame waiting (a link without `fileno()` cannot tell: then never idle)."""
+        fileno = getattr(self.link, "fileno", None)
+        if fileno is None:
+            return False
+        try:
+            return not select.select([fileno()], [], [], 0)[0]
+        except (OSError, ValueError):
+            return False
+
     def serve(self, step: StepFn) -> int:
         """Answer samples until told to stop; returns the process exit code."""
         signal.signal(signal.SIGTERM, self._on_term)
+        prepare: Callable[[], None] | None = getattr(step, "prepare", None)
         try:
             self._await_start()
             while not self._stop:
@@ -218,6 +234,8 @@ class ControllerEndpoint(ABC):
                 else:
                     self.answer(sample, command, telemetry)
                 self._last_answered = sample.t
+                if prepare is not None and self._idle_now():
+                    prepare()  # the next sample's preparation, after this one's answer
         finally:
             try:
                 self._goodbye()

@@ -95,15 +95,25 @@ def main(argv: list[str] | None = None) -> int:
     return serve_mavlink(PROG, args, make_step)
 
 
-def _legacy_step(nmpc: HovercraftNMPC) -> Step:
+class _LegacyStep:
     """Today's DMPC and telemetry (solve_ms, status, iters each sample): the shipped
-    scenarios' logs stay as they were."""
-    def step(t: float, signals: dict[str, float]) -> tuple[dict[str, float], dict]:
-        u, info = nmpc.make_step(t, np.array([signals[k] for k in STATE]))
+    scenarios' logs stay as they were. `prepare` is the RTI's preparation phase, which the
+    serve loop runs after each answer (`HovercraftNMPC.prepare`: the same numbers)."""
+
+    def __init__(self, nmpc: HovercraftNMPC) -> None:
+        self._nmpc = nmpc
+        self.prepare = nmpc.prepare
+
+    def __call__(self, t: float, signals: dict[str, float]) -> tuple[dict[str, float], dict]:
+        u, info = self._nmpc.make_step(t, np.array([signals[k] for k in STATE]))
         code = hovercraft_code(info["status"])  # NAMED_VALUE_FLOAT "status"
         telemetry = {"solve_ms": info["solve_ms"], "status": code, "iters": info["iters"]}
         return {"tau_u": float(u[0]), "tau_r": float(u[1])}, telemetry
-    return step
+
+
+def _legacy_step(nmpc: HovercraftNMPC) -> Step:
+    """The DMPC's step (`_LegacyStep`)."""
+    return _LegacyStep(nmpc)
 
 
 def _event_step(ctrl: EventTriggeredNMPC, on_event: bool = False) -> Step:

@@ -26,6 +26,18 @@ structure). ``qp_solver="kkt"`` solves the same QP as the tricopter's RTI does
 linearisation and sparse QR in one Function run as generated C, a few active-set steps, and
 HPIPM when they do not settle. ``solver="ipopt"`` solves the same NLP to convergence, for
 comparison.
+
+Preparation and feedback (Diehl's real-time iteration split, as acados does it): with the
+default HPIPM RTI (one iteration, no terminal set, no jit), ``prepare()``, called in the
+idle time after an answer went out, does the next sample's work that needs no measurement
+for the predicted next sample (t + h, shift 1, no input override): the reference rows and
+the gradient for the plan's heading branch, the shifted guess, and the linearisation of
+every stage after the first. ``make_step`` then finds it and does only node 0's part, the
+QP and the answer; any miss (another time, shift, override, heading branch, a reset) falls
+back to the full path for what it touches. The numbers are those of the full path bit for
+bit (`tests/controllers/test_rti_prepare.py`). ``solve_ms`` / ``solve_cpu_ms`` time what
+runs at arrival for the solve (first stage's linearisation + QP after a preparation); the
+preparation's own time is ``prepare_ms`` / ``prepare_cpu_ms`` (attributes, never sent).
 """
 
 from __future__ import annotations
@@ -45,7 +57,7 @@ from controllers.common.shooting import qp_iteration, split, stage_indices
 from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
 from controllers.hovercraft.ref_ahead import ReferenceAhead
-from controllers.hovercraft.rti_buffer import BufferedRti, bufferable
+from controllers.hovercraft.rti_buffer import BufferedRti, bufferable, split_lin
 from controllers.hovercraft.warm_start import WarmStart
 
 TWO_PI = 2.0 * math.pi
@@ -74,6 +86,34 @@ def _clip(v: float, lo: float, hi: float) -> float:
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     return a - TWO_PI * math.ceil((a - math.pi) / TWO_PI)
+
+
+@dataclass
+class _Prepared:
+    """What `HovercraftNMPC.prepare` left for the sample at `t`: the plan it shifted (`old`,
+    the guess valid while it is still the plan), the reference rows with their unshifted
+    heading column and the heading branch taken, the rows after the first and g for it."""
+
+    old: np.ndarray
+    t: float
+    rows: np.ndarray
+    col: np.ndarray
+    branch: float
+    yref: np.ndarray
+    g: np.ndarray
+    w_guess: np.ndarray
+
+    def reference(self, psi: float, gmap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`_yref(t, psi)` and its g: the prepared ones when psi is on the predicted
+        heading branch, else the rows' heading put back and shifted as `_yref` does."""
+        rows, col = self.rows, self.col
+        branch = TWO_PI * round((psi - col[0]) / TWO_PI)
+        if branch == self.branch:
+            return self.yref, self.g
+        rows[:, 2] = col
+        rows[:, 2] += branch
+        yref = rows[1:]
+        return yref, gmap @ yref.ravel()
 
 
 @dataclass(frozen=True)
@@ -218,6 +258,10 @@ class HovercraftNMPC:
         self._ref_offsets = s.h * np.arange(0, n + 1)  # the reference's times after t
         self._ref_rows = ReferenceAhead(reference, self._ref_offsets, s.h)
         self._warm = WarmStart(self._G, self._iz, self._idu, self._nw)
+        self._last_t: float | None = None  # the last sample's time (`prepare` predicts on)
+        self._prep: _Prepared | None = None
+        self.prepare_ms = self.prepare_cpu_ms = 0.0  # the last preparation's, not sent
+        self.prepared_steps = 0  # samples solved by the feedback phase alone
 
         if s.solver == "rti":
             self._build_rti(w, gaps)
@@ -274,7 +318,13 @@ class HovercraftNMPC:
         elif s.qp_solver == "qpoases":
             opts.update(printLevel="none", sparse=True)
         self._qp = ca.conic("qp", s.qp_solver, {"h": h_sp, "a": self._lin_sp}, opts)
-        self._rti: BufferedRti | None = (BufferedRti(self._lin, self._qp, self._hdiag)
+        split = None
+        if s.qp_solver == "hpipm" and s.rti_iters == 1 and s.terminal_eps is None \
+                and not self.jit_active:
+            got = split_lin(w, jac, outs[1], NZ + NU, NZ)  # node 0's z0 and du0 columns
+            if got is not None:
+                split = (*got, NZ)
+        self._rti: BufferedRti | None = (BufferedRti(self._lin, self._qp, self._hdiag, split)
                                          if bufferable(self._lin, self._qp) else None)
 
     def _build_ipopt(self, w: ca.SX, gaps: ca.SX) -> None:
@@ -305,6 +355,7 @@ class HovercraftNMPC:
         self._psi_prev: float | None = None
         self._w: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
+        self._prep = None
 
     @property
     def prediction(self) -> np.ndarray | None:
@@ -338,6 +389,30 @@ class HovercraftNMPC:
         for k in range(n):
             w[self._idu[k]] = other._w[other._idu[k]] if k < n_old else 0.0
         self._w = w
+
+    def prepare(self) -> None:
+        """Preparation phase of the next sample's RTI (module docstring): for the predicted
+        sample, everything that does not need its measurement. Idle-time work: the serve
+        loop calls it after an answer went out; nothing else needs it (without it
+        `make_step` is the full path)."""
+        self._prep = None
+        rti = self._rti
+        if rti is None or not rti.splits or self._w is None or self._last_t is None:
+            return
+        t0, c0 = time.perf_counter(), time.thread_time()
+        t_next = self._ref_rows.next_time(self._last_t)
+        rows = self._ref_rows.rows(t_next)  # the numbers `_yref` would get at t_next
+        col = rows[:, 2].copy()
+        psi = float(self._w[self._iz[1][2]])  # the plan's heading at the next sample
+        branch = TWO_PI * round((psi - rows[0, 2]) / TWO_PI)
+        rows[:, 2] += branch
+        yref = rows[1:]
+        g = self._gmap @ yref.ravel()
+        w_guess = self._warm.guess(self._w, self._w[self._z0_at], 1)  # z0 placed at arrival
+        rti.prepare(w_guess)
+        self._prep = _Prepared(self._w, t_next, rows, col, branch, yref, g, w_guess)
+        self.prepare_ms = 1e3 * (time.perf_counter() - t0)
+        self.prepare_cpu_ms = 1e3 * (time.thread_time() - c0)
 
     def _initial_guess(self, z0: np.ndarray, shift: int = 1) -> np.ndarray:
         """Shift the previous solution ``shift`` intervals (more than one after an event
@@ -375,8 +450,19 @@ class HovercraftNMPC:
         p0, p1 = self._u_prev.tolist()
         u_last = [min(max(p0, ulo0), uhi0), min(max(p1, ulo1), uhi1)]  # `_clip`, unrolled
         z0 = np.concatenate((x, u_last))
-        yref = self._yref(t, float(x[2]))
-        w0 = self._initial_guess(z0, shift)
+        prep, self._prep = self._prep, None
+        self._last_t = t
+        if prep is not None and prep.t == t:
+            yref, g = prep.reference(float(x[2]), self._gmap)
+        else:
+            yref = self._yref(t, float(x[2]))
+            g = None
+        if prep is not None and prep.old is self._w and shift == 1 and u_prev is None:
+            w0 = prep.w_guess
+            self._warm.place(w0, z0)  # = self._initial_guess(z0, 1)
+        else:
+            w0 = self._initial_guess(z0, shift)
+            prep = None
         if self.settings.terminal_eps is None:
             lbw, ubw = self._lbw_k, self._ubw_k
         else:
@@ -385,10 +471,15 @@ class HovercraftNMPC:
         ubw[self._z0_at] = z0
         if self.settings.terminal_eps is not None:
             self._terminal_box(lbw, ubw, yref[-1])
-        g = self._gmap @ yref.ravel()
+        if g is None:
+            g = self._gmap @ yref.ravel()
 
         t0, c0 = time.perf_counter(), time.thread_time()
-        if self.settings.solver == "rti":
+        if prep is not None and self._rti is not None:  # the guess prepared: feedback only
+            self._hp_steps += 1
+            self.prepared_steps += 1
+            w, status, iters = self._rti.feedback(self._z0_at, z0, g, lbw, ubw)
+        elif self.settings.solver == "rti":
             w, status, iters = self._solve_rti(w0, g, lbw, ubw)
         else:
             w, status, iters = self._solve_ipopt(w0, yref, lbw, ubw)

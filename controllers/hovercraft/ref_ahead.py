@@ -41,6 +41,10 @@ class ReferenceAhead:
         self._hit = False
         return self._batch(t, size)
 
+    def next_time(self, t: float) -> float:
+        """The sample time after t as the batches predict it (integer microseconds)."""
+        return (round(t * 1e6) + self._step_us) * 1e-6
+
     def _batch(self, t: float, size: int) -> np.ndarray:
         """Rows for t and the `size - 1` sample times after it (integer microseconds)."""
         base = round(t * 1e6)

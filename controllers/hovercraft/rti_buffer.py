@@ -6,6 +6,14 @@ buffer evaluates the same Function on memory given once: the linearisation write
 nonzeros and b straight into the arrays the QP reads, and the QP writes its solution into
 an array of ours. The same evaluation, so the iterates are bit for bit those of the
 Function calls (`tests/controllers/test_rti_buffer.py` compares them).
+
+Split (`prepare` / `feedback`, the real-time iteration's preparation and feedback phases):
+given the linearisation as two Functions of the same expressions, the one of the stages
+that do not touch node 0 (known from the shifted guess before the measurement) and the
+first stage's, `prepare` evaluates the first before the sample arrives and gives the QP
+its memory again; `feedback` writes node 0, evaluates the first stage and solves. Every
+output nonzero is the same expression evaluated on the same numbers, so A, b and the
+iterate are the full evaluation's bit for bit (`tests/controllers/test_rti_prepare.py`).
 """
 
 from __future__ import annotations
@@ -21,10 +29,30 @@ def bufferable(lin: ca.Function, qp: ca.Function) -> bool:
             and lin.sparsity_out(1).is_dense() and lin.sparsity_in(0).is_dense())
 
 
-class BufferedRti:
-    """`iterate(w, g, lbw, ubw)`: qp_iteration's (w_new, status, iters, step), buffered."""
+def split_lin(w: ca.SX, jac: ca.SX, rhs: ca.SX, first_cols: int, first_rows: int
+              ) -> tuple[ca.Function, ca.Function, int] | None:
+    """(first, rest, cut): A's nonzeros in the first `first_cols` columns (a prefix in
+    column-major order) with b's first `first_rows` rows, and the remaining nonzeros and
+    rows, as two Functions of w built from the same SX expressions as `lin`'s; `cut` is
+    where A's nonzeros split. None when `rest` would depend on those first columns of w
+    (then nothing of it can be evaluated before node 0 is measured)."""
+    cut = int(jac.sparsity().colind()[first_cols])
+    a_nz = jac.nz[:]
+    first = ca.Function("lin_first", [w], [a_nz[:cut], rhs[:first_rows]])
+    rest_out = [a_nz[cut:], rhs[first_rows:]]
+    rest = ca.Function("lin_rest", [w], rest_out)
+    head = w[:first_cols]
+    if any(ca.depends_on(e, head) for e in rest_out if e.numel()):
+        return None
+    return first, rest, cut
 
-    def __init__(self, lin: ca.Function, qp: ca.Function, h_nz: np.ndarray) -> None:
+
+class BufferedRti:
+    """`iterate(w, g, lbw, ubw)`: qp_iteration's (w_new, status, iters, step), buffered;
+    with `split` (`split_lin`'s, b's row cut beside it) also `prepare` / `feedback`."""
+
+    def __init__(self, lin: ca.Function, qp: ca.Function, h_nz: np.ndarray,
+                 split: tuple[ca.Function, ca.Function, int, int] | None = None) -> None:
         nw = lin.nnz_in(0)
         self._w = np.zeros(nw)
         self._a = np.zeros(lin.nnz_out(0))
@@ -46,7 +74,23 @@ class BufferedRti:
                       for i in range(qp.n_in())]
         self._res = [memoryview(self._array(given, qp.name_out(i), qp.nnz_out(i)))
                      for i in range(qp.n_out())]
-        self._keep = (lin, qp)  # the buffers evaluate them: keep them alive with the buffers
+        self._keep = (lin, qp, split)  # the buffers evaluate them: keep them alive
+        self.splits = split is not None
+        self._prepared = False
+        if split is not None:
+            first, rest, a_cut, b_cut = split
+            self._first_buf, self._first_eval = self._bound(first, a_cut, b_cut, True)
+            self._rest_buf, self._rest_eval = self._bound(rest, a_cut, b_cut, False)
+
+    def _bound(self, fn: ca.Function, a_cut: int, b_cut: int, head: bool) -> tuple:
+        """A buffer of `fn` reading w and writing its part of A's nonzeros and of b."""
+        buf, ev = fn.buffer()
+        buf.set_arg(0, memoryview(self._w))
+        a, b = (self._a[:a_cut], self._b[:b_cut]) if head else (self._a[a_cut:],
+                                                                 self._b[b_cut:])
+        buf.set_res(0, memoryview(a))
+        buf.set_res(1, memoryview(b))
+        return buf, ev
 
     def _array(self, given: dict[str, np.ndarray], name: str, nnz: int) -> np.ndarray:
         arr = given.get(name)
@@ -57,20 +101,50 @@ class BufferedRti:
 
     def iterate(self, w: np.ndarray, g: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
                 ) -> tuple[np.ndarray, str, int, float]:
+        self._prepared = False  # the buffers are overwritten: a preparation is spent
         self._w[:] = w
         self._g[:] = g
         self._lbx[:] = lbw
         self._ubx[:] = ubw
         self._lin_eval()
+        self._give_qp()
+        w_new, status, iters = self._solve()
+        return w_new, status, iters, float(np.max(np.abs(w_new - w)))
+
+    def prepare(self, w_guess: np.ndarray) -> None:
+        """Preparation phase: the shifted guess (node 0 not yet known, its slots unread
+        here) in, the stages after the first linearised, the QP's memory given."""
+        assert self.splits
+        self._w[:] = w_guess
+        self._rest_eval()
+        self._give_qp()
+        self._prepared = True
+
+    def feedback(self, z0_at: slice, z0: np.ndarray, g: np.ndarray, lbw: np.ndarray,
+                 ubw: np.ndarray) -> tuple[np.ndarray, str, int]:
+        """Feedback phase after `prepare`: node 0 written into the prepared guess, the first
+        stage linearised, the QP solved; `iterate`'s (w_new, status, iters) for that w."""
+        if not self._prepared:
+            raise RuntimeError("feedback without a preparation")
+        self._prepared = False
+        self._w[z0_at] = z0
+        self._g[:] = g
+        self._lbx[:] = lbw
+        self._ubx[:] = ubw
+        self._first_eval()
+        return self._solve()
+
+    def _give_qp(self) -> None:
         # the conic solver's evaluation clears pointers of the buffer's (a second call
-        # would write no solution): they are given again for each call
+        # would write no solution): they are given again before each call
         buf = self._qp_buf
         for i, view in enumerate(self._args):
             buf.set_arg(i, view)
         for i, view in enumerate(self._res):
             buf.set_res(i, view)
+
+    def _solve(self) -> tuple[np.ndarray, str, int]:
         self._qp_eval()
         st = self._qp_buf.stats()
         status = "success" if st.get("success") else str(st.get("return_status", "unknown"))
-        w_new = self._x.copy()
-        return w_new, status, int(st.get("iter_count", 0) or 0), float(np.max(np.abs(w_new - w)))
+        return self._x.copy(), status, int(st.get("iter_count", 0) or 0)

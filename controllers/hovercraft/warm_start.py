@@ -82,8 +82,14 @@ class WarmStart:
             w[zeroed] = 0.0
             for k in range(n + 1 - s, n + 1):
                 w[iz[k]] = self.predict(w[iz[k - 1]])
-        w[self._z_at[0] if self._stride else iz[0]] = z0
+        self.place(w, z0)
         return w
+
+    def place(self, w: np.ndarray, z0: np.ndarray) -> None:
+        """Node 0 into a guess: all `guess` writes after the shift, which does not read it
+        (with `old` given the shift reads `old` only), so a guess made before z0 is known
+        and z0 placed later is `guess(old, z0, shift)` (not for a cold start)."""
+        w[self._z_at[0] if self._stride else self._iz[0]] = z0
 
     def _sliced(self, w: np.ndarray, old: np.ndarray, s: int) -> None:
         """The shift on back-to-back stages: stages s.. of `old` become 0.., the last s

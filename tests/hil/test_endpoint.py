@@ -6,6 +6,7 @@ half a microsecond and an older sample are not), POWEROFF ends `serve` with exit
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -92,3 +93,58 @@ def test_one_serve_loop_for_both_transports(make) -> None:
     assert asked == pytest.approx([0.1, 0.2], abs=1e-6)
     assert ep.samples_answered == 2 and ep.duplicates == 3 and ep.poweroff
     assert is_boot(link.sent[0])  # announced itself before the first sample
+
+
+class _FdLink(ScriptedLink):
+    """A scripted link that can tell whether a frame waits: its `fileno` is a pipe's read
+    end, readable while `waiting` says so."""
+
+    def __init__(self, frames: list[Frame], waiting: Callable[[], bool]) -> None:
+        super().__init__(frames)
+        self._r, self._w = os.pipe()
+        self._waiting = waiting
+
+    def fileno(self) -> int:
+        os.set_blocking(self._r, False)
+        try:
+            os.read(self._r, 16)
+        except BlockingIOError:
+            pass
+        if self._waiting():
+            os.write(self._w, b"x")
+        return self._r
+
+    def _close(self) -> None:
+        os.close(self._r)
+        os.close(self._w)
+
+
+@pytest.mark.parametrize("busy_at", [None, 0.2])
+def test_prepare_runs_after_the_answer_only_when_no_frame_waits(busy_at) -> None:
+    """A step's `prepare` runs once after each answer, after the answer is on the link, and
+    not when a frame is already waiting (there the next sample goes first)."""
+    ep, frames, _ = _mavlink()
+    ep.link.close()
+    answered: list[float] = []
+    link = _FdLink(frames, lambda: busy_at is not None and bool(answered)
+                   and abs(answered[-1] - busy_at) < 1e-6)
+    ep.link = link
+    events: list[tuple[str, float, int]] = []
+
+    class Step:
+        def __call__(self, t: float, signals: dict[str, float]) -> tuple[dict, dict]:
+            answered.append(t)
+            events.append(("step", t, len(link.sent)))
+            return {}, {"solve_ms": 0.0}
+
+        def prepare(self) -> None:
+            events.append(("prepare", answered[-1], len(link.sent)))
+
+    assert ep.serve(Step()) == 0
+    steps = [e for e in events if e[0] == "step"]
+    prepared = [e for e in events if e[0] == "prepare"]
+    assert [round(e[1], 6) for e in steps] == [0.1, 0.2]
+    want = [0.1, 0.2] if busy_at is None else [0.1]
+    assert [round(e[1], 6) for e in prepared] == want
+    for step_ev, prep_ev in zip(steps, prepared, strict=False):
+        assert prep_ev[2] > step_ev[2]  # the answer's frames went out before it

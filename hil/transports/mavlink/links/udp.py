@@ -55,6 +55,10 @@ class UdpLink(PeerLink):
         host = _LOOPBACK.get(host, host)
         return cls((host, 0), peer=(host, port))
 
+    def fileno(self) -> int:
+        """The socket's descriptor: a serve loop looks whether a datagram is waiting."""
+        return self._sock.fileno()
+
     @property
     def local_address(self) -> Address:
         host, port = self._sock.getsockname()[:2]
