@@ -286,7 +286,16 @@ class HovercraftNMPC:
             return
         jac = ca.jacobian(gaps, w)
         outs = [jac, ca.mtimes(jac, w) - gaps]
-        self._lin = ca.Function("lin", [w], outs, ["w"], ["A", "b"])
+        self._lin_def = (w, outs)  # `_full_lin` builds the one Function when it is needed
+        self._lin: ca.Function | None = None
+        split = None
+        if s.qp_solver == "hpipm" and s.rti_iters == 1 and s.terminal_eps is None \
+                and not s.jit:
+            got = split_lin(w, jac, outs[1], NZ + NU, NZ)  # node 0's z0 and du0 columns
+            if got is not None:
+                split = (*got, NZ)
+        if split is None:
+            self._full_lin()
         if s.jit:
             jit_opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}}
             try:
@@ -318,14 +327,18 @@ class HovercraftNMPC:
         elif s.qp_solver == "qpoases":
             opts.update(printLevel="none", sparse=True)
         self._qp = ca.conic("qp", s.qp_solver, {"h": h_sp, "a": self._lin_sp}, opts)
-        split = None
-        if s.qp_solver == "hpipm" and s.rti_iters == 1 and s.terminal_eps is None \
-                and not self.jit_active:
-            got = split_lin(w, jac, outs[1], NZ + NU, NZ)  # node 0's z0 and du0 columns
-            if got is not None:
-                split = (*got, NZ)
-        self._rti: BufferedRti | None = (BufferedRti(self._lin, self._qp, self._hdiag, split)
-                                         if bufferable(self._lin, self._qp) else None)
+        # with the split, the two halves are the buffered linearisation (the one Function
+        # only for the unbuffered path, built if that runs)
+        self._rti: BufferedRti | None = (
+            BufferedRti(self._lin, self._qp, self._hdiag, split)
+            if bufferable(self._lin_sp, outs[1].sparsity(), w.sparsity(), self._qp) else None)
+
+    def _full_lin(self) -> ca.Function:
+        """The linearisation as one Function (A, b of A w = b), built on first use."""
+        if self._lin is None:
+            w, outs = self._lin_def
+            self._lin = ca.Function("lin", [w], outs, ["w"], ["A", "b"])
+        return self._lin
 
     def _build_ipopt(self, w: ca.SX, gaps: ca.SX) -> None:
         """The same NLP for IPOPT: parameters z0 and the flattened reference."""
@@ -540,7 +553,7 @@ class HovercraftNMPC:
             if self._rti is not None:  # the same iteration without numpy <-> DM conversions
                 w, status, n, step = self._rti.iterate(w, g, lbw, ubw)
             else:
-                a_mat, b = self._lin(w)
+                a_mat, b = self._full_lin()(w)
                 w, status, n, step = qp_iteration(self._qp, w, h=self._H, g=g, a=a_mat,
                                                   lba=b, uba=b, lbx=lbw, ubx=ubw)
             iters += n

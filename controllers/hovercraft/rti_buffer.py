@@ -22,11 +22,11 @@ import casadi as ca
 import numpy as np
 
 
-def bufferable(lin: ca.Function, qp: ca.Function) -> bool:
-    """True when the buffers can stand in for the calls: A's sparsity is the QP's and b
-    is dense (each output nonzero is then the QP's input nonzero, in order)."""
-    return (lin.sparsity_out(0) == qp.sparsity_in("a")
-            and lin.sparsity_out(1).is_dense() and lin.sparsity_in(0).is_dense())
+def bufferable(a: ca.Sparsity, b: ca.Sparsity, w: ca.Sparsity, qp: ca.Function) -> bool:
+    """True when the buffers can stand in for the calls: the linearisation's A (sparsity
+    `a`) has the QP's sparsity and its b and w are dense (each output nonzero is then the
+    QP's input nonzero, in order)."""
+    return a == qp.sparsity_in("a") and b.is_dense() and w.is_dense()
 
 
 def split_lin(w: ca.SX, jac: ca.SX, rhs: ca.SX, first_cols: int, first_rows: int
@@ -34,15 +34,19 @@ def split_lin(w: ca.SX, jac: ca.SX, rhs: ca.SX, first_cols: int, first_rows: int
     """(first, rest, cut): A's nonzeros in the first `first_cols` columns (a prefix in
     column-major order) with b's first `first_rows` rows, and the remaining nonzeros and
     rows, as two Functions of w built from the same SX expressions as `lin`'s; `cut` is
-    where A's nonzeros split. None when `rest` would depend on those first columns of w
-    (then nothing of it can be evaluated before node 0 is measured)."""
+    where A's nonzeros split. None when `rest` reads those first columns of w (then
+    nothing of it can be evaluated before node 0 is measured): seen by evaluating it with
+    them changed (the structural `ca.depends_on` costs 8 ms at start-up; the tests use it)."""
     cut = int(jac.sparsity().colind()[first_cols])
     a_nz = jac.nz[:]
     first = ca.Function("lin_first", [w], [a_nz[:cut], rhs[:first_rows]])
-    rest_out = [a_nz[cut:], rhs[first_rows:]]
-    rest = ca.Function("lin_rest", [w], rest_out)
-    head = w[:first_cols]
-    if any(ca.depends_on(e, head) for e in rest_out if e.numel()):
+    rest = ca.Function("lin_rest", [w], [a_nz[cut:], rhs[first_rows:]])
+    rng = np.random.default_rng(0)
+    w_a = rng.normal(0.0, 1.0, w.numel())
+    w_b = w_a.copy()
+    w_b[:first_cols] = rng.normal(0.0, 1.0, first_cols)
+    if any(np.any(np.asarray(x) != np.asarray(y)) for x, y in zip(rest(w_a), rest(w_b),
+                                                                     strict=True)):
         return None
     return first, rest, cut
 
@@ -51,19 +55,24 @@ class BufferedRti:
     """`iterate(w, g, lbw, ubw)`: qp_iteration's (w_new, status, iters, step), buffered;
     with `split` (`split_lin`'s, b's row cut beside it) also `prepare` / `feedback`."""
 
-    def __init__(self, lin: ca.Function, qp: ca.Function, h_nz: np.ndarray,
+    def __init__(self, lin: ca.Function | None, qp: ca.Function, h_nz: np.ndarray,
                  split: tuple[ca.Function, ca.Function, int, int] | None = None) -> None:
-        nw = lin.nnz_in(0)
+        """`lin` None: `split` given, its two halves are the whole linearisation."""
+        parts = [lin] if lin is not None else list(split[:2]) if split is not None else []
+        if not parts:
+            raise ValueError("BufferedRti needs lin or split")
+        nw = parts[0].nnz_in(0)
         self._w = np.zeros(nw)
-        self._a = np.zeros(lin.nnz_out(0))
-        self._b = np.zeros(lin.nnz_out(1))
+        self._a = np.zeros(sum(f.nnz_out(0) for f in parts))
+        self._b = np.zeros(sum(f.nnz_out(1) for f in parts))
         self._h = np.array(h_nz, dtype=float)  # constant: the Gauss-Newton Hessian
         self._g, self._lbx, self._ubx = np.zeros(nw), np.zeros(nw), np.zeros(nw)
         self._x = np.zeros(qp.nnz_out(0))
-        self._lin_buf, self._lin_eval = lin.buffer()
-        self._lin_buf.set_arg(0, memoryview(self._w))
-        self._lin_buf.set_res(0, memoryview(self._a))
-        self._lin_buf.set_res(1, memoryview(self._b))
+        if lin is not None:
+            self._lin_buf, self._lin_eval = lin.buffer()
+            self._lin_buf.set_arg(0, memoryview(self._w))
+            self._lin_buf.set_res(0, memoryview(self._a))
+            self._lin_buf.set_res(1, memoryview(self._b))
         self._qp_buf, self._qp_eval = qp.buffer()
         given = {"h": self._h, "g": self._g, "a": self._a, "lba": self._b, "uba": self._b,
                  "lbx": self._lbx, "ubx": self._ubx, "x0": self._w, "x": self._x}
@@ -81,6 +90,12 @@ class BufferedRti:
             first, rest, a_cut, b_cut = split
             self._first_buf, self._first_eval = self._bound(first, a_cut, b_cut, True)
             self._rest_buf, self._rest_eval = self._bound(rest, a_cut, b_cut, False)
+            if lin is None:  # the two halves: every nonzero of A and b, each one's expression
+                self._lin_eval = self._both
+
+    def _both(self) -> None:
+        self._rest_eval()
+        self._first_eval()
 
     def _bound(self, fn: ca.Function, a_cut: int, b_cut: int, head: bool) -> tuple:
         """A buffer of `fn` reading w and writing its part of A's nonzeros and of b."""

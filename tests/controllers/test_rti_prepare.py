@@ -13,7 +13,7 @@ import pytest
 
 from controllers.common.references import parse_reference
 from controllers.hovercraft.model import load_params
-from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
+from controllers.hovercraft.nmpc import NU, NZ, HovercraftNMPC, NmpcSettings
 
 
 def _pair(**kw) -> tuple[HovercraftNMPC, HovercraftNMPC]:
@@ -32,14 +32,18 @@ def _same(a: tuple, b: tuple, split: HovercraftNMPC, full: HovercraftNMPC) -> No
 
 
 def test_the_split_linearisation_is_the_full_one_bit_for_bit() -> None:
-    """A's nonzeros and b from the two halves equal the one Function's, on random w."""
+    """A's nonzeros and b from the two halves equal the one Function's, on random w, and
+    the stages after the first do not depend on node 0 (structurally)."""
     split, _ = _pair()
     rti = split._rti
     assert rti is not None and rti.splits
+    rest = rti._keep[2][1]
+    w_sym = rest.sx_in(0)
+    assert not any(ca.depends_on(e, w_sym[:NZ + NU]) for e in rest.call([w_sym]))
     rng = np.random.default_rng(3)
     for _ in range(50):
         w = rng.normal(0.0, 1.0, split._nw)
-        a_full, b_full = (np.asarray(ca.DM(m).nonzeros()) for m in split._lin(w))
+        a_full, b_full = (np.asarray(ca.DM(m).nonzeros()) for m in split._full_lin()(w))
         rti.prepare(w)
         rti._w[:] = w
         rti._first_eval()
