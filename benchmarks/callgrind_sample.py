@@ -16,10 +16,10 @@ replayed, .3 the reference rows alone; the set-up outside the solve = (.1 - .2) 
 `arrival`: .1 only the path from the sample's arrival to its answer (`next_sample`,
 `make_step`, `answer`; collection switched on and off around it each sample), the
 controller's preparation (`HovercraftNMPC.prepare`, where the tree has it) run after each
-answer with collection off, as the serve loop runs it in the idle time. `prepare`: .1 the
-preparations alone, the arrival path off. Arrival path = .1 / N (both include the two
-`callgrind_control` switches' few instructions). Run this file by path with another tree
-on PYTHONPATH to count that tree (a tree without `prepare` runs none).
+answer with collection off, as the serve loop runs it in the idle time; .2 the N switches
+alone (their subprocess calls' Python). `prepare`: .1 the preparations alone, the arrival
+path off, .2 the switches. Per sample = (.1 - .2) / N. Run this file by path with another
+tree on PYTHONPATH to count that tree (a tree without `prepare` runs none).
 """
 
 from __future__ import annotations
@@ -190,6 +190,10 @@ def split_phases(n: int, count_prepare: bool) -> None:
         for data in datas[40:]:
             one(data, True)
         _callgrind("--dump=prepare" if count_prepare else "--dump=arrival")
+        for _ in range(n):  # the switches alone, to subtract
+            switch(True, "on")
+            switch(True, "off")
+        _callgrind("--dump=switches")
     finally:
         ep.link.close()
         plant.close()
