@@ -141,6 +141,14 @@ def sample_phases(n: int) -> None:
         plant.close()
 
 
+def _switches(n: int) -> None:
+    """n on/off switches alone, dumped as `switches` (to subtract their Python)."""
+    for _ in range(n):
+        _callgrind("-i", "on")
+        _callgrind("-i", "off")
+    _callgrind("--dump=switches")
+
+
 def split_phases(n: int, count_prepare: bool) -> None:
     """The arrival path (or, `count_prepare`, the preparations) of n samples over loopback
     UDP, collection switched per sample (the module docstring's `arrival` / `prepare`)."""
@@ -190,10 +198,7 @@ def split_phases(n: int, count_prepare: bool) -> None:
         for data in datas[40:]:
             one(data, True)
         _callgrind("--dump=prepare" if count_prepare else "--dump=arrival")
-        for _ in range(n):  # the switches alone, to subtract
-            switch(True, "on")
-            switch(True, "off")
-        _callgrind("--dump=switches")
+        _switches(n)
     finally:
         ep.link.close()
         plant.close()
