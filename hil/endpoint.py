@@ -1,7 +1,8 @@
 """The controller side of any transport: one serve loop, whatever carries the frames.
 
 A controller announces itself (BOOT) every `announce_period` of wall time until the plant's
-first sample arrives, then answers every sample newer than any it has answered, exactly
+first sample arrives (one started by the testbench: once, then every TESTBENCH_ANNOUNCE_S,
+see there), then answers every sample newer than any it has answered, exactly
 once (a duplicate or a reordered older sample is skipped), with a heartbeat at 1 Hz of
 *sample* time so a lockstep log does not depend on the wall clock. It stops when the plant
 says POWEROFF, on SIGTERM, when the testbench that started it is gone (EOF on the lifeline
@@ -41,6 +42,12 @@ SAMPLE_DONE_ENV = "HILBENCH_SAMPLE_DONE_FD"
 # plant was ready (testbench/running/controller_process.py, `gated`) waits on it
 START_ENV = "HILBENCH_START_FD"
 LIFELINE_CHECK_S = 0.1
+# A controller the testbench started (it has a lifeline) may say BOOT only once the plant's
+# socket or bus is open, so its first BOOT arrives. Repeating it every 0.2 s of wall time
+# made a lockstep log depend on the machine: a plant slow from BOOT to its first sample (a
+# loaded machine, a slow FMU set-up) got more BOOTs, and every later frame of the controller
+# another sequence number. It is repeated only this rarely, should one be lost all the same.
+TESTBENCH_ANNOUNCE_S = 5.0
 
 
 def lifeline_fd() -> int | None:
@@ -83,7 +90,9 @@ class ControllerEndpoint(ABC):
                  announce_period: float = 0.2) -> None:
         self.link = link
         self.idle_timeout = idle_timeout
-        self.announce_period = announce_period
+        self._lifeline = lifeline_fd()
+        self.announce_period = (announce_period if self._lifeline is None
+                                else max(announce_period, TESTBENCH_ANNOUNCE_S))
         self.samples_answered = 0
         self.duplicates = 0
         self.poweroff = False
@@ -91,7 +100,6 @@ class ControllerEndpoint(ABC):
         self._last_answered = -1.0
         self._last_announce = -1e9  # wall clock, before the first sample
         self._last_heartbeat_t = -1e9  # sample time, after it
-        self._lifeline = lifeline_fd()
         self._done_fd = _fd_from(SAMPLE_DONE_ENV)
         if self._done_fd is not None:
             os.set_blocking(self._done_fd, False)

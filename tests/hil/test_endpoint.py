@@ -6,11 +6,14 @@ half a microsecond and an older sample are not), POWEROFF ends `serve` with exit
 
 from __future__ import annotations
 
+import os
+import socket
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+from hil.endpoint import LIFELINE_ENV
 from hil.link import Frame, Link
 from hil.transports.can.endpoint import CanControllerEndpoint
 from hil.transports.can.session import (
@@ -92,3 +95,43 @@ def test_one_serve_loop_for_both_transports(make) -> None:
     assert asked == pytest.approx([0.1, 0.2], abs=1e-6)
     assert ep.samples_answered == 2 and ep.duplicates == 3 and ep.poweroff
     assert is_boot(link.sent[0])  # announced itself before the first sample
+
+
+@pytest.mark.parametrize("by_testbench", [False, True], ids=["by_hand", "by_testbench"])
+def test_boot_is_said_once_by_a_controller_the_testbench_started(
+        by_testbench: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Over real loopback UDP, a plant that sends no sample for 0.9 s: a controller started
+    by hand keeps saying BOOT (the plant may not be listening yet); one with the testbench's
+    lifeline says it once (the plant's socket was open first), so a lockstep log's frames
+    and their sequence numbers do not depend on how long the plant took to start."""
+    plant = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    plant.bind(("127.0.0.1", 0))
+    read_end, write_end = os.pipe()
+    try:
+        if by_testbench:
+            monkeypatch.setenv(LIFELINE_ENV, str(read_end))
+        else:
+            monkeypatch.delenv(LIFELINE_ENV, raising=False)
+        ep = ControllerEndpoint(f"udp:127.0.0.1:{plant.getsockname()[1]}", HOVERCRAFT)
+        assert ep.next_sample(0.9) is None  # no sample: it waited the whole timeout
+        ep.link.close()
+        codec = mc.MavlinkCodec(mc.PLANT_SYSTEM, mc.PLANT_COMPONENT)
+        plant.setblocking(False)
+        boots = []
+        while True:
+            try:
+                data = plant.recv(2048)
+            except BlockingIOError:
+                break
+            boots += [m.get_seq()
+                      for m in codec.decode(Frame(data))
+                      if m.get_type() == "HEARTBEAT"
+                      and m.system_status == mc.mav.MAV_STATE_BOOT]
+    finally:
+        plant.close()
+        os.close(read_end)
+        os.close(write_end)
+    if by_testbench:
+        assert boots == [0]
+    else:
+        assert len(boots) >= 2 and boots == list(range(len(boots)))

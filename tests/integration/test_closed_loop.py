@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 import pytest
 from mcap.reader import make_reader
 
+from hil.fmu.plant import FmuPlant
 from testbench.cli import main as cli_main
 from testbench.log.reader import read_log
 from testbench.running.run import run_scenario
@@ -64,21 +66,16 @@ WALL_KEYS = {"wall_s", "send_wall_s", "deliver_wall_s", "latency_wall_ms", "step
 
 
 def _comparable(path):
-    """Log content without wall-clock fields: the solve time the controller measured, and the
-    controller's start-up announcements (HEARTBEAT with system_status BOOT, paced by the wall
-    clock until the first sample arrives; MAVLink seq numbers count them) and the process id
-    and free port the operating system gave this run."""
+    """Log content without wall-clock fields: the solve time the controller measured and the
+    process id and free port the operating system gave this run. The controller's start-up
+    announcement (BOOT) and the MAVLink seq numbers that count it stay: a controller the
+    testbench started says BOOT once (`hil.endpoint.TESTBENCH_ANNOUNCE_S`)."""
     out = []
     for m in read_log(path):
         d = {k: v for k, v in m.data.items() if k not in WALL_KEYS}
         if d.get("kind") == "controller_started":
             d.pop("details")
             d.pop("message")
-        if d.get("msg_type") == "HEARTBEAT" and d["fields"]["system_status"] == 1:
-            continue
-        if d.get("direction") == "to_plant":
-            d.pop("seq")
-            d.pop("raw", None)
         if d.get("name") == "solve_ms":
             d.pop("value")
         if d.get("msg_type") == "NAMED_VALUE_FLOAT":
@@ -89,10 +86,19 @@ def _comparable(path):
     return out
 
 
-def test_lockstep_is_deterministic(make_scenario, tmp_path):
+def test_lockstep_is_deterministic(make_scenario, tmp_path, monkeypatch):
+    """The second run's FMU takes 1.5 s longer to set up: the controller is up and waiting
+    for its first sample meanwhile, which must not show in the log (its BOOT said once)."""
     path = make_scenario(**{"duration = 60.0": "duration = 5.0"})
+    setup = FmuPlant.setup
+
+    def slow_setup(self, *args, **kwargs):
+        time.sleep(1.5)
+        return setup(self, *args, **kwargs)
     logs = []
     for i in range(2):
+        if i == 1:
+            monkeypatch.setattr(FmuPlant, "setup", slow_setup)
         run_scenario(load_scenario(path), tmp_path / f"r{i}", say=lambda *_: None)
         logs.append(_comparable(tmp_path / f"r{i}" / "log.mcap"))
     assert len(logs[0]) > 1000

@@ -72,8 +72,7 @@ def test_rov_lockstep_over_can_is_deterministic(rov_scenario, tmp_path):
     logs = []
     for i in range(2):
         run_scenario(s, tmp_path / f"r{i}", say=lambda *_: None)
-        logs.append([_no_solve_time(x) for x in _comparable(tmp_path / f"r{i}" / "log.mcap")
-                     if "CTRL_HEARTBEAT" not in x[2]])  # BOOT announcements: wall-paced
+        logs.append([_no_solve_time(x) for x in _comparable(tmp_path / f"r{i}" / "log.mcap")])
     assert len(logs[0]) > 1000 and logs[0] == logs[1]
 
 
