@@ -75,16 +75,69 @@ class _Spec:
         for o in cls.orders:
             tip, n = sum(lengths[:o]), lengths[o]
             slots.append(f"t[{tip}]" if n == 1 else f"list(t[{tip}:{tip + n}])")
-        self._fields: Callable[[tuple], list] = _compiled(f"lambda t: [{', '.join(slots)}]")
-        self.has_text = any(t == "char" for t in cls.fieldtypes)
+        self.build = _builder(cls, dict(zip(cls.fieldnames, slots, strict=True)))
 
-    def fields(self, t: tuple) -> list:
-        """Constructor arguments from the unpacked payload, strings cut at their first NUL
-        padding as pymavlink cuts them."""
-        out = self._fields(t)
-        if self.has_text:
-            out = [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in out]
-        return out
+
+# a parsed frame's header (`MAVLink_header`'s attributes) from the frame's bytes `d`
+_HEADER_FROM = {"msgId": "i", "incompat_flags": "d[2]", "compat_flags": "d[3]", "mlen": "d[1]",
+                "seq": "d[4]", "srcSystem": "d[5]", "srcComponent": "d[6]"}
+
+
+def _header_source() -> str:
+    """Statements that make the header `hh` attribute by attribute, in the order its
+    constructor writes them (read off one it built), or the constructor's call (an
+    expression) if its attributes are not the ones known here."""
+    keys = list(vars(mav.MAVLink_header(0)))
+    if sorted(keys) != sorted(_HEADER_FROM):
+        return "H(i, d[2], d[3], d[1], d[4], d[5], d[6])"
+    return "    hh = new(H)\n" + "\n".join(f"    hh.{k} = {_HEADER_FROM[k]}" for k in keys)
+
+
+def _builder(cls: Any, slots: dict[str, str]) -> Callable[..., Any]:
+    """`build(t, d, p, b, c)`: the message pymavlink's parser leaves for the frame `d`
+    (unpacked payload `t`, payload slice `p`, buffer `b`, CRC `c`), made without the
+    constructors (`cls(...)`, `MAVLink_message.__init__` with a header thrown away, the
+    parser's `MAVLink_header`: about half of a frame's parse). Its attributes are written
+    one by one in the order and with the values the constructors and the parser give them
+    (so instances share their keys as the constructor's do): the names and the constants
+    (type name, field names, instance field) are read off a message the constructor built;
+    a char array is kept raw (cut at its NUL padding) and as text, as the constructor
+    keeps it. `tests/transports/mavlink/test_fast_codec.py` compares every attribute."""
+    arrays = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    kinds = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    ref = cls(*[b"" if kinds[f] == "char" else [0] * arrays[f] if arrays[f] else 0
+                for f in cls.fieldnames])
+    head = _header_source()
+    frame = {"_header": "hh" if head.startswith(" ") else head, "_payload": "p",
+             "_msgbuf": "b", "_crc": "c", "_signed": "False"}
+    consts: dict[str, Any] = {}
+    items = []
+    text = [f'    r_{f} = {slots[f]}.rstrip(b"\\x00")' for f in cls.fieldnames
+            if kinds[f] == "char"]
+    for key, val in vars(ref).items():
+        if key in frame:
+            expr = frame[key]
+        elif key in slots and kinds[key] == "char":
+            expr = f'r_{key}.split(b"\\x00", 1)[0].decode("ascii", errors="replace")'
+        elif key in slots:
+            expr = slots[key]
+        elif key.startswith("_") and key.endswith("_raw") and key[1:-4] in slots:
+            expr = f"r_{key[1:-4]}"
+        elif val is None or type(val) in (str, int, bool) or val is cls.fieldnames:
+            expr = f"K[{key!r}]"  # the same object in every message of the class
+            consts[key] = val
+        else:
+            raise TypeError(f"{cls.msgname}: {key} = {val!r} is not a known constant")
+        items.append(f"    m.{key} = {expr}")
+    source = "\n".join(["def build(t, d, p, b, c):", *text,
+                         *([head] if head.startswith(" ") else []), "    m = new(cls)",
+                         *items, "    return m"])
+    scope: dict[str, Any] = {"__builtins__": {"list": list}, "new": object.__new__,
+                             "cls": cls, "K": consts, "H": mav.MAVLink_header,
+                             "i": int(cls.id)}
+    exec(compile(source, "<fast_codec>", "exec"), scope)  # noqa: S102 - the dialect's names
+    fn: Callable[..., Any] = scope["build"]
+    return fn
 
 
 def _compiled(source: str) -> Callable:
@@ -198,17 +251,11 @@ def parse(data: bytes, m: mav.MAVLink) -> Any | None:
     body = data[10:end]
     if mlen < spec.size:
         body += bytes(spec.size - mlen)
-    try:
-        msg = spec.cls(*spec.fields(spec.unpacker.unpack(body[:spec.size])))
-    except Exception:  # noqa: BLE001 - whatever pymavlink would reject, it reports itself
-        return None
     buf = bytearray(data)
-    msg._signed = False  # this parser checks no signatures (the receiver's Verifier does)
-    msg._msgbuf = buf
-    msg._payload = buf[6:n - 2 - sig_len]  # pymavlink's own slice, kept as it is
-    msg._crc = crc
-    msg._header = mav.MAVLink_header(spec.msg_id, flags, data[3], mlen, data[4], data[5],
-                                     data[6])
+    # not signed: this parser checks no signatures (the receiver's Verifier does); the
+    # payload is pymavlink's own slice of the buffer, kept as it is
+    msg = spec.build(spec.unpacker.unpack(body[:spec.size]), data, buf[6:n - 2 - sig_len],
+                     buf, crc)
     m.total_bytes_received += n
     m.total_packets_received += 1
     if sig_len:

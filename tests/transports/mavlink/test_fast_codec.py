@@ -175,3 +175,30 @@ def test_codec_frames_and_sequence_are_pymavlinks() -> None:
         msg = mc.odometry(0.1 * k, state) if k % 3 else mc.heartbeat("surface_boat")
         assert codec.encode(msg).data == msg.pack(ref)
         ref.seq = (ref.seq + 1) % 256
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(_ANY, _IDENTITY, st.booleans())
+def test_parse_leaves_every_attribute_as_pymavlinks_constructor_and_parser(
+        msg, ident, signed) -> None:
+    """The message is built without its constructor: every attribute, in the same order,
+    of the same type and value (the header's too), the class's constants the same objects."""
+    system, component, seq = ident
+    sender = _sender(system, component, seq, bytes(range(32)) if signed else None, 99)
+    try:
+        data = msg.pack(sender)
+    except struct.error:
+        return
+    theirs = mav.MAVLink(None)
+    theirs.robust_parsing = True
+    got, expected = fast_codec.parse(data, mav.MAVLink(None)), theirs.parse_buffer(data)[0]
+    a, b = vars(got), vars(expected)
+    assert type(got) is type(expected) and list(a) == list(b)
+    for key, val in b.items():
+        if key == "_header":
+            assert vars(a[key]) == vars(val)
+        else:
+            assert _same(a[key], val), key
+    assert a["_fieldnames"] is type(got).fieldnames
+    if signed:  # pymavlink's parser without a key checks nothing either
+        assert a["_signed"] is False
