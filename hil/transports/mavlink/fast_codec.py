@@ -181,6 +181,32 @@ def _log_fields_of(cls: Any) -> Callable[[Any], dict]:
 LOG_FIELDS: dict[type, Callable[[Any], dict]] = {cls: _log_fields_of(cls) for cls in FAST_TYPES}
 
 
+def _decoded_log_fields_of(cls: Any) -> Callable[[Any], dict]:
+    """`LOG_FIELDS[cls]` of a message a parser built, whose values have the types `struct`
+    unpacks (an int field an int, a float field a Python float, a char array the text
+    its constructor decoded): a float is checked inline (`-inf < x < inf` is `isfinite`
+    for a float, False for NaN), an int or a text taken as it is, an array through
+    `_log_value`. Not for a message built by hand (a float field may hold an int or a
+    numpy number there)."""
+    arrays = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    items = []
+    for name, kind in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        if arrays[name] and kind != "char":
+            items.append(f"{name!r}: v(m.{name})")
+        elif kind in ("float", "double"):
+            items.append(f"{name!r}: (x if -inf < (x := m.{name}) < inf else None)")
+        else:
+            items.append(f"{name!r}: m.{name}")
+    fn: Callable = eval(compile(f"lambda m: {{{', '.join(items)}}}", "<fast_codec>", "eval"),
+                        {"__builtins__": {}, "v": _log_value, "inf": float("inf")})
+    return fn
+
+
+# type -> `LOG_FIELDS`' function for a decoded message of that type (`_decoded_log_fields_of`)
+DECODED_LOG_FIELDS: dict[type, Callable[[Any], dict]] = {
+    cls: _decoded_log_fields_of(cls) for cls in FAST_TYPES}
+
+
 def handles(msg: Any) -> bool:
     """Whether `pack` takes this message (its exact pymavlink class is in the fixed set)."""
     return type(msg) in _BY_CLASS

@@ -22,6 +22,7 @@ from hil.link import Frame
 from hil.plant_port import Command, Handler, Telemetry
 from hil.sample_time import same_sample
 from hil.transports.mavlink import codec as mc
+from hil.transports.mavlink import fast_codec
 from hil.transports.mavlink.ground import REQUESTS, Ground
 from hil.transports.mavlink.messages.plant import PlantMessages
 from hil.transports.mavlink.messages.section import MessageMap
@@ -46,6 +47,22 @@ def describe(msg, roles: PlantMessages | None = None, fields: bool = True) -> di
     if roles.marks_sample(meta["msg_type"]):
         meta["sample_t"], meta["is_sample"] = roles.exact(msg), True
     elif roles.is_command(meta["msg_type"]):
+        meta["answers"] = roles.exact(msg)
+    return meta
+
+
+def describe_decoded(msg, roles: PlantMessages) -> dict:
+    """`describe(msg, roles)` of a message a decoder built (the controller's frames, as they
+    are peeked on the answer's path): the same dict, its header and fields read directly
+    (`fast_codec.DECODED_LOG_FIELDS`: the types a parser gives; no getter calls)."""
+    h = msg._header
+    kind = msg._type
+    fast = fast_codec.DECODED_LOG_FIELDS.get(type(msg))
+    meta = {"msg_type": kind, "msg_id": h.msgId, "seq": h.seq,
+            "fields": mc.log_fields(msg) if fast is None else fast(msg)}
+    if roles.marks_sample(kind):
+        meta["sample_t"], meta["is_sample"] = roles.exact(msg), True
+    elif roles.is_command(kind):
         meta["answers"] = roles.exact(msg)
     return meta
 
@@ -137,7 +154,7 @@ class MavlinkPlantPort:
                 self._peeked[frame.data] = msgs
         else:
             return {"msg_type": "UNKNOWN", "msg_id": -1, "seq": -1, "fields": {}}
-        meta = describe(msgs[0], self.messages)
+        meta = describe_decoded(msgs[0], self.messages)
         if meta["msg_type"] == "HEARTBEAT":
             # start-up announcements are paced by the wall clock: control traffic
             meta["control"] = msgs[0].system_status == mc.mav.MAV_STATE_BOOT
