@@ -31,7 +31,7 @@ from controllers.hovercraft.nmpc import HovercraftNMPC, NmpcSettings
 from hil.link import Frame
 from hil.transports.mavlink import codec as mc
 from hil.transports.mavlink.endpoint import ControllerEndpoint
-from hil.transports.mavlink.plant_port import describe
+from hil.transports.mavlink.plant_port import _DEFAULT_ROLES, describe, describe_decoded
 
 BINDING = Path(__file__).resolve().parent.parent / "fmus" / "hovercraft" / "binding.toml"
 STATE = ("x", "y", "psi", "u", "v", "r")
@@ -88,8 +88,8 @@ def run(n_samples: int = 600, seed: int = 1) -> dict:
             pieces["answer"].append(c3 - c2)
             frames = [Frame(plant.recv(2048)) for _ in range(4 + (k % 10 == 0))]
             c0 = time.thread_time()
-            for f in frames:
-                describe(codec.decode(f)[0])
+            for f in frames:  # as the port peeks (`MavlinkPlantPort.peek`)
+                describe_decoded(codec.decode(f)[0], _DEFAULT_ROLES)
             c1 = time.thread_time()
             for f in frames:
                 codec.decode(f)
