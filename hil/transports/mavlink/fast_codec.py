@@ -280,8 +280,11 @@ def parse(data: bytes, m: mav.MAVLink) -> Any | None:
     buf = bytearray(data)
     # not signed: this parser checks no signatures (the receiver's Verifier does); the
     # payload is pymavlink's own slice of the buffer, kept as it is
-    msg = spec.build(spec.unpacker.unpack(body[:spec.size]), data, buf[6:n - 2 - sig_len],
-                     buf, crc)
+    try:
+        msg = spec.build(spec.unpacker.unpack(body[:spec.size]), data,
+                         buf[6:n - 2 - sig_len], buf, crc)
+    except Exception:  # noqa: BLE001 - whatever pymavlink would reject, it reports itself
+        return None
     m.total_bytes_received += n
     m.total_packets_received += 1
     if sig_len:
