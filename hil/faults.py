@@ -13,8 +13,10 @@ import math
 import zlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 EPS = 1e-9  # times come from t = k h: compare with a tolerance, never exactly
 
@@ -81,6 +83,9 @@ def noise_rng(seed: int, signal: str, index: int) -> np.random.Generator:
     Seeded from (scenario seed, CRC-32 of the signal name in UTF-8, index in sensor_faults);
     CRC-32 rather than hash(), which Python randomises per process.
     """
+    import numpy as np  # here, not at the top: the scenario loader imports this module
+    # before `hilbench run` forks its worker, and the controller starts only after that
+
     words = [int(seed), zlib.crc32(signal.encode("utf-8")), int(index)]
     return np.random.default_rng(np.random.SeedSequence(words))
 

@@ -12,11 +12,12 @@ import heapq
 import math
 import zlib
 from dataclasses import dataclass, field
-from typing import TypedDict
-
-import numpy as np
+from typing import TYPE_CHECKING, TypedDict
 
 from hil.link import Frame
+
+if TYPE_CHECKING:  # numpy is imported where it is used: the scenario loader imports this
+    import numpy as np  # module before `hilbench run` forks its worker and starts the controller
 
 DIRECTIONS = ("to_controller", "to_plant")
 JITTER_KINDS = ("uniform", "normal", "lognormal", "trace")
@@ -43,6 +44,8 @@ class Jitter:
         if self.kind == "normal":
             return float(rng.normal(0.0, self.sigma))
         if self.kind == "lognormal":
+            import numpy as np
+
             return float(np.exp(rng.normal(self.mu, self.sigma))) * 1e-3
         return self.trace[index % len(self.trace)]
 
@@ -112,6 +115,8 @@ class _CopyBase(TypedDict):
 
 def link_rng(seed: int, link: str, direction: str) -> np.random.Generator:
     """A generator per link direction: one stream each, stable across runs and versions."""
+    import numpy as np
+
     key = [int(seed), zlib.crc32(link.encode()), DIRECTIONS.index(direction)]
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(key)))
 

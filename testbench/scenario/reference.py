@@ -28,11 +28,13 @@ import re
 from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from testbench.results.criteria import SIGNAL_CRITERIA
 from testbench.scenario.problems import Problems, is_number
+
+if TYPE_CHECKING:  # imported in `at`: the loader runs before `hilbench run` forks its worker
+    import numpy as np
 
 REFERENCE_SOURCES = ("telemetry",)  # `[reference] source`: where the reference comes from
 KINDS = ("file", "telemetry", "signal", "value")  # what one [reference.signals] entry names
@@ -57,6 +59,8 @@ class SignalReference:
 
     def at(self, t: np.ndarray) -> np.ndarray:
         """The reference at times `t` (file and value kinds; np.interp holds the ends)."""
+        import numpy as np
+
         if self.kind == "value":
             return np.full(t.shape, self.value)
         return np.interp(t, np.asarray(self.t), np.asarray(self.v))

@@ -11,8 +11,9 @@ needs CAP_SYS_NICE (root), and it takes CPU time from everything else on the mac
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
+import functools
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 MAX_PRIORITY = 99
@@ -48,17 +49,29 @@ class Priority:
         self._raised.clear()
 
 
+@functools.cache
+def _prctl() -> Callable[..., int] | None:
+    """libc's prctl from the process's own symbols (libc is loaded in every CPython), else by
+    its soname: `ctypes.util.find_library` ran `ldconfig -p` in a subprocess on each run's
+    start, in the worker while it sets up."""
+    for name in (None, "libc.so.6"):
+        try:
+            prctl = ctypes.CDLL(name, use_errno=True).prctl
+        except (OSError, AttributeError):
+            continue
+        prctl.restype = ctypes.c_int
+        return prctl
+    return None
+
+
 def timer_slack(ns: int) -> int | None:
     """Set the calling thread's timer slack (how late the kernel may end its timed waits to
     batch wake-ups; 50 us by default, ignored under SCHED_FIFO); returns the previous value,
     None where there is no prctl (not Linux). Why: under the normal scheduler the slack is
     part of every wake-up error of the realtime loop."""
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        prctl = libc.prctl
-    except (OSError, AttributeError):
+    prctl = _prctl()
+    if prctl is None:
         return None
-    prctl.restype = ctypes.c_int
     before = prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
     if before < 0 or prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, ns)), 0, 0, 0) != 0:
         return None
