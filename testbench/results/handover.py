@@ -55,6 +55,9 @@ class MessageTap:
         self._max_bytes = max_bytes
         self._bytes = self._counted = 0  # bytes of kept[:_counted]
         self._check_at = [min(CHECK_EVERY, max_messages + 1)]  # len(kept) of the next check
+        self._collector: Any = None  # given the kept messages in idle time (`advance`)
+        self._fed = 0  # kept messages the collector has had
+        self._clean = True  # False while (or if) an `advance` is cut short
         self.active = False
         if not writer.hook_records(self._tapped):
             return  # the library's write path: nothing to tap, the log is read back
@@ -106,7 +109,42 @@ class MessageTap:
         self.active = False
         self._wanted.clear()
         self._kept.clear()
+        self._collector = None
         self._check_at[0] = 1 << 62  # nothing is kept any more
+
+    def collect(self, collector: Any) -> None:
+        """Give `collector` (an object with `add(Handed)`: `metrics.new_collector`) the kept
+        messages in order, `advance`d a few at a time while the run waits for its controller,
+        so only the rest is decoded after the run (`rest`)."""
+        self._collector, self._fed, self._clean = collector, 0, True
+
+    def advance(self, n: int) -> bool:
+        """Decode up to `n` kept messages not yet collected and give them to the collector;
+        True if more are kept. A call cut short (a stop signal raised inside it) leaves the
+        collector unusable: `rest` then starts again from the first message."""
+        kept, collector = self._kept, self._collector
+        if collector is None or not self._clean or self._fed >= len(kept):
+            return False
+        self._clean = False
+        start = self._fed
+        part = kept[start:start + n]
+        for handed in self._decode(part):
+            collector.add(handed)
+        self._fed = start + len(part)
+        self._clean = True
+        return self._fed < len(kept)
+
+    def rest(self) -> tuple[Any, Iterator[Handed]] | None:
+        """(the collector, the kept messages it has not had) for the metrics, or (None, all
+        of them) when nothing was collected or a collection was cut short; None when the tap
+        gave up (or never started), so the caller reads the log back."""
+        if self.active:
+            self._check_caps()
+        if not self.active:
+            return None
+        if self._collector is None or not self._clean:
+            return None, self._decoded()
+        return self._collector, self._decoded(self._fed)
 
     def messages(self) -> Iterator[Handed] | None:
         """The kept messages decoded, in write order; None when the tap gave up (or never
@@ -117,18 +155,22 @@ class MessageTap:
             return None
         return self._decoded()
 
-    def _decoded(self) -> Iterator[Handed]:
-        """A slice at a time, so the decoded objects of the whole run never exist at once."""
-        kept, topics = self._kept, self._topics
-        for start in range(0, len(kept), SLICE):
-            part = kept[start:start + SLICE]
-            try:  # one JSON array per slice: the same values, a third less time
-                values = _loads(b"[" + b",".join([raw for _, raw in part]) + b"]")
-            except ValueError:  # one that orjson refuses: each on its own, as the reader does
-                yield from self._one_by_one(part)
-                continue
-            for (cid, _), data in zip(part, values, strict=True):
-                yield Handed(topics[cid], data)
+    def _decoded(self, first: int = 0) -> Iterator[Handed]:
+        """A slice at a time from kept message `first`, so the decoded objects of the whole
+        run never exist at once."""
+        kept = self._kept
+        for start in range(first, len(kept), SLICE):
+            yield from self._decode(kept[start:start + SLICE])
+
+    def _decode(self, part: list[tuple[int, bytes]]) -> Iterator[Handed]:
+        topics = self._topics
+        try:  # one JSON array per slice: the same values, a third less time
+            values = _loads(b"[" + b",".join([raw for _, raw in part]) + b"]")
+        except ValueError:  # one that orjson refuses: each on its own, as the reader does
+            yield from self._one_by_one(part)
+            return
+        for (cid, _), data in zip(part, values, strict=True):
+            yield Handed(topics[cid], data)
 
     def _one_by_one(self, part: list[tuple[int, bytes]]) -> Iterator[Handed]:
         for cid, raw in part:

@@ -15,7 +15,7 @@ from testbench.log.reader import read_log
 from testbench.results.tracking import TELEMETRY, build_series, telemetry_names, tracking_metrics
 
 __all__ = ["METRIC_TOPICS", "TELEMETRY", "compute_metrics", "event_series", "metrics_from",
-           "wanted_topic"]
+           "new_collector", "wanted_topic"]
 
 # Telemetry the control block reads (the contract, docs/hovercraft_etmpc.md): per sample
 # `event` (0/1), `horizon`, `step_ms` (the controller's whole step); `solve_ms` only when it
@@ -105,13 +105,21 @@ def compute_metrics(log_path: Path, reference, period: float, clock: str,
                         realtime_factor, tracking)
 
 
+def new_collector(tracking: Any = None) -> _Collected:
+    """What `metrics_from` gathers from the messages, to be given them a few at a time while
+    the run goes (`testbench.results.handover.MessageTap.advance`) and the rest after."""
+    return _Collected(telemetry_names(tracking))
+
+
 def metrics_from(messages: Iterable[Any], reference, period: float, clock: str,
                  actuator_limits: dict[str, tuple[float, float]],
-                 realtime_factor: float = 1.0, tracking: Any = None) -> dict:
+                 realtime_factor: float = 1.0, tracking: Any = None,
+                 collected: _Collected | None = None) -> dict:
     """`compute_metrics` over messages already decoded (objects with `topic` and `data`, in
     the log's order): the log read back, or what the run handed over as it wrote them
-    (testbench.results.handover), so both give the same numbers."""
-    c = _Collected(telemetry_names(tracking))
+    (testbench.results.handover), so both give the same numbers. `collected`: a
+    `new_collector(tracking)` given the log's first messages already (`messages` the rest)."""
+    c = collected if collected is not None else _Collected(telemetry_names(tracking))
     for m in messages:
         c.add(m)
     return {"tracking": _tracking(c, reference, tracking), "control": _control(c, actuator_limits),

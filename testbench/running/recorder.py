@@ -11,7 +11,9 @@ is idle while the controller computes. A deferring recorder keeps the loop threa
 loop writes them in small batches while it waits for an answer (`drain`), so only what the
 next sample needs is on its critical path. The queue is bounded (`HELD_MAX`: beyond it the
 oldest are written at once) so a killed run loses at most that many records more than the
-open chunk it loses anyway; `release` writes the rest and stops deferring.
+open chunk it loses anyway; `release` writes the rest and stops deferring. Once the queue
+is empty, the wait's spare time goes to `idle` (the run's metrics decoding what was
+written: `testbench.results.handover.MessageTap.advance`), in batches as small.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ HELD_MAX = 1024  # deferred records kept at most (about ten samples of Case 1)
 # beyond IDLE_FROM held, each step's end writes IDLE_BATCH, more than one step makes, so
 # the queue stays there instead of filling to HELD_MAX and being written at once in a step
 IDLE_FROM, IDLE_BATCH = 256, 16
+IDLE_WORK = 8  # messages `idle` is given per drain call once the queue is empty (~20 us)
 Held = tuple[Callable[..., None], tuple, float]
 
 
@@ -39,6 +42,9 @@ class Recorder:
     """Thin adapter: one method per kind of record, each one MCAP message."""
 
     fox: Any = None  # testbench.foxglove views of the run: handed states, inputs, telemetry
+    # work for an answer wait with nothing held (lockstep): called with IDLE_WORK, True while
+    # it has more to do
+    idle: Callable[[int], bool] | None = None
 
     def __init__(self, writer: RunLogWriter, link_name: str, wall_t0: float) -> None:
         self.w = writer
@@ -99,7 +105,7 @@ class Recorder:
     def drain(self, n: int) -> bool:
         """Write up to `n` of the oldest held records; True if some are left. Once none
         are, a chunk flush that is due happens now (in the answer wait, not in a write on
-        the critical path)."""
+        the critical path), then `idle`'s work: True while it has more."""
         held = self._held
         if held:
             self._write_held(n)
@@ -107,7 +113,8 @@ class Recorder:
                 return True
         if self.w.flush_due():
             self.w.flush()
-        return False
+        idle = self.idle
+        return idle is not None and self._deferring and idle(IDLE_WORK)
 
     def _write_held(self, n: int) -> None:
         """Write up to `n` of the oldest held records. Each leaves the queue only once it is

@@ -25,7 +25,7 @@ from testbench.foxglove.hook import open_views
 from testbench.log import schemas as ls
 from testbench.log.writer import RunLogWriter
 from testbench.results.handover import Handed, MessageTap
-from testbench.results.metrics import TELEMETRY, compute_metrics, metrics_from
+from testbench.results.metrics import TELEMETRY, compute_metrics, metrics_from, new_collector
 from testbench.results.verdict import judge
 from testbench.running.controller_faults import schedule
 from testbench.running.controller_process import (  # noqa: F401 - reference_arg re-exported
@@ -239,6 +239,9 @@ def _drive(p: _Parts, writer: RunLogWriter, wall_t0: float, st: _State,
     scenario, binding = p.scenario, p.binding
     _write_header(writer, scenario, p.plant, binding)
     recorder = Recorder(writer, link_name(binding), wall_t0)
+    if st.tap is not None and st.tap.active:  # the metrics gather as the run goes, in the
+        st.tap.collect(new_collector(getattr(scenario, "tracking", None)))  # answer waits
+        recorder.idle = st.tap.advance
     recorder.fox = st.views = open_views(writer, scenario, binding, p.reference)
     early = p.early if p.early is not None and not p.external else None
     if early is not None:
@@ -311,8 +314,9 @@ def _finish(p: _Parts, log_path: Path, st: _State) -> RunOutcome:
                 stats.aborted += said
     args = (p.scenario, p.binding, log_path, p.reference, stats)
     try:  # the metrics from the messages handed over, not from reading the log back
-        result = build_result(*args, error, st.pid,
-                              messages=st.tap.messages() if st.tap is not None else None)
+        rest = st.tap.rest() if st.tap is not None else None
+        collected, messages = rest if rest is not None else (None, None)
+        result = build_result(*args, error, st.pid, messages=messages, collected=collected)
     except Exception as exc:  # metrics must not lose the run either
         _save_traceback(p.out_dir)
         result = build_result(*args, error or f"internal error computing metrics: {exc!r}",
@@ -413,17 +417,18 @@ def _loop_settings(s: Scenario) -> LoopSettings:
 
 def build_result(scenario, binding, log_path, reference, stats: LoopStats, error: str,
                  pid, with_metrics: bool = True,
-                 messages: Iterable[Handed] | None = None) -> dict:
+                 messages: Iterable[Handed] | None = None, collected: Any = None) -> dict:
     """result.json's content (the metrics, the verdict); also what a supervisor writes for a
     worker that died (testbench.running.crash). The metrics come from `messages` (the log's
-    messages as the run wrote them: testbench.results.handover) or, without them, from the
+    messages as the run wrote them: testbench.results.handover; `collected`: what the
+    metrics gathered from the ones before them during the run) or, without them, from the
     log read back; the two are the same numbers."""
     limits = {s.name: s.limits for s in binding.actuators.values()}
     metrics = {}
     given = (scenario.controller.period, scenario.clock, limits, scenario.realtime_factor,
              getattr(scenario, "tracking", None))
     if with_metrics and messages is not None:
-        metrics = metrics_from(messages, reference, *given)
+        metrics = metrics_from(messages, reference, *given, collected=collected)
     elif with_metrics and log_path.exists():
         metrics = compute_metrics(log_path, reference, *given)
     verdict, reasons = judge(scenario, metrics, stats, error)

@@ -123,3 +123,79 @@ def test_the_writers_record_hook_sees_the_bytes_the_log_holds(tmp_path):
     library = RunLogWriter(tmp_path / "lib.mcap", background_flush=False, fast=False)
     assert not library.hook_records(wrap)
     library.close()
+
+
+class _Seen:
+    """A collector that notes what it is given, in order."""
+
+    def __init__(self, fail_at: int = -1) -> None:
+        self.got: list[tuple[str, object]] = []
+        self.fail_at = fail_at
+
+    def add(self, m) -> None:
+        if len(self.got) == self.fail_at:
+            raise KeyboardInterrupt  # a stop signal raised inside the collection
+        self.got.append((m.topic, m.data))
+
+
+def _write_some(writer, cid, first: int, n: int) -> None:
+    for i in range(first, first + n):
+        writer.write(cid, 0.01 * i, {"kind": "k", "i": i, "n": (1 << 70) if i == 5 else 0})
+
+
+def test_collected_a_few_at_a_time_gives_every_message_once_in_order(tmp_path):
+    writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False)
+    tap = MessageTap(writer)
+    cid = writer.channel("/events", "e", {"type": "object"})
+    seen = _Seen()
+    tap.collect(seen)
+    assert not tap.advance(4)  # nothing kept yet
+    _write_some(writer, cid, 0, 7)
+    assert tap.advance(4)  # 4 of 7: more to come
+    _write_some(writer, cid, 7, 3)
+    assert tap.advance(4)  # 8 of 10; the batch holding the one orjson refuses: one by one
+    writer.close()
+    rest = tap.rest()
+    assert rest is not None and rest[0] is seen
+    rest_items = [(m.topic, m.data) for m in rest[1]]
+    everything = [(m.topic, m.data) for m in tap.messages() or []]
+    assert seen.got + rest_items == everything
+    assert [d["i"] for _, d in everything] == list(range(10))
+    assert everything[5][1]["n"] == 1 << 70
+
+
+def test_a_collection_cut_short_starts_again_from_the_first_message(tmp_path):
+    writer = RunLogWriter(tmp_path / "log.mcap", background_flush=False)
+    tap = MessageTap(writer)
+    cid = writer.channel("/events", "e", {"type": "object"})
+    seen = _Seen(fail_at=3)
+    tap.collect(seen)
+    _write_some(writer, cid, 0, 6)
+    try:
+        tap.advance(6)
+    except KeyboardInterrupt:
+        pass
+    assert not tap.advance(6)  # not resumed on a half-fed collector
+    writer.close()
+    rest = tap.rest()
+    assert rest is not None and rest[0] is None
+    assert [m.data["i"] for m in rest[1]] == list(range(6))
+
+
+def test_a_run_collects_its_metrics_while_it_waits_for_its_controller(make_scenario, tmp_path,
+                                                                      monkeypatch):
+    """Lockstep: the answer waits feed the metrics (Recorder.idle), and result.json's metrics
+    are still the log's own."""
+    fed: list[int] = []
+    rest = MessageTap.rest
+
+    def noted(self):
+        fed.append(self._fed)
+        return rest(self)
+
+    monkeypatch.setattr(MessageTap, "rest", noted)
+    path = make_scenario(**{"duration = 60.0": "duration = 3.0"})
+    scenario = load_scenario(path)
+    r = run_scenario(scenario, tmp_path / "run", say=lambda *_: None).result
+    assert fed and fed[0] > 0
+    assert r["metrics"] == _read_back(scenario, Path(r["log"]))

@@ -95,6 +95,31 @@ def test_the_held_records_are_bounded_and_the_oldest_written_first():
     assert [m["k"] for _, _, m, _ in w.rows] == list(range(3 * HELD_MAX))
 
 
+def test_idle_work_runs_only_in_a_deferring_answer_wait_with_nothing_held():
+    w = _Writer()
+    rec = Recorder(w, "mav0", 0.0)  # type: ignore[arg-type]
+    calls: list[int] = []
+    left = [3]
+
+    def idle(n: int) -> bool:
+        calls.append(n)
+        left[0] -= 1
+        return left[0] > 0
+
+    rec.idle = idle
+    assert not rec.drain(4) and calls == []  # not deferring (realtime): never
+    rec.defer()
+    for k in range(6):
+        rec.step(k, k * 0.005, 0.01, False, 0.0)
+    assert rec.drain(4) and calls == []  # records held: they go first
+    assert rec.drain(4) and len(calls) == 1  # the queue emptied: idle work, more of it left
+    assert rec.drain(4) and not rec.drain(4) and len(calls) == 3  # done: the wait blocks
+    for k in range(3 * HELD_MAX):  # the bound's writes (in a step) do no idle work
+        rec.step(k, k * 0.005, 0.01, False, 0.0)
+    assert len(calls) == 3
+    rec.end_defer()
+
+
 def test_a_deferred_log_is_the_same_file_as_a_direct_one(tmp_path: Path, monkeypatch):
     """Through the real writer: the same records once wall times are equal (a fixed clock:
     each record's wall time is the one it was made at, whenever it is written)."""
