@@ -65,6 +65,13 @@ try:
 except ImportError:  # pragma: no cover
     _HAVE_LZ4 = False
 
+_crc32: Callable[[bytes | memoryview], int]
+try:  # CRC-32/ISO-HDLC, zlib's CRC: a dependency already (pymavlink's CRC, hil's MAVLink
+    # codec), about 3.5 times faster than zlib.crc32 here (a chunk's CRC was 5 % of a read)
+    from fastcrc.crc32 import iso_hdlc as _crc32
+except ImportError:  # pragma: no cover - depends on the environment
+    _crc32 = zlib.crc32
+
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _HDR = struct.Struct("<BQ")
 _MAX_UNCOMPRESSED = 1 << 30  # refuse absurd sizes from a damaged chunk header
@@ -339,7 +346,7 @@ class _Walker:
             return self._chunk_records(rec)
         if isinstance(rec, Attachment):
             crc = struct.unpack_from("<I", body, len(body) - 4)[0] if len(body) >= 4 else 0
-            if crc and zlib.crc32(memoryview(body)[:-4]) != crc:
+            if crc and _crc32(memoryview(body)[:-4]) != crc:
                 raise _Corrupt("attachment CRC mismatch")
             self.s.attachments.append(
                 AttachmentInfo(rec.name, rec.media_type, len(rec.data), rec.log_time, pos)
@@ -429,7 +436,7 @@ class _Walker:
             return False
         body = self._read_at(pos + 9, length)
         crc = struct.unpack_from("<I", body, length - 4)[0]
-        return crc != 0 and zlib.crc32(memoryview(body)[:-4]) == crc
+        return crc != 0 and _crc32(memoryview(body)[:-4]) == crc
 
     def _parses_exactly(self, pos: int, opcode: int, length: int) -> bool:
         """The record parses to exactly its length (a chunk: and its content CRC matches)."""
@@ -474,7 +481,7 @@ def _chunk_data(chunk: Chunk) -> bytes:
         data = _lz4.decompress(chunk.data)
     else:
         data = chunk.data
-    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+    if chunk.uncompressed_crc != 0 and _crc32(data) != chunk.uncompressed_crc:
         raise _Corrupt("chunk CRC mismatch")
     return data
 
