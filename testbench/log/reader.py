@@ -204,6 +204,11 @@ def raw_batches(path: Path | str, summary: ReadSummary | None = None,
             s.first_log_time_s, s.last_log_time_s = first / 1e9, last / 1e9
 
 
+# up to this many channels in a chunk, a pass over its ids per channel costs less than the
+# stable sort of them all (a Case 1 chunk holds 13: the sort was 4 % of its read)
+_FEW_CHANNELS = 32
+
+
 def _batch(w: _Walker, table: MessageTable, wanted: frozenset[str] | None,
            counts: dict[str, int]) -> RawBatch | None:
     """The table's messages of known, wanted channels (counted), or None: none.
@@ -213,9 +218,9 @@ def _batch(w: _Walker, table: MessageTable, wanted: frozenset[str] | None,
     ch = table.channel
     n_of = np.bincount(ch)
     ids = np.flatnonzero(n_of)
-    if 1 < ids.size <= 8:  # in order of first appearance (a few: a pass over the ids each)
+    if 1 < ids.size <= _FEW_CHANNELS:  # in order of first appearance: a pass over the ids each
         ids = ids[np.argsort([int((ch == i).argmax()) for i in ids.tolist()], kind="stable")]
-    elif ids.size > 8:  # many (another writer's log): one sort, not a pass per channel
+    elif ids.size > _FEW_CHANNELS:  # many (another writer's log): one sort, not a pass each
         ids = ids[np.argsort(np.unique(ch, return_index=True)[1], kind="stable")]
     codes: dict[tuple[str, str], int] = {}  # (topic, schema) -> its index in the batch
     lut = np.full(n_of.size, -1, dtype=np.int64)
