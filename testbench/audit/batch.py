@@ -11,7 +11,8 @@ here the same state is filled with less Python per message:
 - the rest in file order (samples come before the commands that answer them), each topic
   through a handler made at its first message, a link direction's (``_LinkFeed``) with its
   state looked up once, not per record. What a handler does to the pass is what
-  ``_Pass.feed`` does, step for step.
+  ``_Pass.feed`` does, step for step; the times it appends wait in lists until the end of
+  the chunk (``_LinkFeed.flush``: an ``array.append`` is four list appends' worth).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from array import array
 from binascii import a2b_base64
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import orjson
 
 from testbench.audit.stats import Times
@@ -55,8 +57,8 @@ def feed_batch(p: _Pass, batch: RawBatch) -> None:
             n, overruns, late, wall = step_fields(batch.table.data, start, end)
             p.steps += n
             p.overruns += overruns
-            p.f["late_ms"].extend(late)
-            p.f["step_ms"].extend(wall)
+            p.f["late_ms"].fromlist(late)  # floats (step_fields): half extend's cost
+            p.f["step_ms"].fromlist(wall)
     _telemetry(p, batch)
     topics, _, logs, pubs, _, datas = batch.lists(skip=_OWN_STATE)
     links = p.link_feeds
@@ -73,6 +75,8 @@ def feed_batch(p: _Pass, batch: RawBatch) -> None:
             handler.feed(log_ns, pub_ns, data)
         else:
             feed(topic, log_ns, pub_ns, data)
+    for handler in links.values():
+        handler.flush()
 
 
 def _telemetry(p: _Pass, batch: RawBatch) -> None:
@@ -93,19 +97,43 @@ def _telemetry(p: _Pass, batch: RawBatch) -> None:
 
 
 class _LinkFeed:
-    """One link direction's records: ``_Pass._link`` with the direction's state at hand."""
+    """One link direction's records: ``_Pass._link`` with the direction's state at hand.
+
+    The arrival times go to lists first, each beside the ``Times`` it belongs to (made
+    when ``_Pass._link`` makes it), moved there by ``flush`` at the end of each chunk: the
+    same values in the same order, a list append a record instead of an ``array.append``
+    (which parses its argument with a format string)."""
 
     __slots__ = ("p", "topic", "to_controller", "log", "pub", "by_type", "marked", "det",
-                 "ages")
+                 "ages", "_held")
 
     def __init__(self, p: _Pass, topic: str, tm: Times) -> None:
         self.p, self.topic = p, topic
         self.to_controller = topic.endswith("/to_controller")
-        self.log, self.pub = tm.log.append, tm.pub.append
-        self.by_type: dict[str, Times] | None = None  # made at the first delivered record
-        self.marked: Times | None = None
+        self._held: list[tuple[Times, list[int], list[int]]] = []  # what flush moves
+        self.log, self.pub = self._hold(tm)
+        # msg_type -> its Times' list appends; made at the first delivered record
+        self.by_type: dict[str, tuple[Any, Any]] | None = None
+        self.marked: tuple[Any, Any] | None = None  # the samples' Times' list appends
         self.det: Detector | None = None
         self.ages: array | None = None
+
+    def _hold(self, tm: Times) -> tuple[Any, Any]:
+        """The list appends standing in for ``tm.log.append`` and ``tm.pub.append``."""
+        log: list[int] = []
+        pub: list[int] = []
+        self._held.append((tm, log, pub))
+        return log.append, pub.append
+
+    def flush(self) -> None:
+        """The held times into their ``Times`` (the end of a chunk: before anything reads
+        them), as ``array.append`` of each would have put them."""
+        for tm, log, pub in self._held:
+            if log:
+                tm.log.frombytes(np.array(log, dtype=np.int64).tobytes())
+                tm.pub.frombytes(np.array(pub, dtype=np.int64).tobytes())
+                log.clear()
+                pub.clear()
 
     def feed(self, log_ns: int, pub_ns: int, data: bytes) -> None:
         """``_Pass._link`` of one record, in two calls (not four: the link records are
@@ -147,21 +175,22 @@ class _LinkFeed:
         self.pub(pub_ns)
         by_type = self.by_type
         if by_type is None:
-            by_type = self.by_type = p.link_types.setdefault(self.topic, {})
+            by_type = self.by_type = {}
+            p.link_types.setdefault(self.topic, {})
         kind = get("msg_type", "?")
         if type(kind) is not str:
             kind = "?"
         mt = by_type.get(kind)
         if mt is None:
-            mt = by_type[kind] = Times()
-        mt.log.append(log_ns)
-        mt.pub.append(pub_ns)
+            mt = by_type[kind] = self._hold(p.link_types[self.topic].setdefault(kind, Times()))
+        mt[0](log_ns)
+        mt[1](pub_ns)
         if is_sample:
             st = self.marked
             if st is None:
-                st = self.marked = p.sample_times.setdefault(self.topic, Times())
-            st.log.append(log_ns)
-            st.pub.append(pub_ns)
+                st = self.marked = self._hold(p.sample_times.setdefault(self.topic, Times()))
+            st[0](log_ns)
+            st[1](pub_ns)
         det = self.det
         if det is None:
             assert p.new_detector is not None  # chosen above
