@@ -41,6 +41,7 @@ COLUMNS = (ls.TOPIC_PLANT_STATE, ls.TOPIC_STEP_TIMING)  # most of a log: taken a
 COLUMN_SET = frozenset(COLUMNS)
 _OWN_STATE = COLUMN_SET | {ls.TOPIC_CONTROLLER_TELEMETRY}  # taken apart from the file order
 _loads = orjson.loads
+_NUMBER = (int, float)  # isinstance's test of ``int | float``, without a union a call
 
 
 def feed_batch(p: _Pass, batch: RawBatch) -> None:
@@ -91,9 +92,14 @@ def _telemetry(p: _Pass, batch: RawBatch) -> None:
     tm.extend(log, pub)
     data, record = batch.table.data, p._telemetry
     for a, b in zip(start.tolist(), end.tolist(), strict=True):
-        d = _decode(p, data[a:b])
-        if d is not None:
+        try:  # _decode, inline (a call per record)
+            d = _loads(data[a:b])
+        except orjson.JSONDecodeError:
+            d = _stdlib(data[a:b])
+        if type(d) is dict:
             record(d)
+        else:
+            p.bad_json += 1
 
 
 class _LinkFeed:
@@ -104,18 +110,21 @@ class _LinkFeed:
     same values in the same order, a list append a record instead of an ``array.append``
     (which parses its argument with a format string)."""
 
-    __slots__ = ("p", "topic", "to_controller", "log", "pub", "by_type", "marked", "det",
-                 "ages", "_held")
+    __slots__ = ("p", "topic", "to_controller", "log", "pub", "types", "by_type", "marked",
+                 "det", "ages", "_held")
 
     def __init__(self, p: _Pass, topic: str, tm: Times) -> None:
         self.p, self.topic = p, topic
         self.to_controller = topic.endswith("/to_controller")
         self._held: list[tuple[Times, list[int], list[int]]] = []  # what flush moves
         self.log, self.pub = self._hold(tm)
-        # msg_type -> its Times' list appends; made at the first delivered record
-        self.by_type: dict[str, tuple[Any, Any]] | None = None
-        self.marked: tuple[Any, Any] | None = None  # the samples' Times' list appends
-        self.det: Detector | None = None
+        # made here, not at the first delivered record as ``_Pass._times`` does: an empty
+        # entry reports as none (``core._link_report``), and the record needs no test
+        self.types = p.link_types.setdefault(topic, {})  # msg_type -> Times
+        self.by_type: dict[str, tuple[Any, Any]] = {}  # msg_type -> its list appends
+        self.marked = self._hold(p.sample_times.setdefault(topic, Times()))  # the samples'
+        # made at the direction's first delivered frame (``_new_kind``), before any use
+        self.det: Detector = None  # type: ignore[assignment]
         self.ages: array | None = None
 
     def _hold(self, tm: Times) -> tuple[Any, Any]:
@@ -136,18 +145,22 @@ class _LinkFeed:
                 pub.clear()
 
     def feed(self, log_ns: int, pub_ns: int, data: bytes) -> None:
-        """``_Pass._link`` of one record, in two calls (not four: the link records are
-        most of the audit's Python)."""
+        """``_Pass._link`` of one record, in one call (the link records are most of the
+        audit's Python, and a call costs as much as a dozen of the lines here)."""
         p = self.p
-        d = _decode(p, data)
-        if d is None:
+        try:  # _decode, inline (a call per record)
+            d = _loads(data)
+        except orjson.JSONDecodeError:
+            d = _stdlib(data)
+        if type(d) is not dict:
+            p.bad_json += 1
             return
         if p.new_detector is None:
             p._choose_detectors()
         get = d.get
         if p.legacy_mark is None:  # as _Pass._sample_t, inline (once per record)
             v = get("sample_t")
-            sample_t = float(v) if isinstance(v, int | float) else None
+            sample_t = float(v) if isinstance(v, _NUMBER) else None
         else:
             sample_t = p.legacy_mark(d)
         if sample_t is not None and self.to_controller and get("copy", 0) == 0:
@@ -157,53 +170,49 @@ class _LinkFeed:
         if fate == "rejected":
             p._refused(self.topic, d)
             return
-        deliver_t = get("deliver_t")
-        if deliver_t is None and fate == "sent":  # legacy: no impairment layer
-            deliver_t = get("send_t")
-        if not isinstance(deliver_t, int | float):  # missing (dropped) or not a time
+        deliver_t = get("deliver_t")  # (None and "sent": legacy, no impairment layer)
+        deliver_t = get("send_t") if deliver_t is None and fate == "sent" else deliver_t
+        if not isinstance(deliver_t, _NUMBER):  # missing (dropped) or not a time
             p.undelivered[self.topic] = p.undelivered.get(self.topic, 0) + 1
             return
-        self._deliver(log_ns, pub_ns, d, deliver_t, sample_t is not None)
-
-    def _deliver(self, log_ns: int, pub_ns: int, d: dict[str, Any], deliver_t: float,
-                 is_sample: bool) -> None:
-        """A delivered frame: its arrival times (the direction's, its type's, its
-        samples'), then its bytes to the direction's detector."""
-        p = self.p
-        get = d.get
+        # a delivered frame: its arrival times (the direction's, its type's, its samples'),
+        # then its bytes to the direction's detector
         self.log(log_ns)
         self.pub(pub_ns)
-        by_type = self.by_type
-        if by_type is None:
-            by_type = self.by_type = {}
-            p.link_types.setdefault(self.topic, {})
         kind = get("msg_type", "?")
-        if type(kind) is not str:
-            kind = "?"
-        mt = by_type.get(kind)
-        if mt is None:
-            mt = by_type[kind] = self._hold(p.link_types[self.topic].setdefault(kind, Times()))
+        kind = kind if type(kind) is str else "?"
+        mt = self.by_type.get(kind)
+        if mt is None:  # (the direction's first delivered frame makes its detector here)
+            mt = self._new_kind(kind)
         mt[0](log_ns)
         mt[1](pub_ns)
-        if is_sample:
+        if sample_t is not None:
             st = self.marked
-            if st is None:
-                st = self.marked = self._hold(p.sample_times.setdefault(self.topic, Times()))
             st[0](log_ns)
             st[1](pub_ns)
-        det = self.det
-        if det is None:
-            assert p.new_detector is not None  # chosen above
-            det = self.det = p.detectors[self.topic] = p.new_detector()
         try:
             raw = a2b_base64(get("raw") or "")
         except (ValueError, TypeError):
             raw = b""
-        sampled = det.feed(deliver_t, raw, d)
+        sampled = self.det.feed(deliver_t, raw, d)
         if sampled is not None:  # the sample's own timestamp says when it was taken
-            if self.ages is None:
-                self.ages = p.ages.setdefault(self.topic, array("d"))
-            self.ages.append((deliver_t - sampled) * 1e3)
+            self._age(deliver_t - sampled)
+
+    def _new_kind(self, kind: str) -> tuple[Any, Any]:
+        """The first delivered frame of a ``msg_type``: its ``Times``' list appends (and at
+        the direction's first, its detector, as ``_Pass._link`` makes it)."""
+        p = self.p
+        if self.det is None:
+            assert p.new_detector is not None  # chosen at the first decoded record
+            self.det = p.detectors[self.topic] = p.new_detector()
+        mt = self.by_type[kind] = self._hold(self.types.setdefault(kind, Times()))
+        return mt
+
+    def _age(self, age_s: float) -> None:
+        """A delivered sample's age at delivery (ms), as ``_Pass._link`` keeps it."""
+        if self.ages is None:
+            self.ages = self.p.ages.setdefault(self.topic, array("d"))
+        self.ages.append(age_s * 1e3)
 
 
 def _decode(p: _Pass, data: bytes) -> Any:
@@ -212,11 +221,16 @@ def _decode(p: _Pass, data: bytes) -> Any:
     try:
         d = _loads(data)
     except orjson.JSONDecodeError:
-        try:
-            d = json.loads(data)
-        except ValueError:
-            d = None
+        d = _stdlib(data)
     if type(d) is not dict:  # broken, or JSON that is not an object (``_Pass._object``)
         p.bad_json += 1
         return None
     return d
+
+
+def _stdlib(data: bytes) -> Any:
+    """What orjson refuses, the standard library's way (NaN, huge ints), else None."""
+    try:
+        return json.loads(data)
+    except ValueError:
+        return None

@@ -176,3 +176,38 @@ def test_link_records_that_are_not_what_a_writer_makes_are_counted_not_raised(tm
     assert link["received"] == 196
     assert link["msg_types"]["?"]["count"] == 1 and link["msg_types"]["HEARTBEAT"]["count"] == 195
     assert link["records_without_delivery"] == 1
+
+
+def test_directions_with_nothing_delivered_report_as_the_reference(tmp_path) -> None:
+    """The fast pass makes a direction's type and sample tables at its first record (the
+    reference at its first delivered one) and holds times until a chunk ends: a direction
+    whose every frame was dropped, one whose frames carry no sample mark, and frames spread
+    over many small chunks report alike both ways."""
+    import orjson
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "undelivered.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=512, compression=CompressionType.ZSTD)
+        w.start(library="hilbench; test")
+        schema = w.register_schema("link_frame", "jsonschema", b"{}")
+        up = w.register_channel("/link/mavlink/to_controller", "json", schema)
+        down = w.register_channel("/link/mavlink/to_plant", "json", schema)
+        for i in range(300):
+            t = i * 0.01
+            w.add_message(up, log_time=i * 10**7, publish_time=2 * i, sequence=2 * i,
+                          data=orjson.dumps({"msg_type": ["HEARTBEAT", "ODOMETRY"][i % 2],
+                                             "fate": "delivered", "deliver_t": t,
+                                             "send_t": t, "raw": ""}))
+            w.add_message(down, log_time=i * 10**7, publish_time=2 * i + 1,
+                          sequence=2 * i + 1,
+                          data=orjson.dumps({"msg_type": "HEARTBEAT", "fate": "dropped",
+                                             "deliver_t": None, "send_t": t, "raw": ""}))
+        w.finish()
+    fast, ref = audit_log(path), audit_log(path, reference=True)
+    assert json.dumps(fast.report, sort_keys=True) == json.dumps(ref.report, sort_keys=True)
+    assert fast.report["log"]["chunks"] > 20
+    up_rep = fast.report["link"]["/link/mavlink/to_controller"]
+    assert up_rep["msg_types"]["ODOMETRY"]["count"] == 150 and "sample_age_ms" not in up_rep
+    assert fast.report["link"]["/link/mavlink/to_plant"]["records_without_delivery"] == 300
+    assert sorted(fast.series["jitter"]) == sorted(ref.series["jitter"])

@@ -4,6 +4,7 @@ split), and a batch's rows and columns are ``iter_raw``'s messages, in its order
 
 from __future__ import annotations
 
+import json
 import random
 import struct
 from pathlib import Path
@@ -290,3 +291,33 @@ def test_a_chunk_of_many_channels_reads_in_log_order(tmp_path: Path) -> None:
     assert [t for t, _ in got] == walk and len(set(walk)) > 8
     assert [d["i"] for _, d in got] == list(range(2000))
     assert s1 == s2 and list(s1.message_counts) == list(s2.message_counts)  # (first seen)
+
+
+@pytest.mark.parametrize("n_channels", [2, 8, 9, 13, 32, 33, 300])
+def test_a_chunks_channels_count_in_the_order_they_first_appear(tmp_path: Path,
+                                                                 n_channels: int) -> None:
+    """Either way of ordering a chunk's channels (a pass per id up to ``_FEW_CHANNELS``, a
+    sort past it) gives the order the mcap library's reader sees them first, and its
+    messages in file order."""
+    from mcap.reader import make_reader
+
+    from testbench.log.reader import _FEW_CHANNELS
+
+    assert 8 < _FEW_CHANNELS < 33
+    path = tmp_path / "chans.mcap"
+    rng = random.Random(n_channels)
+    w = RunLogWriter(path, chunk_size=1 << 16, background_flush=False, wall_t0=0.0)
+    chans = [w.channel(f"/t{i}", f"s{i}", {"type": "object"}) for i in range(n_channels)]
+    rng.shuffle(chans)  # channel ids in another order than their first messages
+    for i in range(3000):
+        w.write(chans[min(int(rng.expovariate(3 / n_channels)), n_channels - 1)], i * 0.001,
+                {"i": i})
+    w.close()
+    with open(path, "rb") as f:
+        ref = [(ch.topic, json.loads(m.data)["i"])
+               for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+    s = ReadSummary()
+    got = [(m.topic, m.data["i"]) for m in read_log(path, summary=s)]
+    assert got == ref
+    assert list(s.message_counts) == list(dict.fromkeys(t for t, _ in ref))
+    assert len(s.message_counts) > min(n_channels, 20) // 2
