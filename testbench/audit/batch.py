@@ -11,7 +11,8 @@ here the same state is filled with less Python per message:
 - the rest in file order (samples come before the commands that answer them), each topic
   through a handler made at its first message, a link direction's (``_LinkFeed``) with its
   state looked up once, not per record. What a handler does to the pass is what
-  ``_Pass.feed`` does, step for step.
+  ``_Pass.feed`` does, step for step; the times it appends wait in lists until the end of
+  the chunk (``_LinkFeed.flush``: an ``array.append`` is four list appends' worth).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from array import array
 from binascii import a2b_base64
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import orjson
 
 from testbench.audit.stats import Times
@@ -39,6 +41,7 @@ COLUMNS = (ls.TOPIC_PLANT_STATE, ls.TOPIC_STEP_TIMING)  # most of a log: taken a
 COLUMN_SET = frozenset(COLUMNS)
 _OWN_STATE = COLUMN_SET | {ls.TOPIC_CONTROLLER_TELEMETRY}  # taken apart from the file order
 _loads = orjson.loads
+_NUMBER = (int, float)  # isinstance's test of ``int | float``, without a union a call
 
 
 def feed_batch(p: _Pass, batch: RawBatch) -> None:
@@ -55,8 +58,8 @@ def feed_batch(p: _Pass, batch: RawBatch) -> None:
             n, overruns, late, wall = step_fields(batch.table.data, start, end)
             p.steps += n
             p.overruns += overruns
-            p.f["late_ms"].extend(late)
-            p.f["step_ms"].extend(wall)
+            p.f["late_ms"].fromlist(late)  # floats (step_fields): half extend's cost
+            p.f["step_ms"].fromlist(wall)
     _telemetry(p, batch)
     topics, _, logs, pubs, _, datas = batch.lists(skip=_OWN_STATE)
     links = p.link_feeds
@@ -73,6 +76,8 @@ def feed_batch(p: _Pass, batch: RawBatch) -> None:
             handler.feed(log_ns, pub_ns, data)
         else:
             feed(topic, log_ns, pub_ns, data)
+    for handler in links.values():
+        handler.flush()
 
 
 def _telemetry(p: _Pass, batch: RawBatch) -> None:
@@ -87,39 +92,75 @@ def _telemetry(p: _Pass, batch: RawBatch) -> None:
     tm.extend(log, pub)
     data, record = batch.table.data, p._telemetry
     for a, b in zip(start.tolist(), end.tolist(), strict=True):
-        d = _decode(p, data[a:b])
-        if d is not None:
+        try:  # _decode, inline (a call per record)
+            d = _loads(data[a:b])
+        except orjson.JSONDecodeError:
+            d = _stdlib(data[a:b])
+        if type(d) is dict:
             record(d)
+        else:
+            p.bad_json += 1
 
 
 class _LinkFeed:
-    """One link direction's records: ``_Pass._link`` with the direction's state at hand."""
+    """One link direction's records: ``_Pass._link`` with the direction's state at hand.
 
-    __slots__ = ("p", "topic", "to_controller", "log", "pub", "by_type", "marked", "det",
-                 "ages")
+    The arrival times go to lists first, each beside the ``Times`` it belongs to (made
+    when ``_Pass._link`` makes it), moved there by ``flush`` at the end of each chunk: the
+    same values in the same order, a list append a record instead of an ``array.append``
+    (which parses its argument with a format string)."""
+
+    __slots__ = ("p", "topic", "to_controller", "log", "pub", "types", "by_type", "marked",
+                 "det", "ages", "_held")
 
     def __init__(self, p: _Pass, topic: str, tm: Times) -> None:
         self.p, self.topic = p, topic
         self.to_controller = topic.endswith("/to_controller")
-        self.log, self.pub = tm.log.append, tm.pub.append
-        self.by_type: dict[str, Times] | None = None  # made at the first delivered record
-        self.marked: Times | None = None
-        self.det: Detector | None = None
+        self._held: list[tuple[Times, list[int], list[int]]] = []  # what flush moves
+        self.log, self.pub = self._hold(tm)
+        # made here, not at the first delivered record as ``_Pass._times`` does: an empty
+        # entry reports as none (``core._link_report``), and the record needs no test
+        self.types = p.link_types.setdefault(topic, {})  # msg_type -> Times
+        self.by_type: dict[str, tuple[Any, Any]] = {}  # msg_type -> its list appends
+        self.marked = self._hold(p.sample_times.setdefault(topic, Times()))  # the samples'
+        # made at the direction's first delivered frame (``_new_kind``), before any use
+        self.det: Detector = None  # type: ignore[assignment]
         self.ages: array | None = None
 
+    def _hold(self, tm: Times) -> tuple[Any, Any]:
+        """The list appends standing in for ``tm.log.append`` and ``tm.pub.append``."""
+        log: list[int] = []
+        pub: list[int] = []
+        self._held.append((tm, log, pub))
+        return log.append, pub.append
+
+    def flush(self) -> None:
+        """The held times into their ``Times`` (the end of a chunk: before anything reads
+        them), as ``array.append`` of each would have put them."""
+        for tm, log, pub in self._held:
+            if log:
+                tm.log.frombytes(np.array(log, dtype=np.int64).tobytes())
+                tm.pub.frombytes(np.array(pub, dtype=np.int64).tobytes())
+                log.clear()
+                pub.clear()
+
     def feed(self, log_ns: int, pub_ns: int, data: bytes) -> None:
-        """``_Pass._link`` of one record, in two calls (not four: the link records are
-        most of the audit's Python)."""
+        """``_Pass._link`` of one record, in one call (the link records are most of the
+        audit's Python, and a call costs as much as a dozen of the lines here)."""
         p = self.p
-        d = _decode(p, data)
-        if d is None:
+        try:  # _decode, inline (a call per record)
+            d = _loads(data)
+        except orjson.JSONDecodeError:
+            d = _stdlib(data)
+        if type(d) is not dict:
+            p.bad_json += 1
             return
         if p.new_detector is None:
             p._choose_detectors()
         get = d.get
         if p.legacy_mark is None:  # as _Pass._sample_t, inline (once per record)
             v = get("sample_t")
-            sample_t = float(v) if isinstance(v, int | float) else None
+            sample_t = float(v) if isinstance(v, _NUMBER) else None
         else:
             sample_t = p.legacy_mark(d)
         if sample_t is not None and self.to_controller and get("copy", 0) == 0:
@@ -129,52 +170,49 @@ class _LinkFeed:
         if fate == "rejected":
             p._refused(self.topic, d)
             return
-        deliver_t = get("deliver_t")
-        if deliver_t is None and fate == "sent":  # legacy: no impairment layer
-            deliver_t = get("send_t")
-        if not isinstance(deliver_t, int | float):  # missing (dropped) or not a time
+        deliver_t = get("deliver_t")  # (None and "sent": legacy, no impairment layer)
+        deliver_t = get("send_t") if deliver_t is None and fate == "sent" else deliver_t
+        if not isinstance(deliver_t, _NUMBER):  # missing (dropped) or not a time
             p.undelivered[self.topic] = p.undelivered.get(self.topic, 0) + 1
             return
-        self._deliver(log_ns, pub_ns, d, deliver_t, sample_t is not None)
-
-    def _deliver(self, log_ns: int, pub_ns: int, d: dict[str, Any], deliver_t: float,
-                 is_sample: bool) -> None:
-        """A delivered frame: its arrival times (the direction's, its type's, its
-        samples'), then its bytes to the direction's detector."""
-        p = self.p
-        get = d.get
+        # a delivered frame: its arrival times (the direction's, its type's, its samples'),
+        # then its bytes to the direction's detector
         self.log(log_ns)
         self.pub(pub_ns)
-        by_type = self.by_type
-        if by_type is None:
-            by_type = self.by_type = p.link_types.setdefault(self.topic, {})
         kind = get("msg_type", "?")
-        if type(kind) is not str:
-            kind = "?"
-        mt = by_type.get(kind)
-        if mt is None:
-            mt = by_type[kind] = Times()
-        mt.log.append(log_ns)
-        mt.pub.append(pub_ns)
-        if is_sample:
+        kind = kind if type(kind) is str else "?"
+        mt = self.by_type.get(kind)
+        if mt is None:  # (the direction's first delivered frame makes its detector here)
+            mt = self._new_kind(kind)
+        mt[0](log_ns)
+        mt[1](pub_ns)
+        if sample_t is not None:
             st = self.marked
-            if st is None:
-                st = self.marked = p.sample_times.setdefault(self.topic, Times())
-            st.log.append(log_ns)
-            st.pub.append(pub_ns)
-        det = self.det
-        if det is None:
-            assert p.new_detector is not None  # chosen above
-            det = self.det = p.detectors[self.topic] = p.new_detector()
+            st[0](log_ns)
+            st[1](pub_ns)
         try:
             raw = a2b_base64(get("raw") or "")
         except (ValueError, TypeError):
             raw = b""
-        sampled = det.feed(deliver_t, raw, d)
+        sampled = self.det.feed(deliver_t, raw, d)
         if sampled is not None:  # the sample's own timestamp says when it was taken
-            if self.ages is None:
-                self.ages = p.ages.setdefault(self.topic, array("d"))
-            self.ages.append((deliver_t - sampled) * 1e3)
+            self._age(deliver_t - sampled)
+
+    def _new_kind(self, kind: str) -> tuple[Any, Any]:
+        """The first delivered frame of a ``msg_type``: its ``Times``' list appends (and at
+        the direction's first, its detector, as ``_Pass._link`` makes it)."""
+        p = self.p
+        if self.det is None:
+            assert p.new_detector is not None  # chosen at the first decoded record
+            self.det = p.detectors[self.topic] = p.new_detector()
+        mt = self.by_type[kind] = self._hold(self.types.setdefault(kind, Times()))
+        return mt
+
+    def _age(self, age_s: float) -> None:
+        """A delivered sample's age at delivery (ms), as ``_Pass._link`` keeps it."""
+        if self.ages is None:
+            self.ages = self.p.ages.setdefault(self.topic, array("d"))
+        self.ages.append(age_s * 1e3)
 
 
 def _decode(p: _Pass, data: bytes) -> Any:
@@ -183,11 +221,16 @@ def _decode(p: _Pass, data: bytes) -> Any:
     try:
         d = _loads(data)
     except orjson.JSONDecodeError:
-        try:
-            d = json.loads(data)
-        except ValueError:
-            d = None
+        d = _stdlib(data)
     if type(d) is not dict:  # broken, or JSON that is not an object (``_Pass._object``)
         p.bad_json += 1
         return None
     return d
+
+
+def _stdlib(data: bytes) -> Any:
+    """What orjson refuses, the standard library's way (NaN, huge ints), else None."""
+    try:
+        return json.loads(data)
+    except ValueError:
+        return None
