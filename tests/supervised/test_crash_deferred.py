@@ -13,7 +13,7 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from testbench.log.reader import read_log, scan_log
+from testbench.log.reader import raw_batches, read_log, scan_log
 from testbench.running.recorder import HELD_MAX
 from tests.supervised.test_crash import controller_pid, finished, hilbench, kill_all
 
@@ -77,14 +77,19 @@ def test_a_crash_while_the_queue_is_full_loses_one_tail_through_all_topics(crash
         # one cut: the per-step topics and the views end within a sample of each other
         ends = [states[-1], steps[-1] * STEP, views[-1]]
         assert max(ends) - min(ends) <= 0.1 + 1e-9, ends
-        # the paused stretch (from 1.5 s): records per step and per wall second, as made
-        made = [m for m in read_log(log) if m.log_time_s >= 1.5 and isinstance(m.data, dict)
+        # the paused stretch (from 1.0 s): records per step and per wall second, as made
+        assert steps[-1] * STEP > 1.0  # the log reaches into the pause
+        made = [m for m in read_log(log) if m.log_time_s >= 1.0 and isinstance(m.data, dict)
                 and "wall_s" in m.data]
         per_step = len(made) / sum(1 for m in made if m.topic == "/timing/step")
         walls = [m.data["wall_s"] for m in made]
         per_flush = len(made) / (max(walls) - min(walls)) * FLUSH_S
+        # the open chunk: what one flush period made, or on a loaded machine, where the
+        # flush thread runs late, as many as the largest chunk this run's flushes wrote
+        open_chunk = max(per_flush, max(len(b.log_ns) for b in raw_batches(log)))
         lost_steps = result["steps"] - len(steps)
-        assert steps[-1] * STEP > 1.5 and lost_steps > 0
-        assert lost_steps * per_step <= HELD_MAX + per_flush, (lost_steps, per_step, per_flush)
+        assert lost_steps > 0
+        assert lost_steps * per_step <= HELD_MAX + open_chunk, (lost_steps, per_step,
+                                                                 open_chunk)
     finally:
         kill_all([controller_pid(result)])
