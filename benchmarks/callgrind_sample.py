@@ -93,6 +93,15 @@ def make_step_phases(n: int) -> None:
     _phase("reference", lambda: [rows.rows(k * 100000 * 1e-6) for k in range(2, 2 + n)])
 
 
+def _drain(plant: socket.socket) -> None:
+    """Read what the controller sent the plant socket, without waiting."""
+    while True:
+        try:
+            plant.recv(2048, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return
+
+
 def sample_phases(n: int) -> None:
     from benchmarks.bench_sample_cpu import rig
     from hil.transports.mavlink import codec as mc
@@ -106,13 +115,6 @@ def sample_phases(n: int) -> None:
         datas.append(codec.encode(mc.odometry(0.1 * k, state)).data)
     it = iter(datas)
 
-    def drain() -> None:
-        while True:
-            try:
-                plant.recv(2048, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                return
-
     def one() -> None:
         plant.sendto(next(it), to_ctrl)
         time.sleep(0.0002)
@@ -120,13 +122,13 @@ def sample_phases(n: int) -> None:
         u, info = nmpc.make_step(sample.t, np.array([sample.signals[s] for s in STATE]))
         ep.answer(sample, {"tau_u": float(u[0]), "tau_r": float(u[1])},
                   {"solve_ms": info["solve_ms"], "status": 0.0, "iters": float(info["iters"])})
-        drain()
+        _drain(plant)
 
     def driver() -> None:
         for _ in range(n):
             plant.sendto(next(it), to_ctrl)
             time.sleep(0.0002)
-            drain()
+            _drain(plant)
 
     try:
         for _ in range(40):
@@ -164,13 +166,6 @@ def split_phases(n: int, count_prepare: bool) -> None:
             state[key] += float(rng.normal(0.0, 0.01))
         datas.append(codec.encode(mc.odometry(0.1 * k, state)).data)
 
-    def drain() -> None:
-        while True:
-            try:
-                plant.recv(2048, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                return
-
     def switch(flag: bool, state: str) -> None:
         if flag:
             _callgrind("-i", state)
@@ -189,7 +184,7 @@ def split_phases(n: int, count_prepare: bool) -> None:
             switch(prep, "on")
             prepare()
             switch(prep, "off")
-        drain()
+        _drain(plant)
 
     try:
         for data in datas[:40]:

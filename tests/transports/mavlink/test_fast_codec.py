@@ -129,14 +129,22 @@ def test_pack_fields_gives_the_frame_of_the_message_it_would_build(args, ident,
     assert ours.seq == seq and ours.signing.timestamp == theirs.signing.timestamp
 
 
-@settings(max_examples=200, deadline=None, derandomize=True)
-@given(_ANY, _IDENTITY, st.booleans())
-def test_parse_builds_the_message_pymavlink_decodes(msg, ident, signed) -> None:
+def _packed(msg, ident: tuple[int, int, int], signed: bool) -> bytes | None:
+    """The message as a sender of that identity and sequence packs it (signed or not), or
+    None when a drawn value does not fit its field."""
     system, component, seq = ident
     sender = _sender(system, component, seq, bytes(range(32)) if signed else None, 99)
     try:
-        data = msg.pack(sender)
+        return msg.pack(sender)
     except struct.error:
+        return None
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(_ANY, _IDENTITY, st.booleans())
+def test_parse_builds_the_message_pymavlink_decodes(msg, ident, signed) -> None:
+    data = _packed(msg, ident, signed)
+    if data is None:
         return
     ours, theirs = mav.MAVLink(None), mav.MAVLink(None)
     theirs.robust_parsing = True
@@ -183,11 +191,8 @@ def test_parse_leaves_every_attribute_as_pymavlinks_constructor_and_parser(
         msg, ident, signed) -> None:
     """The message is built without its constructor: every attribute, in the same order,
     of the same type and value (the header's too), the class's constants the same objects."""
-    system, component, seq = ident
-    sender = _sender(system, component, seq, bytes(range(32)) if signed else None, 99)
-    try:
-        data = msg.pack(sender)
-    except struct.error:
+    data = _packed(msg, ident, signed)
+    if data is None:
         return
     theirs = mav.MAVLink(None)
     theirs.robust_parsing = True
