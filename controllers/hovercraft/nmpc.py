@@ -27,17 +27,8 @@ linearisation and sparse QR in one Function run as generated C, a few active-set
 HPIPM when they do not settle. ``solver="ipopt"`` solves the same NLP to convergence, for
 comparison.
 
-Preparation and feedback (Diehl's real-time iteration split, as acados does it): with the
-default HPIPM RTI (one iteration, no terminal set, no jit), ``prepare()``, called in the
-idle time after an answer went out, does the next sample's work that needs no measurement
-for the predicted next sample (t + h, shift 1, no input override): the reference rows and
-the gradient for the plan's heading branch, the shifted guess, and the linearisation of
-every stage after the first. ``make_step`` then finds it and does only node 0's part, the
-QP and the answer; any miss (another time, shift, override, heading branch, a reset) falls
-back to the full path for what it touches. The numbers are those of the full path bit for
-bit (`tests/controllers/test_rti_prepare.py`). ``solve_ms`` / ``solve_cpu_ms`` time what
-runs at arrival for the solve (first stage's linearisation + QP after a preparation); the
-preparation's own time is ``prepare_ms`` / ``prepare_cpu_ms`` (attributes, never sent).
+Preparation and feedback (Diehl's real-time iteration split): ``prepare()`` after an answer,
+``make_step`` at arrival; see `controllers/hovercraft/prepared.py`.
 """
 
 from __future__ import annotations
@@ -45,7 +36,6 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -54,8 +44,9 @@ from controllers.common.integrators import rk4_step
 from controllers.common.references import TrajectoryReference
 from controllers.common.rti import ShootingOCP
 from controllers.common.shooting import qp_iteration, split, stage_indices
-from controllers.common.solver_settings import solver_problems
 from controllers.hovercraft.model import NU, NX, nominal_rhs
+from controllers.hovercraft.nmpc_settings import NY, NmpcSettings
+from controllers.hovercraft.prepared import Prepared
 from controllers.hovercraft.ref_ahead import ReferenceAhead
 from controllers.hovercraft.rti_buffer import BufferedRti, bufferable, split_lin
 from controllers.hovercraft.warm_start import WarmStart
@@ -63,9 +54,6 @@ from controllers.hovercraft.warm_start import WarmStart
 TWO_PI = 2.0 * math.pi
 NZ = NX + NU  # augmented state [x; u_prev]
 assert NU == 2, "make_step's input clips are written out for (tau_u, tau_r)"
-NY = 3  # tracked outputs (x, y, psi)
-_SOLVERS = ("rti", "ipopt")
-_QP_SOLVERS = ("hpipm", "kkt", "qrqp", "osqp", "qpoases")
 
 
 def _as_slice(idx: np.ndarray) -> slice:
@@ -86,96 +74,6 @@ def _clip(v: float, lo: float, hi: float) -> float:
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     return a - TWO_PI * math.ceil((a - math.pi) / TWO_PI)
-
-
-@dataclass
-class _Prepared:
-    """What `HovercraftNMPC.prepare` left for the sample at `t`: the plan it shifted (`old`,
-    the guess valid while it is still the plan), the reference rows with their unshifted
-    heading column and the heading branch taken, the rows after the first and g for it."""
-
-    old: np.ndarray
-    t: float
-    rows: np.ndarray
-    col: np.ndarray
-    branch: float
-    yref: np.ndarray
-    g: np.ndarray
-    w_guess: np.ndarray
-
-    def reference(self, psi: float, gmap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """`_yref(t, psi)` and its g: the prepared ones when psi is on the predicted
-        heading branch, else the rows' heading put back and shifted as `_yref` does."""
-        rows, col = self.rows, self.col
-        branch = TWO_PI * round((psi - col[0]) / TWO_PI)
-        if branch == self.branch:
-            return self.yref, self.g
-        rows[:, 2] = col
-        rows[:, 2] += branch
-        yref = rows[1:]
-        return yref, gmap @ yref.ravel()
-
-
-@dataclass(frozen=True)
-class NmpcSettings:
-    """Controller settings, frozen once the controller is built.
-
-    Defaults are the paper's (Sec. 4.2): h = 0.1 s, Np = 8, Q = diag(10, 10, 2), P = diag(1, 1, 1)
-    and R = diag(1, 1) on (tau_u, tau_r) (the paper's diag(1, 1, 1) with tau_v = 0). The rate
-    penalty uses the same R, as in the paper's |du|_R^2 term. The paper asks for rate limits
-    but gives no numbers: 0.5 N and 0.5 N.m per 0.1 s step (a third of the thrust range in
-    0.3 s), plausible for small air propellers and rudders. ``u_max = None`` takes the limits
-    from the parameter file (tau_u_max, tau_r_max). ``jit`` compiles the RTI linearisation
-    with the system C compiler (about 3 s at construction, ~50 us less per step); if that
-    fails the interpreted Function is kept, so it is opt-in and never fatal.
-    ``qp_solver="kkt"`` is the compiled KKT active-set step with HPIPM as its fallback
-    (``jit`` does not apply: that step's linearisation is already in its generated C).
-    """
-
-    h: float = 0.1
-    Np: int = 8
-    Q: tuple[float, float, float] = (10.0, 10.0, 2.0)
-    P: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    R: tuple[float, float] = (1.0, 1.0)
-    R_du: tuple[float, float] = (1.0, 1.0)
-    du_max: tuple[float, float] = (0.5, 0.5)
-    u_max: tuple[float, float] | None = None
-    substeps: int = 2
-    solver: str = "rti"
-    qp_solver: str = "hpipm"
-    rti_iters: int = 1
-    jit: bool = False
-    ipopt_max_iter: int = 200
-    ipopt_tol: float = 1e-8
-    # Options the paper's text implies (Eqs. 10-11, L56-58, Remark 1 L77); the defaults keep
-    # today's controller, so the shipped scenarios' logs stay identical.
-    du_from_1: bool = False  # True: no |du_0|_Rdu^2 term (Eq. 10 sums du from i = 1)
-    terminal_eps: float | None = None  # hard terminal set ||y_N - y_ref,N||_P <= eps
-
-    def __post_init__(self) -> None:
-        problems = []
-        if not (isinstance(self.Np, int) and self.Np >= 1):
-            problems.append(f"Np must be an integer >= 1, got {self.Np!r}")
-        if not self.h > 0.0:
-            problems.append(f"h must be > 0, got {self.h!r}")
-        for name, n in (("Q", NY), ("P", NY), ("R", NU), ("R_du", NU)):
-            val = getattr(self, name)
-            if len(val) != n:
-                problems.append(f"{name} must have {n} entries, got {len(val)}")
-            elif any(not (w >= 0.0) for w in val):
-                problems.append(f"{name} weights must be >= 0, got {tuple(val)}")
-        for name in ("du_max", "u_max"):
-            val = getattr(self, name)
-            if val is None:
-                continue
-            if len(val) != NU or any(not (v > 0.0) for v in val):
-                problems.append(f"{name} must be {NU} positive limits, got {val!r}")
-        if self.terminal_eps is not None and not self.terminal_eps > 0.0:
-            problems.append(f"terminal_eps must be > 0, got {self.terminal_eps!r}")
-        problems += solver_problems(self, _SOLVERS, _QP_SOLVERS)
-        if problems:
-            raise ValueError("invalid NmpcSettings: " + "; ".join(problems))
-
 
 
 class HovercraftNMPC:
@@ -259,7 +157,7 @@ class HovercraftNMPC:
         self._ref_rows = ReferenceAhead(reference, self._ref_offsets, s.h)
         self._warm = WarmStart(self._G, self._iz, self._idu, self._nw)
         self._last_t: float | None = None  # the last sample's time (`prepare` predicts on)
-        self._prep: _Prepared | None = None
+        self._prep: Prepared | None = None
         self.prepare_ms = self.prepare_cpu_ms = 0.0  # the last preparation's, not sent
         self.prepared_steps = 0  # samples solved by the feedback phase alone
 
@@ -423,7 +321,7 @@ class HovercraftNMPC:
         g = self._gmap @ yref.ravel()
         w_guess = self._warm.guess(self._w, self._w[self._z0_at], 1)  # z0 placed at arrival
         rti.prepare(w_guess)
-        self._prep = _Prepared(self._w, t_next, rows, col, branch, yref, g, w_guess)
+        self._prep = Prepared(self._w, t_next, rows, col, branch, yref, g, w_guess)
         self.prepare_ms = 1e3 * (time.perf_counter() - t0)
         self.prepare_cpu_ms = 1e3 * (time.thread_time() - c0)
 
